@@ -11,10 +11,16 @@ from cableref.errors import (
     VisionError,
 )
 
+from cableref import rotation  # noqa: E402  (after the errors: _core imports them)
+from cableref.robot import FkSolution, IkDetails, Robot  # noqa: E402
+
 __version__ = "0.1.0"
 
 __all__ = [
     "CablerefError",
+    "FkSolution",
+    "IkDetails",
+    "Robot",
     "CameraError",
     "ConfigError",
     "KinematicsError",
@@ -23,4 +29,5 @@ __all__ = [
     "TrajectoryError",
     "VisionError",
     "__version__",
+    "rotation",
 ]

@@ -27,6 +27,12 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 console = Console(stderr=True)
+
+
+@app.callback()
+def _root() -> None:
+    """Vision-based look-and-move referencing for cable-driven parallel robots."""
+
 out = Console()
 
 
@@ -101,27 +107,19 @@ def ik_cmd(
 
 
 # --- command registrations from the sub-packages (each adds its own lines here) ---
+from cableref.vision import cli as _vision_cli  # noqa: E402
+
+app.command("calibrate")(_vision_cli.calibrate)
+app.command("pose")(_vision_cli.pose)
 
 
 def main() -> None:
-    """Entry point: run the app, turning CablerefError into one clear line and exit code 2."""
+    """Entry point: run the app, turning a CablerefError into one clear line and exit code 2."""
     try:
-        app(standalone_mode=False)
+        app()  # standalone: usage errors, --help and Ctrl-C are handled by typer
     except CablerefError as exc:
         console.print(f"[red]error:[/red] {exc}", markup=True, highlight=False)
         sys.exit(2)
-    except typer.Exit as exc:
-        sys.exit(exc.exit_code)
-    except typer.Abort:
-        console.print("aborted")
-        sys.exit(130)
-    except Exception as exc:  # click usage errors
-        import click
-
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
-        raise
 
 
 if __name__ == "__main__":

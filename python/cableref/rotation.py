@@ -1,0 +1,83 @@
+"""Rotations in the convention of DESIGN.md and the pose-error algebra (paper eqs. 6 to 9).
+
+``R = Rz(c) @ Ry(b) @ Rx(a)``: rotations about the fixed axes x, then y, then z of H_O. All
+functions run in the Rust core (nalgebra).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from cableref import _core
+from cableref._arrays import F64, as_f64, check_shape
+
+
+def _vec(x: Any, name: str, n: int) -> F64:
+    return check_shape(as_f64(x, name), name, (n,))
+
+
+def _mat(x: Any, name: str) -> F64:
+    return check_shape(as_f64(x, name), name, (3, 3))
+
+
+def matrix_from_euler(abc: Any) -> F64:
+    """``Rz(c) Ry(b) Rx(a)`` from ``[a, b, c]`` (rad)."""
+    return _core.matrix_from_euler(_vec(abc, "abc", 3))
+
+
+def euler_from_matrix(R: Any) -> F64:
+    """``[a, b, c]`` (rad, ``b`` in [-pi/2, pi/2]) of a rotation matrix."""
+    return _core.euler_from_matrix(_mat(R, "R"))
+
+
+def elementary(axis: int, angle: float) -> F64:
+    """Rotation about axis 0, 1 or 2 (x, y, z) of H_O."""
+    return _core.elementary(int(axis), float(angle))
+
+
+def quaternion_from_matrix(R: Any) -> F64:
+    """Unit quaternion ``[w, x, y, z]``."""
+    return _core.quaternion_from_matrix(_mat(R, "R"))
+
+
+def matrix_from_quaternion(q: Any) -> F64:
+    return _core.matrix_from_quaternion(_vec(q, "q", 4))
+
+
+def log(R: Any) -> F64:
+    """Rotation vector (axis times angle) of a rotation matrix."""
+    return _core.log_rotation(_mat(R, "R"))
+
+
+def exp(v: Any) -> F64:
+    """Rotation matrix of a rotation vector."""
+    return _core.exp_rotation(_vec(v, "v", 3))
+
+
+def angle_between(R1: Any, R2: Any) -> float:
+    """Geodesic angle (rad) between two rotations."""
+    import numpy as np
+
+    return float(np.linalg.norm(log(_mat(R1, "R1") @ _mat(R2, "R2").T)))
+
+
+@dataclass(frozen=True)
+class PoseError:
+    """Eqs. 6 to 9: ``E`` (3 x 3), the Euler triplet of ``E^T`` (rad), ``dc_O`` (m)."""
+
+    E: F64
+    euler_et: F64
+    dc_o: F64
+
+
+def pose_error(R_og: Any, R_gp: Any, R_gp_star: Any, c: Any, c_star: Any) -> PoseError:
+    """The error of the measured ``(c, R_gp)`` against the stored ``(c*, R_gp*)``."""
+    E, e, dc = _core.pose_error(
+        _mat(R_og, "R_og"),
+        _mat(R_gp, "R_gp"),
+        _mat(R_gp_star, "R_gp_star"),
+        _vec(c, "c", 3),
+        _vec(c_star, "c_star", 3),
+    )
+    return PoseError(E=E, euler_et=e, dc_o=dc)

@@ -1,0 +1,216 @@
+//! Rotations and the pose-error algebra of the referencing procedure (paper section 3.2).
+//!
+//! Orientation convention (DESIGN.md, paper 3.2): `R = Rz(c) Ry(b) Rx(a)`, rotations about the
+//! *fixed* axes x, then y, then z of H_O. That is exactly nalgebra's roll-pitch-yaw
+//! (`Rotation3::from_euler_angles(roll = a, pitch = b, yaw = c)`), so nalgebra does the work.
+
+use nalgebra::{Matrix3, Rotation3, Unit, UnitQuaternion, Vector3};
+
+use crate::error::{check_finite, Error, Result};
+
+/// A platform pose `[x, y, z, a, b, c]` (m, rad).
+pub type Pose = [f64; 6];
+
+/// `R = Rz(c) Ry(b) Rx(a)` from the fixed-axis triplet `[a, b, c]`.
+#[inline]
+pub fn matrix_from_euler(abc: [f64; 3]) -> Rotation3<f64> {
+    Rotation3::from_euler_angles(abc[0], abc[1], abc[2])
+}
+
+/// The fixed-axis triplet `[a, b, c]` of a rotation, with `b` in `[-pi/2, pi/2]`.
+#[inline]
+pub fn euler_from_rotation(r: &Rotation3<f64>) -> [f64; 3] {
+    let (a, b, c) = r.euler_angles();
+    [a, b, c]
+}
+
+/// Check that a 3 x 3 matrix is a proper rotation (orthonormal to `tol`, determinant +1).
+pub fn rotation_from_matrix(what: &str, m: &Matrix3<f64>, tol: f64) -> Result<Rotation3<f64>> {
+    check_finite(what, m.as_slice())?;
+    let ortho = (m.transpose() * m - Matrix3::identity()).amax();
+    if ortho > tol {
+        return Err(Error::Input(format!(
+            "{what}: not a rotation matrix (|R^T R - I| = {ortho:.3e} > {tol:.1e})"
+        )));
+    }
+    if m.determinant() < 0.0 {
+        return Err(Error::Input(format!(
+            "{what}: determinant is negative (a reflection, not a rotation)"
+        )));
+    }
+    Ok(Rotation3::from_matrix_unchecked(*m))
+}
+
+/// Euler triplet of a matrix that must be a rotation.
+pub fn euler_from_matrix(m: &Matrix3<f64>) -> Result<[f64; 3]> {
+    Ok(euler_from_rotation(&rotation_from_matrix("R", m, 1e-6)?))
+}
+
+/// Elementary rotation about axis `k` (0 = x, 1 = y, 2 = z) of H_O by `angle`.
+pub fn elementary(k: usize, angle: f64) -> Result<Rotation3<f64>> {
+    let axis = match k {
+        0 => Vector3::x_axis(),
+        1 => Vector3::y_axis(),
+        2 => Vector3::z_axis(),
+        _ => return Err(Error::Input(format!("axis must be 0, 1 or 2 (x, y, z), got {k}"))),
+    };
+    Ok(Rotation3::from_axis_angle(&axis, angle))
+}
+
+/// Rotation vector (axis times angle, the matrix logarithm) of a rotation.
+#[inline]
+pub fn log(r: &Rotation3<f64>) -> Vector3<f64> {
+    r.scaled_axis()
+}
+
+/// Rotation from a rotation vector (the matrix exponential).
+#[inline]
+pub fn exp(v: &Vector3<f64>) -> Rotation3<f64> {
+    Rotation3::new(*v)
+}
+
+/// Unit quaternion `[w, x, y, z]` of a rotation.
+pub fn quaternion_from_rotation(r: &Rotation3<f64>) -> [f64; 4] {
+    let q = UnitQuaternion::from_rotation_matrix(r);
+    [q.w, q.i, q.j, q.k]
+}
+
+/// Rotation of a quaternion `[w, x, y, z]` (normalised here; zero is refused).
+pub fn rotation_from_quaternion(q: [f64; 4]) -> Result<Rotation3<f64>> {
+    check_finite("quaternion", &q)?;
+    let qq = nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]);
+    if qq.norm() < 1e-12 {
+        return Err(Error::Input("quaternion: zero norm".into()));
+    }
+    Ok(Unit::new_normalize(qq).to_rotation_matrix())
+}
+
+/// The error between the measured and the stored relative pose (paper eqs. 6 to 9).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseError {
+    /// `E = R_og R_gp R_gp*^T R_og^T` (eq. 7): maps the target orientation of P' onto the current.
+    pub e: Rotation3<f64>,
+    /// Euler triplet of `E^T`, the rotation that brings P' back to the target (eq. 10).
+    pub euler_et: [f64; 3],
+    /// `dc_O = R_og (c - c*)` (eqs. 8, 9), in H_O.
+    pub dc_o: Vector3<f64>,
+}
+
+/// Eqs. 6 to 9: the orientation error `E` and the position error `dc_O` from the measured
+/// `(c, R_gp)` and the stored `(c*, R_gp*)`, with only `R_og` known.
+pub fn pose_error(
+    r_og: &Rotation3<f64>,
+    r_gp: &Rotation3<f64>,
+    r_gp_star: &Rotation3<f64>,
+    c: &Vector3<f64>,
+    c_star: &Vector3<f64>,
+) -> PoseError {
+    let b = r_gp * r_gp_star.inverse(); // eq. 6
+    let e = r_og * b * r_og.inverse(); // eq. 7
+    let dc_o = r_og * (c - c_star); // eqs. 8 and 9
+    PoseError {
+        e,
+        euler_et: euler_from_rotation(&e.inverse()),
+        dc_o,
+    }
+}
+
+/// Split a pose into position and rotation.
+#[inline]
+pub fn pose_parts(x: &Pose) -> (Vector3<f64>, Rotation3<f64>) {
+    (
+        Vector3::new(x[0], x[1], x[2]),
+        matrix_from_euler([x[3], x[4], x[5]]),
+    )
+}
+
+/// Join position and rotation into a pose.
+#[inline]
+pub fn pose_from_parts(r: &Vector3<f64>, rot: &Rotation3<f64>) -> Pose {
+    let e = euler_from_rotation(rot);
+    [r.x, r.y, r.z, e[0], e[1], e[2]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use proptest::prelude::*;
+
+    fn rx(t: f64) -> Matrix3<f64> {
+        Matrix3::new(1.0, 0.0, 0.0, 0.0, t.cos(), -t.sin(), 0.0, t.sin(), t.cos())
+    }
+    fn ry(t: f64) -> Matrix3<f64> {
+        Matrix3::new(t.cos(), 0.0, t.sin(), 0.0, 1.0, 0.0, -t.sin(), 0.0, t.cos())
+    }
+    fn rz(t: f64) -> Matrix3<f64> {
+        Matrix3::new(t.cos(), -t.sin(), 0.0, t.sin(), t.cos(), 0.0, 0.0, 0.0, 1.0)
+    }
+
+    #[test]
+    fn convention_is_rz_ry_rx() {
+        let (a, b, c) = (0.3, -0.2, 1.1);
+        let m = matrix_from_euler([a, b, c]);
+        assert_relative_eq!(*m.matrix(), rz(c) * ry(b) * rx(a), epsilon = 1e-15);
+    }
+
+    #[test]
+    fn e_transpose_of_known_pair() {
+        // Target orientation of P' in G: identity; current: rotated 0.5 deg about x of G.
+        // With R_og a quarter turn about z, the x axis of G is the y axis of O, so E^T must be a
+        // rotation of -0.5 deg about y of O.
+        let r_og = elementary(2, std::f64::consts::FRAC_PI_2).unwrap();
+        let r_gp = elementary(0, 0.5f64.to_radians()).unwrap();
+        let err = pose_error(
+            &r_og,
+            &r_gp,
+            &Rotation3::identity(),
+            &Vector3::new(0.001, 0.0, 0.0),
+            &Vector3::zeros(),
+        );
+        assert_relative_eq!(err.euler_et[0], 0.0, epsilon = 1e-12);
+        assert_relative_eq!(err.euler_et[1], -0.5f64.to_radians(), epsilon = 1e-12);
+        assert_relative_eq!(err.euler_et[2], 0.0, epsilon = 1e-12);
+        // c moved 1 mm along x of G = y of O.
+        assert_relative_eq!(err.dc_o, Vector3::new(0.0, 0.001, 0.0), epsilon = 1e-15);
+    }
+
+    #[test]
+    fn rejects_non_rotations() {
+        let mut m = Matrix3::identity();
+        m[(0, 0)] = -1.0;
+        assert!(euler_from_matrix(&m).is_err());
+        m[(0, 0)] = 1.1;
+        assert!(euler_from_matrix(&m).is_err());
+        assert!(elementary(3, 0.1).is_err());
+        assert!(rotation_from_quaternion([0.0; 4]).is_err());
+    }
+
+    proptest! {
+        #[test]
+        fn euler_round_trip(a in -3.1f64..3.1, b in -1.5f64..1.5, c in -3.1f64..3.1) {
+            let e = euler_from_rotation(&matrix_from_euler([a, b, c]));
+            prop_assert!((e[0] - a).abs() < 1e-12 && (e[1] - b).abs() < 1e-12 && (e[2] - c).abs() < 1e-12);
+        }
+
+        #[test]
+        fn quaternion_and_log_round_trip(a in -3.1f64..3.1, b in -1.5f64..1.5, c in -3.1f64..3.1) {
+            let r = matrix_from_euler([a, b, c]);
+            let q = rotation_from_quaternion(quaternion_from_rotation(&r)).unwrap();
+            prop_assert!((q.matrix() - r.matrix()).amax() < 1e-12);
+            let back = exp(&log(&r));
+            prop_assert!((back.matrix() - r.matrix()).amax() < 1e-12);
+        }
+
+        #[test]
+        fn e_is_identity_at_target(a in -3.0f64..3.0, b in -1.4f64..1.4, c in -3.0f64..3.0,
+                                   d in -3.0f64..3.0) {
+            let r_og = matrix_from_euler([d, 0.2, -d]);
+            let r_gp = matrix_from_euler([a, b, c]);
+            let v = Vector3::new(a, b, c);
+            let err = pose_error(&r_og, &r_gp, &r_gp, &v, &v);
+            prop_assert!(err.euler_et.iter().all(|x| x.abs() < 1e-12));
+            prop_assert!(err.dc_o.amax() < 1e-15);
+        }
+    }
+}
