@@ -1,8 +1,8 @@
 """The ``cableref`` command line (typer + rich).
 
-Every command has ``--help``; ``--json`` prints exactly one JSON object on stdout. Errors that a user
-can cause (a ``CablerefError``) are printed as one clear line on stderr with exit code 2, never as a
-traceback.
+Every command has ``--help``; ``--json`` prints exactly one JSON object on stdout. Errors that a
+user can cause (a ``CablerefError``) are printed as one clear line on stderr with exit code 2, never
+as a traceback.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ console = Console(stderr=True)
 @app.callback()
 def _root() -> None:
     """Vision-based look-and-move referencing for cable-driven parallel robots."""
+
 
 out = Console()
 

@@ -1,0 +1,35 @@
+"""Vision: patterns, camera calibration, the PnP pose sensor and the measurement filters."""
+
+from cableref.vision._image import load_gray
+from cableref.vision.calibrate import CalibrationResult, calibrate
+from cableref.vision.camera_model import Camera
+from cableref.vision.filters import (
+    PoseEstimate,
+    WMAFilter,
+    aggregate,
+    mean_pose,
+    mean_rotation,
+    procedure_pose,
+    wma,
+)
+from cableref.vision.pattern import Corners, Pattern
+from cableref.vision.pose import PoseMeasurement, PoseSensor, solve_pose
+
+__all__ = [
+    "CalibrationResult",
+    "Camera",
+    "Corners",
+    "Pattern",
+    "PoseEstimate",
+    "PoseMeasurement",
+    "PoseSensor",
+    "WMAFilter",
+    "aggregate",
+    "calibrate",
+    "load_gray",
+    "mean_pose",
+    "mean_rotation",
+    "procedure_pose",
+    "solve_pose",
+    "wma",
+]

@@ -1,0 +1,294 @@
+"""Calibration patterns (chessboard, ChArUco), their board frame and corner detection.
+
+One board frame for every pattern and every image: inner corner ``(i, j)`` lies at
+``(i*s, j*s, 0)`` (``s`` the square size, in metres), the board has ``(cols+1) x (rows+1)``
+squares, the square spanning ``x in [-s, 0], y in [-s, 0]`` is black, and ``z = x cross y``
+(pointing into the board, away from a camera that sees its printed side).
+
+OpenCV's chessboard detectors may return the corners in reverse order (the classic detector flips
+with the view, the SB detector reverses consistently). :func:`Pattern.detect` resolves the order
+from the square colours, so that a board seen upside down gives the same physical frame. That is
+possible only if the board is not symmetric under a half turn, i.e. ``cols + rows`` is odd (one
+even and one odd number of squares); other chessboards are refused.
+
+For ChArUco boards the marker ids fix the frame; it is OpenCV's board frame shifted by ``(s, s)``
+so that its origin is the first inner corner (OpenCV puts it at the board's outer corner).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from cableref.errors import VisionError
+from cableref.vision._image import as_gray
+
+Detector = Literal["classic", "sb", "charuco"]
+
+_SPEC_HELP = (
+    "expected 'chessboard:COLSxROWS:SQUARE_MM' (inner corners, e.g. 'chessboard:9x6:26.1') or "
+    "'charuco:SQUARES_XxSQUARES_Y:SQUARE_MM:MARKER_MM:DICT' (e.g. 'charuco:5x7:40:20:DICT_6X6_250')"
+)
+
+CLASSIC_FLAGS = (
+    cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+)
+SB_FLAGS = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.0001)
+
+
+@dataclass(frozen=True)
+class Corners:
+    """Corners found in one image: ``image_points (N, 2)`` px, ``object_points (N, 3)`` m."""
+
+    image_points: NDArray[np.float64]
+    object_points: NDArray[np.float64]
+    ids: NDArray[np.int64]
+
+    @property
+    def n(self) -> int:
+        return int(self.ids.shape[0])
+
+
+def _parse_int_pair(text: str, what: str, spec: str) -> tuple[int, int]:
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not m:
+        raise VisionError(f"pattern {spec!r}: {what} {text!r} is not of the form NxM; {_SPEC_HELP}")
+    return int(m.group(1)), int(m.group(2))
+
+
+def _parse_mm(text: str, what: str, spec: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise VisionError(f"pattern {spec!r}: {what} {text!r} is not a number (mm)") from None
+    if not np.isfinite(v) or v <= 0:
+        raise VisionError(f"pattern {spec!r}: {what} must be a positive size in mm, got {text!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class Pattern:
+    """A calibration pattern. Build it with :meth:`parse`; sizes are stored in metres.
+
+    ``cols`` and ``rows`` count inner corners along the board's x and y axes.
+    """
+
+    kind: Literal["chessboard", "charuco"]
+    cols: int
+    rows: int
+    square: float
+    marker: float | None = None
+    dictionary: str | None = None
+    spec: str = field(default="", compare=False)
+
+    @classmethod
+    def parse(cls, spec: str) -> Pattern:
+        """Parse ``"chessboard:9x6:26.1"`` or ``"charuco:5x7:40:20:DICT_6X6_250"``."""
+        if not isinstance(spec, str) or not spec.strip():
+            raise VisionError(f"pattern spec is empty; {_SPEC_HELP}")
+        parts = [p.strip() for p in spec.strip().split(":")]
+        kind = parts[0].lower()
+        if kind == "chessboard":
+            if len(parts) != 3:
+                raise VisionError(
+                    f"pattern {spec!r}: a chessboard needs 3 fields, got {len(parts)}; {_SPEC_HELP}"
+                )
+            cols, rows = _parse_int_pair(parts[1], "corner count", spec)
+            if cols < 2 or rows < 2:
+                raise VisionError(f"pattern {spec!r}: need at least 2x2 inner corners")
+            if (cols + rows) % 2 == 0:
+                raise VisionError(
+                    f"pattern {spec!r}: a {cols}x{rows} chessboard looks the same after a half "
+                    "turn, so its frame is ambiguous; use one even and one odd number of inner "
+                    "corners (e.g. 9x6)"
+                )
+            square = _parse_mm(parts[2], "square size", spec) / 1000.0
+            return cls("chessboard", cols, rows, square, None, None, spec.strip())
+        if kind == "charuco":
+            if len(parts) != 5:
+                raise VisionError(
+                    f"pattern {spec!r}: a ChArUco board needs 5 fields, got {len(parts)}; "
+                    f"{_SPEC_HELP}"
+                )
+            sx, sy = _parse_int_pair(parts[1], "square count", spec)
+            if sx < 3 or sy < 3:
+                raise VisionError(f"pattern {spec!r}: need at least 3x3 squares")
+            square = _parse_mm(parts[2], "square size", spec) / 1000.0
+            marker = _parse_mm(parts[3], "marker size", spec) / 1000.0
+            if marker >= square:
+                raise VisionError(
+                    f"pattern {spec!r}: marker size ({parts[3]} mm) must be smaller than the "
+                    f"square size ({parts[2]} mm)"
+                )
+            dictionary = parts[4].upper()
+            if not dictionary.startswith("DICT_") or not hasattr(cv2.aruco, dictionary):
+                known = sorted(n for n in dir(cv2.aruco) if n.startswith("DICT_"))
+                raise VisionError(
+                    f"pattern {spec!r}: unknown ArUco dictionary {parts[4]!r}; known: "
+                    + ", ".join(known)
+                )
+            return cls("charuco", sx - 1, sy - 1, square, marker, dictionary, spec.strip())
+        raise VisionError(f"pattern {spec!r}: unknown pattern type {parts[0]!r}; {_SPEC_HELP}")
+
+    def __str__(self) -> str:
+        return self.spec or self.canonical_spec
+
+    @property
+    def canonical_spec(self) -> str:
+        s = f"{self.square * 1000:g}"
+        if self.kind == "chessboard":
+            return f"chessboard:{self.cols}x{self.rows}:{s}"
+        assert self.marker is not None
+        return (
+            f"charuco:{self.cols + 1}x{self.rows + 1}:{s}:{self.marker * 1000:g}:{self.dictionary}"
+        )
+
+    @property
+    def n_corners(self) -> int:
+        return self.cols * self.rows
+
+    @property
+    def squares(self) -> tuple[int, int]:
+        """Number of squares along x and y."""
+        return self.cols + 1, self.rows + 1
+
+    @cached_property
+    def object_points(self) -> NDArray[np.float64]:
+        """All inner corners in the board frame, ``(cols*rows, 3)`` m, index ``i + j*cols``."""
+        jj, ii = np.mgrid[0 : self.rows, 0 : self.cols]
+        pts = np.zeros((self.rows * self.cols, 3))
+        pts[:, 0] = ii.ravel() * self.square
+        pts[:, 1] = jj.ravel() * self.square
+        return pts
+
+    @cached_property
+    def charuco_board(self) -> Any:
+        """The ``cv2.aruco.CharucoBoard`` (ChArUco patterns only)."""
+        if self.kind != "charuco":
+            raise VisionError(f"pattern {self}: not a ChArUco board")
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary or ""))
+        return cv2.aruco.CharucoBoard(self.squares, self.square, float(self.marker or 0.0), d)
+
+    @cached_property
+    def _charuco_detector(self) -> Any:
+        return cv2.aruco.CharucoDetector(self.charuco_board)
+
+    def detect(
+        self,
+        image: object,
+        *,
+        detector: Detector | None = None,
+        subpix_window: int | None = None,
+        min_corners: int = 6,
+    ) -> Corners | None:
+        """Find the pattern's corners in a grayscale image, in the board frame; None if absent.
+
+        ``detector``: ``"classic"`` (findChessboardCorners + cornerSubPix, the default for
+        chessboards), ``"sb"`` (findChessboardCornersSB with ACCURACY) or ``"charuco"`` (implied by
+        a ChArUco pattern). ``subpix_window`` is cornerSubPix's half window (``11`` means 11x11 in
+        OpenCV's terms); None picks it from the corner spacing.
+        """
+        gray = as_gray(image)
+        if self.kind == "charuco":
+            if detector not in (None, "charuco"):
+                raise VisionError(f"pattern {self}: detector {detector!r} is for chessboards")
+            return self._detect_charuco(gray, subpix_window, min_corners)
+        det = detector or "classic"
+        if det == "classic":
+            found, pts = cv2.findChessboardCorners(
+                gray, (self.cols, self.rows), flags=CLASSIC_FLAGS
+            )
+            if not found or pts is None:
+                return None
+            win = subpix_window or auto_subpix_window(pts.reshape(self.rows, self.cols, 2))
+            pts = cv2.cornerSubPix(gray, pts, (win, win), (-1, -1), SUBPIX_CRITERIA)
+        elif det == "sb":
+            found, pts = cv2.findChessboardCornersSB(gray, (self.cols, self.rows), flags=SB_FLAGS)
+            if not found or pts is None:
+                return None
+        else:
+            raise VisionError(
+                f"detector {det!r} is not one of 'classic', 'sb' (chessboards) or 'charuco'"
+            )
+        grid = orient_grid(gray, pts.reshape(self.rows, self.cols, 2).astype(np.float64))
+        if grid is None:
+            return None
+        return Corners(
+            grid.reshape(-1, 2).copy(),
+            self.object_points.copy(),
+            np.arange(self.n_corners, dtype=np.int64),
+        )
+
+    def _detect_charuco(
+        self, gray: NDArray[np.uint8], subpix_window: int | None, min_corners: int
+    ) -> Corners | None:
+        cc, ci, _mc, _mi = self._charuco_detector.detectBoard(gray)
+        if cc is None or ci is None or len(cc) < max(4, min_corners):
+            return None
+        if subpix_window:
+            cc = cv2.cornerSubPix(
+                gray,
+                cc.astype(np.float32),
+                (subpix_window, subpix_window),
+                (-1, -1),
+                SUBPIX_CRITERIA,
+            )
+        ids = ci.reshape(-1).astype(np.int64)
+        obj = np.asarray(self.charuco_board.getChessboardCorners(), dtype=np.float64)[ids]
+        obj = obj - np.array([self.square, self.square, 0.0])
+        return Corners(cc.reshape(-1, 2).astype(np.float64), obj, ids)
+
+
+def auto_subpix_window(grid: NDArray[Any]) -> int:
+    """cornerSubPix half window from the corner spacing: about a third of it, within 3 to 11 px."""
+    g = np.asarray(grid, dtype=np.float64)
+    dx = np.linalg.norm(np.diff(g, axis=1), axis=2)
+    dy = np.linalg.norm(np.diff(g, axis=0), axis=2)
+    spacing = float(min(np.min(dx), np.min(dy)))
+    return int(np.clip(round(spacing / 3.0), 3, 11))
+
+
+def _sample(gray: NDArray[np.uint8], pts: NDArray[np.float64]) -> NDArray[np.float64]:
+    h, w = gray.shape
+    out = np.zeros(len(pts))
+    for dx, dy in ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)):
+        x = np.clip(np.rint(pts[:, 0]).astype(np.int64) + dx, 0, w - 1)
+        y = np.clip(np.rint(pts[:, 1]).astype(np.int64) + dy, 0, h - 1)
+        out += gray[y, x]
+    return out / 5.0
+
+
+def orient_grid(
+    gray: NDArray[np.uint8], grid: NDArray[np.float64], min_contrast: float = 10.0
+) -> NDArray[np.float64] | None:
+    """Reorder a ``(rows, cols, 2)`` corner grid into the board frame, or None if unsure.
+
+    Of the four index flips, keep those whose x and y axes make a right-handed frame with z away
+    from the camera, then the one whose square ``(0, 0)`` (between corners (0,0) and (1,1)) and
+    its diagonal neighbours are black.
+    """
+    rows, cols = grid.shape[:2]
+    best: NDArray[np.float64] | None = None
+    best_score = 0.0
+    jj, ii = np.mgrid[0 : rows - 1, 0 : cols - 1]
+    even = ((ii + jj) % 2 == 0).ravel()
+    for cand in (grid, grid[:, ::-1], grid[::-1, :], grid[::-1, ::-1]):
+        dx = np.mean(cand[:, 1:] - cand[:, :-1], axis=(0, 1))
+        dy = np.mean(cand[1:, :] - cand[:-1, :], axis=(0, 1))
+        if dx[0] * dy[1] - dx[1] * dy[0] <= 0:  # image y points down: z must point away
+            continue
+        centres = 0.25 * (cand[:-1, :-1] + cand[1:, :-1] + cand[:-1, 1:] + cand[1:, 1:])
+        vals = _sample(gray, centres.reshape(-1, 2))
+        score = float(np.mean(vals[~even]) - np.mean(vals[even]))  # white minus black
+        if score > best_score:
+            best, best_score = cand, score
+    if best is None or best_score < min_contrast:
+        return None
+    return np.ascontiguousarray(best)

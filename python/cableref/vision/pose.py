@@ -1,0 +1,191 @@
+"""The PnP pose sensor: one grayscale image in, the pattern's pose in the camera frame out."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from cableref.errors import VisionError
+from cableref.vision._image import as_gray
+from cableref.vision.camera_model import Camera
+from cableref.vision.pattern import Corners, Detector, Pattern
+
+PnPMethod = Literal["iterative", "ippe"]
+
+
+def skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def left_jacobian_so3(phi: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Left Jacobian of SO(3): ``exp(phi + d) ~ exp(J_l(phi) d) exp(phi)``."""
+    theta = float(np.linalg.norm(phi))
+    k = skew(phi)
+    if theta < 1e-8:
+        return np.eye(3) + 0.5 * k
+    return (
+        np.eye(3)
+        + (1.0 - np.cos(theta)) / theta**2 * k
+        + (theta - np.sin(theta)) / theta**3 * (k @ k)
+    )
+
+
+def pose_matrix(rvec: NDArray[np.float64], tvec: NDArray[np.float64]) -> NDArray[np.float64]:
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3))[0]
+    T[:3, 3] = np.asarray(tvec, dtype=np.float64).reshape(3)
+    return T
+
+
+@dataclass(frozen=True)
+class PoseMeasurement:
+    """One pose of the pattern in the camera frame.
+
+    ``T_cw`` maps pattern (board) coordinates to camera coordinates, metres. ``covariance`` is
+    6 x 6 over ``(t_x, t_y, t_z, th_x, th_y, th_z)``: translation in m, then a small rotation
+    ``th`` in rad of the pattern expressed in the camera frame (``R_true = exp([th]x) R``), from
+    the PnP Jacobian and the residuals of this frame.
+    """
+
+    T_cw: NDArray[np.float64]
+    rvec: NDArray[np.float64]
+    tvec: NDArray[np.float64]
+    reprojection_rms_px: float
+    n_corners: int
+    covariance: NDArray[np.float64]
+    image_points: NDArray[np.float64]
+    object_points: NDArray[np.float64]
+
+    @property
+    def R(self) -> NDArray[np.float64]:
+        return self.T_cw[:3, :3]
+
+    @property
+    def t(self) -> NDArray[np.float64]:
+        return self.T_cw[:3, 3]
+
+    @property
+    def std_mm(self) -> NDArray[np.float64]:
+        return np.sqrt(np.diag(self.covariance)[:3]) * 1000.0
+
+    @property
+    def std_deg(self) -> NDArray[np.float64]:
+        return np.degrees(np.sqrt(np.diag(self.covariance)[3:]))
+
+
+def solve_pose(
+    camera: Camera, corners: Corners, method: PnPMethod = "iterative"
+) -> PoseMeasurement:
+    """PnP on detected corners: ITERATIVE (LM), or IPPE refined by solvePnPRefineLM."""
+    obj = corners.object_points
+    img = corners.image_points
+    k, d = camera.camera_matrix, camera.dist_coeffs
+    if method == "iterative":
+        ok, rvec, tvec = cv2.solvePnP(obj, img, k, d, flags=cv2.SOLVEPNP_ITERATIVE)
+    elif method == "ippe":
+        ok, rvec, tvec = cv2.solvePnP(obj, img, k, d, flags=cv2.SOLVEPNP_IPPE)
+        if ok:
+            rvec, tvec = cv2.solvePnPRefineLM(obj, img, k, d, rvec, tvec)
+    else:
+        raise VisionError(f"PnP method {method!r} is not 'iterative' or 'ippe'")
+    if not ok:
+        raise VisionError("solvePnP failed on the detected corners")
+    rvec = np.asarray(rvec, dtype=np.float64).reshape(3)
+    tvec = np.asarray(tvec, dtype=np.float64).reshape(3)
+    proj, jac = cv2.projectPoints(obj, rvec, tvec, k, d)
+    res = (proj.reshape(-1, 2) - img).reshape(-1)
+    n = corners.n
+    rms = float(np.sqrt(np.mean(res**2) * 2.0))  # per-corner distance RMS
+    dof = max(2 * n - 6, 1)
+    sigma2 = float(res @ res) / dof
+    j = jac[:, :6]  # columns: rvec (3), tvec (3)
+    try:
+        cov_rt = sigma2 * np.linalg.inv(j.T @ j)
+    except np.linalg.LinAlgError:
+        cov_rt = np.full((6, 6), np.inf)
+    # reorder to (t, r) and map d(rvec) to a small rotation in the camera frame
+    a = np.zeros((6, 6))
+    a[:3, 3:] = np.eye(3)
+    a[3:, :3] = left_jacobian_so3(rvec)
+    cov = a @ cov_rt @ a.T
+    return PoseMeasurement(
+        T_cw=pose_matrix(rvec, tvec),
+        rvec=rvec,
+        tvec=tvec,
+        reprojection_rms_px=rms,
+        n_corners=n,
+        covariance=0.5 * (cov + cov.T),
+        image_points=img,
+        object_points=obj,
+    )
+
+
+class PoseSensor:
+    """A calibrated camera and a pattern: ``measure(gray)`` gives the pattern's pose or None.
+
+    ``method``: ``"iterative"`` (solvePnP ITERATIVE, default) or ``"ippe"`` (IPPE then
+    solvePnPRefineLM). ``detector`` and ``subpix_window`` are passed to :meth:`Pattern.detect`.
+    ``roi_tracking`` searches first in a region around the last corners (falls back to the whole
+    image), which makes the classic detector faster on a still pattern.
+    """
+
+    def __init__(
+        self,
+        camera: Camera,
+        pattern: Pattern | str,
+        *,
+        method: PnPMethod = "iterative",
+        detector: Detector | None = None,
+        subpix_window: int | None = None,
+        roi_tracking: bool = False,
+    ) -> None:
+        if method not in ("iterative", "ippe"):
+            raise VisionError(f"PnP method {method!r} is not 'iterative' or 'ippe'")
+        self.camera = camera
+        self.pattern = Pattern.parse(pattern) if isinstance(pattern, str) else pattern
+        self.method: PnPMethod = method
+        self.detector = detector
+        self.subpix_window = subpix_window
+        self.roi_tracking = roi_tracking
+        self._last_roi: tuple[int, int, int, int] | None = None
+
+    def detect(self, image: object) -> Corners | None:
+        gray = as_gray(image)
+        self.camera.check_image(gray)
+        if self.roi_tracking and self._last_roi is not None:
+            x0, y0, x1, y1 = self._last_roi
+            sub = gray[y0:y1, x0:x1]
+            c = self.pattern.detect(sub, detector=self.detector, subpix_window=self.subpix_window)
+            if c is not None:
+                c = Corners(
+                    c.image_points + np.array([x0, y0], dtype=np.float64), c.object_points, c.ids
+                )
+                self._remember(c, gray.shape)
+                return c
+        c = self.pattern.detect(gray, detector=self.detector, subpix_window=self.subpix_window)
+        if self.roi_tracking:
+            if c is None:
+                self._last_roi = None
+            else:
+                self._remember(c, gray.shape)
+        return c
+
+    def _remember(self, c: Corners, shape: tuple[int, ...]) -> None:
+        h, w = shape[:2]
+        lo = c.image_points.min(axis=0)
+        hi = c.image_points.max(axis=0)
+        pad = 0.35 * float(np.max(hi - lo)) + 20.0
+        x0, y0 = (max(0, int(v - pad)) for v in lo)
+        x1, y1 = int(min(w, hi[0] + pad + 1)), int(min(h, hi[1] + pad + 1))
+        self._last_roi = (x0, y0, x1, y1)
+
+    def measure(self, image: object) -> PoseMeasurement | None:
+        """The pattern's pose in one image, or None when the pattern is not found."""
+        corners = self.detect(image)
+        if corners is None:
+            return None
+        return solve_pose(self.camera, corners, self.method)
