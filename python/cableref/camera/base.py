@@ -1,0 +1,362 @@
+"""Frames and the :class:`FrameSource` protocol that every camera of cableref implements.
+
+A frame source hands out the *newest* image it has, never a queue of old ones: the referencing
+procedure wants to see where the platform is now, and a consumer that is slower than the camera
+must not fall behind (a reader that queues frames of a 30 fps camera and takes 100 ms per frame is
+seconds late after a minute).
+
+Clocks
+------
+The protocol itself knows no wall clock. ``latest(timeout)`` waits at most ``timeout`` seconds *of
+the source's own clock*, and ``Frame.received`` is a reading of that same clock. The sources in
+this package (``MjpegSource``, ``VideoCaptureSource``, ``FolderSource``) use ``time.monotonic()``;
+a simulated camera may use a virtual clock instead, and its ``latest`` may advance that clock
+(render the next frame) rather than sleep. Code that consumes frames should therefore compare
+``received`` values with each other or with the same source's clock, never with
+``time.monotonic()`` directly, unless it knows the source is a real one.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Any, Protocol, Self, runtime_checkable
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from cableref.errors import CameraError
+
+ImageArray = npt.NDArray[np.uint8]
+"""A decoded image: ``uint8``, shape ``(H, W, 3)`` (BGR) or ``(H, W)`` (grayscale)."""
+
+
+class EndOfStream(CameraError):
+    """A finite source (a recorded session) has no more frames."""
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Frame:
+    """One decoded camera image.
+
+    Attributes:
+        image: the decoded image, always **BGR**, ``uint8``, shape ``(H, W, 3)`` (OpenCV's order).
+            Use :attr:`gray` for a grayscale view (computed once, then cached).
+        seq: sequence number, strictly increasing over the frames one source produced (gaps mean
+            frames that arrived but were superseded before anyone asked for them).
+        received: when the frame was complete, on the source's clock (``time.monotonic()`` for the
+            real sources; see the module docs).
+        jpeg: the encoded bytes as they came from the camera, when there were any (MJPEG, JPEG
+            files), else ``None``.
+        captured: when the camera says it took the image, on the *camera's* clock, if it says so
+            (MJPEG ``X-Timestamp`` part header, Unix seconds), else ``None``.
+    """
+
+    image: ImageArray
+    seq: int
+    received: float
+    jpeg: bytes | None = None
+    captured: float | None = None
+    _gray: list[ImageArray] = field(default_factory=list, init=False, compare=False)
+
+    def __post_init__(self) -> None:
+        img = self.image
+        if not isinstance(img, np.ndarray):
+            raise CameraError(f"Frame.image: expected a numpy array, got {type(img).__name__}")
+        if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+            raise CameraError(
+                f"Frame.image: expected a BGR uint8 array of shape (H, W, 3), got dtype "
+                f"{img.dtype} shape {img.shape} (use Frame.from_gray for grayscale images)"
+            )
+        if img.shape[0] == 0 or img.shape[1] == 0:
+            raise CameraError(f"Frame.image: empty image of shape {img.shape}")
+
+    @classmethod
+    def from_gray(
+        cls,
+        gray: ImageArray,
+        seq: int,
+        received: float,
+        jpeg: bytes | None = None,
+        captured: float | None = None,
+    ) -> Frame:
+        """Build a frame from a grayscale ``(H, W)`` uint8 image (the gray view is kept as is)."""
+        if not isinstance(gray, np.ndarray) or gray.dtype != np.uint8 or gray.ndim != 2:
+            shape = getattr(gray, "shape", None)
+            raise CameraError(f"Frame.from_gray: expected a uint8 (H, W) array, got shape {shape}")
+        bgr: ImageArray = np.asarray(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
+        frame = cls(bgr, seq, received, jpeg, captured)
+        frame._gray.append(gray)
+        return frame
+
+    @property
+    def gray(self) -> ImageArray:
+        """The image as grayscale ``(H, W)`` uint8 (converted on first use, then cached)."""
+        if not self._gray:
+            gray = cv2.cvtColor(self.image, cv2.COLOR_BGR2GRAY)
+            self._gray.append(np.asarray(gray, dtype=np.uint8))
+        return self._gray[0]
+
+    @property
+    def width(self) -> int:
+        return int(self.image.shape[1])
+
+    @property
+    def height(self) -> int:
+        return int(self.image.shape[0])
+
+    def __repr__(self) -> str:
+        jpeg = "None" if self.jpeg is None else f"<{len(self.jpeg)} bytes>"
+        return (
+            f"Frame(seq={self.seq}, size={self.width}x{self.height}, "
+            f"received={self.received:.6f}, jpeg={jpeg}, captured={self.captured})"
+        )
+
+
+@runtime_checkable
+class FrameSource(Protocol):
+    """What the procedure, the CLI and the MJPEG server need from a camera.
+
+    Implementations: :class:`~cableref.camera.mjpeg.MjpegSource`,
+    :class:`~cableref.camera.capture.VideoCaptureSource`,
+    :class:`~cableref.camera.capture.FolderSource` and the simulated camera of ``cableref.sim``.
+    """
+
+    def latest(self, timeout: float = 5.0) -> Frame:
+        """Return the newest frame, which is newer than any frame this call returned before.
+
+        Returns at once when such a frame is already there; otherwise waits for one at most
+        ``timeout`` seconds of the source's clock (a simulated source may produce it instead of
+        waiting). Raises :class:`~cableref.errors.CameraError` on timeout, naming the source and,
+        when known, why no frame came (connection refused, authentication failed, ...);
+        :class:`EndOfStream` when a finite source is exhausted.
+        """
+        ...
+
+    def stats(self) -> dict[str, Any]:
+        """Counters as a JSON-able dict; at least ``fps`` (float) and ``frames`` (int).
+
+        Network sources add ``reconnects``, ``dropped_parts`` and ``bytes``. Never contains
+        credentials.
+        """
+        ...
+
+    def close(self) -> None:
+        """Stop background work and release the device; idempotent. ``latest`` then raises."""
+        ...
+
+    def __enter__(self) -> Self: ...
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None: ...
+
+
+class SourceBase:
+    """Context-manager boilerplate for frame sources (``with Source(...) as cam:``)."""
+
+    def close(self) -> None:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def check_timeout(timeout: float) -> float:
+    """Validate a ``latest`` timeout (finite, >= 0), naming it on error."""
+    try:
+        t = float(timeout)
+    except (TypeError, ValueError) as exc:
+        raise CameraError(f"timeout: expected a number of seconds, got {timeout!r}") from exc
+    if not (t >= 0.0 and t < float("inf")):
+        raise CameraError(f"timeout: expected a finite number of seconds >= 0, got {timeout!r}")
+    return t
+
+
+def decode_image(data: bytes, what: str = "image") -> ImageArray:
+    """Decode JPEG/PNG/... bytes to a BGR uint8 image, raising CameraError naming ``what``.
+
+    A JPEG must end with its end-of-image marker: a truncated JPEG is rejected rather than
+    returned half grey (libjpeg would otherwise fill the missing rows).
+    """
+    if len(data) < 4:
+        raise CameraError(f"{what}: {len(data)} bytes is not an image")
+    if data[:2] == b"\xff\xd8" and not data.rstrip(b"\r\n\x00 ").endswith(b"\xff\xd9"):
+        raise CameraError(f"{what}: truncated JPEG (no end-of-image marker)")
+    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
+    if img is None or img.ndim != 3 or img.shape[2] != 3:
+        raise CameraError(f"{what}: not a decodable image ({len(data)} bytes)")
+    return np.ascontiguousarray(img, dtype=np.uint8)
+
+
+def encode_jpeg(image: ImageArray, quality: int = 90) -> bytes:
+    """Encode a BGR ``(H, W, 3)`` or grayscale ``(H, W)`` uint8 image as JPEG bytes."""
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim not in (2, 3):
+        shape = getattr(image, "shape", None)
+        raise CameraError(f"image: expected a uint8 (H, W) or (H, W, 3) array, got shape {shape}")
+    ok, buf = cv2.imencode(".jpg", image, [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
+    if not ok:
+        raise CameraError(f"image: JPEG encoding failed for shape {image.shape}")
+    return bytes(buf.tobytes())
+
+
+class NewestFrameSlot:
+    """A one-frame mailbox between a producer thread and ``latest()`` (real time only).
+
+    The producer calls :meth:`publish` for every frame (the previous one is simply replaced, never
+    queued); the consumer calls :meth:`wait_newer`, which returns a frame newer than the last one it
+    returned. :meth:`fail` records a fatal error that ``wait_newer`` raises from then on.
+    """
+
+    def __init__(self, name: str) -> None:
+        self._name = name
+        self._cond = threading.Condition()
+        self._frame: Frame | None = None
+        self._seq = 0
+        self._returned_seq = 0
+        self._superseded = 0
+        self._frames = 0
+        self._times: list[float] = []
+        self._error: CameraError | None = None
+        self._closed = False
+
+    def publish(
+        self, image: ImageArray, jpeg: bytes | None = None, captured: float | None = None
+    ) -> Frame:
+        """Store a new frame (stamped with ``time.monotonic()``) and wake waiting consumers."""
+        with self._cond:
+            self._seq += 1
+            now = time.monotonic()
+            frame = Frame(image, self._seq, now, jpeg, captured)
+            if self._frame is not None and self._frame.seq > self._returned_seq:
+                self._superseded += 1
+            self._frame = frame
+            self._frames += 1
+            self._times.append(now)
+            if len(self._times) > 120:
+                del self._times[:60]
+            self._cond.notify_all()
+            return frame
+
+    def fail(self, error: CameraError) -> None:
+        """Record a fatal error; waiting and later ``wait_newer`` calls raise it."""
+        with self._cond:
+            self._error = error
+            self._cond.notify_all()
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    def wait_newer(self, timeout: float, why: str = "") -> Frame:
+        """Return a frame newer than the last one returned, waiting up to ``timeout`` s.
+
+        ``why`` (e.g. the last connection error) is appended to the timeout message.
+        """
+        timeout = check_timeout(timeout)
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                if self._closed:
+                    raise CameraError(f"{self._name}: source is closed")
+                frame = self._frame
+                if frame is not None and frame.seq > self._returned_seq:
+                    self._returned_seq = frame.seq
+                    return frame
+                if self._error is not None:
+                    raise self._error
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    msg = f"{self._name}: no new frame within {timeout:g} s"
+                    raise CameraError(msg + (f" ({why})" if why else ""))
+                self._cond.wait(remaining)
+
+    @property
+    def error(self) -> CameraError | None:
+        return self._error
+
+    def last_frame(self) -> Frame | None:
+        with self._cond:
+            return self._frame
+
+    def counters(self) -> dict[str, Any]:
+        """``frames``, ``superseded`` (never handed out), ``fps`` over the last 2 s, size."""
+        with self._cond:
+            now = time.monotonic()
+            recent = [t for t in self._times if t >= now - 2.0]
+            span = recent[-1] - recent[0] if len(recent) >= 2 else 0.0
+            fps = (len(recent) - 1) / span if span > 0.0 else 0.0
+            frame = self._frame
+            return {
+                "frames": self._frames,
+                "superseded": self._superseded,
+                "fps": float(fps),
+                "width": frame.width if frame is not None else None,
+                "height": frame.height if frame is not None else None,
+                "last_seq": self._seq,
+            }
+
+
+_SECRET_QUERY_KEYS = frozenset(
+    {
+        "auth",
+        "key",
+        "pass",
+        "passwd",
+        "password",
+        "pwd",
+        "secret",
+        "sig",
+        "signature",
+        "token",
+        "access_token",
+        "user",
+        "usr",
+        "username",
+        "login",
+    }
+)
+
+
+def redact_url(url: str) -> str:
+    """The URL with its userinfo and credential-like query values replaced by ``***``.
+
+    ``http://admin:pw@cam/video?user=a&pwd=b&res=hd`` -> ``http://***@cam/video?user=***&pwd=***&res=hd``.
+    Use it for every URL that goes into a log, an error, a repr or a report.
+    """
+    from urllib.parse import urlsplit, urlunsplit
+
+    text = str(url)
+    try:
+        parts = urlsplit(text)
+    except ValueError:
+        return "<unparsable url>"
+    netloc = parts.netloc
+    if "@" in netloc:
+        netloc = "***@" + netloc.rsplit("@", 1)[1]
+    query = parts.query
+    if query:
+        items = []
+        for item in query.split("&"):
+            key, sep, _value = item.partition("=")
+            if sep and key.lower() in _SECRET_QUERY_KEYS:
+                items.append(f"{key}=***")
+            else:
+                items.append(item)
+        query = "&".join(items)
+    return urlunsplit((parts.scheme, netloc, parts.path, query, parts.fragment))
