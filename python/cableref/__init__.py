@@ -1,5 +1,6 @@
 """cableref: vision-based look-and-move referencing for cable-driven parallel robots."""
 
+from cableref import rotation
 from cableref.errors import (
     CablerefError,
     CameraError,
@@ -10,9 +11,7 @@ from cableref.errors import (
     TrajectoryError,
     VisionError,
 )
-
-from cableref import rotation  # noqa: E402  (after the errors: _core imports them)
-from cableref.robot import FkSolution, IkDetails, Robot  # noqa: E402
+from cableref.robot import FkSolution, IkDetails, Robot
 
 __version__ = "0.1.0"
 

@@ -30,7 +30,9 @@ def check_shape(a: F64, name: str, *shapes: tuple[int | None, ...]) -> F64:
     for s in shapes:
         if len(s) == a.ndim and all(w is None or w == n for w, n in zip(s, a.shape, strict=True)):
             return a
-    want = " or ".join(str(tuple("N" if w is None else w for w in s)).replace("'", "") for s in shapes)
+    want = " or ".join(
+        str(tuple("N" if w is None else w for w in s)).replace("'", "") for s in shapes
+    )
     raise CablerefError(f"{name}: expected shape {want}, got {a.shape}")
 
 

@@ -1,9 +1,24 @@
 # Hand-written stubs of the Rust extension (checked by `python -m mypy.stubtest cableref._core`).
+from typing import final
+
 import numpy as np
 from numpy.typing import NDArray
 
+__all__ = [
+    "Robot",
+    "elementary",
+    "euler_from_matrix",
+    "exp_rotation",
+    "log_rotation",
+    "matrix_from_euler",
+    "matrix_from_quaternion",
+    "pose_error",
+    "quaternion_from_matrix",
+]
+
 _F = NDArray[np.float64]
 
+@final
 class Robot:
     @staticmethod
     def from_toml_str(text: str) -> Robot: ...
@@ -61,6 +76,4 @@ def quaternion_from_matrix(r: _F) -> _F: ...
 def matrix_from_quaternion(q: _F) -> _F: ...
 def log_rotation(r: _F) -> _F: ...
 def exp_rotation(v: _F) -> _F: ...
-def pose_error(
-    r_og: _F, r_gp: _F, r_gp_star: _F, c: _F, c_star: _F
-) -> tuple[_F, _F, _F]: ...
+def pose_error(r_og: _F, r_gp: _F, r_gp_star: _F, c: _F, c_star: _F) -> tuple[_F, _F, _F]: ...

@@ -155,7 +155,7 @@ class Robot:
 
     def ik_details(self, pose: Any) -> IkDetails:
         """Lengths, swivel and wrap angles, leave points and unit directions of one pose."""
-        d = self._core.ik_details(pose6(pose))
+        d: dict[str, Any] = self._core.ik_details(pose6(pose))
         return IkDetails(**d)
 
     def structure_matrix(self, pose: Any) -> F64:

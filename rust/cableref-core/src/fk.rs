@@ -92,7 +92,10 @@ impl Robot {
         }
         check_finite("lengths", lengths)?;
         if let Some(i) = lengths.iter().position(|&l| l <= 0.0) {
-            return Err(Error::Input(format!("lengths[{i}]: must be > 0, got {}", lengths[i])));
+            return Err(Error::Input(format!(
+                "lengths[{i}]: must be > 0, got {}",
+                lengths[i]
+            )));
         }
         let x0 = match guess {
             Some(g) => {
@@ -131,16 +134,21 @@ impl Robot {
                 let step = -ch.solve(&g);
                 let r_try = r + step.fixed_rows::<3>(0);
                 let rot_try = Rotation3::new(step.fixed_rows::<3>(3).into_owned()) * rot;
-                let ok = self.fk_eval(&r_try, &rot_try, lengths, &mut f_try, None).is_ok();
-                let cost_try: f64 = if ok { f_try.iter().map(|x| x * x).sum() } else { f64::INFINITY };
+                let ok = self
+                    .fk_eval(&r_try, &rot_try, lengths, &mut f_try, None)
+                    .is_ok();
+                let cost_try: f64 = if ok {
+                    f_try.iter().map(|x| x * x).sum()
+                } else {
+                    f64::INFINITY
+                };
                 if cost_try <= cost {
                     r = r_try;
                     rot = rot_try;
                     cost = cost_try;
                     lambda = (lambda / 3.0).max(1e-12);
                     accepted = true;
-                    let small = step.amax() < opt.step_tolerance
-                        || cost < 1e-26 * m as f64;
+                    let small = step.amax() < opt.step_tolerance || cost < 1e-26 * m as f64;
                     self.fk_eval(&r, &rot, lengths, &mut f, Some(&mut jac))?;
                     if small {
                         return self.fk_finish(&r, &rot, cost, it, opt);
@@ -186,6 +194,7 @@ impl Robot {
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)]
 mod tests {
     use crate::ik::tests::ipanema;
     use crate::rotation::matrix_from_euler;
@@ -200,7 +209,11 @@ mod tests {
         let l = r.ik(&x).unwrap();
         let s = r.fk(&l, None, &FkOptions::default()).unwrap();
         for k in 0..6 {
-            assert!((s.pose[k] - x[k]).abs() < 1e-7, "{k}: {:?} vs {x:?}", s.pose);
+            assert!(
+                (s.pose[k] - x[k]).abs() < 1e-7,
+                "{k}: {:?} vs {x:?}",
+                s.pose
+            );
         }
     }
 
@@ -212,7 +225,10 @@ mod tests {
         let e = r.fk(&l, None, &FkOptions::default()).unwrap_err();
         assert!(e.to_string().contains("residual"), "{e}");
         // ... but a looser bound accepts the least-squares pose, as the simulator needs.
-        let opt = FkOptions { max_residual: 0.1, ..FkOptions::default() };
+        let opt = FkOptions {
+            max_residual: 0.1,
+            ..FkOptions::default()
+        };
         assert!(r.fk(&l, None, &opt).is_ok());
         assert!(r.fk(&l[..7], None, &opt).is_err());
     }

@@ -61,7 +61,10 @@ pub struct CableSpec {
 
 fn finite3(field: &str, v: [f64; 3]) -> Result<Vector3<f64>> {
     if let Some(k) = v.iter().position(|x| !x.is_finite()) {
-        return Err(Error::Config(format!("{field}[{k}]: not a finite number ({})", v[k])));
+        return Err(Error::Config(format!(
+            "{field}[{k}]: not a finite number ({})",
+            v[k]
+        )));
     }
     Ok(Vector3::from(v))
 }
@@ -81,7 +84,9 @@ impl Cable {
         }
         let n = axis.norm();
         if n < 1e-9 {
-            return Err(Error::Config(format!("{field}.pulley_axis: must be non-zero")));
+            return Err(Error::Config(format!(
+                "{field}.pulley_axis: must be non-zero"
+            )));
         }
         let z = axis / n;
         // Zero swivel direction, made orthogonal to the axis (DESIGN.md).
@@ -169,9 +174,9 @@ impl Robot {
 
     /// Parse and validate a robot file (TOML text).
     pub fn from_toml_str(text: &str) -> Result<Robot> {
-        let table: Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| Error::Config(format!("robot file: invalid TOML: {e}")))?;
+        let table: Table = text.parse().map_err(|e: toml::de::Error| {
+            Error::Config(format!("robot file: invalid TOML: {e}"))
+        })?;
         reject_unknown("", &table, &["name", "platform", "cables", "workspace"])?;
         let name = match table.get("name") {
             None => "robot".to_string(),
@@ -182,14 +187,24 @@ impl Robot {
             None => None,
             Some(Value::Table(t)) => {
                 reject_unknown("platform", t, &["mass"])?;
-                t.get("mass").map(|v| number("platform.mass", v)).transpose()?
+                t.get("mass")
+                    .map(|v| number("platform.mass", v))
+                    .transpose()?
             }
             Some(_) => return Err(Error::Config("platform: must be a table".into())),
         };
         let cables = match table.get("cables") {
-            None => return Err(Error::Config("cables: missing (one [[cables]] table per cable)".into())),
+            None => {
+                return Err(Error::Config(
+                    "cables: missing (one [[cables]] table per cable)".into(),
+                ))
+            }
             Some(Value::Array(a)) => a,
-            Some(_) => return Err(Error::Config("cables: must be an array of tables ([[cables]])".into())),
+            Some(_) => {
+                return Err(Error::Config(
+                    "cables: must be an array of tables ([[cables]])".into(),
+                ))
+            }
         };
         let specs = cables
             .iter()
@@ -235,7 +250,11 @@ impl Robot {
 fn reject_unknown(path: &str, t: &Table, allowed: &[&str]) -> Result<()> {
     for k in t.keys() {
         if !allowed.contains(&k.as_str()) {
-            let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+            let p = if path.is_empty() {
+                k.clone()
+            } else {
+                format!("{path}.{k}")
+            };
             return Err(Error::Config(format!(
                 "{p}: unknown key (allowed here: {})",
                 allowed.join(", ")
@@ -287,7 +306,14 @@ fn cable_spec(f: &str, t: &Table) -> Result<CableSpec> {
     reject_unknown(
         f,
         t,
-        &["base", "platform", "pulley_radius", "pulley_axis", "pulley_ref", "length_limits"],
+        &[
+            "base",
+            "platform",
+            "pulley_radius",
+            "pulley_axis",
+            "pulley_ref",
+            "length_limits",
+        ],
     )?;
     let pulley_radius = match t.get("pulley_radius") {
         None => 0.0,
@@ -298,7 +324,9 @@ fn cable_spec(f: &str, t: &Table) -> Result<CableSpec> {
         match t.get(key) {
             Some(v) => vec3(&format!("{f}.{key}"), v),
             None if pulley_radius == 0.0 => Ok(default),
-            None => Err(Error::Config(format!("{f}.{key}: missing (needed when pulley_radius > 0)"))),
+            None => Err(Error::Config(format!(
+                "{f}.{key}: missing (needed when pulley_radius > 0)"
+            ))),
         }
     };
     Ok(CableSpec {
@@ -307,6 +335,9 @@ fn cable_spec(f: &str, t: &Table) -> Result<CableSpec> {
         pulley_radius,
         pulley_axis: axis_ref("pulley_axis", [0.0, 0.0, 1.0])?,
         pulley_ref: axis_ref("pulley_ref", [1.0, 0.0, 0.0])?,
-        length_limits: numbers::<2>(&format!("{f}.length_limits"), required(f, t, "length_limits")?)?,
+        length_limits: numbers::<2>(
+            &format!("{f}.length_limits"),
+            required(f, t, "length_limits")?,
+        )?,
     })
 }

@@ -130,7 +130,8 @@ impl Robot {
             )));
         }
         for (k, (pose, row)) in poses.iter().zip(out.chunks_exact_mut(m)).enumerate() {
-            self.ik_into(pose, row).map_err(|e| prefix(e, &format!("poses[{k}]: ")))?;
+            self.ik_into(pose, row)
+                .map_err(|e| prefix(e, &format!("poses[{k}]: ")))?;
         }
         Ok(())
     }
@@ -224,6 +225,7 @@ pub(crate) fn prefix(e: Error, p: &str) -> Error {
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)]
 pub(crate) mod tests {
     use super::*;
     use crate::geometry::CableSpec;

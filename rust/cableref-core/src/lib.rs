@@ -8,13 +8,11 @@
 //! Pose convention (DESIGN.md): `x = [x, y, z, a, b, c]`, position of P in H_O and
 //! `R = Rz(c) Ry(b) Rx(a)` (fixed axes x, then y, then z). SI units throughout.
 
-
 pub mod error;
 pub mod fk;
 pub mod geometry;
 pub mod ik;
 pub mod rotation;
-
 
 pub use error::{Error, Result};
 pub use fk::{FkOptions, FkSolution};

@@ -52,7 +52,11 @@ pub fn elementary(k: usize, angle: f64) -> Result<Rotation3<f64>> {
         0 => Vector3::x_axis(),
         1 => Vector3::y_axis(),
         2 => Vector3::z_axis(),
-        _ => return Err(Error::Input(format!("axis must be 0, 1 or 2 (x, y, z), got {k}"))),
+        _ => {
+            return Err(Error::Input(format!(
+                "axis must be 0, 1 or 2 (x, y, z), got {k}"
+            )))
+        }
     };
     Ok(Rotation3::from_axis_angle(&axis, angle))
 }

@@ -36,15 +36,24 @@ pub(crate) fn pose_of(name: &str, a: &PyReadonlyArray1<'_, f64>) -> PyResult<cor
 pub(crate) fn poses_of(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<core::Pose>> {
     let v = a.as_array();
     if v.ncols() != 6 {
-        return Err(PyValueError::new_err(format!("{name}: expected (N, 6), got {:?}", v.shape())));
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected (N, 6), got {:?}",
+            v.shape()
+        )));
     }
-    Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2], r[3], r[4], r[5]]).collect())
+    Ok(v.rows()
+        .into_iter()
+        .map(|r| [r[0], r[1], r[2], r[3], r[4], r[5]])
+        .collect())
 }
 
 fn rows3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<[f64; 3]>> {
     let v = a.as_array();
     if v.ncols() != 3 {
-        return Err(PyValueError::new_err(format!("{name}: expected (m, 3), got {:?}", v.shape())));
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected (m, 3), got {:?}",
+            v.shape()
+        )));
     }
     Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
 }
@@ -52,7 +61,10 @@ fn rows3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<[f64; 3]>> {
 fn mat3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Matrix3<f64>> {
     let v = a.as_array();
     if v.shape() != [3, 3] {
-        return Err(PyValueError::new_err(format!("{name}: expected (3, 3), got {:?}", v.shape())));
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected (3, 3), got {:?}",
+            v.shape()
+        )));
     }
     Ok(Matrix3::from_fn(|i, j| v[[i, j]]))
 }
@@ -83,7 +95,9 @@ impl PyRobot {
     /// Parse and validate a robot file's text.
     #[staticmethod]
     fn from_toml_str(text: &str) -> PyResult<PyRobot> {
-        core::Robot::from_toml_str(text).map(|inner| PyRobot { inner }).map_err(to_py)
+        core::Robot::from_toml_str(text)
+            .map(|inner| PyRobot { inner })
+            .map_err(to_py)
     }
 
     /// Build a robot from per-cable arrays (m rows each).
@@ -109,12 +123,20 @@ impl PyRobot {
         let radius = pulley_radius.as_slice()?;
         let limits = length_limits.as_array();
         let m = base.len();
-        if [platform.len(), axis.len(), reference.len(), radius.len(), limits.nrows()]
-            .iter()
-            .any(|&k| k != m)
+        if [
+            platform.len(),
+            axis.len(),
+            reference.len(),
+            radius.len(),
+            limits.nrows(),
+        ]
+        .iter()
+        .any(|&k| k != m)
             || limits.ncols() != 2
         {
-            return Err(PyValueError::new_err("from_parts: every per-cable array needs m rows"));
+            return Err(PyValueError::new_err(
+                "from_parts: every per-cable array needs m rows",
+            ));
         }
         let specs: Vec<CableSpec> = (0..m)
             .map(|i| CableSpec {
@@ -132,9 +154,15 @@ impl PyRobot {
                 vec3("workspace_max", &hi)?.into(),
             )),
             (None, None) => None,
-            _ => return Err(PyValueError::new_err("workspace: give both min and max, or neither")),
+            _ => {
+                return Err(PyValueError::new_err(
+                    "workspace: give both min and max, or neither",
+                ))
+            }
         };
-        core::Robot::new(name, &specs, ws, mass).map(|inner| PyRobot { inner }).map_err(to_py)
+        core::Robot::new(name, &specs, ws, mass)
+            .map(|inner| PyRobot { inner })
+            .map_err(to_py)
     }
 
     #[getter]
@@ -154,27 +182,59 @@ impl PyRobot {
 
     #[getter]
     fn base<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        vecs(py, &self.inner.cables.iter().map(|c| c.base).collect::<Vec<_>>())
+        vecs(
+            py,
+            &self.inner.cables.iter().map(|c| c.base).collect::<Vec<_>>(),
+        )
     }
 
     #[getter]
     fn platform<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        vecs(py, &self.inner.cables.iter().map(|c| c.platform).collect::<Vec<_>>())
+        vecs(
+            py,
+            &self
+                .inner
+                .cables
+                .iter()
+                .map(|c| c.platform)
+                .collect::<Vec<_>>(),
+        )
     }
 
     #[getter]
     fn pulley_axis<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        vecs(py, &self.inner.cables.iter().map(|c| c.pulley_axis()).collect::<Vec<_>>())
+        vecs(
+            py,
+            &self
+                .inner
+                .cables
+                .iter()
+                .map(|c| c.pulley_axis())
+                .collect::<Vec<_>>(),
+        )
     }
 
     #[getter]
     fn pulley_ref<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        vecs(py, &self.inner.cables.iter().map(|c| c.pulley_ref()).collect::<Vec<_>>())
+        vecs(
+            py,
+            &self
+                .inner
+                .cables
+                .iter()
+                .map(|c| c.pulley_ref())
+                .collect::<Vec<_>>(),
+        )
     }
 
     #[getter]
     fn pulley_radius<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        self.inner.cables.iter().map(|c| c.pulley_radius).collect::<Vec<_>>().into_pyarray(py)
+        self.inner
+            .cables
+            .iter()
+            .map(|c| c.pulley_radius)
+            .collect::<Vec<_>>()
+            .into_pyarray(py)
     }
 
     #[getter]
@@ -190,23 +250,36 @@ impl PyRobot {
     }
 
     /// Lengths of one pose `(6,)` -> `(m,)`.
-    fn ik<'py>(&self, py: Python<'py>, pose: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn ik<'py>(
+        &self,
+        py: Python<'py>,
+        pose: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let x = pose_of("pose", &pose)?;
         Ok(self.inner.ik(&x).map_err(to_py)?.into_pyarray(py))
     }
 
     /// Lengths of N poses `(N, 6)` -> `(N, m)`, with the GIL released.
-    fn ik_batch<'py>(&self, py: Python<'py>, poses: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn ik_batch<'py>(
+        &self,
+        py: Python<'py>,
+        poses: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let xs = poses_of("poses", &poses)?;
         let m = self.inner.n_cables();
         let mut out = vec![0.0; xs.len() * m];
-        py.detach(|| self.inner.ik_batch(&xs, &mut out)).map_err(to_py)?;
+        py.detach(|| self.inner.ik_batch(&xs, &mut out))
+            .map_err(to_py)?;
         let arr = Array2::from_shape_vec((xs.len(), m), out).expect("shape");
         Ok(arr.into_pyarray(py))
     }
 
     /// All IK quantities of one pose, as a dict of arrays.
-    fn ik_details<'py>(&self, py: Python<'py>, pose: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+    fn ik_details<'py>(
+        &self,
+        py: Python<'py>,
+        pose: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
         let x = pose_of("pose", &pose)?;
         let d = self.inner.ik_details(&x).map_err(to_py)?;
         let out = pyo3::types::PyDict::new(py);
@@ -222,7 +295,11 @@ impl PyRobot {
     }
 
     /// The structure matrix `(6, m)` at a pose.
-    fn structure_matrix<'py>(&self, py: Python<'py>, pose: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn structure_matrix<'py>(
+        &self,
+        py: Python<'py>,
+        pose: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let x = pose_of("pose", &pose)?;
         let a = self.inner.structure_matrix(&x).map_err(to_py)?;
         Ok(Array2::from_shape_fn(a.shape(), |(i, j)| a[(i, j)]).into_pyarray(py))
@@ -241,71 +318,131 @@ impl PyRobot {
     ) -> PyResult<(Bound<'py, PyArray1<f64>>, usize, f64)> {
         let l = lengths.as_slice()?.to_vec();
         let g = guess.map(|g| pose_of("guess", &g)).transpose()?;
-        let opt = core::FkOptions { max_iterations, step_tolerance, max_residual };
-        let s = py.detach(|| self.inner.fk(&l, g.as_ref(), &opt)).map_err(to_py)?;
-        Ok((s.pose.to_vec().into_pyarray(py), s.iterations, s.residual_rms))
+        let opt = core::FkOptions {
+            max_iterations,
+            step_tolerance,
+            max_residual,
+        };
+        let s = py
+            .detach(|| self.inner.fk(&l, g.as_ref(), &opt))
+            .map_err(to_py)?;
+        Ok((
+            s.pose.to_vec().into_pyarray(py),
+            s.iterations,
+            s.residual_rms,
+        ))
     }
 
     /// Which cable first leaves its limits for these lengths: `(cable, length)` or None.
-    fn limit_violation(&self, lengths: PyReadonlyArray1<'_, f64>) -> PyResult<Option<(usize, f64)>> {
+    fn limit_violation(
+        &self,
+        lengths: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Option<(usize, f64)>> {
         Ok(self.inner.limit_violation(lengths.as_slice()?))
     }
 }
 
 /// `R = Rz(c) Ry(b) Rx(a)` from `[a, b, c]`.
 #[pyfunction]
-fn matrix_from_euler<'py>(py: Python<'py>, abc: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn matrix_from_euler<'py>(
+    py: Python<'py>,
+    abc: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let v = vec3("abc", &abc)?;
     core::error::check_finite("abc", v.as_slice()).map_err(to_py)?;
-    Ok(rot3(py, core::rotation::matrix_from_euler(v.into()).matrix()))
+    Ok(rot3(
+        py,
+        core::rotation::matrix_from_euler(v.into()).matrix(),
+    ))
 }
 
 /// `[a, b, c]` of a rotation matrix (refused when not a rotation).
 #[pyfunction]
-fn euler_from_matrix<'py>(py: Python<'py>, r: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+fn euler_from_matrix<'py>(
+    py: Python<'py>,
+    r: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let m = mat3("R", &r)?;
-    Ok(core::rotation::euler_from_matrix(&m).map_err(to_py)?.to_vec().into_pyarray(py))
+    Ok(core::rotation::euler_from_matrix(&m)
+        .map_err(to_py)?
+        .to_vec()
+        .into_pyarray(py))
 }
 
 /// Elementary rotation about axis 0, 1 or 2 (x, y, z) of H_O.
 #[pyfunction]
-fn elementary<'py>(py: Python<'py>, axis: usize, angle: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    Ok(rot3(py, core::rotation::elementary(axis, angle).map_err(to_py)?.matrix()))
+fn elementary<'py>(
+    py: Python<'py>,
+    axis: usize,
+    angle: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    Ok(rot3(
+        py,
+        core::rotation::elementary(axis, angle)
+            .map_err(to_py)?
+            .matrix(),
+    ))
 }
 
 /// Quaternion `[w, x, y, z]` of a rotation matrix.
 #[pyfunction]
-fn quaternion_from_matrix<'py>(py: Python<'py>, r: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+fn quaternion_from_matrix<'py>(
+    py: Python<'py>,
+    r: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let rot = core::rotation::rotation_from_matrix("R", &mat3("R", &r)?, 1e-6).map_err(to_py)?;
-    Ok(core::rotation::quaternion_from_rotation(&rot).to_vec().into_pyarray(py))
+    Ok(core::rotation::quaternion_from_rotation(&rot)
+        .to_vec()
+        .into_pyarray(py))
 }
 
 /// Rotation matrix of a quaternion `[w, x, y, z]`.
 #[pyfunction]
-fn matrix_from_quaternion<'py>(py: Python<'py>, q: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn matrix_from_quaternion<'py>(
+    py: Python<'py>,
+    q: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let s = q.as_slice()?;
     let q: [f64; 4] = s
         .try_into()
         .map_err(|_| PyValueError::new_err(format!("q: expected 4 values, got {}", s.len())))?;
-    Ok(rot3(py, core::rotation::rotation_from_quaternion(q).map_err(to_py)?.matrix()))
+    Ok(rot3(
+        py,
+        core::rotation::rotation_from_quaternion(q)
+            .map_err(to_py)?
+            .matrix(),
+    ))
 }
 
 /// Rotation vector (log) of a rotation matrix.
 #[pyfunction]
-fn log_rotation<'py>(py: Python<'py>, r: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+fn log_rotation<'py>(
+    py: Python<'py>,
+    r: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let rot = core::rotation::rotation_from_matrix("R", &mat3("R", &r)?, 1e-6).map_err(to_py)?;
-    Ok(core::rotation::log(&rot).as_slice().to_vec().into_pyarray(py))
+    Ok(core::rotation::log(&rot)
+        .as_slice()
+        .to_vec()
+        .into_pyarray(py))
 }
 
 /// Rotation matrix (exp) of a rotation vector.
 #[pyfunction]
-fn exp_rotation<'py>(py: Python<'py>, v: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn exp_rotation<'py>(
+    py: Python<'py>,
+    v: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let v = vec3("v", &v)?;
     core::error::check_finite("v", v.as_slice()).map_err(to_py)?;
     Ok(rot3(py, core::rotation::exp(&v).matrix()))
 }
 
-type PoseErrorOut<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+type PoseErrorOut<'py> = (
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+);
 
 /// Eqs. 6 to 9: `(E, euler of E^T, dc_O)`.
 #[pyfunction]
@@ -323,7 +460,13 @@ fn pose_error<'py>(
     let (c, c_star) = (vec3("c", &c)?, vec3("c_star", &c_star)?);
     core::error::check_finite("c", c.as_slice()).map_err(to_py)?;
     core::error::check_finite("c_star", c_star.as_slice()).map_err(to_py)?;
-    let e = core::rotation::pose_error(&rot("R_og", &r_og)?, &rot("R_gp", &r_gp)?, &rot("R_gp_star", &r_gp_star)?, &c, &c_star);
+    let e = core::rotation::pose_error(
+        &rot("R_og", &r_og)?,
+        &rot("R_gp", &r_gp)?,
+        &rot("R_gp_star", &r_gp_star)?,
+        &c,
+        &c_star,
+    );
     Ok((
         rot3(py, e.e.matrix()),
         e.euler_et.to_vec().into_pyarray(py),

@@ -1,0 +1,16 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = ROOT.parent / "shared" / "data"
+IPANEMA = ROOT / "examples" / "robots" / "ipanema3.toml"
+
+
+@pytest.fixture(scope="session")
+def ipanema():  # type: ignore[no-untyped-def]
+    import cableref as cr
+
+    return cr.Robot.from_toml(IPANEMA)
