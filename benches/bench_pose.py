@@ -1,0 +1,111 @@
+"""Per-frame cost of the pose sensor on 1280 x 720 JPEG frames, next to plain OpenCV.
+
+Both sides do the same steps in the same process: JPEG decode, findChessboardCorners (same
+flags), cornerSubPix (same window), solvePnP ITERATIVE. cableref adds its checks, the board-frame
+resolution from the square colours and the covariance from the PnP Jacobian. Prints one JSON
+object with medians in ms.
+
+    PYTHONPATH=python python benches/bench_pose.py [--frames 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import time
+
+import cv2
+import numpy as np
+
+from cableref.sim.render import render
+from cableref.vision import Camera, Pattern, PoseSensor
+from cableref.vision.pattern import CLASSIC_FLAGS, SUBPIX_CRITERIA, auto_subpix_window
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+
+    cam = Camera(
+        camera_matrix=[[1000.0, 0, 639.5], [0, 1000.0, 359.5], [0, 0, 1]],
+        dist_coeffs=[-0.1, 0.05, 0, 0, 0],
+        image_size=(1280, 720),
+    )
+    pat = Pattern.parse("chessboard:9x6:26.1")
+    rng = np.random.default_rng(0)
+    centre = np.array([4 * pat.square, 2.5 * pat.square, 0.0])
+    jpegs = []
+    for i in range(args.frames):
+        rv = np.radians([15 + rng.normal(0, 0.2), -10 + rng.normal(0, 0.2), 170])
+        T = np.eye(4)
+        T[:3, :3] = cv2.Rodrigues(rv)[0]
+        T[:3, 3] = np.array([0.01 * np.sin(i / 7), 0.0, 0.5]) - T[:3, :3] @ centre
+        img = render(pat, cam, T, blur_px=0.8, noise_std=2.0, rng=rng)
+        jpegs.append(cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes())
+
+    k, d = cam.camera_matrix, cam.dist_coeffs
+    obj = pat.object_points
+    # the window cableref picks (from the corner spacing), used by both sides
+    g0 = cv2.imdecode(np.frombuffer(jpegs[0], np.uint8), cv2.IMREAD_GRAYSCALE)
+    _ok, c0 = cv2.findChessboardCorners(g0, (pat.cols, pat.rows), flags=CLASSIC_FLAGS)
+    win = auto_subpix_window(c0.reshape(pat.rows, pat.cols, 2))
+
+    def plain(buf: bytes) -> np.ndarray:
+        g = cv2.imdecode(np.frombuffer(buf, np.uint8), cv2.IMREAD_GRAYSCALE)
+        found, c = cv2.findChessboardCorners(g, (pat.cols, pat.rows), flags=CLASSIC_FLAGS)
+        c = cv2.cornerSubPix(g, c, (win, win), (-1, -1), SUBPIX_CRITERIA)
+        _ok, rvec, tvec = cv2.solvePnP(obj, c, k, d, flags=cv2.SOLVEPNP_ITERATIVE)
+        return tvec
+
+    def ours(sensor: PoseSensor, buf: bytes) -> np.ndarray:
+        g = cv2.imdecode(np.frombuffer(buf, np.uint8), cv2.IMREAD_GRAYSCALE)
+        m = sensor.measure(g)
+        assert m is not None
+        return m.tvec
+
+    def decode_only(buf: bytes) -> object:
+        return cv2.imdecode(np.frombuffer(buf, np.uint8), cv2.IMREAD_GRAYSCALE)
+
+    def timed(fn: object) -> float:
+        best = []
+        for _ in range(args.repeats):
+            ts = []
+            for buf in jpegs:
+                t0 = time.perf_counter()
+                fn(buf)  # type: ignore[operator]
+                ts.append(time.perf_counter() - t0)
+            best.append(statistics.median(ts))
+        return min(best) * 1000.0
+
+    sensor = PoseSensor(cam, pat)
+    tracking = PoseSensor(cam, pat, roi_tracking=True)
+    for buf in jpegs[:3]:  # warm up
+        plain(buf)
+        ours(sensor, buf)
+    t_decode = timed(decode_only)
+    t_plain = timed(plain)
+    t_ours = timed(lambda b: ours(sensor, b))
+    t_roi = timed(lambda b: ours(tracking, b))
+    out = {
+        "frame": "1280x720 JPEG q90, chessboard 9x6 at 0.5 m",
+        "frames": args.frames,
+        "subpix_window": win,
+        "decode_ms": round(t_decode, 3),
+        "plain_opencv_ms": round(t_plain, 3),
+        "cableref_ms": round(t_ours, 3),
+        "ratio": round(t_ours / t_plain, 3),
+        "cableref_roi_tracking_ms": round(t_roi, 3),
+        "roi_ratio": round(t_roi / t_plain, 3),
+        "opencv": cv2.__version__,
+        "threads": cv2.getNumThreads(),
+        "machine": platform.machine(),
+    }
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
