@@ -113,6 +113,10 @@ from cableref.vision import cli as _vision_cli  # noqa: E402
 app.command("calibrate")(_vision_cli.calibrate)
 app.command("pose")(_vision_cli.pose)
 
+from cableref.camera import cli as _camera_cli  # noqa: E402
+
+app.add_typer(_camera_cli.camera_app, name="camera")
+
 
 def main() -> None:
     """Entry point: run the app, turning a CablerefError into one clear line and exit code 2."""
