@@ -12,6 +12,7 @@ from cableref.errors import (
     VisionError,
 )
 from cableref.robot import FkSolution, IkDetails, Robot
+from cableref.trajectory import MotionLimits, Trajectory
 
 __version__ = "0.1.0"
 
@@ -23,8 +24,10 @@ __all__ = [
     "CameraError",
     "ConfigError",
     "KinematicsError",
+    "MotionLimits",
     "PlcError",
     "ProcedureError",
+    "Trajectory",
     "TrajectoryError",
     "VisionError",
     "__version__",

@@ -10,6 +10,9 @@ use crate::rotation::{matrix_from_euler, Pose};
 /// Below this distance from the swivel axis (m) the swivel angle is undefined: the pose is refused.
 const MIN_RHO: f64 = 1e-9;
 
+/// Batches of at least this many poses are spread over the cores.
+const PARALLEL_BATCH: usize = 2048;
+
 /// Everything IK knows about one pose.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IkDetails {
@@ -47,7 +50,7 @@ fn check_pose(pose: &Pose) -> Result<()> {
     check_finite("pose", pose)
 }
 
-/// Shared by the fast path and the detailed one: `(v, rho, h, d, l_f)` or the reason it fails.
+/// Shared by the fast path and the detailed one: `(v, rho, d^2, l_f)` or the reason it fails.
 #[inline(always)]
 fn pulley_coords(i: usize, c: &Cable, p: &Vector3<f64>) -> Result<(Vector3<f64>, f64, f64, f64)> {
     let r_p = c.pulley_radius;
@@ -67,11 +70,10 @@ fn pulley_coords(i: usize, c: &Cable, p: &Vector3<f64>) -> Result<(Vector3<f64>,
             d2.sqrt()
         )));
     }
-    Ok((v, rho, d2.sqrt(), lf2.sqrt()))
+    Ok((v, rho, d2, lf2.sqrt()))
 }
 
 impl Robot {
-    /// Rotation and platform point of cable `i` for a pose.
     #[inline(always)]
     fn platform_point(&self, i: usize, r: &Vector3<f64>, rot: &Matrix3<f64>) -> Vector3<f64> {
         r + rot * self.cables[i].platform
@@ -80,34 +82,64 @@ impl Robot {
     /// Lengths of one pose into `out` (length `n_cables`), without allocating: the 1 ms path.
     pub fn ik_into(&self, pose: &Pose, out: &mut [f64]) -> Result<()> {
         check_pose(pose)?;
-        if out.len() != self.cables.len() {
-            return Err(Error::Input(format!(
-                "output has {} entries for {} cables",
-                out.len(),
-                self.cables.len()
-            )));
-        }
         let rot = *matrix_from_euler([pose[3], pose[4], pose[5]]).matrix();
         let r = Vector3::new(pose[0], pose[1], pose[2]);
-        for (i, (c, o)) in self.cables.iter().zip(out.iter_mut()).enumerate() {
-            let p = self.platform_point(i, &r, &rot);
-            let (v, rho, _d, l_f) = pulley_coords(i, c, &p)?;
+        self.lengths_rt(&r, &rot, out, None)
+    }
+
+    /// Lengths (and, with a twist `(v, omega)` of P in H_O, cable velocities) from a position and
+    /// a rotation matrix, without allocating and without any trigonometry but one atan2 per
+    /// pulley cable.
+    pub fn lengths_rt(
+        &self,
+        r: &Vector3<f64>,
+        rot: &Matrix3<f64>,
+        out: &mut [f64],
+        mut rates: Option<(&Vector3<f64>, &Vector3<f64>, &mut [f64])>,
+    ) -> Result<()> {
+        let m = self.cables.len();
+        if out.len() != m || rates.as_ref().is_some_and(|(_, _, d)| d.len() != m) {
+            return Err(Error::Input(format!(
+                "output has {} entries for {m} cables",
+                out.len()
+            )));
+        }
+        for (i, c) in self.cables.iter().enumerate() {
+            let rb = rot * c.platform;
+            let p = r + rb;
+            let (v, rho, d2, l_f) = pulley_coords(i, c, &p)?;
             let r_p = c.pulley_radius;
-            *o = if r_p == 0.0 {
+            // beta = acos(l_f / d) + acos(h / d) (step 4) as one atan2: the two angles are
+            // atan2(r_p, l_f) and atan2(|rho - r_p|, h); their sum is the argument of the
+            // product (l_f + i r_p)(h + i |rho - r_p|), whose modulus is d^2.
+            let e = (rho - r_p).abs();
+            let re = l_f * v.z - r_p * e;
+            let im = l_f * e + r_p * v.z;
+            out[i] = if r_p == 0.0 {
                 l_f
             } else {
-                // beta = acos(l_f / d) + acos(h / d) (step 4) as one atan2: the two angles are
-                // atan2(r_p, l_f) and atan2(|rho - r_p|, h); their sum is the argument of the
-                // product of the complex numbers (l_f + i r_p) and (h + i |rho - r_p|).
-                let e = (rho - r_p).abs();
-                let re = l_f * v.z - r_p * e;
-                let im = l_f * e + r_p * v.z;
                 let mut beta = im.atan2(re);
                 if beta < 0.0 {
                     beta += std::f64::consts::TAU; // the sum lies in [0, 3 pi / 2]
                 }
                 r_p * beta + l_f
             };
+            if let Some((vel, omega, ldot)) = rates.as_mut() {
+                // dL/dt = -u . p_dot (the wrap term cancels); u in the pulley frame from
+                // cos/sin of gamma = (v_x, v_y) / rho and of beta = (re, im) / d^2 (step 5).
+                let pdot = *vel + omega.cross(&rb);
+                let w = c.pulley_frame.tr_mul(&pdot);
+                let (cb, sb) = (re / d2, im / d2);
+                let (cg, sg) = if rho > 0.0 {
+                    (v.x / rho, v.y / rho)
+                } else {
+                    (1.0, 0.0)
+                };
+                let radial = r_p * (1.0 - cb);
+                let leave = Vector3::new(radial * cg, radial * sg, r_p * sb);
+                let u = (leave - v) / l_f;
+                ldot[i] = -u.dot(&w);
+            }
         }
         Ok(())
     }
@@ -120,6 +152,7 @@ impl Robot {
     }
 
     /// Lengths of N poses into `out` (N x m, row-major). The error names the pose index.
+    /// Large batches are split over the available cores (scoped threads).
     pub fn ik_batch(&self, poses: &[Pose], out: &mut [f64]) -> Result<()> {
         let m = self.cables.len();
         if out.len() != poses.len() * m {
@@ -129,16 +162,41 @@ impl Robot {
                 poses.len()
             )));
         }
+        let threads = std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .min(8);
+        if threads < 2 || poses.len() < PARALLEL_BATCH {
+            return self.ik_rows(poses, out, 0);
+        }
+        let chunk = poses.len().div_ceil(threads);
+        let results: Vec<Result<()>> = std::thread::scope(|s| {
+            let handles: Vec<_> = poses
+                .chunks(chunk)
+                .zip(out.chunks_mut(chunk * m))
+                .enumerate()
+                .map(|(k, (p, o))| s.spawn(move || self.ik_rows(p, o, k * chunk)))
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("IK thread panicked"))
+                .collect()
+        });
+        results.into_iter().collect()
+    }
+
+    fn ik_rows(&self, poses: &[Pose], out: &mut [f64], first: usize) -> Result<()> {
+        let m = self.cables.len();
         for (k, (pose, row)) in poses.iter().zip(out.chunks_exact_mut(m)).enumerate() {
             self.ik_into(pose, row)
-                .map_err(|e| prefix(e, &format!("poses[{k}]: ")))?;
+                .map_err(|e| prefix(e, &format!("poses[{}]: ", first + k)))?;
         }
         Ok(())
     }
 
     pub(crate) fn cable_state(&self, i: usize, p: &Vector3<f64>) -> Result<CableState> {
         let c = &self.cables[i];
-        let (v, _rho, d, l_f) = pulley_coords(i, c, p)?;
+        let (v, _rho, d2, l_f) = pulley_coords(i, c, p)?;
+        let d = d2.sqrt();
         let r_p = c.pulley_radius;
         let swivel = v.y.atan2(v.x); // step 2
         let wrap = (l_f / d).clamp(-1.0, 1.0).acos() + (v.z / d).clamp(-1.0, 1.0).acos(); // step 4

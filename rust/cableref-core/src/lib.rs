@@ -13,6 +13,7 @@ pub mod fk;
 pub mod geometry;
 pub mod ik;
 pub mod rotation;
+pub mod trajectory;
 
 pub use error::{Error, Result};
 pub use fk::{FkOptions, FkSolution};

@@ -2,6 +2,8 @@
 //! and error mapping only; every rule lives in the core crate. Shapes are checked by the Python
 //! wrappers before they call in here (`cableref.robot`, `cableref.rotation`).
 
+use std::sync::Arc;
+
 use cableref_core as core;
 use core::geometry::CableSpec;
 use nalgebra::{Matrix3, Vector3};
@@ -87,7 +89,7 @@ fn vecs<'py>(py: Python<'py>, v: &[Vector3<f64>]) -> Bound<'py, PyArray2<f64>> {
 /// A validated CDPR (the core's `Robot`).
 #[pyclass(name = "Robot", module = "cableref._core", frozen)]
 pub struct PyRobot {
-    pub(crate) inner: core::Robot,
+    pub(crate) inner: Arc<core::Robot>,
 }
 
 #[pymethods]
@@ -96,7 +98,7 @@ impl PyRobot {
     #[staticmethod]
     fn from_toml_str(text: &str) -> PyResult<PyRobot> {
         core::Robot::from_toml_str(text)
-            .map(|inner| PyRobot { inner })
+            .map(|r| PyRobot { inner: Arc::new(r) })
             .map_err(to_py)
     }
 
@@ -161,7 +163,7 @@ impl PyRobot {
             }
         };
         core::Robot::new(name, &specs, ws, mass)
-            .map(|inner| PyRobot { inner })
+            .map(|r| PyRobot { inner: Arc::new(r) })
             .map_err(to_py)
     }
 
