@@ -62,9 +62,18 @@ pub fn elementary(k: usize, angle: f64) -> Result<Rotation3<f64>> {
 }
 
 /// Rotation vector (axis times angle, the matrix logarithm) of a rotation.
-#[inline]
+///
+/// Through the unit quaternion `(w, v)` as `2 atan2(|v|, w) v / |v|`: exact for tiny angles, where
+/// nalgebra's `Rotation3::scaled_axis` (an `acos` of the trace) loses them or returns NaN.
 pub fn log(r: &Rotation3<f64>) -> Vector3<f64> {
-    r.scaled_axis()
+    let q = UnitQuaternion::from_rotation_matrix(r);
+    let v0: Vector3<f64> = q.vector().into_owned();
+    let (w, v) = if q.w < 0.0 { (-q.w, -v0) } else { (q.w, v0) };
+    let n = v.norm();
+    if n < 1e-300 {
+        return Vector3::zeros();
+    }
+    v * (2.0 * n.atan2(w) / n)
 }
 
 /// Rotation from a rotation vector (the matrix exponential).
@@ -195,6 +204,16 @@ mod tests {
         fn euler_round_trip(a in -3.1f64..3.1, b in -1.5f64..1.5, c in -3.1f64..3.1) {
             let e = euler_from_rotation(&matrix_from_euler([a, b, c]));
             prop_assert!((e[0] - a).abs() < 1e-12 && (e[1] - b).abs() < 1e-12 && (e[2] - c).abs() < 1e-12);
+        }
+
+        #[test]
+        fn log_of_tiny_rotations(e in -20.0f64..-3.0, k in 0usize..3) {
+            let angle = 10f64.powf(e);
+            let base = matrix_from_euler([0.05, -0.05, 0.2]);
+            let r = elementary(k, angle).unwrap() * base;
+            let v = log(&(r * base.inverse()));
+            prop_assert!(v.iter().all(|x| x.is_finite()));
+            prop_assert!((v[k] - angle).abs() <= 1e-15 + 1e-9 * angle);
         }
 
         #[test]

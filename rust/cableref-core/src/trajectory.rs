@@ -18,6 +18,9 @@ use crate::fk::FkOptions;
 use crate::geometry::Robot;
 use crate::rotation::{pose_from_parts, pose_parts, Pose};
 
+/// Batches of at least this many operational samples are spread over the cores.
+const PARALLEL_SAMPLES: usize = 512;
+
 /// Peak of `|s'|` (at tau = 1/2).
 pub const PEAK_VELOCITY: f64 = 35.0 / 16.0;
 /// Peak of `|s''|` (at tau = (5 -+ sqrt 5) / 10): `84 sqrt(5) / 25`.
@@ -163,7 +166,7 @@ impl Trajectory {
         let (r0, rot0) = pose_parts(start);
         let (r1, rot1) = pose_parts(end);
         let dr = r1 - r0;
-        let dtheta = (rot1 * rot0.inverse()).scaled_axis();
+        let dtheta = crate::rotation::log(&(rot1 * rot0.inverse()));
         let duration = match timing {
             Timing::Duration(d) => {
                 if !(d.is_finite() && d > 0.0) {
@@ -371,38 +374,81 @@ impl Trajectory {
     }
 
     /// All samples at cycle `dt`, checked; refused as a whole when one leaves the limits.
+    /// Operational moves are split over the available cores (scoped threads).
     pub fn sample(&self, dt: f64) -> Result<Samples> {
         let times = self.times(dt)?;
         let m = self.robot.n_cables();
         let n = times.len();
-        let mut out = Samples {
+        let mut poses = vec![[0.0; 6]; n];
+        let mut lengths = vec![0.0; n * m];
+        let mut velocities = vec![0.0; n * m];
+        let threads = std::thread::available_parallelism()
+            .map_or(1, |k| k.get())
+            .min(8);
+        if self.space == Space::Joint || threads < 2 || n < PARALLEL_SAMPLES {
+            self.fill(&times, &mut poses, &mut lengths, &mut velocities)?;
+        } else {
+            let chunk = n.div_ceil(threads);
+            let results: Vec<Result<()>> = std::thread::scope(|sc| {
+                let handles: Vec<_> = times
+                    .chunks(chunk)
+                    .zip(poses.chunks_mut(chunk))
+                    .zip(
+                        lengths
+                            .chunks_mut(chunk * m)
+                            .zip(velocities.chunks_mut(chunk * m)),
+                    )
+                    .map(|((t, p), (l, v))| sc.spawn(move || self.fill(t, p, l, v)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().expect("sampling thread panicked"))
+                    .collect()
+            });
+            results.into_iter().collect::<Result<()>>()?;
+        }
+        Ok(Samples {
             t: times,
-            poses: Vec::with_capacity(n),
-            lengths: vec![0.0; n * m],
-            velocities: vec![0.0; n * m],
-        };
+            poses,
+            lengths,
+            velocities,
+        })
+    }
+
+    /// Samples at `times` into the given rows: one profile, one pose and one IK per sample.
+    fn fill(
+        &self,
+        times: &[f64],
+        poses: &mut [Pose],
+        lengths: &mut [f64],
+        velocities: &mut [f64],
+    ) -> Result<()> {
+        let m = self.robot.n_cables();
         let mut guess = self.start;
-        for (k, (l, v)) in out
-            .lengths
+        let rows = lengths
             .chunks_exact_mut(m)
-            .zip(out.velocities.chunks_exact_mut(m))
-            .enumerate()
-        {
-            let t = out.t[k];
-            self.sample_checked(t, l, Some(v))?;
-            let pose = match self.space {
+            .zip(velocities.chunks_exact_mut(m));
+        for (k, (l, v)) in rows.enumerate() {
+            let t = times[k];
+            poses[k] = match self.space {
                 Space::Operational => {
-                    let (r, rot) = self.pose_rt(self.profile(t)[0]);
+                    let [s, sd, _, _] = self.profile(t);
+                    let (r, rot) = self.pose_rt(s);
+                    let (lin, ang) = (self.dr * sd, self.dtheta * sd);
+                    self.robot
+                        .lengths_rt(&r, rot.matrix(), l, Some((&lin, &ang, v)))
+                        .map_err(|e| Error::Trajectory(format!("t = {t:.3} s: {e}")))?;
+                    self.check_sample(t, l, Some(&r))?;
                     pose_from_parts(&r, &rot)
                 }
                 Space::Joint => {
+                    self.sample_checked(t, l, Some(v))?;
                     guess = self.joint_pose(l, &guess)?;
                     guess
                 }
             };
-            out.poses.push(pose);
         }
-        Ok(out)
+        Ok(())
     }
 
     /// A cycle-by-cycle sampler at `dt`; every sample is checked before the first is given.
@@ -547,14 +593,14 @@ mod tests {
         }
         let r0 = matrix_from_euler([start[3], start[4], start[5]]);
         let r1 = matrix_from_euler([end[3], end[4], end[5]]);
-        let axis = (r1 * r0.inverse()).scaled_axis().normalize();
+        let axis = crate::rotation::log(&(r1 * r0.inverse())).normalize();
         for (k, p) in s.poses.iter().enumerate() {
             // on the line
             let d = Vector3::new(p[0] - start[0], p[1] - start[1], p[2] - start[2]);
             let line = Vector3::new(end[0] - start[0], end[1] - start[1], end[2] - start[2]);
             assert!(d.cross(&line).norm() < 1e-12);
             // on the geodesic: R(t) R0^T is a rotation about the same fixed axis
-            let rel = (matrix_from_euler([p[3], p[4], p[5]]) * r0.inverse()).scaled_axis();
+            let rel = crate::rotation::log(&(matrix_from_euler([p[3], p[4], p[5]]) * r0.inverse()));
             if rel.norm() > 1e-9 {
                 assert!((rel.normalize() - axis).norm() < 1e-7, "sample {k}");
             }

@@ -9,7 +9,6 @@ use core::geometry::CableSpec;
 use nalgebra::{Matrix3, Vector3};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 mod traj;
@@ -31,14 +30,15 @@ pub(crate) fn to_py(e: core::Error) -> PyErr {
 
 pub(crate) fn pose_of(name: &str, a: &PyReadonlyArray1<'_, f64>) -> PyResult<core::Pose> {
     let s = a.as_slice()?;
-    <[f64; 6]>::try_from(s)
-        .map_err(|_| PyValueError::new_err(format!("{name}: expected 6 values, got {}", s.len())))
+    <[f64; 6]>::try_from(s).map_err(|_| {
+        crate::CablerefError::new_err(format!("{name}: expected 6 values, got {}", s.len()))
+    })
 }
 
 pub(crate) fn poses_of(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<core::Pose>> {
     let v = a.as_array();
     if v.ncols() != 6 {
-        return Err(PyValueError::new_err(format!(
+        return Err(crate::CablerefError::new_err(format!(
             "{name}: expected (N, 6), got {:?}",
             v.shape()
         )));
@@ -52,7 +52,7 @@ pub(crate) fn poses_of(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Ve
 fn rows3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<[f64; 3]>> {
     let v = a.as_array();
     if v.ncols() != 3 {
-        return Err(PyValueError::new_err(format!(
+        return Err(crate::CablerefError::new_err(format!(
             "{name}: expected (m, 3), got {:?}",
             v.shape()
         )));
@@ -63,7 +63,7 @@ fn rows3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<[f64; 3]>> {
 fn mat3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Matrix3<f64>> {
     let v = a.as_array();
     if v.shape() != [3, 3] {
-        return Err(PyValueError::new_err(format!(
+        return Err(crate::CablerefError::new_err(format!(
             "{name}: expected (3, 3), got {:?}",
             v.shape()
         )));
@@ -73,9 +73,9 @@ fn mat3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Matrix3<f64>> {
 
 fn vec3(name: &str, a: &PyReadonlyArray1<'_, f64>) -> PyResult<Vector3<f64>> {
     let s = a.as_slice()?;
-    <[f64; 3]>::try_from(s)
-        .map(Vector3::from)
-        .map_err(|_| PyValueError::new_err(format!("{name}: expected 3 values, got {}", s.len())))
+    <[f64; 3]>::try_from(s).map(Vector3::from).map_err(|_| {
+        crate::CablerefError::new_err(format!("{name}: expected 3 values, got {}", s.len()))
+    })
 }
 
 fn rot3<'py>(py: Python<'py>, m: &Matrix3<f64>) -> Bound<'py, PyArray2<f64>> {
@@ -136,7 +136,7 @@ impl PyRobot {
         .any(|&k| k != m)
             || limits.ncols() != 2
         {
-            return Err(PyValueError::new_err(
+            return Err(crate::CablerefError::new_err(
                 "from_parts: every per-cable array needs m rows",
             ));
         }
@@ -157,7 +157,7 @@ impl PyRobot {
             )),
             (None, None) => None,
             _ => {
-                return Err(PyValueError::new_err(
+                return Err(crate::CablerefError::new_err(
                     "workspace: give both min and max, or neither",
                 ))
             }
@@ -405,9 +405,9 @@ fn matrix_from_quaternion<'py>(
     q: PyReadonlyArray1<'py, f64>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let s = q.as_slice()?;
-    let q: [f64; 4] = s
-        .try_into()
-        .map_err(|_| PyValueError::new_err(format!("q: expected 4 values, got {}", s.len())))?;
+    let q: [f64; 4] = s.try_into().map_err(|_| {
+        crate::CablerefError::new_err(format!("q: expected 4 values, got {}", s.len()))
+    })?;
     Ok(rot3(
         py,
         core::rotation::rotation_from_quaternion(q)
