@@ -19,6 +19,7 @@ from cableref.camera import (
     VideoCaptureSource,
     decode_image,
     encode_jpeg,
+    redact_text,
     redact_url,
 )
 from cableref.errors import CablerefError, CameraError
@@ -134,6 +135,9 @@ def test_redact_url() -> None:
     red = redact_url("http://cam/video.cgi?user=admin&pwd=s3cret&res=hd")
     assert "s3cret" not in red and "admin" not in red and "res=hd" in red
     assert redact_url("http://cam/stream") == "http://cam/stream"
+    line = 'GET /v.cgi?user=admin&pwd=s3cret&res=hd "rtsp://a:s3cret@cam/x"'
+    red = redact_text(line)
+    assert "s3cret" not in red and "admin" not in red and "res=hd" in red and "***@cam" in red
 
 
 # -- the multipart parser --------------------------------------------------------------------

@@ -89,8 +89,11 @@ def test_recovers_after_server_refuses_for_a_while() -> None:
             with pytest.raises(CameraError) as info:
                 while time.monotonic() - t_down < 3.0:  # drain what was in flight
                     cam.latest(timeout=0.8)
-            assert "refused" in str(info.value).lower() or "closed" in str(info.value)
+            assert "last error" in str(info.value)
             assert wait_until(lambda: cam.stats()["connect_failures"] >= 2, 3.0)
+            assert "refused" in (cam.stats()["last_error"] or "").lower()
+            with pytest.raises(CameraError, match="(?i)connection refused"):
+                cam.latest(timeout=0.2)
             srv.start()  # same port
             t_up = time.monotonic()
             frame = cam.latest(timeout=3.0)
@@ -347,3 +350,17 @@ def test_bad_arguments() -> None:
         MjpegSource("http://127.0.0.1:9/", timeout=0)
     with pytest.raises(CameraError, match="max_frame_bytes"):
         MjpegSource("http://127.0.0.1:9/", max_frame_bytes=10)
+
+
+def test_query_string_credentials_stay_out_of_logs_and_stats(
+    camera30: MjpegServer, caplog: pytest.LogCaptureFixture
+) -> None:
+    caplog.set_level(logging.DEBUG)
+    url = camera30.url + "?user=op&pwd=Qu3rySecr3t&res=hd"
+    with MjpegSource(url, timeout=2.0) as cam:
+        cam.latest(timeout=3.0)
+        assert "Qu3rySecr3t" not in repr(cam) + str(cam.stats()) + cam.url
+    camera30.stop()
+    time.sleep(0.3)
+    assert any("HTTP Request" in r.getMessage() for r in caplog.records)  # httpx did log the URL
+    assert "Qu3rySecr3t" not in caplog.text

@@ -21,6 +21,7 @@ from cableref.camera.base import (
     NewestFrameSlot,
     decode_image,
     encode_jpeg,
+    redact_text,
     redact_url,
 )
 from cableref.camera.capture import FolderSource, VideoCaptureSource
@@ -70,5 +71,6 @@ __all__ = [
     "decode_image",
     "encode_jpeg",
     "open_source",
+    "redact_text",
     "redact_url",
 ]

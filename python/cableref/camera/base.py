@@ -18,6 +18,7 @@ a simulated camera may use a virtual clock instead, and its ``latest`` may advan
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 from dataclasses import dataclass, field
@@ -360,3 +361,14 @@ def redact_url(url: str) -> str:
                 items.append(item)
         query = "&".join(items)
     return urlunsplit((parts.scheme, netloc, parts.path, query, parts.fragment))
+
+
+_QUERY_SECRET_RE = re.compile(
+    r"(?i)([?&](?:" + "|".join(sorted(_SECRET_QUERY_KEYS)) + r")=)[^&\s\"']*"
+)
+_USERINFO_RE = re.compile(r"(?i)(\b[a-z][a-z0-9+.-]*://)[^/@\s\"']+@")
+
+
+def redact_text(text: str) -> str:
+    """Redact URL userinfo and credential-like query values anywhere in a text (log lines)."""
+    return _USERINFO_RE.sub(r"\1***@", _QUERY_SECRET_RE.sub(r"\1***", text))

@@ -265,6 +265,47 @@ def split_credentials(url: str) -> tuple[str, tuple[str, str] | None]:
     return clean, (unquote(user), unquote(password))
 
 
+def _query_secrets(url: str) -> list[str]:
+    """Values of credential-like query parameters (``?user=...&pwd=...``), to scrub them."""
+    from cableref.camera.base import _SECRET_QUERY_KEYS
+
+    out = []
+    for item in urlsplit(url).query.split("&"):
+        key, sep, value = item.partition("=")
+        if sep and value and key.lower() in _SECRET_QUERY_KEYS:
+            out += [value, unquote(value)]
+    return out
+
+
+_LOG_SECRETS: set[str] = set()
+_LOG_SECRETS_LOCK = threading.Lock()
+
+
+class _ScrubFilter(logging.Filter):
+    """Removes camera secrets from httpx/httpcore log records (httpx logs request URLs)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        with _LOG_SECRETS_LOCK:
+            secrets = sorted(_LOG_SECRETS, key=len, reverse=True)
+        if not secrets:
+            return True
+        text = record.getMessage()
+        if any(s in text for s in secrets):
+            for s in secrets:
+                text = text.replace(s, "***")
+            record.msg, record.args = text, None
+        return True
+
+
+def _register_secrets(secrets: list[str]) -> None:
+    with _LOG_SECRETS_LOCK:
+        first = not _LOG_SECRETS
+        _LOG_SECRETS.update(s for s in secrets if len(s) >= 3)
+    if first:
+        for name in ("httpx", "httpcore"):
+            logging.getLogger(name).addFilter(_ScrubFilter())
+
+
 class _Fatal(CameraError):
     """An error that reconnecting cannot fix (authentication refused)."""
 
@@ -322,8 +363,12 @@ class MjpegSource(SourceBase):
             elif os.environ.get(ENV_USER) or os.environ.get(ENV_PASSWORD):
                 creds = (os.environ.get(ENV_USER, ""), os.environ.get(ENV_PASSWORD, ""))
             self._auth = _AutoAuth(*creds) if creds is not None else None
-        if creds is not None:
-            self._secrets = [s for s in (creds[1], url) if s]
+        if creds is not None and creds[1]:
+            self._secrets.append(creds[1])
+        self._secrets += _query_secrets(url)
+        if self._secrets:
+            self._secrets.append(url)
+            _register_secrets(self._secrets)
         self._has_credentials = self._auth is not None
         self._timeout = float(timeout)
         self._max_frame_bytes = int(max_frame_bytes)

@@ -36,7 +36,7 @@ from typing import Any, Self
 
 import numpy as np
 
-from cableref.camera.base import EndOfStream, FrameSource, ImageArray, encode_jpeg
+from cableref.camera.base import EndOfStream, FrameSource, ImageArray, encode_jpeg, redact_text
 from cableref.errors import CameraError
 
 log = logging.getLogger("cableref.camera.server")
@@ -92,7 +92,7 @@ class _Handler(BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.0"
 
     def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - stdlib signature
-        log.debug("%s " + format, self.address_string(), *args)
+        log.debug("%s %s", self.address_string(), redact_text(format % args))
 
     def do_GET(self) -> None:  # noqa: N802 - stdlib name
         owner = self.server.owner
