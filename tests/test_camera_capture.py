@@ -136,3 +136,17 @@ def test_open_source_picks_the_right_class(tmp_path: Path) -> None:
     with open_source("http://127.0.0.1:9/stream", timeout=0.5) as src:
         assert isinstance(src, MjpegSource)
     assert np.asarray(seq_image(1)).dtype == np.uint8
+
+
+def test_probe_on_a_recorded_session(tmp_path: Path) -> None:
+    from cableref.camera.probe import probe
+
+    _write_session(tmp_path, 4)
+    snap = tmp_path / "last.png"
+    with FolderSource(str(tmp_path / "frame*.png")) as src:
+        out = probe(src, seconds=2.0, snapshot=snap)
+    assert out["frames"] == 4 and out["ended"] is True and out["timeouts"] == 0
+    assert (out["width"], out["height"]) == (320, 240)
+    assert read_seq(cv2.imread(str(snap))) == 4
+    with pytest.raises(CameraError, match="--seconds"):
+        probe(FolderSource(str(tmp_path / "frame*.png")), seconds=0.0)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import re
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any, Protocol, Self, runtime_checkable
@@ -264,10 +265,11 @@ class NewestFrameSlot:
             self._closed = True
             self._cond.notify_all()
 
-    def wait_newer(self, timeout: float, why: str = "") -> Frame:
+    def wait_newer(self, timeout: float, why: str | Callable[[], str] = "") -> Frame:
         """Return a frame newer than the last one returned, waiting up to ``timeout`` s.
 
-        ``why`` (e.g. the last connection error) is appended to the timeout message.
+        ``why`` (e.g. the last connection error, or a function returning it at timeout) is
+        appended to the timeout message.
         """
         timeout = check_timeout(timeout)
         deadline = time.monotonic() + timeout
@@ -283,8 +285,9 @@ class NewestFrameSlot:
                     raise self._error
                 remaining = deadline - time.monotonic()
                 if remaining <= 0.0:
+                    reason = why() if callable(why) else why
                     msg = f"{self._name}: no new frame within {timeout:g} s"
-                    raise CameraError(msg + (f" ({why})" if why else ""))
+                    raise CameraError(msg + (f" ({reason})" if reason else ""))
                 self._cond.wait(remaining)
 
     @property

@@ -96,9 +96,11 @@ class VideoCaptureSource(SourceBase):
 
     def latest(self, timeout: float = 5.0) -> Frame:
         """The newest frame, newer than the last one returned; see ``FrameSource``."""
+        return self._slot.wait_newer(timeout, self._why)
+
+    def _why(self) -> str:
         with self._lock:
-            why = f"last error: {self._last_error}" if self._last_error else ""
-        return self._slot.wait_newer(timeout, why)
+            return f"last error: {self._last_error}" if self._last_error else ""
 
     def stats(self) -> dict[str, Any]:
         """``fps``, ``frames``, ``superseded``, ``reopens``, ``failures``, size, ``last_error``."""

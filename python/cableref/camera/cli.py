@@ -40,8 +40,7 @@ def probe_cmd(
 ) -> None:
     """Measure a camera: fps, a latency estimate, resolution, reconnects, dropped parts.
 
-    Credentials go in the URL (http://user:pass@host/...) or in CABLEREF_CAMERA_USER and
-    CABLEREF_CAMERA_PASSWORD; they are never printed.
+    Credentials: in the URL or in CABLEREF_CAMERA_USER / CABLEREF_CAMERA_PASSWORD; never printed.
     """
     from cableref.camera import open_source
     from cableref.camera.probe import probe

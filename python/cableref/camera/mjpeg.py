@@ -404,7 +404,7 @@ class MjpegSource(SourceBase):
 
     def latest(self, timeout: float = 5.0) -> Frame:
         """The newest frame, newer than the last one returned; see :class:`FrameSource`."""
-        return self._slot.wait_newer(timeout, self._why())
+        return self._slot.wait_newer(timeout, self._why)
 
     def stats(self) -> dict[str, Any]:
         """``fps`` (last 2 s), ``frames``, ``superseded``, ``reconnects``, ``connect_failures``,
@@ -459,8 +459,12 @@ class MjpegSource(SourceBase):
     def _set_error(self, text: str) -> None:
         text = self._scrub(text)
         with self._lock:
+            repeated = text == self._last_error
             self._last_error = text
-        log.warning("camera %s: %s", self._display_url, text)
+        # the first occurrence of an error is a warning; the same error on every retry is not
+        log.log(
+            logging.DEBUG if repeated else logging.WARNING, "camera %s: %s", self._display_url, text
+        )
 
     def _shutdown_socket(self) -> None:
         with self._lock:

@@ -20,7 +20,7 @@ from typing import Any
 
 import cv2
 
-from cableref.camera.base import Frame, FrameSource
+from cableref.camera.base import EndOfStream, Frame, FrameSource
 from cableref.errors import CameraError
 
 
@@ -42,6 +42,7 @@ def probe(
     frames: list[Frame] = []
     latencies: list[float] = []
     errors = 0
+    ended = False
     last_error = ""
     first = source.latest(timeout=frame_timeout)
     t_first = time.monotonic()
@@ -53,13 +54,14 @@ def probe(
             frame = source.latest(
                 timeout=max(0.01, min(frame_timeout, deadline - time.monotonic()))
             )
+        except EndOfStream:
+            ended = True
+            break
         except CameraError as exc:
             if time.monotonic() >= deadline - 0.005:
                 break  # the window ended while waiting: not a camera problem
             errors += 1
             last_error = str(exc)
-            if "end of recording" in last_error or "closed" in last_error:
-                break
             continue
         frames.append(frame)
     for f in frames:
@@ -92,6 +94,7 @@ def probe(
         "dropped_parts": int(stats.get("dropped_parts", 0)),
         "bytes": int(stats.get("bytes", 0)),
         "timeouts": errors,
+        "ended": ended,
         "last_error": last_error or stats.get("last_error"),
         "snapshot": None,
     }
