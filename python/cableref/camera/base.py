@@ -135,6 +135,9 @@ class FrameSource(Protocol):
         waiting). Raises :class:`~cableref.errors.CameraError` on timeout, naming the source and,
         when known, why no frame came (connection refused, authentication failed, ...);
         :class:`EndOfStream` when a finite source is exhausted.
+
+        "Before" is per source, not per caller: give each source one consumer (two consumers
+        would share out the frames); to feed several, serve it with ``MjpegServer``.
         """
         ...
 
