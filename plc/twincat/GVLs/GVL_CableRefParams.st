@@ -1,0 +1,10 @@
+// Fixed sizes and timeouts of the interface. Mirror: constants of cableref.plc.interface
+{attribute 'qualified_only'}
+VAR_GLOBAL CONSTANT
+    MAX_CABLES           : UINT := 12;    // array size of every per-cable field
+    CHUNK_VALUES         : UDINT := 480;  // LREAL set-points per mailbox chunk
+    RING_SAMPLES         : UDINT := 2048; // ring buffer capacity in set-points (2.048 s)
+    PREFILL_SAMPLES      : UDINT := 200;  // MOVE_CABLES starts with this many (or all) buffered
+    HEARTBEAT_TIMEOUT_MS : UDINT := 200;  // PC heartbeat silence that halts a move
+    TORN_TIMEOUT_MS      : UDINT := 20;   // head <> tail this long is reported as TORN_COMMAND
+END_VAR

@@ -1,0 +1,235 @@
+// The PLC side of the cableref ADS bridge; call once per 1 ms task cycle (MAIN).
+// - latches GVL_CableRef.stCommand only when head = tail and head <> seq_ack;
+//   head <> tail for TORN_TIMEOUT_MS cycles is reported as TORN_COMMAND (never latched);
+// - MOVE_CABLES chunks are copied into aRing; one set-point is consumed per cycle;
+// - halts (holds the last set-point) and goes to ERROR when the PC heartbeat stops during a move.
+// The simulated PLC (cableref.plc.simplc) implements the same logic in Python.
+FUNCTION_BLOCK FB_CableRefBridge
+VAR_INPUT
+    ipCnc          : I_CableRefCnc;                 // MOVE_POSE executor
+    nCables        : UINT;                          // cables of this robot (<= MAX_CABLES)
+    aLimitMin      : ARRAY[0..11] OF LREAL;         // cable length limits, m
+    aLimitMax      : ARRAY[0..11] OF LREAL;
+    aActualLengths : ARRAY[0..11] OF LREAL;         // from the drives, m
+    nBootId        : UDINT;                         // set once at PLC start (e.g. from the RTC)
+END_VAR
+VAR_OUTPUT
+    aSetpoints     : ARRAY[0..11] OF LREAL;         // to the drives, m
+    bEnable        : BOOL;                          // FALSE: hold (drives stop at aSetpoints)
+END_VAR
+VAR
+    aRing          : ARRAY[0..2047, 0..11] OF LREAL;  // RING_SAMPLES x MAX_CABLES
+    aPoseEnd       : ARRAY[0..5] OF LREAL;
+    nLastPcBeat    : UDINT;
+    nBeatAge       : UDINT;                         // cycles since the PC heartbeat changed
+    nTornAge       : UDINT;
+    nTornReported  : UDINT;
+    bStarted       : BOOL;
+    bBusyPose      : BOOL;
+    eErr           : E_CableRefError;
+    nHead          : UDINT;
+    nSlot          : UDINT;
+    i              : UDINT;
+    k              : UDINT;
+    c              : UINT;
+    fValue         : LREAL;
+END_VAR
+
+// --- heartbeats
+GVL_CableRef.stStatus.heartbeat := GVL_CableRef.stStatus.heartbeat + 1;
+GVL_CableRef.stStatus.boot_id := nBootId;
+GVL_CableRef.stStatus.n_cables := nCables;
+IF GVL_CableRef.nPcHeartbeat <> nLastPcBeat THEN
+    nLastPcBeat := GVL_CableRef.nPcHeartbeat;
+    nBeatAge := 0;
+ELSE
+    nBeatAge := nBeatAge + 1;
+END_IF
+GVL_CableRef.stStatus.pc_heartbeat := nLastPcBeat;
+IF GVL_CableRef.stStatus.state = E_CableRefState.BUSY
+   AND nBeatAge > GVL_CableRefParams.HEARTBEAT_TIMEOUT_MS THEN
+    M_Fail(eError := E_CableRefError.HEARTBEAT_LOST, nSeq := GVL_CableRef.stStatus.move_seq);
+END_IF
+
+// --- the mailbox: latch only a complete (head = tail), new (head <> seq_ack) command
+nHead := GVL_CableRef.stCommand.head;
+IF nHead <> GVL_CableRef.stCommand.tail THEN
+    nTornAge := nTornAge + 1;
+    IF nTornAge >= GVL_CableRefParams.TORN_TIMEOUT_MS AND nTornReported <> nHead THEN
+        nTornReported := nHead;
+        M_Fail(eError := E_CableRefError.TORN_COMMAND, nSeq := nHead);
+    END_IF
+ELSE
+    nTornAge := 0;
+    IF nHead <> GVL_CableRef.stStatus.seq_ack THEN
+        nBeatAge := 0;                              // a command is a sign of life too
+        eErr := M_Latch();
+        GVL_CableRef.stStatus.seq_ack := nHead;
+        IF eErr <> E_CableRefError.NONE THEN
+            M_Fail(eError := eErr, nSeq := nHead);
+        END_IF
+    END_IF
+END_IF
+
+// --- motion: one set-point per cycle
+bEnable := GVL_CableRef.stStatus.state = E_CableRefState.BUSY;
+IF GVL_CableRef.stStatus.state = E_CableRefState.BUSY THEN
+    IF GVL_CableRef.stStatus.active_command = E_CableRefCommand.MOVE_POSE THEN
+        IF NOT ipCnc.Step(aPose => GVL_CableRef.stStatus.pose, aSetpoints => aSetpoints) THEN
+            GVL_CableRef.stStatus.state := E_CableRefState.DONE;
+        END_IF
+        GVL_CableRef.stStatus.ring_read := GVL_CableRef.stStatus.ring_read + 1;
+    ELSE
+        IF NOT bStarted AND GVL_CableRef.stStatus.ring_write >=
+           MIN(GVL_CableRef.stStatus.total_count, GVL_CableRefParams.PREFILL_SAMPLES) THEN
+            bStarted := TRUE;
+            GVL_CableRef.stStatus.pose_valid := FALSE;
+        END_IF
+        IF bStarted THEN
+            IF GVL_CableRef.stStatus.ring_read >= GVL_CableRef.stStatus.ring_write THEN
+                M_Fail(eError := E_CableRefError.UNDERRUN, nSeq := GVL_CableRef.stStatus.move_seq);
+            ELSE
+                nSlot := GVL_CableRef.stStatus.ring_read MOD GVL_CableRefParams.RING_SAMPLES;
+                FOR c := 0 TO nCables - 1 DO
+                    aSetpoints[c] := aRing[nSlot, c];
+                END_FOR
+                GVL_CableRef.stStatus.ring_read := GVL_CableRef.stStatus.ring_read + 1;
+                IF GVL_CableRef.stStatus.ring_read >= GVL_CableRef.stStatus.total_count THEN
+                    GVL_CableRef.stStatus.pose := aPoseEnd;
+                    GVL_CableRef.stStatus.pose_valid := TRUE;
+                    GVL_CableRef.stStatus.state := E_CableRefState.DONE;
+                END_IF
+            END_IF
+        END_IF
+    END_IF
+    GVL_CableRef.stStatus.move_time := UDINT_TO_LREAL(GVL_CableRef.stStatus.ring_read) * 0.001;
+END_IF
+FOR c := 0 TO nCables - 1 DO
+    GVL_CableRef.stStatus.lengths_cmd[c] := aSetpoints[c];
+    GVL_CableRef.stStatus.lengths_act[c] := aActualLengths[c];
+END_FOR
+END_FUNCTION_BLOCK
+
+METHOD PRIVATE M_Fail
+VAR_INPUT
+    eError : E_CableRefError;
+    nSeq   : UDINT;
+END_VAR
+M_Stop();
+GVL_CableRef.stStatus.state := E_CableRefState.ERROR;
+GVL_CableRef.stStatus.error_id := eError;
+GVL_CableRef.stStatus.error_seq := nSeq;
+END_METHOD
+
+METHOD PRIVATE M_Stop
+IF GVL_CableRef.stStatus.state = E_CableRefState.BUSY THEN
+    IF GVL_CableRef.stStatus.active_command = E_CableRefCommand.MOVE_POSE THEN
+        ipCnc.Stop();                                   // the CNC keeps its pose valid
+    ELSIF bStarted THEN
+        GVL_CableRef.stStatus.pose_valid := FALSE;      // stopped along streamed lengths
+    END_IF
+    GVL_CableRef.stStatus.state := E_CableRefState.IDLE;
+END_IF
+bStarted := FALSE;
+END_METHOD
+
+METHOD PRIVATE M_Latch : E_CableRefError
+VAR
+    nStart : UDINT;
+    nCount : UDINT;
+END_VAR
+IF GVL_CableRef.stCommand.head <> GVL_CableRef.stStatus.seq_ack + 1 THEN
+    M_Latch := E_CableRefError.BAD_SEQUENCE; RETURN;
+END_IF
+CASE GVL_CableRef.stCommand.command OF
+E_CableRefCommand.RESET:
+    IF GVL_CableRef.stStatus.state = E_CableRefState.ERROR THEN
+        GVL_CableRef.stStatus.state := E_CableRefState.IDLE;
+        GVL_CableRef.stStatus.error_id := E_CableRefError.NONE;
+        GVL_CableRef.stStatus.error_seq := 0;
+    END_IF
+    M_Latch := E_CableRefError.NONE; RETURN;
+E_CableRefCommand.HALT:
+    M_Stop();
+    M_Latch := E_CableRefError.NONE; RETURN;
+E_CableRefCommand.MOVE_POSE, E_CableRefCommand.MOVE_CABLES:
+    ;
+ELSE
+    M_Latch := E_CableRefError.BAD_COMMAND; RETURN;
+END_CASE
+IF GVL_CableRef.stCommand.n_cables <> nCables THEN
+    M_Latch := E_CableRefError.BAD_CABLE_COUNT; RETURN;
+END_IF
+IF GVL_CableRef.stStatus.state = E_CableRefState.ERROR THEN
+    M_Latch := E_CableRefError.NOT_READY; RETURN;
+END_IF
+
+IF GVL_CableRef.stCommand.command = E_CableRefCommand.MOVE_POSE THEN
+    IF GVL_CableRef.stStatus.state = E_CableRefState.BUSY THEN
+        M_Latch := E_CableRefError.BUSY; RETURN;
+    ELSIF NOT GVL_CableRef.stStatus.pose_valid THEN
+        M_Latch := E_CableRefError.NOT_READY; RETURN;
+    ELSIF GVL_CableRef.stCommand.duration <= 0 OR NOT ipCnc.StartMove(
+            aStart := GVL_CableRef.stStatus.pose, aTarget := GVL_CableRef.stCommand.target_pose,
+            fDuration := GVL_CableRef.stCommand.duration) THEN
+        M_Latch := E_CableRefError.BAD_POSE; RETURN;
+    END_IF
+    M_Begin();
+    GVL_CableRef.stStatus.total_count := LREAL_TO_UDINT(GVL_CableRef.stCommand.duration * 1000.0) + 1;
+    GVL_CableRef.stStatus.ring_write := GVL_CableRef.stStatus.total_count;
+    M_Latch := E_CableRefError.NONE; RETURN;
+END_IF
+
+// MOVE_CABLES: one chunk
+nStart := GVL_CableRef.stCommand.chunk_start;
+nCount := GVL_CableRef.stCommand.chunk_count;
+IF nCount < 1 OR nCount * nCables > GVL_CableRefParams.CHUNK_VALUES THEN
+    M_Latch := E_CableRefError.BAD_COMMAND; RETURN;
+END_IF
+IF nStart = 0 THEN
+    IF GVL_CableRef.stStatus.state = E_CableRefState.BUSY THEN
+        M_Latch := E_CableRefError.BUSY; RETURN;
+    ELSIF GVL_CableRef.stCommand.total_count < nCount THEN
+        M_Latch := E_CableRefError.BAD_COMMAND; RETURN;
+    END_IF
+ELSIF GVL_CableRef.stStatus.state <> E_CableRefState.BUSY
+      OR GVL_CableRef.stStatus.active_command <> E_CableRefCommand.MOVE_CABLES
+      OR nStart <> GVL_CableRef.stStatus.ring_write THEN
+    M_Latch := E_CableRefError.CHUNK_GAP; RETURN;
+ELSIF nStart + nCount > GVL_CableRef.stStatus.total_count THEN
+    M_Latch := E_CableRefError.BAD_COMMAND; RETURN;
+ELSIF GVL_CableRef.stStatus.ring_write + nCount - GVL_CableRef.stStatus.ring_read
+      > GVL_CableRefParams.RING_SAMPLES THEN
+    M_Latch := E_CableRefError.RING_OVERFLOW; RETURN;
+END_IF
+FOR k := 0 TO nCount * nCables - 1 DO
+    fValue := GVL_CableRef.stCommand.setpoints[k];
+    c := UDINT_TO_UINT(k MOD nCables);
+    IF NOT (fValue >= aLimitMin[c] AND fValue <= aLimitMax[c]) THEN   // also rejects NaN
+        M_Latch := E_CableRefError.LIMITS; RETURN;
+    END_IF
+END_FOR
+IF nStart = 0 THEN
+    M_Begin();
+    GVL_CableRef.stStatus.total_count := GVL_CableRef.stCommand.total_count;
+    aPoseEnd := GVL_CableRef.stCommand.target_pose;
+END_IF
+FOR i := 0 TO nCount - 1 DO
+    nSlot := (GVL_CableRef.stStatus.ring_write + i) MOD GVL_CableRefParams.RING_SAMPLES;
+    FOR c := 0 TO nCables - 1 DO
+        aRing[nSlot, c] := GVL_CableRef.stCommand.setpoints[i * nCables + c];
+    END_FOR
+END_FOR
+GVL_CableRef.stStatus.ring_write := GVL_CableRef.stStatus.ring_write + nCount;
+M_Latch := E_CableRefError.NONE;
+END_METHOD
+
+METHOD PRIVATE M_Begin
+GVL_CableRef.stStatus.state := E_CableRefState.BUSY;
+GVL_CableRef.stStatus.active_command := GVL_CableRef.stCommand.command;
+GVL_CableRef.stStatus.move_seq := GVL_CableRef.stCommand.head;
+GVL_CableRef.stStatus.ring_read := 0;
+GVL_CableRef.stStatus.ring_write := 0;
+GVL_CableRef.stStatus.move_time := 0;
+bStarted := FALSE;
+END_METHOD
