@@ -17,10 +17,8 @@ from cableref.plc.interface import CableRefCommand, Command
 
 
 @pytest.fixture(scope="module")
-def robot() -> cr.Robot:
-    from tests.conftest import IPANEMA
-
-    return cr.Robot.from_toml(IPANEMA)
+def robot(ipanema: cr.Robot) -> cr.Robot:
+    return ipanema
 
 
 @pytest.fixture(scope="module")

@@ -126,7 +126,7 @@ class AdsController:
         *,
         mode: str = "pose",
         timeout_s: float = 2.0,
-        ads_timeout_s: float = 1.0,
+        ads_timeout_s: float = 0.5,
         heartbeat_period_s: float = 0.05,
         plc_watchdog_s: float = 1.0,
         reconnect_window_s: float = 3.0,

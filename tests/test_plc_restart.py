@@ -1,0 +1,92 @@
+"""Server restarts mid-move: a reconnect that resumes the stream, or a clean PlcError; never a
+duplicate move. Each test owns its simulated PLC (port 48898, run serially)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+import cableref as cr
+from cableref.plc import AdsController, RecordingPlant, SimulatedPlc, State
+
+
+@pytest.fixture(scope="module")
+def robot(ipanema: cr.Robot) -> cr.Robot:
+    return ipanema
+
+
+def _plant(robot: cr.Robot) -> RecordingPlant:
+    return RecordingPlant(robot.ik(np.zeros(6)), keep_history=True)
+
+
+def test_router_restart_mid_stream_resumes(robot: cr.Robot) -> None:
+    plant = _plant(robot)
+    with SimulatedPlc(robot, plant, heartbeat_timeout_s=1.0) as plc:
+        ctrl = AdsController(
+            robot, **plc.address, mode="cables", reconnect_window_s=3.0, ads_timeout_s=0.3
+        )
+        try:
+            # 3 s: longer than the ring (2.048 s), so the stream still runs at the restart
+            traj = cr.Trajectory(robot, np.zeros(6), [0.04, -0.03, 0, 0, 0, 0.01], duration=3.0)
+            expected = traj.sample(0.001).lengths
+            ctrl.move_along(traj)
+            time.sleep(0.3)
+            assert ctrl.status().ring_write < expected.shape[0]
+            plc.restart_server(downtime_s=0.1)  # every connection dropped, PLC keeps running
+            ctrl.wait_idle(10.0)
+            assert ctrl.reconnects >= 1
+            assert plc.status().ring_write == expected.shape[0]
+            got = plant.take_history()
+            assert np.array_equal(got, expected)  # none lost, none twice
+            assert len(plc.moves_started) == 1
+            starts = [c.chunk_start for c in plc.latched]
+            assert starts == sorted(set(starts))  # every chunk latched exactly once
+            assert ctrl.status().state == State.DONE
+        finally:
+            ctrl.close()
+
+
+def test_plc_reboot_mid_move_is_a_clean_error(robot: cr.Robot) -> None:
+    plant = _plant(robot)
+    plc = SimulatedPlc(robot, plant).start()
+    ctrl = AdsController(robot, **plc.address, mode="pose", reconnect_window_s=3.0)
+    try:
+        traj = cr.Trajectory(robot, np.zeros(6), [0.05, 0, 0, 0, 0, 0], duration=1.0)
+        ctrl.move_along(traj)
+        time.sleep(0.2)
+        plc.stop()  # the PLC is gone with its state
+        plc2 = SimulatedPlc(robot, _plant(robot)).start()  # a new boot on the same port
+        try:
+            t0 = time.monotonic()
+            with pytest.raises(cr.PlcError, match="restarted"):
+                ctrl.wait_idle(5.0)
+            assert time.monotonic() - t0 < 5.0
+            assert plc2.moves_started == []  # the move was not sent again
+            with pytest.raises(cr.PlcError, match="restarted"):
+                ctrl.move_along(cr.Trajectory(robot, np.zeros(6), np.zeros(6), duration=0.2))
+            assert plc2.latched == []
+        finally:
+            ctrl.close()
+            plc2.stop()
+    finally:
+        plc.stop()
+
+
+def test_server_gone_for_good_fails_cleanly(robot: cr.Robot) -> None:
+    plc = SimulatedPlc(robot, _plant(robot)).start()
+    ctrl = AdsController(
+        robot, **plc.address, mode="cables", reconnect_window_s=0.5, ads_timeout_s=0.3
+    )
+    try:
+        traj = cr.Trajectory(robot, np.zeros(6), [0.0, 0.05, 0, 0, 0, 0], duration=2.0)
+        ctrl.move_along(traj)
+        plc.stop()
+        t0 = time.monotonic()
+        with pytest.raises(cr.PlcError, match=r"127\.0\.0\.1"):
+            ctrl.wait_idle(10.0)
+        assert time.monotonic() - t0 < 5.0
+    finally:
+        ctrl.close()
+        plc.stop()
