@@ -117,6 +117,10 @@ from cableref.camera import cli as _camera_cli  # noqa: E402
 
 app.add_typer(_camera_cli.camera_app, name="camera")
 
+from cableref.plc import cli as _plc_cli  # noqa: E402
+
+app.add_typer(_plc_cli.sim_app, name="sim")
+
 
 def main() -> None:
     """Entry point: run the app, turning a CablerefError into one clear line and exit code 2."""
