@@ -78,6 +78,7 @@ def test_structs_agree_field_by_field(rel: str, py: type[ctypes.Structure]) -> N
 
 def test_sizes_fit_one_request() -> None:
     assert ctypes.sizeof(itf.CableRefCommand) == 3920
+    assert ctypes.sizeof(itf.CableRefStatus) == 296
     for sym, t in itf.PC_WRITTEN.items():
         assert ctypes.sizeof(t) <= itf.MAX_WRITE_BYTES, sym
     assert itf.samples_per_chunk(8) == 60 and itf.samples_per_chunk(12) == 40
