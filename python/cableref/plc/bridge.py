@@ -687,9 +687,11 @@ class AdsController:
                 st = self.status()
                 if self._link_error is not None and self._link_error.action != "PLC watchdog":
                     self._link_error = None
-            except PlcError as exc:
-                if isinstance(exc, AdsPlcError):
-                    self._link_error = exc
+            except AdsPlcError as exc:
+                self._link_error = exc
+                continue
+            except Exception as exc:  # noqa: BLE001 - the heartbeat must outlive any failure
+                self._link_error = AdsPlcError("PC heartbeat", f"{type(exc).__name__}: {exc}")
                 continue
             now = time.monotonic()
             if st.heartbeat != last_plc:
