@@ -5,6 +5,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "apply_step",
+    "paper_step",
     "Robot",
     "Sampler",
     "Trajectory",
@@ -119,3 +121,18 @@ class Sampler:
     def dt(self) -> float: ...
 
 def septic(tau: float) -> list[float]: ...
+def paper_step(
+    euler_et: tuple[float, float, float] | list[float],
+    dc_o: tuple[float, float, float] | list[float],
+    threshold_angle: float,
+    threshold_position: float,
+    saturation_angle: float,
+    saturation_position: float,
+) -> tuple[str, int, float, list[float]]: ...
+def apply_step(
+    commanded: _F,
+    kind: str,
+    axis: int,
+    angle: float,
+    delta: tuple[float, float, float] | list[float],
+) -> _F: ...

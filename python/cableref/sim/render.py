@@ -110,6 +110,7 @@ def render(
     white: float = 230.0,
     background: float = 110.0,
     margin_squares: float = 1.0,
+    texels_per_square: int | None = None,
 ) -> NDArray[np.uint8]:
     """Grayscale uint8 image ``(h, w)`` of the pattern at pose ``T_cw`` (pattern to camera, m).
 
@@ -117,6 +118,12 @@ def render(
     in grey levels; ``jpeg_quality``: encode and decode as JPEG at that quality (None: no JPEG).
     The board is drawn with a white margin of ``margin_squares`` squares on a ``background``
     grey; a board seen from behind is not drawn.
+
+    ``texels_per_square`` fixes the texture resolution; by default it is chosen from the board's
+    distance (about one texel per subsample). A sequence of renders of nearby poses (a simulated
+    camera) should fix it: a resolution that switches with the distance shifts the rendered edges
+    by a fraction of a texel, a pose-dependent bias of about 0.01 deg that a look-and-move loop
+    would chase.
     """
     pat = Pattern.parse(pattern) if isinstance(pattern, str) else pattern
     T = np.asarray(T_cw, dtype=np.float64)
@@ -128,6 +135,8 @@ def render(
     ss = int(supersample)
     if ss < 1:
         raise VisionError(f"supersample must be >= 1, got {supersample}")
+    if texels_per_square is not None and int(texels_per_square) < 1:
+        raise VisionError(f"texels_per_square must be >= 1, got {texels_per_square}")
     if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
         raise VisionError(f"jpeg_quality must be in 1..100, got {jpeg_quality}")
     w, h = camera.image_size
@@ -145,7 +154,11 @@ def render(
         depth = max(float(np.linalg.norm(centre)), 1e-6)
         footprint = depth / (0.5 * (camera.fx + camera.fy)) / ss
         longest = max(nx, ny) * pat.square
-        k = int(np.clip(round(pat.square / footprint), 4, max(4, int(8000 * pat.square / longest))))
+        k_max = max(4, int(8000 * pat.square / longest))
+        if texels_per_square is None:
+            k = int(np.clip(round(pat.square / footprint), 4, k_max))
+        else:
+            k = int(np.clip(int(texels_per_square), 4, k_max))
         tex, x0, y0 = board_texture(pat, k, margin_squares)
         texel = pat.square / k
         H = np.column_stack([R[:, 0], R[:, 1], t])  # board (X, Y, 1) -> normalised camera

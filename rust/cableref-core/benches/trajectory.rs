@@ -32,7 +32,7 @@ fn bench(c: &mut Criterion) {
         let mut s = traj.sampler(1e-3).unwrap();
         b.iter(|| {
             if s.next_into(&mut out).unwrap().is_none() {
-                s = traj.sampler(1e-3).unwrap();
+                s.rewind();
             }
         })
     });

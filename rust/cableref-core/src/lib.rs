@@ -8,6 +8,7 @@
 //! Pose convention (DESIGN.md): `x = [x, y, z, a, b, c]`, position of P in H_O and
 //! `R = Rz(c) Ry(b) Rx(a)` (fixed axes x, then y, then z). SI units throughout.
 
+pub mod correction;
 pub mod error;
 pub mod fk;
 pub mod geometry;

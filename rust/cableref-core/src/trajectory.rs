@@ -486,6 +486,11 @@ impl Sampler {
         Ok(Some(t))
     }
 
+    /// Start again from the first sample (the samples were checked when the sampler was made).
+    pub fn rewind(&mut self) {
+        self.k = 0;
+    }
+
     /// Samples given so far and in all.
     pub fn progress(&self) -> (usize, usize) {
         (self.k, self.n)

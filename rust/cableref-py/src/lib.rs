@@ -11,6 +11,7 @@ use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 
+mod correction;
 mod traj;
 
 pyo3::import_exception!(cableref.errors, CablerefError);
@@ -488,5 +489,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(exp_rotation, m)?)?;
     m.add_function(wrap_pyfunction!(pose_error, m)?)?;
     traj::register(m)?;
+    correction::register(m)?;
     Ok(())
 }

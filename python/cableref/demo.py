@@ -1,0 +1,183 @@
+"""The demos: the whole procedure on the simulated cell, judged against its ground truth.
+
+``homing``: camera on the ground, pattern on the platform; the home drifts like the paper's
+``eps_b`` (millimetres in x and y, about 10 mm in z, tenths of a degree) and is restored.
+``facade``: camera on the platform, pattern on a bracket; the platform arrives about 10 mm and
+1 deg off the recorded pose and is brought back.
+"""
+
+from __future__ import annotations
+
+import math
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cableref.config import CellConfig, default_cell, load_cell
+from cableref.errors import CablerefError
+from cableref.procedure.controller import move_to
+from cableref.procedure.log import RunLog
+from cableref.procedure.run import Progress, record_target, run_reference
+from cableref.procedure.targets import TargetStore
+from cableref.rotation import euler_from_matrix, matrix_from_euler
+from cableref.sim.cell import SimCell, pose_difference
+from cableref.sim.clock import RealClock, VirtualClock
+from cableref.vision import PoseSensor
+
+SCENARIOS = ("homing", "facade")
+
+
+def paper_like_drift(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A drift like eq. 16's eps_b (mean +- std over the paper's trials), mm and deg."""
+    mm = rng.normal([0.445, -1.195, -9.89], [1.79, 0.45, 3.0])
+    deg = rng.normal([-0.2021, 0.1304, 0.3084], [0.2988, 0.1169, 0.349])
+    return mm, deg
+
+
+def facade_offset(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """About 10 mm and 1 deg off, in random directions."""
+    d = rng.normal(size=3)
+    a = rng.normal(size=3)
+    return 10.0 * d / np.linalg.norm(d), 1.0 * a / np.linalg.norm(a)
+
+
+def error_entry(x: Any, x_ref: Any) -> dict[str, list[float]]:
+    dp, de = pose_difference(x, x_ref)
+    return {"position_mm": (dp * 1000).tolist(), "orientation_deg": np.degrees(de).tolist()}
+
+
+def run_demo(
+    scenario: str,
+    *,
+    cell_file: str | Path | None = None,
+    seed: int | None = None,
+    fast: bool = True,
+    strategy: str = "paper",
+    drift_mm: Any = None,
+    drift_deg: Any = None,
+    rog_error_deg: Any = None,
+    out: str | Path | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Run one demo; returns the JSON object the CLI prints."""
+    if scenario not in SCENARIOS:
+        raise CablerefError(f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
+    cfg = load_cell(cell_file if cell_file is not None else default_cell(scenario))
+    sim = cfg.sim
+    if seed is not None:
+        sim = type(sim)(**{**sim.__dict__, "seed": int(seed)})
+    if rog_error_deg is not None:
+        sim = type(sim)(**{**sim.__dict__, "rog_error_deg": tuple(float(v) for v in rog_error_deg)})
+    if strategy != cfg.procedure.strategy:
+        proc = type(cfg.procedure)(**{**cfg.procedure.__dict__, "strategy": strategy})
+        if strategy not in ("paper",):
+            raise CablerefError(f"--strategy: unknown strategy {strategy!r} (have: paper)")
+        cfg = cfg.with_overrides(procedure=proc)
+    cfg = cfg.with_overrides(sim=sim)
+    clock = VirtualClock() if fast else RealClock()
+    cell = SimCell(cfg, clock)
+    rng = np.random.default_rng(sim.seed + 1000)
+
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%f")
+    run_dir = (
+        Path(out) if out is not None else cfg.data_dir / "runs" / f"{stamp}-{scenario}-s{sim.seed}"
+    )
+    run_dir.mkdir(parents=True, exist_ok=True)
+    store = TargetStore(run_dir / "targets")
+    sensor = PoseSensor(cfg.camera, cfg.pattern)
+
+    with RunLog(run_dir / "log.jsonl", clock=clock) as log:
+        log.write("demo", scenario=scenario, seed=sim.seed, cell=str(cfg.path), fast=fast)
+        # 1. The manual installation: the true platform exactly at the target, then record.
+        target_pose = np.r_[sim.target_position_m, np.radians(sim.target_orientation_deg)]
+        cell.place_true(target_pose)
+        clock.sleep(cfg.procedure.settle_s)
+        target = record_target(
+            "home" if scenario == "homing" else "bracket",
+            cell.camera,
+            sensor,
+            clock,
+            cell.controller,
+            proc=cfg.procedure,
+            mounting=cfg.mounting,
+            cell=str(cfg.path),
+        )
+        store.save(target)
+        truth = cell.truth.target_pose
+        log.write("target", name=target.name, c_m=target.c_m, true_pose=truth)
+
+        # 2. The perturbation.
+        if scenario == "homing":
+            d_mm, d_deg = paper_like_drift(rng)
+            if drift_mm is not None:
+                d_mm = np.asarray(drift_mm, dtype=np.float64)
+            if drift_deg is not None:
+                d_deg = np.asarray(drift_deg, dtype=np.float64)
+            cell.drift(d_mm / 1000.0, np.radians(d_deg))
+        else:
+            d_mm, d_deg = facade_offset(rng)
+            if drift_mm is not None:
+                d_mm = np.asarray(drift_mm, dtype=np.float64)
+            if drift_deg is not None:
+                d_deg = np.asarray(drift_deg, dtype=np.float64)
+            cmd = cell.controller.commanded_pose()
+            R = matrix_from_euler(np.radians(d_deg)) @ matrix_from_euler(cmd[3:])
+            move_to(
+                cell.controller,
+                np.r_[cmd[:3] + d_mm / 1000.0, euler_from_matrix(R)],
+                limits=cfg.limits,
+            )
+        clock.sleep(cfg.procedure.settle_s)
+        before = error_entry(cell.true_pose, truth)
+        log.write(
+            "perturbed",
+            drift_mm=list(d_mm),
+            drift_deg=list(d_deg),
+            true_pose=cell.true_pose,
+            error_before=before,
+        )
+
+        # 3. The procedure.
+        t_run = clock.now()
+        res = run_reference(
+            target,
+            cell.controller,
+            cell.camera,
+            sensor,
+            clock,
+            proc=cfg.procedure,
+            limits=cfg.limits,
+            R_og=cfg.R_og,
+            mounting=cfg.mounting,
+            log=log,
+            progress=progress,
+        )
+        after = error_entry(cell.true_pose, truth)
+        summary = {
+            "scenario": scenario,
+            "strategy": cfg.procedure.strategy,
+            "converged": res.converged,
+            "status": res.status,
+            "iterations": res.iterations,
+            "sim_time_s": clock.now() - t_run,
+            "run_dir": str(run_dir),
+            "seed": sim.seed,
+            "error_before": before,
+            "error_after": after,
+            "rog_error_deg": list(sim.rog_error_deg),
+            "message": res.message,
+        }
+        log.write("summary", **summary)
+    return summary
+
+
+def eq16_norms(entry: dict[str, list[float]]) -> tuple[float, float]:
+    """Position error norm (mm) and largest angle (deg) of an error entry."""
+    return float(np.linalg.norm(entry["position_mm"])), float(
+        max(abs(v) for v in entry["orientation_deg"])
+    )
+
+
+__all__ = ["SCENARIOS", "eq16_norms", "run_demo", "CellConfig", "math"]

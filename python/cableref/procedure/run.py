@@ -1,0 +1,274 @@
+"""The look-and-move loop (paper sections 3 and 4.3): measure, error, decide, correct, move, settle.
+
+Python orchestrates measurement, timing and I/O; the error algebra (eqs. 6 to 9) and the
+correction law (eqs. 10 to 15) run in the Rust core. Safety: every command is planned as a checked
+septic trajectory before anything is sent; corrections are saturated; the loop stops on
+divergence (and returns to where it started), on the iteration budget, on the overall timeout and
+when the pattern is lost.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from cableref._arrays import F64
+from cableref.camera.base import FrameSource
+from cableref.config import ProcedureConfig
+from cableref.errors import CablerefError, ProcedureError, TrajectoryError
+from cableref.procedure.controller import Controller, plan_move
+from cableref.procedure.correction import apply_step, error_metric, paper_step
+from cableref.procedure.log import RunLog
+from cableref.procedure.measure import Measurement, measure_window
+from cableref.procedure.targets import Target
+from cableref.rotation import PoseError, pose_error
+from cableref.sim.clock import Clock
+from cableref.trajectory import MotionLimits
+from cableref.vision import PoseSensor
+
+Progress = Callable[[dict[str, Any]], None]
+
+
+@dataclass
+class ReferenceResult:
+    """How a referencing run ended."""
+
+    status: str  # converged, max_iterations, stalled, diverged, timeout, pattern_lost, limits
+    iterations: int
+    message: str
+    start_pose: F64
+    final_commanded: F64
+    elapsed_s: float
+    final_error: dict[str, list[float]] = field(default_factory=dict)
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "status": self.status,
+            "converged": self.converged,
+            "iterations": self.iterations,
+            "message": self.message,
+            "start_pose": self.start_pose.tolist(),
+            "final_commanded": self.final_commanded.tolist(),
+            "elapsed_s": self.elapsed_s,
+            "final_error": self.final_error,
+        }
+
+
+def error_dict(err: PoseError) -> dict[str, list[float]]:
+    return {
+        "euler_et_deg": [math.degrees(v) for v in err.euler_et],
+        "dc_o_mm": [v * 1000.0 for v in err.dc_o],
+    }
+
+
+def measure(
+    source: FrameSource, sensor: PoseSensor, clock: Clock, proc: ProcedureConfig, mounting: str
+) -> Measurement:
+    return measure_window(
+        source,
+        sensor,
+        clock,
+        window_s=proc.window_s,
+        mounting=mounting,
+        min_frames=proc.min_frames,
+        max_reprojection_px=proc.max_reprojection_px,
+        frame_timeout_s=proc.frame_timeout_s,
+    )
+
+
+def run_reference(
+    target: Target,
+    controller: Controller,
+    source: FrameSource,
+    sensor: PoseSensor,
+    clock: Clock,
+    *,
+    proc: ProcedureConfig,
+    limits: MotionLimits,
+    R_og: Any,
+    mounting: str,
+    log: RunLog,
+    progress: Progress | None = None,
+) -> ReferenceResult:
+    """Bring the measured relative pose back to ``target`` (the paper's strategy)."""
+    if target.mounting != mounting:
+        raise CablerefError(
+            f"target {target.name!r} was recorded with mounting {target.mounting!r}, "
+            f"this cell has {mounting!r}"
+        )
+    params = proc.correction
+    R_og = np.asarray(R_og, dtype=np.float64)
+    t0 = clock.now()
+    start = controller.commanded_pose()
+    log.write(
+        "start", target=target.name, commanded=start, strategy=proc.strategy, params=params.__dict__
+    )
+    moves = 0
+    last: tuple[str, float] | None = None
+    growing = 0
+    best, best_at = math.inf, 0
+    history: list[dict[str, Any]] = []
+    err: PoseError | None = None
+
+    def finish(status: str, message: str) -> ReferenceResult:
+        res = ReferenceResult(
+            status=status,
+            iterations=moves,
+            message=message,
+            start_pose=start,
+            final_commanded=controller.commanded_pose(),
+            elapsed_s=clock.now() - t0,
+            final_error=error_dict(err) if err is not None else {},
+            history=history,
+        )
+        log.write("end", **res.to_dict())
+        if progress:
+            progress({"event": "end", **res.to_dict()})
+        return res
+
+    while True:
+        if clock.now() - t0 > proc.timeout_s:
+            controller.halt()
+            return finish("timeout", f"not converged within timeout_s = {proc.timeout_s} s")
+        try:
+            m = measure(source, sensor, clock, proc, mounting)
+        except ProcedureError as exc:
+            controller.halt()
+            return finish("pattern_lost", str(exc))
+        err = pose_error(R_og, m.R_gp, target.R, m.c, target.c)
+        step = paper_step(err, params)
+        a_m, p_m = error_metric(err, params)
+        rec = {
+            "iteration": moves,
+            **error_dict(err),
+            "c_m": m.c.tolist(),
+            "euler_gp_deg": np.degrees(_euler(m.R_gp)).tolist(),
+            "std_mm": m.estimate.std_mm.tolist(),
+            "std_deg": m.estimate.std_deg.tolist(),
+            "n_frames": m.estimate.n_frames,
+            "t_start": m.t_start,
+            "t_end": m.t_end,
+            "step": step.to_dict(),
+            "commanded": controller.commanded_pose().tolist(),
+        }
+        history.append(rec)
+        log.write("measure", **rec)
+        if progress:
+            progress({"event": "measure", **rec, "describe": step.describe()})
+        if step.kind == "converged":
+            return finish("converged", f"converged after {moves} corrections")
+        if moves >= proc.max_iterations:
+            controller.halt()
+            return finish("max_iterations", f"not converged in max_iterations = {moves}")
+        metric = a_m if step.kind == "rotate" else p_m
+        growing = (
+            growing + 1 if last is not None and last[0] == step.kind and metric > last[1] else 0
+        )
+        last = (step.kind, metric)
+        if growing >= proc.divergence_iterations:
+            msg = f"diverging: the {step.kind} error grew {growing} times in a row"
+            log.write("diverged", message=msg)
+            _return_to(controller, start, limits, proc, clock, log)
+            return finish("diverged", msg + "; returned to the start pose")
+        new_cmd = apply_step(controller.commanded_pose(), step)
+        try:
+            traj = plan_move(controller, new_cmd, limits=limits, min_duration=proc.min_move_s)
+        except TrajectoryError as exc:
+            controller.halt()
+            return finish("limits", f"correction refused before sending: {exc}")
+        log.write(
+            "command",
+            iteration=moves,
+            start=traj.start,
+            end=traj.end,
+            duration_s=traj.duration,
+            step=step.to_dict(),
+        )
+        t_move = clock.now()
+        controller.move_along(traj)
+        controller.wait_idle(traj.duration + proc.frame_timeout_s)
+        moves += 1
+        clock.sleep(proc.settle_s)
+        log.write(
+            "moved",
+            iteration=moves,
+            t_move=t_move,
+            duration_s=traj.duration,
+            settled_at=clock.now(),
+        )
+
+
+def _euler(R: F64) -> F64:
+    from cableref.rotation import euler_from_matrix
+
+    return euler_from_matrix(R)
+
+
+def _return_to(
+    controller: Controller,
+    pose: F64,
+    limits: MotionLimits,
+    proc: ProcedureConfig,
+    clock: Clock,
+    log: RunLog,
+) -> None:
+    try:
+        traj = plan_move(controller, pose, limits=limits, min_duration=proc.min_move_s)
+    except TrajectoryError as exc:
+        controller.halt()
+        log.write("return_refused", message=str(exc))
+        return
+    controller.move_along(traj)
+    controller.wait_idle(traj.duration + proc.frame_timeout_s)
+    log.write("returned", pose=pose)
+
+
+def record_target(
+    name: str,
+    source: FrameSource,
+    sensor: PoseSensor,
+    clock: Clock,
+    controller: Controller,
+    *,
+    proc: ProcedureConfig,
+    mounting: str,
+    cell: str = "",
+    window_s: float | None = None,
+) -> Target:
+    """A full measurement phase at the current pose, as a :class:`Target` (not yet stored)."""
+    w = proc.window_s if window_s is None else window_s
+    m = measure_window(
+        source,
+        sensor,
+        clock,
+        window_s=w,
+        mounting=mounting,
+        min_frames=proc.min_frames,
+        max_reprojection_px=proc.max_reprojection_px,
+        frame_timeout_s=proc.frame_timeout_s,
+    )
+    return Target(
+        name=name,
+        c_m=m.c.tolist(),
+        R_gp=m.R_gp.tolist(),
+        commanded_pose=controller.commanded_pose().tolist(),
+        mounting=mounting,
+        pattern=sensor.pattern.canonical_spec,
+        camera=sensor.camera.to_dict(),
+        spread={
+            "std_mm": m.estimate.std_mm.tolist(),
+            "std_deg": m.estimate.std_deg.tolist(),
+            "reprojection_rms_px": m.estimate.reprojection_rms_px,
+        },
+        n_frames=m.estimate.n_frames,
+        cell=cell,
+    )

@@ -1,0 +1,350 @@
+"""The simulated cell: a "true" robot that differs from the nominal model, a controller that
+commands lengths from the nominal IK, and a camera that renders what the true platform shows.
+
+The ground truth (the true platform pose) plays the part of the paper's laser tracker: the
+procedure never sees it; the demo compares against it.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from cableref._arrays import F64, pose6
+from cableref.camera.base import Frame
+from cableref.config import CellConfig
+from cableref.errors import CameraError, ProcedureError
+from cableref.robot import Robot
+from cableref.rotation import euler_from_matrix, matrix_from_euler
+from cableref.sim.clock import Clock, sleep_until
+from cableref.sim.render import render
+from cableref.trajectory import Trajectory
+
+
+def pose_matrix(pose: Any) -> F64:
+    """``T_OP`` (4 x 4) of a pose ``[x, y, z, a, b, c]``."""
+    x = pose6(pose)
+    T = np.eye(4)
+    T[:3, :3] = matrix_from_euler(x[3:])
+    T[:3, 3] = x[:3]
+    return T
+
+
+def pose_of_matrix(T: Any) -> F64:
+    T = np.asarray(T, dtype=np.float64)
+    return np.r_[T[:3, 3], euler_from_matrix(T[:3, :3])]
+
+
+def pose_difference(x: Any, x_ref: Any) -> tuple[F64, F64]:
+    """Eq. 16's error: position ``x - x_ref`` (m) and the Euler triplet of ``R R_ref^T`` (rad)."""
+    a, b = pose6(x), pose6(x_ref)
+    dR = matrix_from_euler(a[3:]) @ matrix_from_euler(b[3:]).T
+    return a[:3] - b[:3], euler_from_matrix(dR)
+
+
+def perturbed_robot(
+    nominal: Robot, rng: np.random.Generator, anchor_sigma_m: float, radius_sigma_m: float
+) -> Robot:
+    """The true robot: anchors and pulley radii off by Gaussian errors."""
+    d = nominal.to_dict()
+    m = nominal.n_cables
+    d["base"] = d["base"] + rng.normal(0.0, anchor_sigma_m, (m, 3))
+    radius = d["pulley_radius"]
+    d["pulley_radius"] = np.where(
+        radius > 0, np.maximum(radius + rng.normal(0.0, radius_sigma_m, m), 0.0), 0.0
+    )
+    d["name"] = f"{nominal.name} (true)"
+    return Robot.from_dict(d)
+
+
+class TruePlant:
+    """Where the platform really goes for commanded (unstretched) cable lengths.
+
+    The geometric length of cable i is ``l_i (1 + strain) + offset_i``: elastic stretch
+    proportional to length, and offsets that make the home drift (creep, slipped drums). The
+    platform settles at the least-squares pose of the true robot for those lengths (equal cable
+    stiffness, quasi-static), warm-started from where it was.
+    """
+
+    def __init__(self, true_robot: Robot, offsets_m: Any, strain: float, pose: Any) -> None:
+        self.robot = true_robot
+        self.offsets = np.array(offsets_m, dtype=np.float64)
+        self.strain = float(strain)
+        self.pose = pose6(pose).copy()
+        self.lengths = np.zeros(true_robot.n_cables)
+        self.cycles = 0
+
+    def geometric(self, lengths: Any) -> F64:
+        return np.asarray(lengths, dtype=np.float64) * (1.0 + self.strain) + self.offsets
+
+    def pose_for(self, lengths: Any, guess: Any = None) -> F64:
+        g = self.pose if guess is None else guess
+        return self.robot.fk(self.geometric(lengths), g, max_residual=0.05)
+
+    def command_lengths(self, lengths: Any) -> None:
+        """One controller cycle: the drives reach ``lengths``; the platform follows."""
+        self.lengths = np.array(lengths, dtype=np.float64)
+        self.pose = self.pose_for(self.lengths)
+        self.cycles += 1
+
+    def actual_lengths(self) -> F64:
+        return self.lengths.copy()
+
+
+class PoseHistory:
+    """The true pose over time (piecewise constant), for a camera that lags behind."""
+
+    def __init__(self, t0: float, pose: Any) -> None:
+        self.t: list[float] = [t0]
+        self.poses: list[F64] = [pose6(pose).copy()]
+
+    def add(self, t: float, pose: Any) -> None:
+        if t < self.t[-1]:
+            raise ValueError("history must grow in time")
+        self.t.append(t)
+        self.poses.append(pose6(pose).copy())
+        if len(self.t) > 20000:  # keep memory bounded on long runs
+            del self.t[:10000], self.poses[:10000]
+
+    def at(self, t: float) -> F64:
+        k = bisect.bisect_right(self.t, t) - 1
+        return self.poses[max(k, 0)]
+
+
+class SimController:
+    """The controller interface in process: nominal IK, true plant, virtual or real clock."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        plant: TruePlant,
+        clock: Clock,
+        history: PoseHistory,
+        commanded: Any,
+        history_dt: float = 0.05,
+    ) -> None:
+        self._robot = robot
+        self.plant = plant
+        self.clock = clock
+        self.history = history
+        self._commanded = pose6(commanded).copy()
+        self._busy_until = clock.now()
+        self.history_dt = history_dt
+        self.moves = 0
+        self.halted = False
+
+    @property
+    def robot(self) -> Robot:
+        return self._robot
+
+    def commanded_pose(self) -> F64:
+        return self._commanded.copy()
+
+    def move_along(self, trajectory: Trajectory) -> None:
+        if not self.is_idle():
+            raise ProcedureError("controller busy: a move is still running")
+        if not np.allclose(trajectory.start, self._commanded, atol=1e-9):
+            raise ProcedureError("trajectory does not start at the commanded pose")
+        trajectory.check(0.001)  # every 1 ms sample within the limits, before anything moves
+        t0 = self.clock.now()
+        T = trajectory.duration
+        n = max(1, math.ceil(T / self.history_dt))
+        for k in range(1, n + 1):
+            t = min(k * self.history_dt, T)
+            self.plant.command_lengths(trajectory.at(t).lengths)
+            self.history.add(t0 + t, self.plant.pose)
+        self._commanded = pose6(trajectory.end).copy()
+        self._busy_until = t0 + T
+        self.moves += 1
+        self.halted = False
+
+    def wait_idle(self, timeout_s: float) -> None:
+        left = self._busy_until - self.clock.now()
+        if left > timeout_s:
+            self.clock.sleep(timeout_s)
+            raise ProcedureError(f"controller: move not finished within {timeout_s} s")
+        sleep_until(self.clock, self._busy_until)
+
+    def halt(self) -> None:
+        self._busy_until = self.clock.now()
+        self.halted = True
+
+    def is_idle(self) -> bool:
+        return self.clock.now() >= self._busy_until - 1e-12
+
+
+class SimCamera:
+    """A :class:`~cableref.camera.FrameSource` rendering the pattern from the true pose.
+
+    Frames come at ``fps`` on the cell's clock and show the scene ``delay_s`` earlier (the paper's
+    wireless delay). The noise-free image of one pose is rendered once and cached; each frame adds
+    its own noise and goes through JPEG, as a real camera's would.
+    """
+
+    def __init__(self, cell: SimCell) -> None:
+        self.cell = cell
+        cfg = cell.config.sim
+        self.fps = cfg.fps
+        self.delay = cfg.delay_s
+        self.noise = cfg.noise_std
+        self.quality = cfg.jpeg_quality
+        self._seq = 0
+        self._last_t = -math.inf
+        self._cache_key: bytes | None = None
+        self._cache_img: np.ndarray | None = None
+        self.occluded = False
+        self.frames = 0
+        self._k: int | None = None
+        cv2.setRNGSeed(int(cfg.seed) + 12345)  # cv2.randn draws from the global RNG
+
+    def _clean(self, pose: F64) -> np.ndarray:
+        key = np.round(pose, 12).tobytes() + bytes([self.occluded])
+        if key != self._cache_key:
+            T_cw = self.cell.T_cw_true(pose)
+            img = render(
+                self.cell.config.pattern,
+                self.cell.config.camera,
+                T_cw,
+                blur_px=self.cell.config.sim.blur_px,
+            )
+            if self.occluded:
+                img[:, :] = 110
+            self._cache_key, self._cache_img = key, img.astype(np.float32)
+        assert self._cache_img is not None
+        return self._cache_img
+
+    def _texels(self, T_cw: F64) -> int:
+        # One texture resolution for the whole run (from the first view, about one texel per
+        # subsample of the default 2 x 2 supersampling): see render()'s texels_per_square.
+        if self._k is None:
+            cam = self.cell.config.camera
+            depth = float(np.linalg.norm(T_cw[:3, 3]))
+            footprint = depth / (0.5 * (cam.fx + cam.fy)) / 2
+            self._k = max(4, round(self.cell.config.pattern.square / footprint))
+        return self._k
+
+    def latest(self, timeout: float = 5.0) -> Frame:
+        clock = self.cell.clock
+        now = clock.now()
+        t_f = math.floor(max(now, self._last_t) * self.fps + 1e-9) / self.fps + 1.0 / self.fps
+        if t_f - now > timeout:
+            clock.sleep(timeout)
+            raise CameraError(f"sim camera: no frame within {timeout} s")
+        sleep_until(clock, t_f)
+        self._last_t = t_f
+        pose = self.cell.history.at(t_f - self.delay)
+        img = self._clean(pose).copy()
+        if self.noise > 0:
+            noise = np.empty(img.shape, np.float32)
+            cv2.randn(noise, np.array([0.0]), np.array([self.noise]))
+            img += noise
+        gray = np.clip(img, 0, 255).astype(np.uint8)
+        ok, buf = cv2.imencode(".jpg", gray, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+        if not ok:
+            raise CameraError("sim camera: JPEG encoding failed")
+        jpeg = buf.tobytes()
+        dec = np.asarray(cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE), dtype=np.uint8)
+        self._seq += 1
+        self.frames += 1
+        return Frame.from_gray(dec, self._seq, t_f, jpeg, captured=t_f - self.delay)
+
+    def stats(self) -> dict[str, Any]:
+        return {"fps": self.fps, "frames": self.frames, "delay_s": self.delay}
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> SimCamera:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass
+class Truth:
+    """What the laser tracker would say: the true target pose, recorded once."""
+
+    target_pose: F64
+
+
+class SimCell:
+    """The whole simulated cell built from a cell config."""
+
+    def __init__(self, config: CellConfig, clock: Clock) -> None:
+        self.config = config
+        self.clock = clock
+        s = config.sim
+        rng = np.random.default_rng(s.seed)
+        self.rng = rng
+        self.nominal = config.robot
+        self.true_robot = perturbed_robot(
+            self.nominal, rng, s.anchor_sigma_mm / 1000.0, s.pulley_radius_sigma_mm / 1000.0
+        )
+        target = np.r_[s.target_position_m, np.radians(s.target_orientation_deg)]
+        offsets = rng.normal(0.0, s.length_offset_sigma_mm / 1000.0, self.nominal.n_cables)
+        self.plant = TruePlant(self.true_robot, offsets, s.stretch_strain, target)
+        self.history = PoseHistory(clock.now(), target)
+        self.controller = SimController(self.nominal, self.plant, clock, self.history, target)
+        # Ground truth of the mounting: R_OG true = (R_og error) * configured R_og.
+        R_err = matrix_from_euler(np.radians(s.rog_error_deg))
+        self.T_OG = np.eye(4)
+        self.T_OG[:3, :3] = R_err @ matrix_from_euler(np.radians(config.r_og_deg))
+        self.T_OG[:3, 3] = s.ground_part_position_m
+        self.T_PPp = pose_matrix(
+            np.r_[s.platform_part_position_m, np.radians(s.platform_part_orientation_deg)]
+        )
+        self.camera = SimCamera(self)
+        self.truth = Truth(target_pose=target)
+
+    @property
+    def true_pose(self) -> F64:
+        return self.plant.pose.copy()
+
+    def T_cw_true(self, pose: Any) -> F64:
+        """Pattern-to-camera transform the camera sees with the platform at ``pose``."""
+        T_GPp = np.linalg.inv(self.T_OG) @ pose_matrix(pose) @ self.T_PPp
+        if self.config.mounting == "camera_fixed":
+            return np.asarray(T_GPp, dtype=np.float64)  # G = camera, P' = pattern
+        return np.asarray(np.linalg.inv(T_GPp), dtype=np.float64)  # P' = camera, G = pattern
+
+    def set_commanded(self, pose: Any) -> None:
+        """Jog the controller to ``pose`` at once (set-up only, not a procedure move)."""
+        x = pose6(pose)
+        self.controller._commanded = x.copy()
+        self.plant.command_lengths(self.nominal.ik(x))
+        self.history.add(self.clock.now(), self.plant.pose)
+
+    def place_true(self, target: Any, iterations: int = 20) -> F64:
+        """Put the true platform at ``target`` (the paper's manual installation, done with the
+        simulator's ground truth); returns the commanded pose that gets it there."""
+        x_t = pose6(target)
+        cmd = x_t.copy()
+        R_t = matrix_from_euler(x_t[3:])
+        for _ in range(iterations):
+            x = self.plant.pose_for(self.nominal.ik(cmd))
+            dp, _ = pose_difference(x, x_t)
+            R_c = matrix_from_euler(cmd[3:])
+            R_c = R_t @ matrix_from_euler(x[3:]).T @ R_c
+            cmd = np.r_[cmd[:3] - dp, euler_from_matrix(R_c)]
+            if np.abs(dp).max() < 1e-10 and abs(np.linalg.norm(pose_difference(x, x_t)[1])) < 1e-10:
+                break
+        self.set_commanded(cmd)
+        self.truth = Truth(target_pose=self.true_pose)
+        return cmd
+
+    def drift(self, drift_m: Any, drift_rad: Any) -> None:
+        """Make the home drift: cable offsets change so that the same commanded pose now puts
+        the true platform at ``truth + drift`` (creep, temperature, a slipped drum)."""
+        x = self.true_pose
+        R = matrix_from_euler(np.asarray(drift_rad, dtype=np.float64)) @ matrix_from_euler(x[3:])
+        moved = np.r_[x[:3] + np.asarray(drift_m, dtype=np.float64), euler_from_matrix(R)]
+        dl = self.true_robot.ik(moved) - self.true_robot.ik(x)
+        self.plant.offsets = self.plant.offsets + dl
+        self.plant.command_lengths(self.plant.lengths)
+        self.history.add(self.clock.now(), self.plant.pose)
