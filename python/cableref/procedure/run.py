@@ -169,11 +169,22 @@ def run_reference(
         if moves >= proc.max_iterations:
             controller.halt()
             return finish("max_iterations", f"not converged in max_iterations = {moves}")
+        # Divergence: the error of the phase being corrected grows k times in a row. Wobbles at
+        # the measurement's floor (a few thresholds) are not divergence: they end as a stall.
         metric = a_m if step.kind == "rotate" else p_m
-        growing = (
-            growing + 1 if last is not None and last[0] == step.kind and metric > last[1] else 0
-        )
+        grew = last is not None and last[0] == step.kind and metric > last[1] and metric > 3.0
+        growing = growing + 1 if grew else 0
         last = (step.kind, metric)
+        combined = max(a_m, p_m)
+        if combined < best:
+            best, best_at = combined, moves
+        elif moves - best_at >= proc.stall_iterations:
+            controller.halt()
+            return finish(
+                "stalled",
+                f"no progress in {proc.stall_iterations} corrections (best error {best:.2f} "
+                "thresholds): the measurement's floor is above the thresholds",
+            )
         if growing >= proc.divergence_iterations:
             msg = f"diverging: the {step.kind} error grew {growing} times in a row"
             log.write("diverged", message=msg)
