@@ -121,6 +121,13 @@ from cableref.plc import cli as _plc_cli  # noqa: E402
 
 app.add_typer(_plc_cli.sim_app, name="sim")
 
+from cableref.procedure import cli as _procedure_cli  # noqa: E402
+
+app.add_typer(_procedure_cli.target_app, name="target")
+app.add_typer(_procedure_cli.demo_app, name="demo")
+app.command("reference")(_procedure_cli.reference_cmd)
+app.command("home")(_procedure_cli.home_cmd)
+
 
 def main() -> None:
     """Entry point: run the app, turning a CablerefError into one clear line and exit code 2."""

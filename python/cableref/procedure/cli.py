@@ -1,0 +1,373 @@
+"""``cableref target ...``, ``cableref reference``, ``cableref home``, ``cableref demo ...``."""
+
+from __future__ import annotations
+
+import math
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from cableref.errors import CablerefError
+
+console = Console(stderr=True)
+target_app = typer.Typer(help="Record, list, show and delete stored targets.", no_args_is_help=True)
+demo_app = typer.Typer(
+    help="The main job on the simulated cell: record, perturb, reference, compare with the truth.",
+    no_args_is_help=True,
+)
+
+CellOpt = Annotated[Path, typer.Option("--cell", help="Cell config (TOML).")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
+FastOpt = Annotated[
+    bool,
+    typer.Option("--fast/--real-time", help="Virtual clock (seconds) or wall clock (simulator)."),
+]
+
+
+def _print_json(obj: Any) -> None:
+    from cableref.cli import print_json
+
+    print_json(obj)
+
+
+def _progress(quiet: bool) -> Any:
+    """A progress callback printing one line per iteration (rich, on stderr)."""
+    if quiet:
+        return None
+
+    def cb(d: dict[str, Any]) -> None:
+        if d.get("event") == "measure":
+            e = ", ".join(f"{v:+.4f}" for v in d["euler_et_deg"])
+            p = ", ".join(f"{v:+.3f}" for v in d["dc_o_mm"])
+            console.print(
+                f"[bold]iter {d['iteration']:2d}[/bold]  E^T [{e}] deg  dc_O [{p}] mm  "
+                f"({d['n_frames']} frames) -> [cyan]{d['describe']}[/cyan]",
+                highlight=False,
+            )
+        elif d.get("event") == "end":
+            colour = "green" if d["converged"] else "red"
+            console.print(f"[{colour}]{d['status']}[/{colour}]: {d['message']}", highlight=False)
+
+    return cb
+
+
+def _store(cfg: Any) -> Any:
+    from cableref.procedure.targets import TargetStore
+
+    return TargetStore(cfg.data_dir / "targets")
+
+
+@target_app.command("record")
+def target_record(
+    name: Annotated[str, typer.Argument(help="Target name (e.g. home).")],
+    cell: CellOpt,
+    window_s: Annotated[
+        float | None, typer.Option(help="Measurement window (s); default: the cell's.")
+    ] = None,
+    fast: FastOpt = True,
+    json_out: JsonOpt = False,
+) -> None:
+    """Run a full measurement phase at the current pose and store it as target NAME."""
+    from cableref.config import load_cell
+    from cableref.procedure.run import record_target
+    from cableref.procedure.targets import check_name
+    from cableref.runtime import open_cell
+
+    check_name(name)
+    cfg = load_cell(cell)
+    with open_cell(cfg, fast=fast) as rt:
+        w = cfg.procedure.window_s if window_s is None else window_s
+        console.print(f"recording target {name!r} ({w} s window)...")
+        t = record_target(
+            name,
+            rt.source,
+            rt.sensor,
+            rt.clock,
+            rt.controller,
+            proc=cfg.procedure,
+            mounting=cfg.mounting,
+            cell=str(cfg.path),
+            window_s=window_s,
+        )
+    path = _store(cfg).save(t)
+    if json_out:
+        _print_json({"name": name, "path": str(path), **t.to_dict()})
+    else:
+        console.print(
+            f"stored {path}: c = {[round(v * 1000, 3) for v in t.c_m]} mm, "
+            f"{t.n_frames} frames, spread {[round(v, 4) for v in t.spread['std_mm']]} mm"
+        )
+
+
+@target_app.command("list")
+def target_list(cell: CellOpt, json_out: JsonOpt = False) -> None:
+    """List the stored targets of a cell."""
+    from cableref.config import load_cell
+
+    cfg = load_cell(cell)
+    store = _store(cfg)
+    names = store.names()
+    if json_out:
+        _print_json({"dir": str(store.dir), "targets": names})
+        return
+    table = Table(title=f"targets in {store.dir}")
+    for col in ("name", "recorded", "frames", "c [mm]"):
+        table.add_column(col)
+    for n in names:
+        t = store.load(n)
+        table.add_row(
+            n, t.recorded_at, str(t.n_frames), ", ".join(f"{v * 1000:.2f}" for v in t.c_m)
+        )
+    Console().print(table)
+
+
+@target_app.command("show")
+def target_show(
+    name: Annotated[str, typer.Argument(help="Target name.")],
+    cell: CellOpt,
+    json_out: JsonOpt = False,
+) -> None:
+    """Show one stored target."""
+    from cableref.config import load_cell
+
+    t = _store(load_cell(cell)).load(name)
+    if json_out:
+        _print_json(t.to_dict())
+        return
+    from cableref.rotation import euler_from_matrix
+
+    e = [math.degrees(v) for v in euler_from_matrix(t.R)]
+    Console().print(
+        f"[bold]{t.name}[/bold] recorded {t.recorded_at} ({t.mounting}, {t.pattern})\n"
+        f"  c*      = [{', '.join(f'{v * 1000:.3f}' for v in t.c_m)}] mm\n"
+        f"  R_gp*   = Euler [{', '.join(f'{v:.4f}' for v in e)}] deg\n"
+        f"  spread  = {t.spread}\n  frames  = {t.n_frames}\n  command = {t.commanded_pose}"
+    )
+
+
+@target_app.command("delete")
+def target_delete(
+    name: Annotated[str, typer.Argument(help="Target name.")],
+    cell: CellOpt,
+    yes: Annotated[bool, typer.Option("--yes", help="Do not ask.")] = False,
+) -> None:
+    """Delete a stored target."""
+    from cableref.config import load_cell
+
+    store = _store(load_cell(cell))
+    store.load(name)  # exists and readable, or a clear error
+    if not yes and not typer.confirm(f"delete target {name!r}?"):
+        raise typer.Exit(1)
+    store.delete(name)
+    console.print(f"deleted {name}")
+
+
+def reference_cmd(
+    name: Annotated[str, typer.Argument(help="The stored target to bring the platform back to.")],
+    cell: CellOpt,
+    fast: FastOpt = True,
+    out: Annotated[
+        Path | None, typer.Option(help="Run directory (default under data_dir/runs).")
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No per-iteration progress.")] = False,
+    json_out: JsonOpt = False,
+) -> None:
+    """Reference the platform to a stored target (the paper's look-and-move procedure)."""
+    from cableref.config import load_cell
+    from cableref.procedure.log import RunLog
+    from cableref.procedure.run import run_reference
+    from cableref.runtime import open_cell
+
+    cfg = load_cell(cell)
+    target = _store(cfg).load(name)
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%f")
+    run_dir = out if out is not None else cfg.data_dir / "runs" / f"{stamp}-{name}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with (
+        open_cell(cfg, fast=fast, perturbed=True) as rt,
+        RunLog(run_dir / "log.jsonl", clock=rt.clock) as log,
+    ):
+        res = run_reference(
+            target,
+            rt.controller,
+            rt.source,
+            rt.sensor,
+            rt.clock,
+            proc=cfg.procedure,
+            limits=cfg.limits,
+            R_og=cfg.R_og,
+            mounting=cfg.mounting,
+            log=log,
+            progress=_progress(quiet or json_out),
+        )
+    summary = {**res.to_dict(), "run_dir": str(run_dir), "target": name}
+    if json_out:
+        _print_json(summary)
+    if not res.converged:
+        raise typer.Exit(3)
+
+
+def home_cmd(
+    cell: CellOpt,
+    fast: FastOpt = True,
+    out: Annotated[Path | None, typer.Option(help="Run directory.")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No per-iteration progress.")] = False,
+    json_out: JsonOpt = False,
+) -> None:
+    """Homing: reference to the target named 'home'."""
+    reference_cmd("home", cell, fast, out, quiet, json_out)
+
+
+def _floats(text: str | None, what: str) -> list[float] | None:
+    if text is None:
+        return None
+    from cableref.cli import parse_floats
+
+    return parse_floats(text, 3, what)
+
+
+def _demo(scenario: str, **kw: Any) -> None:
+    from cableref.demo import run_demo
+
+    json_out = kw.pop("json_out")
+    repeat = kw.pop("repeat")
+    quiet = kw.pop("quiet")
+    if repeat < 1:
+        raise CablerefError(f"--repeat: must be >= 1, got {repeat}")
+    for key, what in (
+        ("drift_mm", "--drift-mm"),
+        ("drift_deg", "--drift-deg"),
+        ("rog_error_deg", "--rog-error-deg"),
+    ):
+        kw[key] = _floats(kw[key], what)
+    seed0 = kw.pop("seed")
+    out = kw.pop("out")
+    summaries = []
+    for k in range(repeat):
+        seed = seed0 + k
+        run_out = out if (out is None or repeat == 1) else out / f"seed{seed}"
+        s = run_demo(
+            scenario,
+            seed=seed,
+            out=run_out,
+            progress=_progress(quiet or json_out or repeat > 1),
+            **kw,
+        )
+        summaries.append(s)
+        if repeat > 1 and not json_out:
+            console.print(
+                f"seed {seed}: {s['status']} in {s['iterations']} iterations, "
+                f"{s['sim_time_s']:.1f} s simulated"
+            )
+    if repeat == 1:
+        s = summaries[0]
+        if json_out:
+            _print_json(s)
+        else:
+            _print_eq16([s])
+        if not s["converged"]:
+            raise typer.Exit(3)
+        return
+    if json_out:
+        _print_json({"scenario": scenario, "runs": summaries})
+    else:
+        _print_eq16(summaries)
+
+
+def _print_eq16(summaries: list[dict[str, Any]]) -> None:
+    """Error before and after against the ground truth, laid out like the paper's eq. (16)."""
+    import numpy as np
+
+    b = np.array(
+        [s["error_before"]["position_mm"] + s["error_before"]["orientation_deg"] for s in summaries]
+    )
+    a = np.array(
+        [s["error_after"]["position_mm"] + s["error_after"]["orientation_deg"] for s in summaries]
+    )
+    n = len(summaries)
+    runs = f"{n} run" + ("s" if n > 1 else "")
+    title = f"{summaries[0]['scenario']}: error against the ground truth ({runs})"
+    table = Table(title=title)
+    table.add_column("")
+    table.add_column("unit")
+    table.add_column("eps_b (before)", justify="right")
+    table.add_column("eps_a (after)", justify="right")
+    for i, (lab, unit) in enumerate(
+        zip("x y z a b c".split(), ["mm"] * 3 + ["deg"] * 3, strict=True)
+    ):
+        fmt = "{:+.3f}" if i < 3 else "{:+.4f}"
+        if n > 1:
+            cell_b = f"{fmt.format(b[:, i].mean())} ± {abs(b[:, i].std(ddof=1)):.4f}"
+            cell_a = f"{fmt.format(a[:, i].mean())} ± {abs(a[:, i].std(ddof=1)):.4f}"
+        else:
+            cell_b, cell_a = fmt.format(b[0, i]), fmt.format(a[0, i])
+        table.add_row(lab, unit, cell_b, cell_a)
+    out = Console()
+    out.print(table)
+    it = np.array([s["iterations"] for s in summaries], dtype=float)
+    tt = np.array([s["sim_time_s"] for s in summaries], dtype=float)
+    conv = sum(bool(s["converged"]) for s in summaries)
+    norm_a = np.linalg.norm(a[:, :3], axis=1)
+    out.print(
+        f"converged {conv}/{n}; iterations {it.mean():.1f}"
+        + (f" ± {it.std(ddof=1):.1f}" if n > 1 else "")
+        + f"; simulated time {tt.mean():.1f} s; after: |position| max {norm_a.max():.3f} mm, "
+        f"largest angle {np.abs(a[:, 3:]).max():.4f} deg"
+    )
+    if n == 1:
+        out.print(f"run directory: {summaries[0]['run_dir']}")
+
+
+def _demo_command(scenario: str) -> Any:
+    def cmd(
+        seed: Annotated[
+            int, typer.Option(help="Seed of the simulated cell (and of the drift).")
+        ] = 0,
+        fast: FastOpt = True,
+        strategy: Annotated[str, typer.Option(help="Correction strategy: paper.")] = "paper",
+        drift_mm: Annotated[
+            str | None, typer.Option("--drift-mm", help="Perturbation x,y,z (mm).")
+        ] = None,
+        drift_deg: Annotated[
+            str | None, typer.Option("--drift-deg", help="Perturbation a,b,c (deg).")
+        ] = None,
+        rog_error_deg: Annotated[
+            str | None,
+            typer.Option("--rog-error-deg", help="Error of the configured R_og a,b,c (deg)."),
+        ] = None,
+        cell: Annotated[
+            Path | None, typer.Option("--cell", help="Cell config (default: built in).")
+        ] = None,
+        out: Annotated[Path | None, typer.Option("--out", help="Run directory.")] = None,
+        repeat: Annotated[int, typer.Option(help="Run this many seeds (seed, seed+1, ...).")] = 1,
+        quiet: Annotated[bool, typer.Option("--quiet", help="No per-iteration progress.")] = False,
+        json_out: JsonOpt = False,
+    ) -> None:
+        _demo(
+            scenario,
+            seed=seed,
+            fast=fast,
+            strategy=strategy,
+            drift_mm=drift_mm,
+            drift_deg=drift_deg,
+            rog_error_deg=rog_error_deg,
+            cell_file=cell,
+            out=out,
+            repeat=repeat,
+            quiet=quiet,
+            json_out=json_out,
+        )
+
+    cmd.__doc__ = {
+        "homing": "Homing demo: camera on the ground; the home drifts like the paper's eps_b.",
+        "facade": "Facade demo: camera on the platform; arrive ~10 mm and 1 deg off a bracket.",
+    }[scenario]
+    return cmd
+
+
+demo_app.command("homing")(_demo_command("homing"))
+demo_app.command("facade")(_demo_command("facade"))

@@ -1,0 +1,122 @@
+"""Open a cell for work: its controller, its camera and its clock, from the cell config.
+
+``controller = "sim"``: the simulated cell in process (virtual clock with ``fast``), the true
+platform placed at the target pose of ``[sim]`` for recording and, for referencing, perturbed as
+in the demos. ``controller = "ads"``: the ADS bridge to the PLC named in ``[ads]`` and the camera
+of ``camera.source`` (an MJPEG URL, a device, a folder), on the wall clock.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from cableref.camera.base import FrameSource
+from cableref.config import CellConfig
+from cableref.errors import ConfigError
+from cableref.procedure.controller import Controller, move_to
+from cableref.rotation import euler_from_matrix, matrix_from_euler
+from cableref.sim.clock import Clock, RealClock, VirtualClock
+from cableref.vision import PoseSensor
+
+
+@dataclass
+class CellRuntime:
+    """What the procedure runs on."""
+
+    config: CellConfig
+    controller: Controller
+    source: FrameSource
+    clock: Clock
+    sensor: PoseSensor
+    sim: Any = None  # the SimCell when simulated: its ground truth
+    closers: list[Callable[[], None]] = field(default_factory=list)
+
+    def close(self) -> None:
+        while self.closers:
+            try:
+                self.closers.pop()()
+            except Exception:  # noqa: BLE001 (closing must go on)
+                pass
+
+    def __enter__(self) -> CellRuntime:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def paper_like_drift(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A home drift like eq. 16's eps_b (mean +- std of the paper's trials), mm and deg."""
+    mm = rng.normal([0.445, -1.195, -9.89], [1.79, 0.45, 3.0])
+    deg = rng.normal([-0.2021, 0.1304, 0.3084], [0.2988, 0.1169, 0.349])
+    return mm, deg
+
+
+def arrival_offset(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """About 10 mm and 1 deg off, in random directions (the platform "in the neighbourhood")."""
+    d = rng.normal(size=3)
+    a = rng.normal(size=3)
+    return 10.0 * d / np.linalg.norm(d), 1.0 * a / np.linalg.norm(a)
+
+
+def perturb(sim: Any, mounting: str, d_mm: Any, d_deg: Any, limits: Any) -> None:
+    """Homing (camera fixed): the home drifts under a constant command. Facade (camera on the
+    platform): the platform is commanded to a pose ``d_mm``, ``d_deg`` off the recorded one."""
+    d_mm = np.asarray(d_mm, dtype=np.float64)
+    d_deg = np.asarray(d_deg, dtype=np.float64)
+    if mounting == "camera_fixed":
+        sim.drift(d_mm / 1000.0, np.radians(d_deg))
+        return
+    cmd = sim.controller.commanded_pose()
+    R = matrix_from_euler(np.radians(d_deg)) @ matrix_from_euler(cmd[3:])
+    move_to(sim.controller, np.r_[cmd[:3] + d_mm / 1000.0, euler_from_matrix(R)], limits=limits)
+
+
+def default_perturbation(cfg: CellConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``[sim] drift_mm / drift_deg`` where given, else drawn from the seed like the demos."""
+    rng = np.random.default_rng(cfg.sim.seed + 1000)
+    d_mm, d_deg = paper_like_drift(rng) if cfg.mounting == "camera_fixed" else arrival_offset(rng)
+    if cfg.sim.drift_mm is not None:
+        d_mm = np.asarray(cfg.sim.drift_mm, dtype=np.float64)
+    if cfg.sim.drift_deg is not None:
+        d_deg = np.asarray(cfg.sim.drift_deg, dtype=np.float64)
+    return d_mm, d_deg
+
+
+def open_cell(cfg: CellConfig, *, fast: bool = True, perturbed: bool = False) -> CellRuntime:
+    """Build the runtime of a cell; with the simulator, ``perturbed`` applies its perturbation."""
+    sensor = PoseSensor(cfg.camera, cfg.pattern)
+    if cfg.controller == "sim":
+        from cableref.sim.cell import SimCell
+
+        clock: Clock = VirtualClock() if fast else RealClock()
+        sim = SimCell(cfg, clock)
+        sim.place_true(np.r_[cfg.sim.target_position_m, np.radians(cfg.sim.target_orientation_deg)])
+        clock.sleep(cfg.procedure.settle_s)
+        if perturbed:
+            perturb(sim, cfg.mounting, *default_perturbation(cfg), cfg.limits)
+            clock.sleep(cfg.procedure.settle_s)
+        return CellRuntime(cfg, sim.controller, sim.camera, clock, sensor, sim=sim)
+    # controller = "ads": real I/O, wall clock
+    from cableref.camera import open_source
+    from cableref.plc import AdsController
+
+    if cfg.camera_source == "sim":
+        raise ConfigError(
+            "camera.source: 'sim' needs controller = 'sim'; with controller = 'ads' give the "
+            "camera's MJPEG URL (e.g. the one `cableref sim serve --cell` prints)"
+        )
+    ads = dict(cfg.ads)
+    allowed = {"ams_net_id", "ams_port", "ip_address", "mode", "timeout_s"}
+    unknown = sorted(set(ads) - allowed)
+    if unknown:
+        raise ConfigError(f"ads.{unknown[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
+    controller = AdsController(cfg.robot, **ads)
+    rt = CellRuntime(cfg, controller, open_source(cfg.camera_source), RealClock(), sensor)
+    rt.closers.append(controller.close)
+    rt.closers.append(rt.source.close)
+    return rt
