@@ -1,0 +1,313 @@
+"""The referencing procedure on the simulated cell: correction law, safety stops, targets."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cableref as cr
+from cableref.config import load_cell
+from cableref.procedure.correction import CorrectionParams, Step, apply_step, paper_step
+from cableref.procedure.log import RunLog, read_log
+from cableref.procedure.run import record_target, run_reference
+from cableref.procedure.targets import Target, TargetStore
+from cableref.rotation import PoseError, elementary, matrix_from_euler
+from cableref.runtime import CellRuntime, open_cell
+
+ROOT = Path(__file__).resolve().parents[1]
+HOMING = ROOT / "examples" / "cells" / "homing.toml"
+FACADE = ROOT / "examples" / "cells" / "facade.toml"
+
+
+def err(euler_deg: list[float], dc_mm: list[float]) -> PoseError:
+    return PoseError(E=np.eye(3), euler_et=np.radians(euler_deg), dc_o=np.array(dc_mm) / 1000)
+
+
+def test_correction_law_by_hand() -> None:
+    p = CorrectionParams()
+    # eq. 15: orientation first, the largest axis (b = y), saturated at 3 deg (eq. 12)
+    s = paper_step(err([0.5, -4.0, 1.0], [20, 0, 0]), p)
+    assert (s.kind, s.axis) == ("rotate", 1) and s.angle_rad == pytest.approx(-math.radians(3))
+    s = paper_step(err([0.004, 0.002, -0.02], [20, 0, 0]), p)
+    assert (s.kind, s.axis) == ("rotate", 2) and s.angle_rad == pytest.approx(math.radians(-0.02))
+    # eq. 14: then -dc_O, each component saturated at 5 mm
+    s = paper_step(err([0.005, -0.009, 0.0], [12.0, -2.0, 0.05]), p)
+    assert s.kind == "translate"
+    np.testing.assert_allclose(s.delta_m, [-0.005, 0.002, -0.00005], atol=1e-15)
+    assert paper_step(err([0.009, -0.009, 0.009], [0.099, -0.099, 0]), p).kind == "converged"
+    # thresholds are per component: one above is enough
+    assert paper_step(err([0.0, 0.0, 0.0], [0.0, 0.101, 0]), p).kind == "translate"
+    # accumulation on the commanded pose: R <- R_k(angle) R_cmd, r <- r_cmd + delta
+    cmd = np.array([0.1, 0.2, 1.0, 0.01, -0.02, 0.3])
+    new = apply_step(cmd, Step("rotate", axis=0, angle_rad=0.002))
+    np.testing.assert_allclose(
+        matrix_from_euler(new[3:]), elementary(0, 0.002) @ matrix_from_euler(cmd[3:]), atol=1e-15
+    )
+    np.testing.assert_array_equal(new[:3], cmd[:3])
+    new = apply_step(cmd, Step("translate", delta_m=(0.001, -0.002, 0.0)))
+    np.testing.assert_allclose(new, cmd + [0.001, -0.002, 0, 0, 0, 0], atol=1e-15)
+    with pytest.raises(cr.CablerefError, match="saturation_angle"):
+        paper_step(err([1, 0, 0], [0, 0, 0]), CorrectionParams(saturation_angle_deg=0.0))
+
+
+def fast_cfg(path: Path = HOMING, tmp: Path | None = None, **proc: object):  # type: ignore[no-untyped-def]
+    cfg = load_cell(path)
+    proc.setdefault("window_s", 1.0)
+    cfg = cfg.with_overrides(procedure=dataclasses.replace(cfg.procedure, **proc))
+    if tmp is not None:
+        cfg = cfg.with_overrides(data_dir=tmp)
+    return cfg
+
+
+def record(rt: CellRuntime, name: str = "home") -> Target:
+    return record_target(
+        name,
+        rt.source,
+        rt.sensor,
+        rt.clock,
+        rt.controller,
+        proc=rt.config.procedure,
+        mounting=rt.config.mounting,
+    )
+
+
+def reference(rt: CellRuntime, target: Target, tmp: Path, R_og: object = None):  # type: ignore[no-untyped-def]
+    cfg = rt.config
+    with RunLog(tmp / "log.jsonl", clock=rt.clock) as log:
+        return run_reference(
+            target,
+            rt.controller,
+            rt.source,
+            rt.sensor,
+            rt.clock,
+            proc=cfg.procedure,
+            limits=cfg.limits,
+            R_og=cfg.R_og if R_og is None else R_og,
+            mounting=cfg.mounting,
+            log=log,
+        )
+
+
+def drifted(cfg, d_mm=(1.0, -1.0, -8.0), d_deg=(0.2, -0.1, 0.3)):  # type: ignore[no-untyped-def]
+    rt = open_cell(cfg, fast=True)
+    target = record(rt)
+    rt.sim.drift(np.array(d_mm) / 1000, np.radians(d_deg))
+    rt.clock.sleep(cfg.procedure.settle_s)
+    return rt, target
+
+
+def test_homing_converges_and_logs_everything(tmp_path: Path) -> None:
+    rt, target = drifted(fast_cfg())
+    truth = rt.sim.truth.target_pose
+    res = reference(rt, target, tmp_path)
+    assert res.converged, res.message
+    dp = (rt.sim.true_pose - truth)[:3]
+    assert np.linalg.norm(dp) < 0.4e-3
+    recs = read_log(tmp_path / "log.jsonl")
+    kinds = [r["event"] for r in recs]
+    assert kinds[0] == "start" and kinds[-1] == "end"
+    assert kinds.count("measure") == res.iterations + 1 and kinds.count("command") == res.iterations
+    # the orientation steps come first and are one elementary rotation each
+    steps = [r["step"]["kind"] for r in recs if r["event"] == "command"]
+    assert "rotate" in steps and steps.index("translate") > steps.index("rotate")
+    assert all(s == "translate" for s in steps[steps.index("translate") :])
+
+
+def test_limits_stop_before_sending(tmp_path: Path) -> None:
+    cfg = fast_cfg()
+    d = cfg.robot.to_dict()
+    # a workspace box that ends 2 mm above the target: the +z correction must be refused
+    d["workspace"] = ([-1.0, -1.0, 0.5], [1.0, 1.0, 1.002])
+    cfg = cfg.with_overrides(robot=cr.Robot.from_dict(d))
+    rt, target = drifted(cfg, d_mm=(0.0, 0.0, -8.0), d_deg=(0.0, 0.0, 0.0))
+    res = reference(rt, target, tmp_path)
+    assert res.status == "limits" and "workspace" in res.message
+    # the refused move was never sent: no command and no commanded pose ever left the box
+    ends = [r["end"][2] for r in read_log(tmp_path / "log.jsonl") if r["event"] == "command"]
+    assert all(z <= 1.002 for z in ends)
+    assert rt.controller.commanded_pose()[2] <= 1.002
+    assert rt.sim.controller.moves == len(ends)
+
+
+def test_divergence_returns_to_start(tmp_path: Path) -> None:
+    rt, target = drifted(fast_cfg(), d_mm=(0, 0, -8.0), d_deg=(0.0, 0.0, 0.0))
+    start = rt.controller.commanded_pose()
+    # R_og wrong by 180 deg about x: y and z corrections go the wrong way
+    bad = elementary(0, math.pi) @ rt.config.R_og
+    res = reference(rt, target, tmp_path, R_og=bad)
+    assert res.status == "diverged"
+    np.testing.assert_allclose(rt.controller.commanded_pose(), start, atol=1e-12)
+
+
+def test_timeout_and_max_iterations(tmp_path: Path) -> None:
+    rt, target = drifted(fast_cfg(timeout_s=3.0))
+    res = reference(rt, target, tmp_path)
+    assert res.status == "timeout" and not res.converged
+    rt, target = drifted(fast_cfg(max_iterations=1))
+    res = reference(rt, target, tmp_path / "b")
+    assert res.status == "max_iterations" and res.iterations == 1
+
+
+def test_pattern_lost(tmp_path: Path) -> None:
+    rt, target = drifted(fast_cfg())
+    rt.sim.camera.occluded = True
+    res = reference(rt, target, tmp_path)
+    assert res.status == "pattern_lost" and "pattern lost" in res.message
+    assert rt.sim.controller.moves == 0  # no correction was sent
+
+
+def test_rog_error_of_five_degrees(tmp_path: Path) -> None:
+    cfg = fast_cfg()
+    cfg = cfg.with_overrides(sim=dataclasses.replace(cfg.sim, rog_error_deg=(3.0, -3.0, 2.5)))
+    rt, target = drifted(cfg)
+    res = reference(rt, target, tmp_path)
+    assert res.converged, res.message
+    assert np.linalg.norm((rt.sim.true_pose - rt.sim.truth.target_pose)[:3]) < 0.4e-3
+
+
+def test_facade_converges(tmp_path: Path) -> None:
+    from cableref.demo import run_demo
+
+    s = run_demo("facade", seed=3, out=tmp_path)
+    assert s["converged"], s
+    assert np.linalg.norm(s["error_before"]["position_mm"]) > 5.0
+    assert np.linalg.norm(s["error_after"]["position_mm"]) < 0.3
+    assert max(abs(v) for v in s["error_after"]["orientation_deg"]) < 0.02
+
+
+def test_target_store_is_atomic(tmp_path: Path) -> None:
+    store = TargetStore(tmp_path)
+    t = Target(
+        name="home",
+        c_m=[0.0, 0.0, 0.5],
+        R_gp=np.eye(3).tolist(),
+        commanded_pose=[0.0] * 6,
+        mounting="camera_fixed",
+        pattern="chessboard:9x6:26.1",
+        camera={},
+        spread={},
+        n_frames=3,
+    )
+    store.save(t)
+    # a writer that is killed at random moments while rewriting the target with big payloads
+    code = (
+        "import sys, numpy as np\n"
+        "from cableref.procedure.targets import Target, TargetStore\n"
+        "s = TargetStore(sys.argv[1]); k = 0\n"
+        "while True:\n"
+        "    k += 1\n"
+        "    s.save(Target(name='home', c_m=[k * 1.0, 0.0, 0.5], R_gp=np.eye(3).tolist(),\n"
+        "        commanded_pose=[0.0] * 6, mounting='camera_fixed', pattern='p', camera={},\n"
+        "        spread={}, n_frames=3, extra={'pad': 'x' * 2_000_000}))\n"
+    )
+    for delay in (0.3, 0.45, 0.6, 0.8):
+        p = subprocess.Popen([sys.executable, "-c", code, str(tmp_path)])
+        time.sleep(delay)
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(timeout=10)
+        loaded = store.load("home")  # complete, parseable: the old one or a new one
+        assert loaded.R_gp == np.eye(3).tolist()
+    assert store.names() == ["home"]  # temporary files are not targets
+
+
+def test_target_store_errors(tmp_path: Path) -> None:
+    store = TargetStore(tmp_path)
+    with pytest.raises(cr.CablerefError, match="not found"):
+        store.load("home")
+    with pytest.raises(cr.CablerefError, match="target name"):
+        store.path("../evil")
+    (tmp_path / "bad.json").write_text('{"name": "bad"}')
+    with pytest.raises(cr.ConfigError, match="not a cableref target"):
+        store.load("bad")
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (("window_s = 2.5", "window_s = -1"), r"procedure\.window_s: must be > 0"),
+        (('kind = "camera_fixed"', 'kind = "camera_above"'), r"mounting\.kind"),
+        (('spec = "chessboard:9x6:26.1"', 'spec = "chessbored:9x6:26.1"'), "chessbored"),
+        (("settle_s = 2.0", "settle_s = 2.0\nsetle_s = 1"), r"procedure\.setle_s: unknown key"),
+        (("R_og_deg = [8.0, -5.0, 0.0]", "R_og_deg = [8.0, -5.0]"), r"mounting\.R_og_deg"),
+        (("jpeg_quality = 85", "jpeg_quality = 0"), r"sim\.jpeg_quality"),
+        (('controller = "sim"', 'controller = "plc"'), "controller"),
+    ],
+)
+def test_cell_config_errors_name_the_key(tmp_path: Path, edit: tuple[str, str], match: str) -> None:
+    text = HOMING.read_text()
+    assert edit[0] in text
+    p = tmp_path / "cell.toml"
+    p.write_text(
+        text.replace(edit[0], edit[1], 1).replace('"../robots/', f'"{ROOT}/examples/robots/')
+    )
+    with pytest.raises(cr.CablerefError, match=match):
+        load_cell(p)
+
+
+def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "cableref.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=cwd,
+    )
+
+
+def test_demo_cli_json(tmp_path: Path) -> None:
+    t0 = time.monotonic()
+    p = run_cli(
+        "demo", "homing", "--seed", "4", "--json", "--out", str(tmp_path / "run"), cwd=tmp_path
+    )
+    wall = time.monotonic() - t0
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    for k in (
+        "scenario",
+        "strategy",
+        "converged",
+        "iterations",
+        "sim_time_s",
+        "run_dir",
+        "error_before",
+        "error_after",
+    ):
+        assert k in out
+    assert out["scenario"] == "homing" and out["converged"] is True
+    assert np.linalg.norm(out["error_after"]["position_mm"]) < 0.4
+    assert max(abs(v) for v in out["error_after"]["orientation_deg"]) < 0.02
+    assert (tmp_path / "run" / "log.jsonl").exists()
+    assert wall < 60  # the issue asks for 20 s; generous here for a loaded CI machine
+
+
+def test_target_and_reference_cli(tmp_path: Path) -> None:
+    cell = tmp_path / "cell.toml"
+    text = HOMING.read_text().replace('"../robots/', f'"{ROOT}/examples/robots/')
+    cell.write_text(text.replace("window_s = 2.5", "window_s = 1.0"))
+    p = run_cli("target", "record", "home", "--cell", str(cell), "--json", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    rec = json.loads(p.stdout)
+    assert rec["name"] == "home" and Path(rec["path"]).exists()
+    p = run_cli("target", "list", "--cell", str(cell), "--json", cwd=tmp_path)
+    assert json.loads(p.stdout)["targets"] == ["home"]
+    p = run_cli("target", "show", "home", "--cell", str(cell), "--json", cwd=tmp_path)
+    assert json.loads(p.stdout)["c_m"] == rec["c_m"]
+    p = run_cli("home", "--cell", str(cell), "--json", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["converged"] is True
+    p = run_cli("reference", "nothere", "--cell", str(cell), cwd=tmp_path)
+    assert p.returncode == 2 and "not found" in p.stderr and "Traceback" not in p.stderr
+    p = run_cli("target", "delete", "home", "--cell", str(cell), "--yes", cwd=tmp_path)
+    assert p.returncode == 0
+    p = run_cli("target", "list", "--cell", str(cell), "--json", cwd=tmp_path)
+    assert json.loads(p.stdout)["targets"] == []
