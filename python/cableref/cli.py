@@ -128,6 +128,10 @@ app.add_typer(_procedure_cli.demo_app, name="demo")
 app.command("reference")(_procedure_cli.reference_cmd)
 app.command("home")(_procedure_cli.home_cmd)
 
+from cableref.procedure import report_cli as _report_cli  # noqa: E402
+
+app.command("report")(_report_cli.report)
+
 
 def main() -> None:
     """Entry point: run the app, turning a CablerefError into one clear line and exit code 2."""

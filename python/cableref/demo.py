@@ -170,6 +170,9 @@ def run_demo(
             "message": res.message,
         }
         log.write("summary", **summary)
+    from cableref.procedure.report import write_report
+
+    summary["report"] = str(write_report(run_dir)["report_html"])
     return summary
 
 
