@@ -5,6 +5,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "Broyden",
+    "geodesic_step",
     "apply_step",
     "paper_step",
     "Robot",
@@ -121,18 +123,50 @@ class Sampler:
     def dt(self) -> float: ...
 
 def septic(tau: float) -> list[float]: ...
+
+_StepTuple = tuple[str, int, float, list[float], list[float]]
+
 def paper_step(
     euler_et: tuple[float, float, float] | list[float],
     dc_o: tuple[float, float, float] | list[float],
-    threshold_angle: float,
-    threshold_position: float,
-    saturation_angle: float,
-    saturation_position: float,
-) -> tuple[str, int, float, list[float]]: ...
+    params_si: tuple[float, float, float, float] | list[float],
+) -> _StepTuple: ...
+def geodesic_step(
+    e: _F,
+    euler_et: tuple[float, float, float] | list[float],
+    dc_o: tuple[float, float, float] | list[float],
+    params_si: tuple[float, float, float, float] | list[float],
+) -> _StepTuple: ...
 def apply_step(
     commanded: _F,
     kind: str,
     axis: int,
     angle: float,
     delta: tuple[float, float, float] | list[float],
+    rotvec: tuple[float, float, float] | list[float],
 ) -> _F: ...
+
+@final
+class Broyden:
+    def __new__(
+        cls,
+        lever: tuple[float, float, float] | list[float],
+        scale: float = 0.5,
+        radius: float = 0.02,
+    ) -> Self: ...
+    def step(
+        self,
+        e: _F,
+        euler_et: tuple[float, float, float] | list[float],
+        dc_o: tuple[float, float, float] | list[float],
+        params_si: tuple[float, float, float, float] | list[float],
+    ) -> _StepTuple: ...
+    def cancel(self) -> None: ...
+    @property
+    def jacobian(self) -> _F: ...
+    @property
+    def lever(self) -> list[float]: ...
+    @property
+    def radius(self) -> float: ...
+    @property
+    def updates(self) -> int: ...

@@ -20,7 +20,7 @@ from cableref.trajectory import MotionLimits
 from cableref.vision import Camera, Pattern
 
 MOUNTINGS = ("camera_fixed", "camera_on_platform")
-STRATEGIES = ("paper",)
+STRATEGIES = ("paper", "geodesic", "jacobian")
 PACKAGE_DATA = Path(__file__).resolve().parent / "data"
 
 

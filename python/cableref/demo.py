@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 from datetime import UTC, datetime
 from pathlib import Path
@@ -15,9 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from cableref.config import CellConfig, default_cell, load_cell
+from cableref.camera.base import FrameSource
+from cableref.config import STRATEGIES, CellConfig, default_cell, load_cell
 from cableref.errors import CablerefError
-from cableref.procedure.controller import move_to
+from cableref.procedure.controller import Controller, move_to
 from cableref.procedure.log import RunLog
 from cableref.procedure.run import Progress, record_target, run_reference
 from cableref.procedure.targets import TargetStore
@@ -60,8 +62,21 @@ def run_demo(
     rog_error_deg: Any = None,
     out: str | Path | None = None,
     progress: Progress | None = None,
+    network: bool = False,
+    ads_mode: str = "pose",
+    estimate_rog: bool = False,
 ) -> dict[str, Any]:
-    """Run one demo; returns the JSON object the CLI prints."""
+    """Run one demo; returns the JSON object the CLI prints.
+
+    ``estimate_rog``: before the procedure, estimate R_og from probe moves
+    (:func:`cableref.procedure.rog.estimate_rog`) and use it instead of the configured one; the
+    summary then reports ``rog_estimate_error_deg`` (against the simulator's truth) and
+    ``rog_estimate_spread_deg``.
+
+    ``network``: serve the simulated cell over ADS and MJPEG on loopback
+    (:mod:`cableref.sim.network`) and run the same procedure through an ``AdsController``
+    (``ads_mode`` ``"pose"`` or ``"cables"``) and an ``MjpegSource``, on the wall clock.
+    """
     if scenario not in SCENARIOS:
         raise CablerefError(f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
     cfg = load_cell(cell_file if cell_file is not None else default_cell(scenario))
@@ -72,11 +87,13 @@ def run_demo(
         sim = type(sim)(**{**sim.__dict__, "rog_error_deg": tuple(float(v) for v in rog_error_deg)})
     if strategy != cfg.procedure.strategy:
         proc = type(cfg.procedure)(**{**cfg.procedure.__dict__, "strategy": strategy})
-        if strategy not in ("paper",):
-            raise CablerefError(f"--strategy: unknown strategy {strategy!r} (have: paper)")
+        if strategy not in STRATEGIES:
+            raise CablerefError(
+                f"--strategy: unknown strategy {strategy!r} (have: {', '.join(STRATEGIES)})"
+            )
         cfg = cfg.with_overrides(procedure=proc)
     cfg = cfg.with_overrides(sim=sim)
-    clock = VirtualClock() if fast else RealClock()
+    clock = VirtualClock() if fast and not network else RealClock()
     cell = SimCell(cfg, clock)
     rng = np.random.default_rng(sim.seed + 1000)
 
@@ -88,18 +105,30 @@ def run_demo(
     store = TargetStore(run_dir / "targets")
     sensor = PoseSensor(cfg.camera, cfg.pattern)
 
-    with RunLog(run_dir / "log.jsonl", clock=clock) as log:
+    with RunLog(run_dir / "log.jsonl", clock=clock) as log, contextlib.ExitStack() as stack:
         log.write("demo", scenario=scenario, seed=sim.seed, cell=str(cfg.path), fast=fast)
         # 1. The manual installation: the true platform exactly at the target, then record.
         target_pose = np.r_[sim.target_position_m, np.radians(sim.target_orientation_deg)]
         cell.place_true(target_pose)
+        controller: Controller = cell.controller
+        camera: FrameSource = cell.camera
+        drift = cell.drift
+        if network:
+            from cableref.sim.network import serve_cell
+
+            net = stack.enter_context(serve_cell(cell))
+            controller, camera = net.connect(mode=ads_mode)
+            stack.callback(controller.close)
+            stack.callback(camera.close)
+            drift = net.drift  # under the plant's lock (the PLC cycle runs in a thread)
+            log.write("network", **net.info(), ads_mode=ads_mode)
         clock.sleep(cfg.procedure.settle_s)
         target = record_target(
             "home" if scenario == "homing" else "bracket",
-            cell.camera,
+            camera,
             sensor,
             clock,
-            cell.controller,
+            controller,
             proc=cfg.procedure,
             mounting=cfg.mounting,
             cell=str(cfg.path),
@@ -115,17 +144,17 @@ def run_demo(
                 d_mm = np.asarray(drift_mm, dtype=np.float64)
             if drift_deg is not None:
                 d_deg = np.asarray(drift_deg, dtype=np.float64)
-            cell.drift(d_mm / 1000.0, np.radians(d_deg))
+            drift(d_mm / 1000.0, np.radians(d_deg))
         else:
             d_mm, d_deg = facade_offset(rng)
             if drift_mm is not None:
                 d_mm = np.asarray(drift_mm, dtype=np.float64)
             if drift_deg is not None:
                 d_deg = np.asarray(drift_deg, dtype=np.float64)
-            cmd = cell.controller.commanded_pose()
+            cmd = controller.commanded_pose()
             R = matrix_from_euler(np.radians(d_deg)) @ matrix_from_euler(cmd[3:])
             move_to(
-                cell.controller,
+                controller,
                 np.r_[cmd[:3] + d_mm / 1000.0, euler_from_matrix(R)],
                 limits=cfg.limits,
             )
@@ -139,17 +168,40 @@ def run_demo(
             error_before=before,
         )
 
+        # 2b. Optionally, R_og from probe moves instead of the configured (laser tracker) one.
+        R_og = cfg.R_og
+        rog_estimate: dict[str, float] = {}
+        if estimate_rog:
+            from cableref.procedure.rog import estimate_rog as probe_rog
+            from cableref.rotation import angle_between
+
+            est = probe_rog(
+                controller,
+                camera,
+                sensor,
+                clock,
+                proc=cfg.procedure,
+                limits=cfg.limits,
+                mounting=cfg.mounting,
+            )
+            R_og = est.R_og
+            rog_estimate = {
+                "rog_estimate_error_deg": math.degrees(angle_between(R_og, cell.T_OG[:3, :3])),
+                "rog_estimate_spread_deg": est.spread_deg,
+            }
+            log.write("rog_estimate", **est.to_dict(), **rog_estimate)
+
         # 3. The procedure.
         t_run = clock.now()
         res = run_reference(
             target,
-            cell.controller,
-            cell.camera,
+            controller,
+            camera,
             sensor,
             clock,
             proc=cfg.procedure,
             limits=cfg.limits,
-            R_og=cfg.R_og,
+            R_og=R_og,
             mounting=cfg.mounting,
             log=log,
             progress=progress,
@@ -168,6 +220,7 @@ def run_demo(
             "error_after": after,
             "rog_error_deg": list(sim.rog_error_deg),
             "message": res.message,
+            **rog_estimate,
         }
         log.write("summary", **summary)
     from cableref.procedure.report import write_report

@@ -328,7 +328,9 @@ def _demo_command(scenario: str) -> Any:
             int, typer.Option(help="Seed of the simulated cell (and of the drift).")
         ] = 0,
         fast: FastOpt = True,
-        strategy: Annotated[str, typer.Option(help="Correction strategy: paper.")] = "paper",
+        strategy: Annotated[
+            str, typer.Option(help="Correction strategy: paper, geodesic or jacobian.")
+        ] = "paper",
         drift_mm: Annotated[
             str | None, typer.Option("--drift-mm", help="Perturbation x,y,z (mm).")
         ] = None,
@@ -346,6 +348,17 @@ def _demo_command(scenario: str) -> Any:
         repeat: Annotated[int, typer.Option(help="Run this many seeds (seed, seed+1, ...).")] = 1,
         quiet: Annotated[bool, typer.Option("--quiet", help="No per-iteration progress.")] = False,
         json_out: JsonOpt = False,
+        network: Annotated[
+            bool,
+            typer.Option(
+                "--network",
+                help="Run through the real I/O path: the cell served over ADS (simulated PLC) "
+                "and MJPEG on loopback, on the wall clock (like `cableref sim serve --cell`).",
+            ),
+        ] = False,
+        ads_mode: Annotated[
+            str, typer.Option("--ads-mode", help="With --network: ADS mode pose or cables.")
+        ] = "pose",
     ) -> None:
         _demo(
             scenario,
@@ -360,6 +373,8 @@ def _demo_command(scenario: str) -> Any:
             repeat=repeat,
             quiet=quiet,
             json_out=json_out,
+            network=network,
+            ads_mode=ads_mode,
         )
 
     cmd.__doc__ = {

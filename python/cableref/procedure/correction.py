@@ -16,6 +16,7 @@ import numpy as np
 
 from cableref import _core
 from cableref._arrays import F64, pose6
+from cableref.errors import CablerefError
 from cableref.rotation import PoseError
 
 
@@ -37,21 +38,36 @@ class CorrectionParams:
         )
 
 
+Vec3 = tuple[float, float, float]
+
+
 @dataclass(frozen=True)
 class Step:
-    """One decision: ``converged``, ``rotate`` (axis 0/1/2 of H_O, angle rad) or ``translate``."""
+    """One decision: ``converged``; ``rotate`` (axis 0/1/2 of H_O, angle rad); ``translate``
+    (``delta_m``); ``twist`` (``delta_m`` and the rotation vector ``rotvec_rad``, in one move)."""
 
     kind: str
     axis: int = 0
     angle_rad: float = 0.0
-    delta_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    delta_m: Vec3 = (0.0, 0.0, 0.0)
+    rotvec_rad: Vec3 = (0.0, 0.0, 0.0)
+
+    @classmethod
+    def from_core(cls, t: tuple[str, int, float, list[float], list[float]]) -> Step:
+        kind, axis, angle, d, w = t
+        return cls(kind, axis, angle, (d[0], d[1], d[2]), (w[0], w[1], w[2]))
 
     def describe(self) -> str:
+        d = ", ".join(f"{v * 1000:+.3f}" for v in self.delta_m)
         if self.kind == "rotate":
             return f"rotate {math.degrees(self.angle_rad):+.4f} deg about {'xyz'[self.axis]}_O"
         if self.kind == "translate":
-            d = ", ".join(f"{v * 1000:+.3f}" for v in self.delta_m)
             return f"translate [{d}] mm"
+        if self.kind == "twist":
+            w = np.asarray(self.rotvec_rad)
+            n = float(np.linalg.norm(w))
+            axis = ", ".join(f"{v:+.3f}" for v in (w / n if n > 0 else w))
+            return f"twist [{d}] mm, {math.degrees(n):.4f} deg about [{axis}]"
         return "converged"
 
     def to_dict(self) -> dict[str, Any]:
@@ -60,23 +76,67 @@ class Step:
             "axis": self.axis,
             "angle_deg": math.degrees(self.angle_rad),
             "delta_mm": [v * 1000 for v in self.delta_m],
+            "rotvec_deg": [math.degrees(v) for v in self.rotvec_rad],
         }
+
+
+def _e(err: PoseError) -> tuple[list[float], list[float]]:
+    return [float(v) for v in err.euler_et], [float(v) for v in err.dc_o]
 
 
 def paper_step(err: PoseError, params: CorrectionParams) -> Step:
     """The paper's decision for one measured error."""
-    kind, axis, angle, delta = _core.paper_step(
-        [float(v) for v in err.euler_et], [float(v) for v in err.dc_o], *params.si()
-    )
-    return Step(kind=kind, axis=axis, angle_rad=angle, delta_m=(delta[0], delta[1], delta[2]))
+    return Step.from_core(_core.paper_step(*_e(err), list(params.si())))
+
+
+def geodesic_step(err: PoseError, params: CorrectionParams) -> Step:
+    """Strategy geodesic: the whole orientation error in one rotation about its axis, then
+    position as the paper."""
+    return Step.from_core(_core.geodesic_step(np.asarray(err.E), *_e(err), list(params.si())))
 
 
 def apply_step(commanded: Any, step: Step) -> F64:
-    """The next commanded pose: eq. 12 (rotation accumulated on the commanded orientation) or
-    eq. 14 (translation accumulated on the commanded position)."""
+    """The next commanded pose: eq. 12 (rotation accumulated on the commanded orientation),
+    eq. 14 (translation accumulated on the commanded position), or both for a twist."""
     return _core.apply_step(
-        pose6(commanded, "commanded"), step.kind, step.axis, step.angle_rad, list(step.delta_m)
+        pose6(commanded, "commanded"),
+        step.kind,
+        step.axis,
+        step.angle_rad,
+        list(step.delta_m),
+        list(step.rotvec_rad),
     )
+
+
+STRATEGIES = ("paper", "geodesic", "jacobian")
+
+
+class Strategy:
+    """A correction strategy: ``decide(err)`` gives the next step; ``cancel()`` forgets a step
+    that was not executed (refused before sending)."""
+
+    def __init__(self, name: str, params: CorrectionParams, lever_m: Any = (0.0, 0.0, 0.0)):
+        if name not in STRATEGIES:
+            raise CablerefError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {name!r}")
+        self.name = name
+        self.params = params
+        self._broyden = (
+            _core.Broyden([float(v) for v in lever_m], 0.5, 0.02) if name == "jacobian" else None
+        )
+
+    def decide(self, err: PoseError) -> Step:
+        if self.name == "paper":
+            return paper_step(err, self.params)
+        if self.name == "geodesic":
+            return geodesic_step(err, self.params)
+        assert self._broyden is not None
+        return Step.from_core(
+            self._broyden.step(np.asarray(err.E), *_e(err), list(self.params.si()))
+        )
+
+    def cancel(self) -> None:
+        if self._broyden is not None:
+            self._broyden.cancel()
 
 
 def error_metric(err: PoseError, params: CorrectionParams) -> tuple[float, float]:

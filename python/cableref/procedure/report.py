@@ -119,7 +119,9 @@ class RunData:
 
     @property
     def simulated(self) -> bool:
-        return self.demo is not None and bool(self.demo.get("fast", False))
+        """A demo on the virtual clock (a demo served over the network runs on the wall clock)."""
+        network = any(r["event"] == "network" for r in self.incidents)
+        return self.demo is not None and bool(self.demo.get("fast", False)) and not network
 
 
 def load_run(run_dir: str | Path) -> RunData:
@@ -663,7 +665,7 @@ def render_html(run: RunData, png: bytes, summary: Mapping[str, Any]) -> str:
             ("demo scenario", run.demo.get("scenario")),
             ("seed", run.demo.get("seed")),
             ("cell", run.demo.get("cell")),
-            ("clock", "virtual (simulated seconds)" if run.demo.get("fast") else "wall clock"),
+            ("clock", "virtual (simulated seconds)" if run.simulated else "wall clock"),
         ]
     if run.start is not None:
         info += [("target", run.start.get("target")), ("strategy", run.start.get("strategy"))]
@@ -690,12 +692,14 @@ def render_html(run: RunData, png: bytes, summary: Mapping[str, Any]) -> str:
 
     incidents = ""
     if run.incidents:
-        items = "".join(
-            f"<li>t = {float(i.get('t', math.nan)) - run.t0:.2f} s: <b>{_e(i['event'])}</b> "
-            f"{_e(i.get('message', ''))}</li>"
-            for i in run.incidents
-        )
-        incidents = f"<h2>Incidents</h2><ul>{items}</ul>"
+        items = []
+        for i in run.incidents:
+            rest = {k: v for k, v in i.items() if k not in ("event", "t")}
+            items.append(
+                f"<li>t = {float(i.get('t', math.nan)) - run.t0:.2f} s: <b>{_e(i['event'])}</b> "
+                f"{_e(i.get('message') or _fmt_value(rest))}</li>"
+            )
+        incidents = f"<h2>Other events</h2><ul>{''.join(items)}</ul>"
 
     title = "cableref run report"
     if run.demo is not None:

@@ -21,7 +21,7 @@ from cableref.camera.base import FrameSource
 from cableref.config import ProcedureConfig
 from cableref.errors import CablerefError, ProcedureError, TrajectoryError
 from cableref.procedure.controller import Controller, plan_move
-from cableref.procedure.correction import apply_step, error_metric, paper_step
+from cableref.procedure.correction import Strategy, apply_step, error_metric
 from cableref.procedure.log import RunLog
 from cableref.procedure.measure import Measurement, measure_window
 from cableref.procedure.targets import Target
@@ -106,6 +106,7 @@ def run_reference(
             f"this cell has {mounting!r}"
         )
     params = proc.correction
+    strategy = Strategy(proc.strategy, params)
     R_og = np.asarray(R_og, dtype=np.float64)
     t0 = clock.now()
     start = controller.commanded_pose()
@@ -145,7 +146,7 @@ def run_reference(
             controller.halt()
             return finish("pattern_lost", str(exc))
         err = pose_error(R_og, m.R_gp, target.R, m.c, target.c)
-        step = paper_step(err, params)
+        step = strategy.decide(err)
         a_m, p_m = error_metric(err, params)
         rec = {
             "iteration": moves,
@@ -171,7 +172,7 @@ def run_reference(
             return finish("max_iterations", f"not converged in max_iterations = {moves}")
         # Divergence: the error of the phase being corrected grows k times in a row. Wobbles at
         # the measurement's floor (a few thresholds) are not divergence: they end as a stall.
-        metric = a_m if step.kind == "rotate" else p_m
+        metric = {"rotate": a_m, "translate": p_m}.get(step.kind, max(a_m, p_m))
         grew = last is not None and last[0] == step.kind and metric > last[1] and metric > 3.0
         growing = growing + 1 if grew else 0
         last = (step.kind, metric)
@@ -194,6 +195,7 @@ def run_reference(
         try:
             traj = plan_move(controller, new_cmd, limits=limits, min_duration=proc.min_move_s)
         except TrajectoryError as exc:
+            strategy.cancel()
             controller.halt()
             return finish("limits", f"correction refused before sending: {exc}")
         log.write(

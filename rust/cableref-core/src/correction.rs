@@ -1,11 +1,13 @@
-//! The paper's correction law (eqs. 10 to 15): orientation first, one elementary rotation per
+//! Correction laws. The paper's (eqs. 10 to 15): orientation first, one elementary rotation per
 //! iteration about the axis of largest error, then position; each saturated, and accumulated on
-//! the commanded pose of the controller.
+//! the commanded pose of the controller. Beyond the paper: `geodesic` (the whole orientation error
+//! in one rotation about its axis, then position) and `Broyden` (a simultaneous 6-DOF correction
+//! from a sensitivity matrix that starts from the model and learns from each observed response).
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 
 use crate::error::{check_finite, Error, Result};
-use crate::rotation::{elementary, pose_parts, Pose, PoseError};
+use crate::rotation::{elementary, exp, log, pose_parts, Pose, PoseError};
 
 /// Thresholds and saturations of the correction (rad, m).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,6 +60,172 @@ pub enum Step {
     Rotate { axis: usize, angle: f64 },
     /// Translate the platform by `delta` in H_O (eq. 14: `-dc_O`, saturated).
     Translate { delta: Vector3<f64> },
+    /// Rotate by the rotation vector `rotvec` (in H_O, about P) and translate by `delta`, in one
+    /// motion (`R <- exp(rotvec) R`, `r <- r + delta`).
+    Twist {
+        delta: Vector3<f64>,
+        rotvec: Vector3<f64>,
+    },
+}
+
+/// Whether every Euler angle of `E^T` and every component of `dc_O` is below its threshold.
+pub fn converged(err: &PoseError, p: &CorrectionParams) -> bool {
+    err.euler_et.iter().all(|a| a.abs() < p.threshold_angle)
+        && err.dc_o.iter().all(|x| x.abs() < p.threshold_position)
+}
+
+fn saturate_rotvec(v: Vector3<f64>, limit: f64) -> Vector3<f64> {
+    let n = v.norm();
+    if n > limit {
+        v * (limit / n)
+    } else {
+        v
+    }
+}
+
+/// Strategy `geodesic`: while the orientation is off, the whole `E^T` as one rotation about its
+/// axis (saturated by angle); then the position as in the paper.
+pub fn geodesic_step(err: &PoseError, p: &CorrectionParams) -> Result<Step> {
+    p.validate()?;
+    check_finite("euler_et", &err.euler_et)?;
+    check_finite("dc_o", err.dc_o.as_slice())?;
+    if err.euler_et.iter().any(|a| a.abs() >= p.threshold_angle) {
+        let rotvec = saturate_rotvec(log(&err.e.inverse()), p.saturation_angle);
+        return Ok(Step::Twist {
+            delta: Vector3::zeros(),
+            rotvec,
+        });
+    }
+    paper_step(err, p)
+}
+
+/// Strategy `jacobian`: a Broyden-type sensitivity of the error `e = [dc_O; log E]` (m, rad) to a
+/// commanded twist `dx = [dr; dtheta]` (m, rad, in H_O), started from the model
+/// `[[I, -[l]x], [0, I]]` (a rotation about P moves P' by the lever arm `l`) and corrected after
+/// every move by the response actually observed. Steps are Newton steps `dx = -J^-1 e`,
+/// saturated per component (position) and by angle (rotation), within a trust region.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Broyden {
+    /// The current sensitivity `de/dx`.
+    pub jacobian: Matrix6<f64>,
+    /// Length (m) that makes radians comparable to metres in the norms.
+    pub scale: f64,
+    /// Trust radius in the scaled norm (m).
+    pub radius: f64,
+    last: Option<(Vector6<f64>, Vector6<f64>)>,
+    /// Updates applied so far.
+    pub updates: usize,
+}
+
+impl Broyden {
+    /// Start from the model with lever arm `lever` (P to P' in H_O, a guess; zero is allowed).
+    pub fn new(lever: Vector3<f64>, scale: f64, radius: f64) -> Result<Broyden> {
+        check_finite("lever", lever.as_slice())?;
+        for (name, v) in [("scale", scale), ("radius", radius)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::Input(format!(
+                    "{name}: must be a finite number > 0, got {v}"
+                )));
+            }
+        }
+        let mut j = Matrix6::identity();
+        j.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(-lever.cross_matrix()));
+        Ok(Broyden {
+            jacobian: j,
+            scale,
+            radius,
+            last: None,
+            updates: 0,
+        })
+    }
+
+    /// The error vector `[dc_O; log E]` of a measurement.
+    pub fn error_vector(err: &PoseError) -> Vector6<f64> {
+        let mut e = Vector6::zeros();
+        e.fixed_rows_mut::<3>(0).copy_from(&err.dc_o);
+        e.fixed_rows_mut::<3>(3).copy_from(&log(&err.e));
+        e
+    }
+
+    fn weighted_norm(&self, v: &Vector6<f64>) -> f64 {
+        let s = self.scale;
+        (v.fixed_rows::<3>(0).norm_squared() + s * s * v.fixed_rows::<3>(3).norm_squared()).sqrt()
+    }
+
+    /// Learn from the last move's response, then decide the next step.
+    pub fn step(&mut self, err: &PoseError, p: &CorrectionParams) -> Result<Step> {
+        p.validate()?;
+        check_finite("dc_o", err.dc_o.as_slice())?;
+        let e = Self::error_vector(err);
+        if let Some((dx, e_prev)) = self.last.take() {
+            let de = e - e_prev;
+            // Good Broyden update in the scaled metric W = diag(1, 1, 1, s^2, s^2, s^2).
+            let s2 = self.scale * self.scale;
+            let w = Vector6::new(1.0, 1.0, 1.0, s2, s2, s2);
+            let wdx = dx.component_mul(&w);
+            let denom = dx.dot(&wdx);
+            if denom > 0.0 {
+                self.jacobian += (de - self.jacobian * dx) * wdx.transpose() / denom;
+                self.updates += 1;
+            }
+            // Trust region: compare the achieved with the predicted decrease.
+            let predicted =
+                self.weighted_norm(&e_prev) - self.weighted_norm(&(e_prev + self.jacobian * dx));
+            let achieved = self.weighted_norm(&e_prev) - self.weighted_norm(&e);
+            let ratio = if predicted > 0.0 {
+                achieved / predicted
+            } else {
+                0.0
+            };
+            let taken = self.weighted_norm(&dx);
+            if ratio < 0.25 {
+                self.radius = (0.5 * taken).max(1e-5);
+            } else if ratio > 0.75 {
+                self.radius = self.radius.max(2.0 * taken);
+            }
+        }
+        if converged(err, p) {
+            return Ok(Step::Converged);
+        }
+        let Some(lu) = Some(self.jacobian.lu()).filter(|lu| lu.is_invertible()) else {
+            return Err(Error::Input(
+                "jacobian: the sensitivity became singular".into(),
+            ));
+        };
+        let mut dx = -lu.solve(&e).expect("invertible");
+        // Saturation (per position component, rotation by angle), then the trust region.
+        let delta = dx
+            .fixed_rows::<3>(0)
+            .map(|v| saturate(v, p.saturation_position));
+        let rot = saturate_rotvec(dx.fixed_rows::<3>(3).into_owned(), p.saturation_angle);
+        dx.fixed_rows_mut::<3>(0).copy_from(&delta);
+        dx.fixed_rows_mut::<3>(3).copy_from(&rot);
+        let n = self.weighted_norm(&dx);
+        if n > self.radius {
+            dx *= self.radius / n;
+        }
+        self.last = Some((dx, e));
+        Ok(Step::Twist {
+            delta: dx.fixed_rows::<3>(0).into_owned(),
+            rotvec: dx.fixed_rows::<3>(3).into_owned(),
+        })
+    }
+
+    /// Forget the last step (the move was not made).
+    pub fn cancel(&mut self) {
+        self.last = None;
+    }
+
+    /// The lever-arm block `-[l]x` of the current sensitivity, as the lever `l` it implies.
+    pub fn lever(&self) -> Vector3<f64> {
+        let m: Matrix3<f64> = -self.jacobian.fixed_view::<3, 3>(0, 3).into_owned();
+        Vector3::new(
+            m[(2, 1)] - m[(1, 2)],
+            m[(0, 2)] - m[(2, 0)],
+            m[(1, 0)] - m[(0, 1)],
+        ) * 0.5
+    }
 }
 
 #[inline]
@@ -102,6 +270,10 @@ pub fn apply_step(commanded: &Pose, step: &Step) -> Result<Pose> {
             crate::rotation::pose_from_parts(&r, &rot)
         }
         Step::Translate { delta } => crate::rotation::pose_from_parts(&(r + delta), &rot),
+        Step::Twist { delta, rotvec } => {
+            check_finite("rotvec", rotvec.as_slice())?;
+            crate::rotation::pose_from_parts(&(r + delta), &(exp(rotvec) * rot))
+        }
     })
 }
 
@@ -110,6 +282,7 @@ mod tests {
     use super::*;
     use crate::rotation::{matrix_from_euler, pose_error};
     use nalgebra::Rotation3;
+    use std::ops::AddAssign;
 
     fn err(euler_et: [f64; 3], dc: [f64; 3]) -> PoseError {
         PoseError {
@@ -200,6 +373,67 @@ mod tests {
         };
         assert_eq!(axis, 2);
         assert!((angle + 0.01).abs() < 1e-12);
+    }
+
+    #[test]
+    fn geodesic_removes_the_whole_rotation() {
+        let r_og = matrix_from_euler([0.1, -0.2, 0.5]);
+        let target = matrix_from_euler([0.0, 0.0, 0.3]);
+        let off = matrix_from_euler([0.004, -0.003, 0.002]);
+        let current = r_og.inverse() * off * r_og * target;
+        let e = pose_error(
+            &r_og,
+            &current,
+            &target,
+            &Vector3::zeros(),
+            &Vector3::zeros(),
+        );
+        let Step::Twist { rotvec, delta } =
+            geodesic_step(&e, &CorrectionParams::default()).unwrap()
+        else {
+            panic!()
+        };
+        assert_eq!(delta, Vector3::zeros());
+        assert!((exp(&rotvec) * off).angle() < 1e-9);
+    }
+
+    #[test]
+    fn broyden_learns_a_wrong_model() {
+        // A linear plant: e = A x with A the model rotated by 60 deg (a wrong R_og) and a lever.
+        let lever = Vector3::new(0.0, 0.1, -0.3);
+        let mut a = Matrix6::identity();
+        a.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(-lever.cross_matrix()));
+        let wrong = elementary(2, 60f64.to_radians()).unwrap();
+        let mut rot6 = Matrix6::zeros();
+        rot6.fixed_view_mut::<3, 3>(0, 0).copy_from(wrong.matrix());
+        rot6.fixed_view_mut::<3, 3>(3, 3).copy_from(wrong.matrix());
+        let a = rot6 * a;
+        let mut x = Vector6::new(0.004, -0.003, 0.009, 0.004, -0.002, 0.005);
+        let p = CorrectionParams::default();
+        let mut b = Broyden::new(Vector3::zeros(), 0.5, 0.02).unwrap();
+        let mut iterations = 0;
+        loop {
+            let e = a * x;
+            let err = PoseError {
+                e: exp(&e.fixed_rows::<3>(3).into_owned()),
+                euler_et: crate::rotation::euler_from_rotation(
+                    &exp(&e.fixed_rows::<3>(3).into_owned()).inverse(),
+                ),
+                dc_o: e.fixed_rows::<3>(0).into_owned(),
+            };
+            match b.step(&err, &p).unwrap() {
+                Step::Converged => break,
+                Step::Twist { delta, rotvec } => {
+                    x.fixed_rows_mut::<3>(0).add_assign(delta);
+                    x.fixed_rows_mut::<3>(3).add_assign(rotvec);
+                }
+                s => panic!("{s:?}"),
+            }
+            iterations += 1;
+            assert!(iterations < 20, "no convergence");
+        }
+        assert!(iterations <= 12, "{iterations} iterations");
     }
 
     #[test]
