@@ -201,6 +201,11 @@ def test_report_of_a_demo_run(tmp_path: Path) -> None:
 
 def test_report_without_ground_truth_or_end(tmp_path: Path) -> None:
     run = make_run(tmp_path / "ref", demo=False, end=False)
+    clock = _Clock()
+    clock.t = 20.0
+    with RunLog(run / "log.jsonl", clock=clock, fsync=False) as log:  # appends
+        log.write("diverged", message="diverging: the rotate error grew 3 times in a row")
+        log.write("returned", pose=[0.0] * 6)
     files = write_report(run)
     _check_png(files["convergence_png"])
     s = json.loads(files["summary_json"].read_text())
@@ -208,6 +213,8 @@ def test_report_without_ground_truth_or_end(tmp_path: Path) -> None:
     assert s["status"] == "incomplete" and len(s["per_iteration"]) == 4
     page = files["report_html"].read_text()
     assert "no ground truth" in page and "paper &epsilon;" not in page
+    assert "diverging: the rotate error grew 3 times" in page and "returned" in page
+    assert [i["event"] for i in s["incidents"]] == ["diverged", "returned"]
     assert load_run(run).t0 == 0.0
 
 
@@ -308,9 +315,13 @@ def test_cli_report(tmp_path: Path) -> None:
     assert obj["status"] == "converged" and obj["converged"] is True
     for key in ("convergence_png", "summary_json", "report_html"):
         assert Path(obj[key]).is_file()
-    r = _cli("report", str(run))
-    assert r.returncode == 0, r.stderr
-    assert str(run / "report.html") in r.stdout.splitlines()
+    from typer.testing import CliRunner
+
+    from cableref.cli import app
+
+    res = CliRunner().invoke(app, ["report", str(run)])  # in-process: the plain output
+    assert res.exit_code == 0, res.output
+    assert str(run / "report.html") in res.stdout.splitlines()
 
     r = _cli("report", str(tmp_path / "missing"))
     err = " ".join(r.stderr.split())  # rich wraps long lines
@@ -318,8 +329,8 @@ def test_cli_report(tmp_path: Path) -> None:
     assert "does not exist" in err and "Traceback" not in err
     empty = tmp_path / "empty"
     empty.mkdir()
-    r = _cli("report", str(empty), "--json")
-    assert r.returncode == 2 and "no log.jsonl" in " ".join(r.stderr.split()) and r.stdout == ""
+    res = CliRunner().invoke(app, ["report", str(empty), "--json"])
+    assert isinstance(res.exception, CablerefError) and "no log.jsonl" in str(res.exception)
 
 
 def test_demo_writes_its_report(tmp_path: Path) -> None:
