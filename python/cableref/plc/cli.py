@@ -19,26 +19,69 @@ def serve_cmd(
     robot_file: Annotated[
         Path | None, typer.Option("--robot", help="Robot file (TOML) of the nominal robot.")
     ] = None,
+    cell_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--cell",
+            help="Cell config (TOML): serve the simulated cell (true robot, camera) over ADS "
+            "and MJPEG instead of a recording plant.",
+        ),
+    ] = None,
+    perturbed: Annotated[
+        bool,
+        typer.Option(
+            "--perturbed",
+            help="With --cell: apply the cell's perturbation first (\\[sim] drift_mm / drift_deg, "
+            "else the demos' seeded one), to reference against a target recorded before.",
+        ),
+    ] = False,
+    camera_port: Annotated[
+        int, typer.Option("--camera-port", help="With --cell: HTTP port of the camera (0: free).")
+    ] = 0,
     seconds: Annotated[
         float | None, typer.Option(help="Stop after this many seconds (default: until Ctrl-C).")
     ] = None,
     ip: Annotated[str, typer.Option(help="IP address to listen on.")] = "127.0.0.1",
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
-    """Run the simulated PLC (ADS port 48898) with a recording plant; print its address."""
+    r"""Run the simulated PLC (ADS port 48898); print its address.
+
+    With --robot: a recording plant (the PLC consumes set-points, nothing
+    moves). With --cell: the whole simulated cell of the cell file behind the
+    real I/O path: the PLC drives the true robot, the simulated camera is
+    served as MJPEG over HTTP, the true platform starts at the \[sim] target
+    pose. Use it from another shell with a copy of the cell file that says
+
+        controller = "ads"
+        \[ads]
+        ams_net_id = "127.0.0.1.1.1"   # as printed
+        ams_port = 851
+        ip_address = "127.0.0.1"
+        mode = "pose"                  # or "cables"
+        \[camera]
+        source = "http://127.0.0.1:PORT/stream.mjpg"   # as printed
+
+    and run `cableref target record` against it; restart this command with
+    --perturbed and run `cableref reference`. With --json the address is
+    printed as one JSON object as soon as the servers listen; the counters go
+    to stderr when it stops.
+    """
     from cableref.cli import print_json
     from cableref.errors import CablerefError
     from cableref.plc.simplc import RecordingPlant, SimulatedPlc
     from cableref.robot import Robot
 
-    # --- where the cell goes: `--cell CELL.toml` (robot, true robot, camera) will build the
-    # plant and the camera server from the cell config; until then the plant is a RecordingPlant.
+    if seconds is not None and not seconds >= 0:
+        raise CablerefError(f"--seconds: must be >= 0, got {seconds}")
+    if cell_file is not None:
+        if robot_file is not None:
+            raise CablerefError("--robot: not with --cell (the cell file names its robot)")
+        _serve_cell(cell_file, seconds, ip, camera_port, perturbed, json_out)
+        return
     if robot_file is None:
         raise CablerefError("--robot: a robot file is required")
     robot = Robot.from_toml(robot_file)
     plant = RecordingPlant(robot.ik([0.0] * 6))
-    if seconds is not None and not seconds >= 0:
-        raise CablerefError(f"--seconds: must be >= 0, got {seconds}")
     plc = SimulatedPlc(robot, plant, ip_address=ip)
     info = {
         "robot": robot.name,
@@ -70,4 +113,60 @@ def serve_cmd(
         typer.echo(
             f"stopped after {info['seconds']} s: {info['cycles']} cycles, "
             f"{info['set_points']} set-points"
+        )
+
+
+def _wait(seconds: float | None) -> float:
+    """Sleep until ``seconds`` have passed or Ctrl-C; returns the time spent."""
+    t0 = time.monotonic()
+    try:
+        while seconds is None or time.monotonic() - t0 < seconds:
+            time.sleep(min(0.1, seconds or 0.1))
+    except KeyboardInterrupt:
+        pass
+    return round(time.monotonic() - t0, 3)
+
+
+def _serve_cell(
+    cell_file: Path,
+    seconds: float | None,
+    ip: str,
+    camera_port: int,
+    perturbed: bool,
+    json_out: bool,
+) -> None:
+    """``sim serve --cell``: the simulated cell behind ADS and MJPEG until Ctrl-C / ``seconds``."""
+    import numpy as np
+
+    from cableref.cli import print_json
+    from cableref.config import load_cell
+    from cableref.runtime import default_perturbation, perturb
+    from cableref.sim.cell import SimCell
+    from cableref.sim.clock import RealClock
+    from cableref.sim.network import serve_cell
+
+    cfg = load_cell(cell_file)
+    cell = SimCell(cfg, RealClock())
+    s = cfg.sim
+    cell.place_true(np.r_[s.target_position_m, np.radians(s.target_orientation_deg)])
+    if perturbed:  # before serving: the PLC starts at the perturbed commanded pose
+        perturb(cell, cfg.mounting, *default_perturbation(cfg), cfg.limits)
+    with serve_cell(cell, ip_address=ip, camera_port=camera_port) as net:
+        info = net.info()
+        info["perturbed"] = perturbed
+        info["ads"] = {**net.address, "mode": "pose"}
+        if json_out:
+            print_json(info)
+        else:
+            typer.echo(
+                f"simulated cell {cfg.name!r} ({cell.nominal.name}): ADS on {info['ip_address']}:"
+                f"{info['tcp_port']} (AMS {info['ams_net_id']}:{info['ams_port']}), camera "
+                f"{info['camera_url']}; Ctrl-C to stop"
+            )
+        spent = _wait(seconds)
+        frames = net.camera_server.stats()["frames"]
+        typer.echo(
+            f"stopped after {spent} s: {net.plc.cycles} cycles, {net.plant.count} set-points, "
+            f"{frames} frames",
+            err=True,
         )
