@@ -116,9 +116,7 @@ def test_bad_arguments() -> None:
 
 def _run_cli(*args: str) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        p for p in (env.get("PYTHONPATH", ""), str(ROOT / "python")) if p
-    )
+    # the installed package (README test line), never the source tree: it has no _core there
     return subprocess.run(
         [sys.executable, "-m", "cableref.cli", *args],
         capture_output=True,

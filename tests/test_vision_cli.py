@@ -21,9 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        [p for p in (env.get("PYTHONPATH", ""), str(REPO / "python")) if p]
-    )
+    # the installed package (README test line), never the source tree: it has no _core there
     return subprocess.run(
         [sys.executable, "-m", "cableref.cli", *args],
         capture_output=True,

@@ -169,7 +169,7 @@ def run_demo(
         )
 
         # 2b. Optionally, R_og from probe moves instead of the configured (laser tracker) one.
-        R_og = cfg.R_og
+        R_og = cell.R_og_given  # the configured R_og, off by [sim] rog_error_deg
         rog_estimate: dict[str, float] = {}
         if estimate_rog:
             from cableref.procedure.rog import estimate_rog as probe_rog

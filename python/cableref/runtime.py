@@ -33,6 +33,7 @@ class CellRuntime:
     clock: Clock
     sensor: PoseSensor
     sim: Any = None  # the SimCell when simulated: its ground truth
+    R_og: Any = None  # the R_og the procedure works with (the cell's, or the simulator's given)
     closers: list[Callable[[], None]] = field(default_factory=list)
 
     def close(self) -> None:
@@ -100,7 +101,9 @@ def open_cell(cfg: CellConfig, *, fast: bool = True, perturbed: bool = False) ->
         if perturbed:
             perturb(sim, cfg.mounting, *default_perturbation(cfg), cfg.limits)
             clock.sleep(cfg.procedure.settle_s)
-        return CellRuntime(cfg, sim.controller, sim.camera, clock, sensor, sim=sim)
+        return CellRuntime(
+            cfg, sim.controller, sim.camera, clock, sensor, sim=sim, R_og=sim.R_og_given
+        )
     # controller = "ads": real I/O, wall clock
     from cableref.camera import open_source
     from cableref.plc import AdsController
@@ -116,7 +119,9 @@ def open_cell(cfg: CellConfig, *, fast: bool = True, perturbed: bool = False) ->
     if unknown:
         raise ConfigError(f"ads.{unknown[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
     controller = AdsController(cfg.robot, **ads)
-    rt = CellRuntime(cfg, controller, open_source(cfg.camera_source), RealClock(), sensor)
+    rt = CellRuntime(
+        cfg, controller, open_source(cfg.camera_source), RealClock(), sensor, R_og=cfg.R_og
+    )
     rt.closers.append(controller.close)
     rt.closers.append(rt.source.close)
     return rt

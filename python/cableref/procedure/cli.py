@@ -199,7 +199,7 @@ def reference_cmd(
             rt.clock,
             proc=cfg.procedure,
             limits=cfg.limits,
-            R_og=cfg.R_og,
+            R_og=rt.R_og,
             mounting=cfg.mounting,
             log=log,
             progress=_progress(quiet or json_out),

@@ -291,11 +291,12 @@ class SimCell:
         self.plant = TruePlant(self.true_robot, offsets, s.stretch_strain, target)
         self.history = PoseHistory(clock.now(), target)
         self.controller = SimController(self.nominal, self.plant, clock, self.history, target)
-        # Ground truth of the mounting: R_OG true = (R_og error) * configured R_og.
-        R_err = matrix_from_euler(np.radians(s.rog_error_deg))
+        # Ground truth of the mounting: the cell's geometry. The R_og the procedure is given may
+        # be off by [sim] rog_error_deg (a laser-tracker measurement that was not done well).
         self.T_OG = np.eye(4)
-        self.T_OG[:3, :3] = R_err @ matrix_from_euler(np.radians(config.r_og_deg))
+        self.T_OG[:3, :3] = matrix_from_euler(np.radians(config.r_og_deg))
         self.T_OG[:3, 3] = s.ground_part_position_m
+        self.R_og_given = matrix_from_euler(np.radians(s.rog_error_deg)) @ self.T_OG[:3, :3]
         self.T_PPp = pose_matrix(
             np.r_[s.platform_part_position_m, np.radians(s.platform_part_orientation_deg)]
         )
