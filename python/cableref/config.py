@@ -43,6 +43,12 @@ class ProcedureConfig:
     min_move_s: float = 0.2
     strategy: str = "paper"
     frame_timeout_s: float = 5.0
+    #: "fixed": wait settle_s after a move (the paper); "timestamps": skip the frames the camera
+    #: captured before the move ended plus vibration_settle_s, and start measuring at once.
+    settle_mode: str = "fixed"
+    vibration_settle_s: float = 0.3
+    #: End a window once every standard error is below this fraction of its threshold (0: off).
+    early_stop_fraction: float = 0.0
 
     @property
     def correction(self) -> CorrectionParams:
@@ -262,9 +268,18 @@ def _parse(p: Path, raw: dict[str, Any]) -> CellConfig:
             ProcedureConfig,
             "procedure",
             raw.get("procedure"),
-            positive={f.name for f in fields(ProcedureConfig)} - {"strategy"},
+            positive={f.name for f in fields(ProcedureConfig)}
+            - {"strategy", "settle_mode", "early_stop_fraction"},
         )
     )
+    if proc.settle_mode not in ("fixed", "timestamps"):
+        raise ConfigError(
+            f"procedure.settle_mode: must be 'fixed' or 'timestamps', got {proc.settle_mode!r}"
+        )
+    if not 0.0 <= proc.early_stop_fraction < 1.0:
+        raise ConfigError(
+            f"procedure.early_stop_fraction: must be in [0, 1), got {proc.early_stop_fraction}"
+        )
     if proc.strategy not in STRATEGIES:
         raise ConfigError(
             f"procedure.strategy: must be one of {', '.join(STRATEGIES)}, got {proc.strategy!r}"

@@ -71,8 +71,14 @@ def error_dict(err: PoseError) -> dict[str, list[float]]:
 
 
 def measure(
-    source: FrameSource, sensor: PoseSensor, clock: Clock, proc: ProcedureConfig, mounting: str
+    source: FrameSource,
+    sensor: PoseSensor,
+    clock: Clock,
+    proc: ProcedureConfig,
+    mounting: str,
+    fresh_after: float | None = None,
 ) -> Measurement:
+    f = proc.early_stop_fraction
     return measure_window(
         source,
         sensor,
@@ -82,6 +88,11 @@ def measure(
         min_frames=proc.min_frames,
         max_reprojection_px=proc.max_reprojection_px,
         frame_timeout_s=proc.frame_timeout_s,
+        fresh_after=fresh_after,
+        fallback_settle_s=proc.settle_s,
+        early_stop=(f * proc.threshold_position_mm, f * proc.threshold_angle_deg)
+        if f > 0
+        else None,
     )
 
 
@@ -119,6 +130,7 @@ def run_reference(
     best, best_at = math.inf, 0
     history: list[dict[str, Any]] = []
     err: PoseError | None = None
+    fresh_after: float | None = None
 
     def finish(status: str, message: str) -> ReferenceResult:
         res = ReferenceResult(
@@ -141,7 +153,7 @@ def run_reference(
             controller.halt()
             return finish("timeout", f"not converged within timeout_s = {proc.timeout_s} s")
         try:
-            m = measure(source, sensor, clock, proc, mounting)
+            m = measure(source, sensor, clock, proc, mounting, fresh_after)
         except ProcedureError as exc:
             controller.halt()
             return finish("pattern_lost", str(exc))
@@ -210,7 +222,10 @@ def run_reference(
         controller.move_along(traj)
         controller.wait_idle(traj.duration + proc.frame_timeout_s)
         moves += 1
-        clock.sleep(proc.settle_s)
+        if proc.settle_mode == "timestamps":
+            fresh_after = clock.now() + proc.vibration_settle_s
+        else:
+            clock.sleep(proc.settle_s)
         log.write(
             "moved",
             iteration=moves,
