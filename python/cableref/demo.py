@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -24,25 +25,12 @@ from cableref.procedure.log import RunLog
 from cableref.procedure.run import Progress, record_target, run_reference
 from cableref.procedure.targets import TargetStore
 from cableref.rotation import euler_from_matrix, matrix_from_euler
+from cableref.runtime import arrival_offset, paper_like_drift
 from cableref.sim.cell import SimCell, pose_difference
 from cableref.sim.clock import RealClock, VirtualClock
 from cableref.vision import PoseSensor
 
 SCENARIOS = ("homing", "facade")
-
-
-def paper_like_drift(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """A drift like eq. 16's eps_b (mean +- std over the paper's trials), mm and deg."""
-    mm = rng.normal([0.445, -1.195, -9.89], [1.79, 0.45, 3.0])
-    deg = rng.normal([-0.2021, 0.1304, 0.3084], [0.2988, 0.1169, 0.349])
-    return mm, deg
-
-
-def facade_offset(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """About 10 mm and 1 deg off, in random directions."""
-    d = rng.normal(size=3)
-    a = rng.normal(size=3)
-    return 10.0 * d / np.linalg.norm(d), 1.0 * a / np.linalg.norm(a)
 
 
 def error_entry(x: Any, x_ref: Any) -> dict[str, list[float]]:
@@ -65,6 +53,7 @@ def run_demo(
     network: bool = False,
     ads_mode: str = "pose",
     estimate_rog: bool = False,
+    quick_measure: bool = False,
 ) -> dict[str, Any]:
     """Run one demo; returns the JSON object the CLI prints.
 
@@ -72,6 +61,9 @@ def run_demo(
     (:func:`cableref.procedure.rog.estimate_rog`) and use it instead of the configured one; the
     summary then reports ``rog_estimate_error_deg`` (against the simulator's truth) and
     ``rog_estimate_spread_deg``.
+
+    ``quick_measure``: skip stale frames by their capture stamps instead of a fixed settle, and
+    end each measurement window once the standard error is a quarter of the thresholds.
 
     ``network``: serve the simulated cell over ADS and MJPEG on loopback
     (:mod:`cableref.sim.network`) and run the same procedure through an ``AdsController``
@@ -93,6 +85,10 @@ def run_demo(
             )
         cfg = cfg.with_overrides(procedure=proc)
     cfg = cfg.with_overrides(sim=sim)
+    if quick_measure:
+        cfg = cfg.with_overrides(
+            procedure=replace(cfg.procedure, settle_mode="timestamps", early_stop_fraction=0.25)
+        )
     clock = VirtualClock() if fast and not network else RealClock()
     cell = SimCell(cfg, clock)
     rng = np.random.default_rng(sim.seed + 1000)
@@ -146,7 +142,7 @@ def run_demo(
                 d_deg = np.asarray(drift_deg, dtype=np.float64)
             drift(d_mm / 1000.0, np.radians(d_deg))
         else:
-            d_mm, d_deg = facade_offset(rng)
+            d_mm, d_deg = arrival_offset(rng)
             if drift_mm is not None:
                 d_mm = np.asarray(drift_mm, dtype=np.float64)
             if drift_deg is not None:

@@ -280,46 +280,12 @@ def _demo(scenario: str, **kw: Any) -> None:
 
 def _print_eq16(summaries: list[dict[str, Any]]) -> None:
     """Error before and after against the ground truth, laid out like the paper's eq. (16)."""
-    import numpy as np
+    from cableref.procedure.report import eq16_rich_table
 
-    b = np.array(
-        [s["error_before"]["position_mm"] + s["error_before"]["orientation_deg"] for s in summaries]
-    )
-    a = np.array(
-        [s["error_after"]["position_mm"] + s["error_after"]["orientation_deg"] for s in summaries]
-    )
-    n = len(summaries)
-    runs = f"{n} run" + ("s" if n > 1 else "")
-    title = f"{summaries[0]['scenario']}: error against the ground truth ({runs})"
-    table = Table(title=title)
-    table.add_column("")
-    table.add_column("unit")
-    table.add_column("eps_b (before)", justify="right")
-    table.add_column("eps_a (after)", justify="right")
-    for i, (lab, unit) in enumerate(
-        zip("x y z a b c".split(), ["mm"] * 3 + ["deg"] * 3, strict=True)
-    ):
-        fmt = "{:+.3f}" if i < 3 else "{:+.4f}"
-        if n > 1:
-            cell_b = f"{fmt.format(b[:, i].mean())} ± {abs(b[:, i].std(ddof=1)):.4f}"
-            cell_a = f"{fmt.format(a[:, i].mean())} ± {abs(a[:, i].std(ddof=1)):.4f}"
-        else:
-            cell_b, cell_a = fmt.format(b[0, i]), fmt.format(a[0, i])
-        table.add_row(lab, unit, cell_b, cell_a)
     out = Console()
-    out.print(table)
-    it = np.array([s["iterations"] for s in summaries], dtype=float)
-    tt = np.array([s["sim_time_s"] for s in summaries], dtype=float)
-    conv = sum(bool(s["converged"]) for s in summaries)
-    norm_a = np.linalg.norm(a[:, :3], axis=1)
-    out.print(
-        f"converged {conv}/{n}; iterations {it.mean():.1f}"
-        + (f" ± {it.std(ddof=1):.1f}" if n > 1 else "")
-        + f"; simulated time {tt.mean():.1f} s; after: |position| max {norm_a.max():.3f} mm, "
-        f"largest angle {np.abs(a[:, 3:]).max():.4f} deg"
-    )
-    if n == 1:
-        out.print(f"run directory: {summaries[0]['run_dir']}")
+    out.print(eq16_rich_table(summaries))
+    if len(summaries) == 1:
+        out.print(f"run directory: {summaries[0]['run_dir']}  report: {summaries[0].get('report')}")
 
 
 def _demo_command(scenario: str) -> Any:
@@ -359,6 +325,17 @@ def _demo_command(scenario: str) -> Any:
         ads_mode: Annotated[
             str, typer.Option("--ads-mode", help="With --network: ADS mode pose or cables.")
         ] = "pose",
+        estimate_rog: Annotated[
+            bool, typer.Option("--estimate-rog", help="Estimate R_og from probe moves first.")
+        ] = False,
+        quick_measure: Annotated[
+            bool,
+            typer.Option(
+                "--quick-measure",
+                help="Skip stale frames by their capture stamps (no fixed settle) and end each "
+                "window once precise enough.",
+            ),
+        ] = False,
     ) -> None:
         _demo(
             scenario,
@@ -375,6 +352,8 @@ def _demo_command(scenario: str) -> Any:
             json_out=json_out,
             network=network,
             ads_mode=ads_mode,
+            estimate_rog=estimate_rog,
+            quick_measure=quick_measure,
         )
 
     cmd.__doc__ = {

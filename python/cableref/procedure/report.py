@@ -864,8 +864,8 @@ def eq16_rich_table(summaries: Sequence[Mapping[str, Any]], *, with_paper: bool 
     if st["scenario"]:
         title += f" ({st['scenario']}, strategy {st['strategy']})"
     table = Table(title=title + ": mean ± std")
-    table.add_column("")
-    table.add_column("unit")
+    table.add_column("", no_wrap=True, min_width=1)
+    table.add_column("unit", no_wrap=True, min_width=3)
     cases: list[tuple[str, dict[str, Any] | None]] = [
         ("eps_b (before)", st["error_before"]),
         ("eps_a (after)", st["error_after"]),
@@ -876,15 +876,16 @@ def eq16_rich_table(summaries: Sequence[Mapping[str, Any]], *, with_paper: bool 
             ("paper eps_a", PAPER_EQ16["error_after"]),
         ]
     for name, _ in cases:
-        table.add_column(name, justify="right", no_wrap=True)
+        table.add_column(name, justify="right", no_wrap=True, overflow="fold")
     for i, (comp, unit) in enumerate(COMPONENTS):
         cells = []
-        for _, case in cases:
+        for k, (_, case) in enumerate(cases):
             if case is None:
                 cells.append("n/a")
             else:
                 m, s = _pm(case["mean"][i], case["std"][i], i, "±")
-                cells.append(f"{m} {s}")
+                # one run has no spread: show the value alone (the paper's columns keep theirs)
+                cells.append(m if (st["n"] == 1 and k < 2) else f"{m} {s}")
         table.add_row(comp, unit, *cells)
     cap = []
     for key, name in (("iterations", "iterations"), ("sim_time_s", "sim time")):
