@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from cableref.camera.base import FrameSource
-from cableref.config import STRATEGIES, CellConfig, default_cell, load_cell
+from cableref.config import STRATEGIES, default_cell, load_cell
 from cableref.errors import CablerefError
 from cableref.procedure.controller import Controller, move_to
 from cableref.procedure.log import RunLog
@@ -232,4 +232,4 @@ def eq16_norms(entry: dict[str, list[float]]) -> tuple[float, float]:
     )
 
 
-__all__ = ["SCENARIOS", "eq16_norms", "run_demo", "CellConfig", "math"]
+__all__ = ["SCENARIOS", "eq16_norms", "run_demo"]
