@@ -49,6 +49,9 @@ class ProcedureConfig:
     vibration_settle_s: float = 0.3
     #: End a window once every standard error is below this fraction of its threshold (0: off).
     early_stop_fraction: float = 0.0
+    #: Strategy jacobian: a rough guess of the lever arm from P to P' in H_P (m), a tape-measure
+    #: figure; the sensitivity it starts from is corrected after every move anyway.
+    lever_guess_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def correction(self) -> CorrectionParams:

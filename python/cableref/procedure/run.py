@@ -25,7 +25,7 @@ from cableref.procedure.correction import Strategy, apply_step, error_metric
 from cableref.procedure.log import RunLog
 from cableref.procedure.measure import Measurement, measure_window
 from cableref.procedure.targets import Target
-from cableref.rotation import PoseError, pose_error
+from cableref.rotation import PoseError, matrix_from_euler, pose_error
 from cableref.sim.clock import Clock
 from cableref.trajectory import MotionLimits
 from cableref.vision import PoseSensor
@@ -117,10 +117,11 @@ def run_reference(
             f"this cell has {mounting!r}"
         )
     params = proc.correction
-    strategy = Strategy(proc.strategy, params)
     R_og = np.asarray(R_og, dtype=np.float64)
     t0 = clock.now()
     start = controller.commanded_pose()
+    lever_o = matrix_from_euler(start[3:]) @ np.asarray(proc.lever_guess_m, dtype=np.float64)
+    strategy = Strategy(proc.strategy, params, lever_m=lever_o)
     log.write(
         "start", target=target.name, commanded=start, strategy=proc.strategy, params=params.__dict__
     )
