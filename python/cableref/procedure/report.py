@@ -13,12 +13,10 @@ Units: the log and the reports use mm and degrees, as the paper does.
 from __future__ import annotations
 
 import base64
-import contextlib
 import html
 import io
 import json
 import math
-import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -27,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from cableref._io import atomic_write_bytes
 from cableref.errors import CablerefError
 from cableref.procedure.log import read_log
 
@@ -259,28 +258,6 @@ def iteration_rows(run: RunData) -> list[dict[str, Any]]:
 # --------------------------------------------------------------------------------------------
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that a reader never sees a torn file: temp file in the same
-    directory, fsync, ``os.replace``, then (best effort) fsync of the directory."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with tmp.open("wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-    if hasattr(os, "O_DIRECTORY"):
-        with contextlib.suppress(OSError):
-            fd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-
-
 def _jsonable(v: Any) -> Any:
     """Replace non-finite floats by None (JSON has no NaN)."""
     if isinstance(v, float):
@@ -335,13 +312,13 @@ def write_report(run_dir: str | Path) -> dict[str, Path]:
         "report_html": d / HTML_NAME,
     }
     png = render_convergence_png(run)
-    _atomic_write(files["convergence_png"], png)
+    atomic_write_bytes(files["convergence_png"], png)
     summary = build_summary(run, files)
-    _atomic_write(
+    atomic_write_bytes(
         files["summary_json"],
         (json.dumps(summary, indent=2, allow_nan=False) + "\n").encode("utf-8"),
     )
-    _atomic_write(files["report_html"], render_html(run, png, summary).encode("utf-8"))
+    atomic_write_bytes(files["report_html"], render_html(run, png, summary).encode("utf-8"))
     return files
 
 

@@ -36,7 +36,7 @@ from cableref.camera.base import FrameSource
 from cableref.config import MOUNTINGS, ProcedureConfig
 from cableref.errors import CablerefError, ProcedureError
 from cableref.procedure.controller import Controller, move_to
-from cableref.procedure.measure import Measurement, measure_window
+from cableref.procedure.measure import Measurement
 from cableref.rotation import angle_between, euler_from_matrix, exp, log, matrix_from_euler
 from cableref.sim.clock import Clock
 from cableref.trajectory import MotionLimits
@@ -170,17 +170,10 @@ def _measure(
     proc: ProcedureConfig,
     mounting: str,
 ) -> Measurement:
+    from cableref.procedure.run import measure
+
     clock.sleep(proc.settle_s)
-    return measure_window(
-        source,
-        sensor,
-        clock,
-        window_s=proc.window_s,
-        mounting=mounting,
-        min_frames=proc.min_frames,
-        max_reprojection_px=proc.max_reprojection_px,
-        frame_timeout_s=proc.frame_timeout_s,
-    )
+    return measure(source, sensor, clock, proc, mounting)
 
 
 def _probe_repeat(

@@ -8,9 +8,7 @@ dies mid-write.
 from __future__ import annotations
 
 import json
-import os
 import re
-import tempfile
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -19,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from cableref._arrays import F64
+from cableref._io import atomic_write_text
 from cableref.errors import CablerefError, ConfigError
 
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
@@ -79,29 +78,6 @@ def check_name(name: str) -> str:
     return name
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that readers see the old file or the new one, never a mix."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    dfd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)
-
-
 class TargetStore:
     """Targets as ``DIR/NAME.json``."""
 
@@ -113,6 +89,7 @@ class TargetStore:
 
     def save(self, target: Target) -> Path:
         p = self.path(target.name)
+        p.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(p, json.dumps(target.to_dict(), indent=2, allow_nan=False) + "\n")
         return p
 

@@ -16,8 +16,6 @@
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +25,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from cableref._io import atomic_write_text
 from cableref.errors import ConfigError, VisionError
 
 
@@ -237,27 +236,7 @@ class Camera:
         directory = p.parent if str(p.parent) else Path(".")
         if not directory.is_dir():
             raise ConfigError(f"{p}: folder {directory} does not exist")
-        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=directory)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(text)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, p)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
-        try:  # make the rename durable too
-            dfd = os.open(directory, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
-        except OSError:
-            pass
+        atomic_write_text(p, text)
 
 
 def _toml_value(v: Any) -> str:
