@@ -85,6 +85,17 @@ class SimConfig:
     jpeg_quality: int = 85
     delay_s: float = 1.5
     fps: float = 30.0
+    #: Camera preset (cableref.sim.camera_presets): "default" (the cell as written) or "paper"
+    #: (the paper's wireless camera: 640 x 480, JPEG, noise, blur, wobble, vibration).
+    camera: str = "default"
+    #: Per-frame wobble of the image: a random shift (px) and roll (deg), 1 sigma.
+    jitter_px: float = 0.0
+    jitter_roll_deg: float = 0.0
+    #: After every move, the pose the camera sees oscillates about the settled one (elastic
+    #: cables): amplitude (mm) along the last motion, frequency, envelope time constant.
+    vibration_mm: float = 0.0
+    vibration_hz: float = 1.5
+    vibration_decay_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -185,8 +196,38 @@ def _section(
     return out
 
 
-def load_cell(path: str | Path) -> CellConfig:
-    """Load and validate a cell file."""
+def _camera_preset(
+    camera: Camera, source: str, simd: dict[str, Any], override: str | None
+) -> tuple[Camera, dict[str, Any]]:
+    """Apply ``[sim] camera`` (or ``override``): the preset's intrinsics and ``[sim]`` values;
+    the table's own tuning keys (``jitter_*``, ``vibration_*``) win."""
+    from cableref.sim.camera_presets import (
+        CAMERA_PRESETS,
+        TUNING_KEYS,
+        preset_camera,
+        preset_sim,
+    )
+
+    name = override if override is not None else simd.get("camera", "default")
+    if name not in CAMERA_PRESETS:
+        raise ConfigError(f"sim.camera: must be one of {', '.join(CAMERA_PRESETS)}, got {name!r}")
+    for k in ("jitter_px", "jitter_roll_deg", "vibration_mm"):
+        if k in simd and simd[k] < 0:
+            raise ConfigError(f"sim.{k}: must be >= 0, got {simd[k]}")
+    for k in ("vibration_hz", "vibration_decay_s"):
+        if k in simd and simd[k] <= 0:
+            raise ConfigError(f"sim.{k}: must be > 0, got {simd[k]}")
+    cam = preset_camera(name)
+    if cam is None:
+        return camera, {**simd, "camera": name}
+    if source != "sim":
+        raise ConfigError(f"sim.camera: preset {name!r} needs camera.source = 'sim'")
+    own = {k: simd[k] for k in TUNING_KEYS if k in simd}
+    return cam, {**simd, **preset_sim(name), **own, "camera": name}
+
+
+def load_cell(path: str | Path, *, camera_preset: str | None = None) -> CellConfig:
+    """Load and validate a cell file; ``camera_preset`` overrides its ``[sim] camera``."""
     p = Path(path)
     try:
         raw = tomllib.loads(p.read_text(encoding="utf-8"))
@@ -197,14 +238,14 @@ def load_cell(path: str | Path) -> CellConfig:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: invalid TOML: {exc}") from exc
     try:
-        return _parse(p, raw)
+        return _parse(p, raw, camera_preset)
     except CablerefError as exc:
         if str(exc).startswith(str(p)):
             raise
         raise ConfigError(f"{p}: {exc}") from None
 
 
-def _parse(p: Path, raw: dict[str, Any]) -> CellConfig:
+def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> CellConfig:
     base = p.resolve().parent
     _reject_unknown(
         "",
@@ -311,6 +352,7 @@ def _parse(p: Path, raw: dict[str, Any]) -> CellConfig:
         raise ConfigError(f"sim.fps: must be > 0, got {simd['fps']}")
     if "jpeg_quality" in simd and not 1 <= simd["jpeg_quality"] <= 100:
         raise ConfigError(f"sim.jpeg_quality: must be in 1..100, got {simd['jpeg_quality']}")
+    camera, simd = _camera_preset(camera, source, simd, camera_preset)
     sim = SimConfig(**simd)
 
     controller = raw.get("controller", "sim")

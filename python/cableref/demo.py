@@ -54,6 +54,7 @@ def run_demo(
     ads_mode: str = "pose",
     estimate_rog: bool = False,
     quick_measure: bool = False,
+    camera_preset: str | None = None,
 ) -> dict[str, Any]:
     """Run one demo; returns the JSON object the CLI prints.
 
@@ -65,13 +66,18 @@ def run_demo(
     ``quick_measure``: skip stale frames by their capture stamps instead of a fixed settle, and
     end each measurement window once the standard error is a quarter of the thresholds.
 
+    ``camera_preset``: ``"default"`` or ``"paper"`` instead of the cell's ``[sim] camera``
+    (:mod:`cableref.sim.camera_presets`: the paper's wireless camera, with vibration).
+
     ``network``: serve the simulated cell over ADS and MJPEG on loopback
     (:mod:`cableref.sim.network`) and run the same procedure through an ``AdsController``
     (``ads_mode`` ``"pose"`` or ``"cables"``) and an ``MjpegSource``, on the wall clock.
     """
     if scenario not in SCENARIOS:
         raise CablerefError(f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
-    cfg = load_cell(cell_file if cell_file is not None else default_cell(scenario))
+    cfg = load_cell(
+        cell_file if cell_file is not None else default_cell(scenario), camera_preset=camera_preset
+    )
     sim = cfg.sim
     if seed is not None:
         sim = type(sim)(**{**sim.__dict__, "seed": int(seed)})
@@ -212,6 +218,7 @@ def run_demo(
             "sim_time_s": clock.now() - t_run,
             "run_dir": str(run_dir),
             "seed": sim.seed,
+            "camera_preset": sim.camera,
             "error_before": before,
             "error_after": after,
             "rog_error_deg": list(sim.rog_error_deg),

@@ -336,6 +336,14 @@ def _demo_command(scenario: str) -> Any:
                 "window once precise enough.",
             ),
         ] = False,
+        camera_preset: Annotated[
+            str | None,
+            typer.Option(
+                "--camera-preset",
+                help="Simulated camera: default (the cell's) or paper (the paper's wireless "
+                "camera: 640 x 480, JPEG, noise, blur, vibration after moves).",
+            ),
+        ] = None,
     ) -> None:
         _demo(
             scenario,
@@ -354,6 +362,7 @@ def _demo_command(scenario: str) -> Any:
             ads_mode=ads_mode,
             estimate_rog=estimate_rog,
             quick_measure=quick_measure,
+            camera_preset=camera_preset,
         )
 
     cmd.__doc__ = {

@@ -96,24 +96,60 @@ class TruePlant:
         return self.lengths.copy()
 
 
-class PoseHistory:
-    """The true pose over time (piecewise constant), for a camera that lags behind."""
+#: Lever arm (m) that turns the vibration's position amplitude into an angle (rad per m).
+VIBRATION_LEVER_M = 0.5
 
-    def __init__(self, t0: float, pose: Any) -> None:
+
+def vibration_offset(
+    dt: float, direction: F64, amplitude_m: float, hz: float, decay_s: float
+) -> F64:
+    """The decaying oscillation ``A exp(-dt / decay) sin(2 pi f dt)`` along a 6-vector direction
+    (position m, Euler rad; angles get ``A / VIBRATION_LEVER_M``); exactly zero once the envelope is
+    below 0.1 um (so that a settled pose renders from the cache again)."""
+    env = amplitude_m * math.exp(-dt / decay_s) if dt >= 0 else 0.0
+    d = np.r_[direction[:3], direction[3:] * VIBRATION_LEVER_M]
+    n = float(np.linalg.norm(d))
+    if env < 1e-7 or n == 0.0:
+        return np.zeros(6)
+    s = env * math.sin(2.0 * math.pi * hz * dt) / n
+    return np.r_[d[:3] * s, d[3:] * (s / VIBRATION_LEVER_M)]
+
+
+class PoseHistory:
+    """The true pose over time (piecewise constant), for a camera that lags behind.
+
+    ``vibration = (amplitude_m, hz, decay_s)``: what :meth:`at` returns oscillates about the
+    stored pose after every change of it (the end of a move: elastic cables ring), along the last
+    change; the stored poses (the ground truth) do not.
+    """
+
+    def __init__(
+        self, t0: float, pose: Any, vibration: tuple[float, float, float] = (0.0, 1.5, 0.5)
+    ) -> None:
         self.t: list[float] = [t0]
         self.poses: list[F64] = [pose6(pose).copy()]
+        self.vibration = vibration
+        #: per entry: when the pose last changed (by more than 0.1 um or urad), and by how much
+        self.moved: list[tuple[float, F64]] = [(-math.inf, np.zeros(6))]
 
     def add(self, t: float, pose: Any) -> None:
         if t < self.t[-1]:
             raise ValueError("history must grow in time")
+        x = pose6(pose).copy()
+        step = x - self.poses[-1]
+        self.moved.append((t, step) if np.abs(step).max() > 1e-7 else self.moved[-1])
         self.t.append(t)
-        self.poses.append(pose6(pose).copy())
+        self.poses.append(x)
         if len(self.t) > 20000:  # keep memory bounded on long runs
-            del self.t[:10000], self.poses[:10000]
+            del self.t[:10000], self.poses[:10000], self.moved[:10000]
 
     def at(self, t: float) -> F64:
-        k = bisect.bisect_right(self.t, t) - 1
-        return self.poses[max(k, 0)]
+        k = max(bisect.bisect_right(self.t, t) - 1, 0)
+        amplitude, hz, decay = self.vibration
+        if amplitude <= 0:
+            return self.poses[k]
+        t_moved, step = self.moved[k]
+        return self.poses[k] + vibration_offset(t - t_moved, step, amplitude, hz, decay)
 
 
 class SimController:
@@ -193,6 +229,9 @@ class SimCamera:
         self.delay = cfg.delay_s
         self.noise = cfg.noise_std
         self.quality = cfg.jpeg_quality
+        self.jitter_px = cfg.jitter_px
+        self.jitter_roll_deg = cfg.jitter_roll_deg
+        self._jitter_rng = np.random.default_rng(int(cfg.seed) + 54321)
         self._seq = 0
         self._last_t = -math.inf
         self._cache_key: bytes | None = None
@@ -239,6 +278,8 @@ class SimCamera:
         self._last_t = t_f
         pose = self.cell.history.at(t_f - self.delay)
         img = self._clean(pose).copy()
+        if self.jitter_px > 0 or self.jitter_roll_deg > 0:
+            img = self._wobble(img)
         if self.noise > 0:
             noise = np.empty(img.shape, np.float32)
             cv2.randn(noise, np.array([0.0]), np.array([self.noise]))
@@ -252,6 +293,21 @@ class SimCamera:
         self._seq += 1
         self.frames += 1
         return Frame.from_gray(dec, self._seq, t_f, jpeg, captured=t_f - self.delay)
+
+    def _wobble(self, img: np.ndarray) -> np.ndarray:
+        """The frame moved by a random sub-pixel shift and roll about the principal point."""
+        dx, dy = self._jitter_rng.normal(0.0, self.jitter_px, 2)
+        roll = float(self._jitter_rng.normal(0.0, self.jitter_roll_deg))
+        cam = self.cell.config.camera
+        k = cam.camera_matrix
+        M = cv2.getRotationMatrix2D((float(k[0, 2]), float(k[1, 2])), roll, 1.0)
+        M[:, 2] += (dx, dy)
+        return np.asarray(
+            cv2.warpAffine(
+                img, M, cam.image_size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+            ),
+            np.float32,
+        )
 
     def stats(self) -> dict[str, Any]:
         return {"fps": self.fps, "frames": self.frames, "delay_s": self.delay}
@@ -289,7 +345,8 @@ class SimCell:
         target = np.r_[s.target_position_m, np.radians(s.target_orientation_deg)]
         offsets = rng.normal(0.0, s.length_offset_sigma_mm / 1000.0, self.nominal.n_cables)
         self.plant = TruePlant(self.true_robot, offsets, s.stretch_strain, target)
-        self.history = PoseHistory(clock.now(), target)
+        vib = (s.vibration_mm / 1000.0, s.vibration_hz, s.vibration_decay_s)
+        self.history = PoseHistory(clock.now(), target, vibration=vib)
         self.controller = SimController(self.nominal, self.plant, clock, self.history, target)
         # Ground truth of the mounting: the cell's geometry. The R_og the procedure is given may
         # be off by [sim] rog_error_deg (a laser-tracker measurement that was not done well).

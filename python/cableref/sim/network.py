@@ -52,6 +52,8 @@ class LockedPoseHistory(PoseHistory):
     def __init__(self, other: PoseHistory) -> None:
         self.t = list(other.t)
         self.poses = list(other.poses)
+        self.vibration = other.vibration
+        self.moved = list(other.moved)
         self._lock = threading.Lock()
 
     def add(self, t: float, pose: Any) -> None:
