@@ -96,7 +96,7 @@ def test_vibration_after_a_move_dies_out_within_settle() -> None:
         return float(np.linalg.norm(h.at(t)[:3] - truth[:3]) * 1000.0)
 
     ringing = max(dev(t_end + dt) for dt in np.arange(0.0, 1.0, 0.02))
-    assert 0.15 < ringing <= cfg.sim.vibration_mm + 1e-9
+    assert 0.1 < ringing <= cfg.sim.vibration_mm + 1e-9
     assert dev(t_end + cfg.procedure.settle_s) < 0.01
     assert dev(t_end + 5.0) == 0.0  # exactly settled: the camera's render cache works again
     # along the motion (x), and the ground truth itself never rings
@@ -122,7 +122,7 @@ def test_vibration_after_a_move_dies_out_within_settle() -> None:
     late = xs(12)
     spread_early = np.linalg.norm(early - early.mean(axis=0), axis=1).max()
     spread_late = np.linalg.norm(late - late.mean(axis=0), axis=1).max()
-    assert spread_early > 0.15 and spread_early > 2.5 * spread_late, (spread_early, spread_late)
+    assert spread_early > 0.1 and spread_early > 2 * spread_late, (spread_early, spread_late)
 
 
 @pytest.mark.parametrize("quick", [False, True], ids=["fixed-settle", "timestamps"])

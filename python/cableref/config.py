@@ -94,8 +94,8 @@ class SimConfig:
     #: After every move, the pose the camera sees oscillates about the settled one (elastic
     #: cables): amplitude (mm) along the last motion, frequency, envelope time constant.
     vibration_mm: float = 0.0
-    vibration_hz: float = 1.5
-    vibration_decay_s: float = 0.5
+    vibration_hz: float = 3.0
+    vibration_decay_s: float = 0.15
 
 
 @dataclass(frozen=True)

@@ -57,8 +57,10 @@ PAPER_SIM: dict[str, Any] = {
     "jitter_px": 0.04,  # per-frame image shift, 1 sigma per axis
     "jitter_roll_deg": 0.01,  # per-frame image roll about the principal point, 1 sigma
     "vibration_mm": 0.3,  # amplitude right after a move
-    "vibration_hz": 1.5,
-    "vibration_decay_s": 0.5,  # envelope time constant: below 6 um after 2 s
+    "vibration_hz": 3.0,
+    # Envelope time constant. With the 1.5 s delay, a fixed 2 s settle leaves the camera's first
+    # frame 0.5 s after the move (11 um left); settle_mode "timestamps" 0.3 s (40 um, then gone).
+    "vibration_decay_s": 0.15,
 }
 
 

@@ -124,7 +124,7 @@ class PoseHistory:
     """
 
     def __init__(
-        self, t0: float, pose: Any, vibration: tuple[float, float, float] = (0.0, 1.5, 0.5)
+        self, t0: float, pose: Any, vibration: tuple[float, float, float] = (0.0, 3.0, 0.15)
     ) -> None:
         self.t: list[float] = [t0]
         self.poses: list[F64] = [pose6(pose).copy()]
