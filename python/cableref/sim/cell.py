@@ -250,6 +250,7 @@ class SimCamera:
                 self.cell.config.camera,
                 T_cw,
                 blur_px=self.cell.config.sim.blur_px,
+                texels_per_square=self._texels(T_cw),
             )
             if self.occluded:
                 img[:, :] = 110
