@@ -73,6 +73,27 @@ fn pulley_coords(i: usize, c: &Cable, p: &Vector3<f64>) -> Result<(Vector3<f64>,
     Ok((v, rho, d2, lf2.sqrt()))
 }
 
+/// The argument of `re + i im` in `[0, 2 pi)`: the wrap angle lies in `[0, 3 pi / 2]`. One `atan`
+/// of the ratio plus the quadrant, which is cheaper than `atan2` on the 1 ms path.
+#[inline(always)]
+fn wrap_angle(re: f64, im: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    if re > 0.0 {
+        let a = (im / re).atan();
+        if a < 0.0 {
+            a + TAU
+        } else {
+            a
+        }
+    } else if re < 0.0 {
+        (im / re).atan() + PI
+    } else if im >= 0.0 {
+        PI / 2.0
+    } else {
+        1.5 * PI
+    }
+}
+
 impl Robot {
     #[inline(always)]
     fn platform_point(&self, i: usize, r: &Vector3<f64>, rot: &Matrix3<f64>) -> Vector3<f64> {
@@ -118,11 +139,7 @@ impl Robot {
             out[i] = if r_p == 0.0 {
                 l_f
             } else {
-                let mut beta = im.atan2(re);
-                if beta < 0.0 {
-                    beta += std::f64::consts::TAU; // the sum lies in [0, 3 pi / 2]
-                }
-                r_p * beta + l_f
+                r_p * wrap_angle(re, im) + l_f
             };
             if let Some((vel, omega, ldot)) = rates.as_mut() {
                 // dL/dt = -u . p_dot (the wrap term cancels); u in the pulley frame from
@@ -380,6 +397,21 @@ pub(crate) mod tests {
         let l_f = (d * d - r_p * r_p).sqrt();
         let beta = (l_f / d).acos() + (h / d).acos();
         r_p * beta + l_f
+    }
+
+    #[test]
+    fn wrap_angle_quadrants() {
+        for k in 0..720 {
+            let t = k as f64 * std::f64::consts::TAU / 720.0;
+            let (im, re) = t.sin_cos();
+            let want = im.atan2(re).rem_euclid(std::f64::consts::TAU);
+            let got = wrap_angle(re * 3.0, im * 3.0);
+            let d = (got - want).abs();
+            assert!(
+                d < 1e-12 || (d - std::f64::consts::TAU).abs() < 1e-12,
+                "{t}: {got} vs {want}"
+            );
+        }
     }
 
     proptest! {
