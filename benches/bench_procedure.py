@@ -52,6 +52,8 @@ def main() -> None:
     ap.add_argument("--rog-error-deg", default=None, help="a,b,c error of the given R_og")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     a = ap.parse_args()
+    from cableref.procedure.report import eq16_stats
+
     rog = None if a.rog_error_deg is None else [float(x) for x in a.rog_error_deg.split(",")]
     strategies = a.strategies.split(",")
     tasks = [(a.scenario, st, s, a.quick_measure, rog) for st in strategies for s in range(a.seeds)]
@@ -76,6 +78,7 @@ def main() -> None:
             "wall_s": stats([r["wall_s"] for r in rs]),
             "position_error_after_mm": stats(pos),
             "largest_angle_after_deg": stats(ang),
+            "eq16": eq16_stats(rs),
         }
     print(json.dumps(out, indent=2))
     print(
