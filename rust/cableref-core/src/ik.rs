@@ -109,8 +109,9 @@ impl Robot {
     }
 
     /// Lengths (and, with a twist `(v, omega)` of P in H_O, cable velocities) from a position and
-    /// a rotation matrix, without allocating and without any trigonometry but one atan2 per
+    /// a rotation matrix, without allocating and without any trigonometry but one atan per
     /// pulley cable.
+    #[inline(always)] // ik_into's rates = None then drops the velocity code from the loop
     pub fn lengths_rt(
         &self,
         r: &Vector3<f64>,
