@@ -128,7 +128,7 @@ def run_reference(
     moves = 0
     last: tuple[str, float] | None = None
     growing = 0
-    best, best_at = math.inf, 0
+    best, best_at = (math.inf, math.inf), 0
     history: list[dict[str, Any]] = []
     err: PoseError | None = None
     fresh_after: float | None = None
@@ -189,15 +189,18 @@ def run_reference(
         grew = last is not None and last[0] == step.kind and metric > last[1] and metric > 3.0
         growing = growing + 1 if grew else 0
         last = (step.kind, metric)
-        combined = max(a_m, p_m)
-        if combined < best:
-            best, best_at = combined, moves
+        # Stall: neither the orientation nor the position error reached a new best in n
+        # corrections (each is tracked on its own: while the paper's strategy works on the
+        # orientation, the position error stays where it is, and that is no stall).
+        if a_m < best[0] or p_m < best[1]:
+            best, best_at = (min(a_m, best[0]), min(p_m, best[1])), moves
         elif moves - best_at >= proc.stall_iterations:
             controller.halt()
             return finish(
                 "stalled",
-                f"no progress in {proc.stall_iterations} corrections (best error {best:.2f} "
-                "thresholds): the measurement's floor is above the thresholds",
+                f"no progress in {proc.stall_iterations} corrections (best errors "
+                f"{best[0]:.2f} and {best[1]:.2f} thresholds in orientation and position): the "
+                "measurement's floor is above the thresholds",
             )
         if growing >= proc.divergence_iterations:
             msg = f"diverging: the {step.kind} error grew {growing} times in a row"
