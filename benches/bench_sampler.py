@@ -67,7 +67,11 @@ def numpy_move(robot: cr.Robot, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return poses_r, lengths, vel
 
 
-def median_time(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
+def median_time(fn, repeat: int, warmup_s: float = 0.5) -> float:  # type: ignore[no-untyped-def]
+    # warm up first (thread pool, caches, CPU clock), as criterion does
+    t_end = time.perf_counter() + warmup_s
+    while time.perf_counter() < t_end:
+        fn()
     ts = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -82,7 +86,7 @@ def pct(a: list[float], q: float) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--repeat", type=int, default=30)
+    ap.add_argument("--repeat", type=int, default=100)
     ap.add_argument("--loop-s", type=float, default=2.0, help="length of the 1 ms loop (s)")
     args = ap.parse_args()
 
@@ -91,12 +95,14 @@ def main() -> None:
     samples = traj.sample(DT)
     n = len(samples.t)
 
+    # cableref first: NumPy's BLAS threads keep spinning for a while after a call and would
+    # take the cores from cableref's sampling threads
+    batch = median_time(lambda: traj.sample(DT), args.repeat)
+
     # the NumPy version computes the same lengths
     _, l_np, v_np = numpy_move(robot, samples.t)
     max_dev = float(np.abs(l_np - samples.lengths).max())
     max_dev_v = float(np.abs(v_np - samples.velocities).max())
-
-    batch = median_time(lambda: traj.sample(DT), args.repeat)
     numpy_t = median_time(lambda: numpy_move(robot, samples.t), args.repeat)
 
     out = np.zeros(robot.n_cables)

@@ -147,16 +147,18 @@ impl Robot {
                 // cos/sin of gamma = (v_x, v_y) / rho and of beta = (re, im) / d^2 (step 5).
                 let pdot = *vel + omega.cross(&rb);
                 let w = c.pulley_frame.tr_mul(&pdot);
-                let (cb, sb) = (re / d2, im / d2);
+                // One division each (they dominate this loop): cos/sin beta, cos/sin gamma, u.
+                let inv_d2 = 1.0 / d2;
+                let (cb, sb) = (re * inv_d2, im * inv_d2);
                 let (cg, sg) = if rho > 0.0 {
-                    (v.x / rho, v.y / rho)
+                    let inv_rho = 1.0 / rho;
+                    (v.x * inv_rho, v.y * inv_rho)
                 } else {
                     (1.0, 0.0)
                 };
                 let radial = r_p * (1.0 - cb);
                 let leave = Vector3::new(radial * cg, radial * sg, r_p * sb);
-                let u = (leave - v) / l_f;
-                ldot[i] = -u.dot(&w);
+                ldot[i] = -(leave - v).dot(&w) / l_f;
             }
         }
         Ok(())
@@ -180,26 +182,17 @@ impl Robot {
                 poses.len()
             )));
         }
-        let threads = std::thread::available_parallelism()
-            .map_or(1, |n| n.get())
-            .min(8);
-        if threads < 2 || poses.len() < PARALLEL_BATCH {
+        if poses.len() < PARALLEL_BATCH {
             return self.ik_rows(poses, out, 0);
         }
-        let chunk = poses.len().div_ceil(threads);
-        let results: Vec<Result<()>> = std::thread::scope(|s| {
-            let handles: Vec<_> = poses
-                .chunks(chunk)
-                .zip(out.chunks_mut(chunk * m))
-                .enumerate()
-                .map(|(k, (p, o))| s.spawn(move || self.ik_rows(p, o, k * chunk)))
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().expect("IK thread panicked"))
-                .collect()
-        });
-        results.into_iter().collect()
+        use rayon::prelude::*;
+        let chunk = PARALLEL_BATCH / 2;
+        poses
+            .par_chunks(chunk)
+            .zip(out.par_chunks_mut(chunk * m))
+            .enumerate()
+            .map(|(k, (p, o))| self.ik_rows(p, o, k * chunk))
+            .collect::<Result<()>>()
     }
 
     fn ik_rows(&self, poses: &[Pose], out: &mut [f64], first: usize) -> Result<()> {

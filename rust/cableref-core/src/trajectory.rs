@@ -382,30 +382,22 @@ impl Trajectory {
         let mut poses = vec![[0.0; 6]; n];
         let mut lengths = vec![0.0; n * m];
         let mut velocities = vec![0.0; n * m];
-        let threads = std::thread::available_parallelism()
-            .map_or(1, |k| k.get())
-            .min(8);
-        if self.space == Space::Joint || threads < 2 || n < PARALLEL_SAMPLES {
+        if self.space == Space::Joint || n < PARALLEL_SAMPLES {
             self.fill(&times, &mut poses, &mut lengths, &mut velocities)?;
         } else {
-            let chunk = n.div_ceil(threads);
-            let results: Vec<Result<()>> = std::thread::scope(|sc| {
-                let handles: Vec<_> = times
-                    .chunks(chunk)
-                    .zip(poses.chunks_mut(chunk))
-                    .zip(
-                        lengths
-                            .chunks_mut(chunk * m)
-                            .zip(velocities.chunks_mut(chunk * m)),
-                    )
-                    .map(|((t, p), (l, v))| sc.spawn(move || self.fill(t, p, l, v)))
-                    .collect();
-                handles
-                    .into_iter()
-                    .map(|h| h.join().expect("sampling thread panicked"))
-                    .collect()
-            });
-            results.into_iter().collect::<Result<()>>()?;
+            // rayon's pool: no thread start-up per call (it cost as much as the work here).
+            use rayon::prelude::*;
+            let chunk = PARALLEL_SAMPLES / 2;
+            times
+                .par_chunks(chunk)
+                .zip(poses.par_chunks_mut(chunk))
+                .zip(
+                    lengths
+                        .par_chunks_mut(chunk * m)
+                        .zip(velocities.par_chunks_mut(chunk * m)),
+                )
+                .map(|((t, p), (l, v))| self.fill(t, p, l, v))
+                .collect::<Result<()>>()?;
         }
         Ok(Samples {
             t: times,
