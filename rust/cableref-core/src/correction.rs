@@ -115,6 +115,21 @@ pub struct Broyden {
     last: Option<(Vector6<f64>, Vector6<f64>)>,
     /// Updates applied so far.
     pub updates: usize,
+    /// The structure of the sensitivity, `[[Q, -Q [l]x], [0, Q]]`: `Q` is the error of the
+    /// given `R_og` (it turns position and orientation errors alike), `l` the lever arm.
+    q: Matrix3<f64>,
+    lever: Vector3<f64>,
+    /// Observed responses `(dx, de)` of moves well above the noise floor.
+    history: Vec<(Vector6<f64>, Vector6<f64>)>,
+}
+
+fn structured(q: &Matrix3<f64>, lever: &Vector3<f64>) -> Matrix6<f64> {
+    let mut j = Matrix6::zeros();
+    j.fixed_view_mut::<3, 3>(0, 0).copy_from(q);
+    j.fixed_view_mut::<3, 3>(3, 3).copy_from(q);
+    j.fixed_view_mut::<3, 3>(0, 3)
+        .copy_from(&(-q * lever.cross_matrix()));
+    j
 }
 
 impl Broyden {
@@ -128,10 +143,11 @@ impl Broyden {
                 )));
             }
         }
-        let mut j = Matrix6::identity();
-        j.fixed_view_mut::<3, 3>(0, 3)
-            .copy_from(&(-lever.cross_matrix()));
+        let j = structured(&Matrix3::identity(), &lever);
         Ok(Broyden {
+            q: Matrix3::identity(),
+            lever,
+            history: Vec::new(),
             jacobian: j,
             scale,
             radius,
@@ -160,16 +176,7 @@ impl Broyden {
         let e = Self::error_vector(err);
         if let Some((dx, e_prev)) = self.last.take() {
             let de = e - e_prev;
-            // Good Broyden update in the scaled metric W = diag(1, 1, 1, s^2, s^2, s^2).
-            let s2 = self.scale * self.scale;
-            let w = Vector6::new(1.0, 1.0, 1.0, s2, s2, s2);
-            let wdx = dx.component_mul(&w);
-            let denom = dx.dot(&wdx);
-            if denom > 0.0 {
-                self.jacobian += (de - self.jacobian * dx) * wdx.transpose() / denom;
-                self.updates += 1;
-            }
-            // Trust region: compare the achieved with the predicted decrease.
+            // Trust region: the achieved against the decrease the sensitivity predicted.
             let predicted =
                 self.weighted_norm(&e_prev) - self.weighted_norm(&(e_prev + self.jacobian * dx));
             let achieved = self.weighted_norm(&e_prev) - self.weighted_norm(&e);
@@ -183,6 +190,22 @@ impl Broyden {
                 self.radius = (0.5 * taken).max(1e-5);
             } else if ratio > 0.75 {
                 self.radius = self.radius.max(2.0 * taken);
+            }
+            // Learn from moves well above the measurement's floor only: a structured secant fit
+            // of Q and the lever arm to every response seen so far, which fixes a wrong R_og from
+            // one move; then a good Broyden update for what the structure does not hold.
+            let floor = 5.0 * p.threshold_position.max(self.scale * p.threshold_angle);
+            if taken > floor {
+                self.history.push((dx, de));
+                self.refit();
+                let s2 = self.scale * self.scale;
+                let w = Vector6::new(1.0, 1.0, 1.0, s2, s2, s2);
+                let wdx = dx.component_mul(&w);
+                let denom = dx.dot(&wdx);
+                if denom > 0.0 {
+                    self.jacobian += (de - self.jacobian * dx) * wdx.transpose() / denom;
+                }
+                self.updates += 1;
             }
         }
         if converged(err, p) {
@@ -210,6 +233,48 @@ impl Broyden {
             delta: dx.fixed_rows::<3>(0).into_owned(),
             rotvec: dx.fixed_rows::<3>(3).into_owned(),
         })
+    }
+
+    /// Fit `Q` (weighted Kabsch of observed against modelled responses) and then the lever arm
+    /// (least squares, where the rotations seen span it) to the history.
+    fn refit(&mut self) {
+        for _ in 0..2 {
+            let mut h = Matrix3::zeros();
+            for (dx, de) in &self.history {
+                let dr = dx.fixed_rows::<3>(0).into_owned();
+                let dth = dx.fixed_rows::<3>(3).into_owned();
+                let a_pos = dr + dth.cross(&self.lever);
+                let b_pos = de.fixed_rows::<3>(0).into_owned();
+                let b_rot = de.fixed_rows::<3>(3).into_owned() * self.scale;
+                h += b_pos * a_pos.transpose() + b_rot * (dth * self.scale).transpose();
+            }
+            let svd = h.svd(true, true);
+            let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+                return;
+            };
+            let d = (u * vt).determinant().signum();
+            self.q = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt;
+            // Q^T dc - dr = dth x l = -[dth]x l, for every move with a rotation in it
+            let mut ata = Matrix3::zeros();
+            let mut aty = Vector3::zeros();
+            for (dx, de) in &self.history {
+                let dr = dx.fixed_rows::<3>(0).into_owned();
+                let dth = dx.fixed_rows::<3>(3).into_owned();
+                let a = -dth.cross_matrix();
+                let y = self.q.transpose() * de.fixed_rows::<3>(0).into_owned() - dr;
+                ata += a.transpose() * a;
+                aty += a.transpose() * y;
+            }
+            let eig = ata.symmetric_eigen();
+            let min = eig.eigenvalues.min();
+            let max = eig.eigenvalues.max();
+            if max > 0.0 && min > 1e-3 * max {
+                if let Some(l) = ata.cholesky().map(|c| c.solve(&aty)) {
+                    self.lever = l;
+                }
+            }
+        }
+        self.jacobian = structured(&self.q, &self.lever);
     }
 
     /// Forget the last step (the move was not made).
