@@ -13,6 +13,7 @@ import numpy as np
 from cableref._arrays import F64
 from cableref.camera.base import FrameSource
 from cableref.errors import CablerefError, ProcedureError
+from cableref.rotation import log
 from cableref.sim.clock import Clock
 from cableref.vision import PoseEstimate, PoseSensor, aggregate
 
@@ -116,14 +117,8 @@ def _precise(ms: list[Any], position_mm: float, angle_deg: float) -> bool:
         return False
     t = np.array([m.T_cw[:3, 3] for m in good]) * 1000.0
     R0 = good[0].T_cw[:3, :3]
-    rv = np.degrees(np.array([_rotvec(m.T_cw[:3, :3] @ R0.T) for m in good]))
+    rv = np.degrees(np.array([log(m.T_cw[:3, :3] @ R0.T) for m in good]))
     n = len(good)
     se_t = t.std(axis=0, ddof=1) / math.sqrt(n)
     se_r = rv.std(axis=0, ddof=1) / math.sqrt(n)
     return bool(np.all(se_t < position_mm) and np.all(se_r < angle_deg))
-
-
-def _rotvec(R: Any) -> Any:
-    import cv2
-
-    return cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0].ravel()

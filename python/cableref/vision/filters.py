@@ -14,47 +14,15 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from cableref import rotation
 from cableref.errors import VisionError
 from cableref.vision.pose import PoseMeasurement
 
 Mounting = Literal["camera_fixed", "camera_on_platform"]
 MOUNTINGS: tuple[str, ...] = ("camera_fixed", "camera_on_platform")
-
-
-def quaternion_from_matrix(R: NDArray[Any]) -> NDArray[np.float64]:
-    """Unit quaternion ``(w, x, y, z)`` with ``w >= 0`` of a rotation matrix."""
-    m = np.asarray(R, dtype=np.float64)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    qa = np.array(q)
-    qa /= np.linalg.norm(qa)
-    return qa if qa[0] >= 0 else -qa
-
-
-def matrix_from_quaternion(q: NDArray[Any]) -> NDArray[np.float64]:
-    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def mean_rotation(
@@ -65,16 +33,15 @@ def mean_rotation(
     if len(rs) == 0:
         raise VisionError("mean_rotation: no rotations to average")
     w = np.ones(len(rs)) if weights is None else np.asarray(weights, dtype=np.float64)
-    qs = np.array([quaternion_from_matrix(r) for r in rs])
+    # q and -q are the same rotation: the outer products do not care about the sign
+    qs = np.array([rotation.quaternion_from_matrix(r) for r in rs])
     m = (qs * w[:, None]).T @ qs
     _vals, vecs = np.linalg.eigh(m)
-    return matrix_from_quaternion(vecs[:, -1])
+    return rotation.matrix_from_quaternion(vecs[:, -1])
 
 
 def rotation_vector(R: NDArray[Any]) -> NDArray[np.float64]:
-    return np.asarray(cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0], dtype=np.float64).reshape(
-        3
-    )
+    return rotation.log(R)
 
 
 def mean_pose(
