@@ -20,12 +20,11 @@ import numpy as np
 from cableref.camera.base import FrameSource
 from cableref.config import STRATEGIES, default_cell, load_cell
 from cableref.errors import CablerefError
-from cableref.procedure.controller import Controller, move_to
+from cableref.procedure.controller import Controller
 from cableref.procedure.log import RunLog
 from cableref.procedure.run import Progress, record_target, run_reference
 from cableref.procedure.targets import TargetStore
-from cableref.rotation import euler_from_matrix, matrix_from_euler
-from cableref.runtime import arrival_offset, paper_like_drift
+from cableref.runtime import default_perturbation, perturb
 from cableref.sim.cell import SimCell, pose_difference
 from cableref.sim.clock import RealClock, VirtualClock
 from cableref.vision import PoseSensor
@@ -83,6 +82,10 @@ def run_demo(
         sim = type(sim)(**{**sim.__dict__, "seed": int(seed)})
     if rog_error_deg is not None:
         sim = type(sim)(**{**sim.__dict__, "rog_error_deg": tuple(float(v) for v in rog_error_deg)})
+    if drift_mm is not None:
+        sim = type(sim)(**{**sim.__dict__, "drift_mm": tuple(float(v) for v in drift_mm)})
+    if drift_deg is not None:
+        sim = type(sim)(**{**sim.__dict__, "drift_deg": tuple(float(v) for v in drift_deg)})
     if strategy != cfg.procedure.strategy:
         proc = type(cfg.procedure)(**{**cfg.procedure.__dict__, "strategy": strategy})
         if strategy not in STRATEGIES:
@@ -97,7 +100,6 @@ def run_demo(
         )
     clock = VirtualClock() if fast and not network else RealClock()
     cell = SimCell(cfg, clock)
-    rng = np.random.default_rng(sim.seed + 1000)
 
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%f")
     run_dir = (
@@ -139,27 +141,9 @@ def run_demo(
         truth = cell.truth.target_pose
         log.write("target", name=target.name, c_m=target.c_m, true_pose=truth)
 
-        # 2. The perturbation.
-        if scenario == "homing":
-            d_mm, d_deg = paper_like_drift(rng)
-            if drift_mm is not None:
-                d_mm = np.asarray(drift_mm, dtype=np.float64)
-            if drift_deg is not None:
-                d_deg = np.asarray(drift_deg, dtype=np.float64)
-            drift(d_mm / 1000.0, np.radians(d_deg))
-        else:
-            d_mm, d_deg = arrival_offset(rng)
-            if drift_mm is not None:
-                d_mm = np.asarray(drift_mm, dtype=np.float64)
-            if drift_deg is not None:
-                d_deg = np.asarray(drift_deg, dtype=np.float64)
-            cmd = controller.commanded_pose()
-            R = matrix_from_euler(np.radians(d_deg)) @ matrix_from_euler(cmd[3:])
-            move_to(
-                controller,
-                np.r_[cmd[:3] + d_mm / 1000.0, euler_from_matrix(R)],
-                limits=cfg.limits,
-            )
+        # 2. The perturbation (drawn from the seed, or as given).
+        d_mm, d_deg = default_perturbation(cfg)
+        perturb(drift, controller, cfg.mounting, d_mm, d_deg, cfg.limits)
         clock.sleep(cfg.procedure.settle_s)
         before = error_entry(cell.true_pose, truth)
         log.write(

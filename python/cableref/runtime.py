@@ -64,17 +64,25 @@ def arrival_offset(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return 10.0 * d / np.linalg.norm(d), 1.0 * a / np.linalg.norm(a)
 
 
-def perturb(sim: Any, mounting: str, d_mm: Any, d_deg: Any, limits: Any) -> None:
-    """Homing (camera fixed): the home drifts under a constant command. Facade (camera on the
-    platform): the platform is commanded to a pose ``d_mm``, ``d_deg`` off the recorded one."""
+def perturb(
+    drift: Callable[[Any, Any], None],
+    controller: Controller,
+    mounting: str,
+    d_mm: Any,
+    d_deg: Any,
+    limits: Any,
+) -> None:
+    """Homing (camera fixed): the home drifts under a constant command (``drift(m, rad)``).
+    Facade (camera on the platform): the platform is commanded to a pose ``d_mm``, ``d_deg`` off
+    the recorded one."""
     d_mm = np.asarray(d_mm, dtype=np.float64)
     d_deg = np.asarray(d_deg, dtype=np.float64)
     if mounting == "camera_fixed":
-        sim.drift(d_mm / 1000.0, np.radians(d_deg))
+        drift(d_mm / 1000.0, np.radians(d_deg))
         return
-    cmd = sim.controller.commanded_pose()
+    cmd = controller.commanded_pose()
     R = matrix_from_euler(np.radians(d_deg)) @ matrix_from_euler(cmd[3:])
-    move_to(sim.controller, np.r_[cmd[:3] + d_mm / 1000.0, euler_from_matrix(R)], limits=limits)
+    move_to(controller, np.r_[cmd[:3] + d_mm / 1000.0, euler_from_matrix(R)], limits=limits)
 
 
 def default_perturbation(cfg: CellConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -99,7 +107,7 @@ def open_cell(cfg: CellConfig, *, fast: bool = True, perturbed: bool = False) ->
         sim.place_true(np.r_[cfg.sim.target_position_m, np.radians(cfg.sim.target_orientation_deg)])
         clock.sleep(cfg.procedure.settle_s)
         if perturbed:
-            perturb(sim, cfg.mounting, *default_perturbation(cfg), cfg.limits)
+            perturb(sim.drift, sim.controller, cfg.mounting, *default_perturbation(cfg), cfg.limits)
             clock.sleep(cfg.procedure.settle_s)
         return CellRuntime(
             cfg, sim.controller, sim.camera, clock, sensor, sim=sim, R_og=sim.R_og_given

@@ -150,7 +150,7 @@ def _serve_cell(
     s = cfg.sim
     cell.place_true(np.r_[s.target_position_m, np.radians(s.target_orientation_deg)])
     if perturbed:  # before serving: the PLC starts at the perturbed commanded pose
-        perturb(cell, cfg.mounting, *default_perturbation(cfg), cfg.limits)
+        perturb(cell.drift, cell.controller, cfg.mounting, *default_perturbation(cfg), cfg.limits)
     with serve_cell(cell, ip_address=ip, camera_port=camera_port) as net:
         info = net.info()
         info["perturbed"] = perturbed

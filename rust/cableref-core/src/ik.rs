@@ -172,7 +172,7 @@ impl Robot {
     }
 
     /// Lengths of N poses into `out` (N x m, row-major). The error names the pose index.
-    /// Large batches are split over the available cores (scoped threads).
+    /// Large batches are split over the available cores (rayon's pool).
     pub fn ik_batch(&self, poses: &[Pose], out: &mut [f64]) -> Result<()> {
         let m = self.cables.len();
         if out.len() != poses.len() * m {

@@ -374,7 +374,7 @@ impl Trajectory {
     }
 
     /// All samples at cycle `dt`, checked; refused as a whole when one leaves the limits.
-    /// Operational moves are split over the available cores (scoped threads).
+    /// Operational moves are split over the available cores (rayon's pool).
     pub fn sample(&self, dt: f64) -> Result<Samples> {
         let times = self.times(dt)?;
         let m = self.robot.n_cables();
