@@ -101,7 +101,11 @@ def test_serve_cell_moves_the_true_platform(tmp_path: Path) -> None:
             assert abs(moved[0] - 0.002) < 2e-4 and np.abs(moved[1:3]).max() < 2e-4
             assert net.plant.count >= 200  # one set-point per 1 ms cycle
             # the history caught the end of the move: the camera renders the final pose
-            np.testing.assert_allclose(cell.history.at(time.monotonic() + 10), net.true_pose)
+            # (to a micrometre: the PLC keeps cycling, and each cycle's least-squares settle
+            # differs in the last digits; a missed end would be 2 mm off)
+            np.testing.assert_allclose(
+                cell.history.at(time.monotonic() + 10), net.true_pose, rtol=0, atol=1e-6
+            )
     assert not net.plc._run.is_set()
 
 
