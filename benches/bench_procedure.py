@@ -1,8 +1,9 @@
 """Seeds x strategies on the simulated cell: iterations, simulated time, final error.
 
 ``python benches/bench_procedure.py [--seeds 20] [--scenario homing] [--quick-measure]
-[--rog-error-deg a,b,c] [--jobs 2]`` prints one JSON object (per strategy: mean, std, max) and a
-table like the README's. Each run is ``cableref.demo.run_demo`` with the built-in cell.
+[--rog-error-deg a,b,c] [--camera-preset paper] [--jobs 2]`` prints one JSON object (per
+strategy: mean, std, max) and a table like the README's. Each run is
+``cableref.demo.run_demo`` with the built-in cell.
 """
 
 from __future__ import annotations
@@ -22,14 +23,23 @@ import numpy as np
 STRATEGIES = ("paper", "geodesic", "jacobian")
 
 
-def one(args: tuple[str, str, int, bool, list[float] | None]) -> dict[str, Any]:
+Task = tuple[str, str, int, bool, list[float] | None, str | None]
+
+
+def one(args: Task) -> dict[str, Any]:
     from cableref.demo import run_demo
 
-    scenario, strategy, seed, quick, rog = args
+    scenario, strategy, seed, quick, rog, preset = args
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
         s = run_demo(
-            scenario, seed=seed, strategy=strategy, out=d, quick_measure=quick, rog_error_deg=rog
+            scenario,
+            seed=seed,
+            strategy=strategy,
+            out=d,
+            quick_measure=quick,
+            rog_error_deg=rog,
+            camera_preset=preset,
         )
         s["wall_s"] = time.perf_counter() - t0
     return s
@@ -50,13 +60,18 @@ def main() -> None:
     ap.add_argument("--strategies", default=",".join(STRATEGIES))
     ap.add_argument("--quick-measure", action="store_true")
     ap.add_argument("--rog-error-deg", default=None, help="a,b,c error of the given R_og")
+    ap.add_argument("--camera-preset", default=None, choices=("default", "paper"))
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     a = ap.parse_args()
     from cableref.procedure.report import eq16_stats
 
     rog = None if a.rog_error_deg is None else [float(x) for x in a.rog_error_deg.split(",")]
     strategies = a.strategies.split(",")
-    tasks = [(a.scenario, st, s, a.quick_measure, rog) for st in strategies for s in range(a.seeds)]
+    tasks: list[Task] = [
+        (a.scenario, st, s, a.quick_measure, rog, a.camera_preset)
+        for st in strategies
+        for s in range(a.seeds)
+    ]
     with ProcessPoolExecutor(a.jobs) as ex:
         runs = list(ex.map(one, tasks))
     out: dict[str, Any] = {
@@ -64,6 +79,7 @@ def main() -> None:
         "seeds": a.seeds,
         "quick_measure": a.quick_measure,
         "rog_error_deg": rog,
+        "camera_preset": a.camera_preset,
         "strategies": {},
     }
     for st in strategies:
@@ -82,8 +98,8 @@ def main() -> None:
         }
     print(json.dumps(out, indent=2))
     print(
-        "\n| strategy | converged | iterations | simulated time [s] | |position| after [mm] "
-        "(mean / max) | largest angle after [deg] (mean / max) |",
+        "\n| strategy | converged | iterations (mean ± std, max) | simulated time [s] "
+        "| |position| after [mm] (mean / max) | largest angle after [deg] (mean / max) |",
         file=sys.stderr,
     )
     print("|---|---|---|---|---|---|", file=sys.stderr)
@@ -91,7 +107,8 @@ def main() -> None:
         it, tt = d["iterations"], d["sim_time_s"]
         p, g = d["position_error_after_mm"], d["largest_angle_after_deg"]
         print(
-            f"| {st} | {d['converged']}/{a.seeds} | {it['mean']:.1f} ± {it['std']:.1f} "
+            f"| {st} | {d['converged']}/{a.seeds} | {it['mean']:.1f} ± {it['std']:.1f}, "
+            f"{it['max']:.0f} "
             f"| {tt['mean']:.1f} ± {tt['std']:.1f} | {p['mean']:.3f} / {p['max']:.3f} "
             f"| {g['mean']:.4f} / {g['max']:.4f} |",
             file=sys.stderr,

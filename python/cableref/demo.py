@@ -208,6 +208,11 @@ def run_demo(
             "rog_error_deg": list(sim.rog_error_deg),
             "message": res.message,
             **rog_estimate,
+            **(
+                {"learned_rog_error_deg": res.learned_rog_error_deg}
+                if res.learned_rog_error_deg is not None
+                else {}
+            ),
         }
         log.write("summary", **summary)
     from cableref.procedure.report import write_report

@@ -285,6 +285,12 @@ def _print_eq16(summaries: list[dict[str, Any]]) -> None:
     out = Console()
     out.print(eq16_rich_table(summaries))
     if len(summaries) == 1:
+        learned = summaries[0].get("learned_rog_error_deg")
+        if learned is not None:
+            out.print(
+                f"strategy jacobian: the responses say the given R_og is off by {learned:.2f} deg"
+                f" (the simulator's truth: {summaries[0].get('rog_error_deg')} deg, xyz Euler)"
+            )
         out.print(f"run directory: {summaries[0]['run_dir']}  report: {summaries[0].get('report')}")
 
 

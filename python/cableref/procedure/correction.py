@@ -124,19 +124,55 @@ class Strategy:
             _core.Broyden([float(v) for v in lever_m], 0.5, 0.02) if name == "jacobian" else None
         )
 
-    def decide(self, err: PoseError) -> Step:
+    def decide(self, err: PoseError, noise: tuple[float, float] | None = None) -> Step:
+        """The next step for ``err``; ``noise``: the measurement's standard errors
+        ``(position m, rotation rad)`` (see :func:`measurement_noise`), used by ``jacobian`` to
+        weigh what each response teaches."""
         if self.name == "paper":
             return paper_step(err, self.params)
         if self.name == "geodesic":
             return geodesic_step(err, self.params)
         assert self._broyden is not None
         return Step.from_core(
-            self._broyden.step(np.asarray(err.E), *_e(err), list(self.params.si()))
+            self._broyden.step(
+                np.asarray(err.E),
+                *_e(err),
+                list(self.params.si()),
+                None if noise is None else [float(noise[0]), float(noise[1])],
+            )
         )
+
+    @property
+    def rog_error_deg(self) -> float | None:
+        """Strategy jacobian: the angle (deg) of the R_og error it has learnt, else None."""
+        if self._broyden is None:
+            return None
+        Q = np.asarray(self._broyden.rog_error)
+        return math.degrees(math.acos(max(-1.0, min(1.0, (float(np.trace(Q)) - 1.0) / 2.0))))
 
     def cancel(self) -> None:
         if self._broyden is not None:
             self._broyden.cancel()
+
+
+def measurement_noise(
+    estimate: Any, mounting: str, params: CorrectionParams
+) -> tuple[float, float]:
+    """Standard errors ``(position m, rotation rad)`` of a measurement window's mean.
+
+    The per-frame spread over the effective number of frames of the WMA (weights 1..n:
+    ``3n(n+1) / (2(2n+1))``); with the camera on the platform ``c = -R^T t`` also carries the
+    rotation's noise times the distance. Never below a tenth of the thresholds: frames of one
+    window share the pose-dependent bias of the detector, which averaging does not remove.
+    """
+    n = max(int(estimate.n_frames), 1)
+    n_eff = 3.0 * n * (n + 1) / (2.0 * (2 * n + 1))
+    s_t = float(np.max(estimate.std_mm)) / 1000.0 / math.sqrt(n_eff)
+    s_r = math.radians(float(np.max(estimate.std_deg))) / math.sqrt(n_eff)
+    if mounting == "camera_on_platform":
+        s_t = math.hypot(s_t, float(np.linalg.norm(estimate.T_cw[:3, 3])) * s_r)
+    thr_a, thr_p, _, _ = params.si()
+    return max(s_t, 0.1 * thr_p), max(s_r, 0.1 * thr_a)
 
 
 def error_metric(err: PoseError, params: CorrectionParams) -> tuple[float, float]:

@@ -21,7 +21,7 @@ from cableref.camera.base import FrameSource
 from cableref.config import ProcedureConfig
 from cableref.errors import CablerefError, ProcedureError, TrajectoryError
 from cableref.procedure.controller import Controller, plan_move
-from cableref.procedure.correction import Strategy, apply_step, error_metric
+from cableref.procedure.correction import Strategy, apply_step, error_metric, measurement_noise
 from cableref.procedure.log import RunLog
 from cableref.procedure.measure import Measurement, measure_window
 from cableref.procedure.targets import Target
@@ -45,6 +45,8 @@ class ReferenceResult:
     elapsed_s: float
     final_error: dict[str, list[float]] = field(default_factory=dict)
     history: list[dict[str, Any]] = field(default_factory=list)
+    #: Strategy jacobian: the angle of the R_og error it learnt from the responses (deg).
+    learned_rog_error_deg: float | None = None
 
     @property
     def converged(self) -> bool:
@@ -60,6 +62,11 @@ class ReferenceResult:
             "final_commanded": self.final_commanded.tolist(),
             "elapsed_s": self.elapsed_s,
             "final_error": self.final_error,
+            **(
+                {"learned_rog_error_deg": self.learned_rog_error_deg}
+                if self.learned_rog_error_deg is not None
+                else {}
+            ),
         }
 
 
@@ -143,6 +150,7 @@ def run_reference(
             elapsed_s=clock.now() - t0,
             final_error=error_dict(err) if err is not None else {},
             history=history,
+            learned_rog_error_deg=strategy.rog_error_deg,
         )
         log.write("end", **res.to_dict())
         if progress:
@@ -159,7 +167,7 @@ def run_reference(
             controller.halt()
             return finish("pattern_lost", str(exc))
         err = pose_error(R_og, m.R_gp, target.R, m.c, target.c)
-        step = strategy.decide(err)
+        step = strategy.decide(err, measurement_noise(m.estimate, mounting, params))
         a_m, p_m = error_metric(err, params)
         rec = {
             "iteration": moves,

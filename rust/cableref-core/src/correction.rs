@@ -99,11 +99,22 @@ pub fn geodesic_step(err: &PoseError, p: &CorrectionParams) -> Result<Step> {
     paper_step(err, p)
 }
 
-/// Strategy `jacobian`: a Broyden-type sensitivity of the error `e = [dc_O; log E]` (m, rad) to a
-/// commanded twist `dx = [dr; dtheta]` (m, rad, in H_O), started from the model
-/// `[[I, -[l]x], [0, I]]` (a rotation about P moves P' by the lever arm `l`) and corrected after
-/// every move by the response actually observed. Steps are Newton steps `dx = -J^-1 e`,
-/// saturated per component (position) and by angle (rotation), within a trust region.
+/// Strategy `jacobian`: a simultaneous 6-DOF correction from the sensitivity `J = de/dx` of the
+/// error `e = [dc_O; log E]` (m, rad) to a commanded twist `dx = [dr; dtheta]` (m, rad, in H_O,
+/// about P). Steps are Newton steps `dx = -J^-1 e`, saturated per component (position) and by
+/// angle (rotation), within a trust region.
+///
+/// Why a structured sensitivity: with eqs. 7 to 9, a twist of the platform moves P' by
+/// `dr + dtheta x l` (`l` the lever arm from P to P', in H_O) and turns it by `dtheta`; the camera
+/// sees both through the true `R_og`, while the error is formed with the given one, so
+/// `J = [[Q, -Q [l]x], [0, Q]]`, i.e. `de_pos = Q (dr + dtheta x l)` and `de_rot = Q dtheta`,
+/// with `Q` the error of the given `R_og`. Six numbers, against 36 for a general matrix: one or two moves determine them where a rank-one Broyden update needs six.
+///
+/// The update (Broyden-type, multi-secant): after every move, `Q` and `l` are refitted to the
+/// secant equations `de_k = J dx_k` of *all* moves so far, each weighted by the inverse variance
+/// of its response (the two measurements' standard errors, plus a 2 % model error), with a prior
+/// pulling `l` to the guess (`lever_sigma`) and `Q` to the identity (`rog_sigma`). Small moves
+/// at the noise floor thus carry little weight and cannot corrupt what larger moves taught.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Broyden {
     /// The current sensitivity `de/dx`.
@@ -112,24 +123,55 @@ pub struct Broyden {
     pub scale: f64,
     /// Trust radius in the scaled norm (m).
     pub radius: f64,
-    last: Option<(Vector6<f64>, Vector6<f64>)>,
-    /// Updates applied so far.
+    /// Refits done so far (one per observed move).
     pub updates: usize,
-    /// The structure of the sensitivity, `[[Q, -Q [l]x], [0, Q]]`: `Q` is the error of the
-    /// given `R_og` (it turns position and orientation errors alike), `l` the lever arm.
+    /// Prior spread of the lever-arm guess (m).
+    pub lever_sigma: f64,
+    /// Prior spread of the given `R_og` (rad).
+    pub rog_sigma: f64,
     q: Matrix3<f64>,
     lever: Vector3<f64>,
-    /// Observed responses `(dx, de)` of moves well above the noise floor.
-    history: Vec<(Vector6<f64>, Vector6<f64>)>,
+    lever_prior: Vector3<f64>,
+    history: Vec<Secant>,
+    last: Option<Pending>,
 }
+
+/// One observed response: commanded twist, error change, and the variances of its position
+/// (m^2) and rotation (rad^2) components.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Secant {
+    dx: Vector6<f64>,
+    de: Vector6<f64>,
+    var_pos: f64,
+    var_rot: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Pending {
+    dx: Vector6<f64>,
+    e: Vector6<f64>,
+    noise: [f64; 2],
+}
+
+/// Relative error of the structured model (IPAnema 3 with anchors, pulleys and cables off by
+/// the simulator's spreads: the true sensitivity differs from the structure by up to 2 %).
+const MODEL_ERROR: f64 = 0.02;
 
 fn structured(q: &Matrix3<f64>, lever: &Vector3<f64>) -> Matrix6<f64> {
     let mut j = Matrix6::zeros();
     j.fixed_view_mut::<3, 3>(0, 0).copy_from(q);
     j.fixed_view_mut::<3, 3>(3, 3).copy_from(q);
+    // dtheta x l = -[l]x dtheta
     j.fixed_view_mut::<3, 3>(0, 3)
         .copy_from(&(-q * lever.cross_matrix()));
     j
+}
+
+fn split(v: &Vector6<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    (
+        v.fixed_rows::<3>(0).into_owned(),
+        v.fixed_rows::<3>(3).into_owned(),
+    )
 }
 
 impl Broyden {
@@ -143,16 +185,18 @@ impl Broyden {
                 )));
             }
         }
-        let j = structured(&Matrix3::identity(), &lever);
         Ok(Broyden {
-            q: Matrix3::identity(),
-            lever,
-            history: Vec::new(),
-            jacobian: j,
+            jacobian: structured(&Matrix3::identity(), &lever),
             scale,
             radius,
-            last: None,
             updates: 0,
+            lever_sigma: 0.1,
+            rog_sigma: 30f64.to_radians(),
+            q: Matrix3::identity(),
+            lever,
+            lever_prior: lever,
+            history: Vec::new(),
+            last: None,
         })
     }
 
@@ -169,44 +213,31 @@ impl Broyden {
         (v.fixed_rows::<3>(0).norm_squared() + s * s * v.fixed_rows::<3>(3).norm_squared()).sqrt()
     }
 
-    /// Learn from the last move's response, then decide the next step.
-    pub fn step(&mut self, err: &PoseError, p: &CorrectionParams) -> Result<Step> {
+    /// Learn from the last move's response, then decide the next step. `noise`: the standard
+    /// errors `[position (m), rotation (rad)]` of this measurement; `None` takes a tenth of the
+    /// thresholds.
+    pub fn step(
+        &mut self,
+        err: &PoseError,
+        p: &CorrectionParams,
+        noise: Option<[f64; 2]>,
+    ) -> Result<Step> {
         p.validate()?;
         check_finite("dc_o", err.dc_o.as_slice())?;
-        let e = Self::error_vector(err);
-        if let Some((dx, e_prev)) = self.last.take() {
-            let de = e - e_prev;
-            // Trust region: the achieved against the decrease the sensitivity predicted.
-            let predicted =
-                self.weighted_norm(&e_prev) - self.weighted_norm(&(e_prev + self.jacobian * dx));
-            let achieved = self.weighted_norm(&e_prev) - self.weighted_norm(&e);
-            let ratio = if predicted > 0.0 {
-                achieved / predicted
-            } else {
-                0.0
-            };
-            let taken = self.weighted_norm(&dx);
-            if ratio < 0.25 {
-                self.radius = (0.5 * taken).max(1e-5);
-            } else if ratio > 0.75 {
-                self.radius = self.radius.max(2.0 * taken);
-            }
-            // Learn from moves well above the measurement's floor only: a structured secant fit
-            // of Q and the lever arm to every response seen so far, which fixes a wrong R_og from
-            // one move; then a good Broyden update for what the structure does not hold.
-            let floor = 5.0 * p.threshold_position.max(self.scale * p.threshold_angle);
-            if taken > floor {
-                self.history.push((dx, de));
-                self.refit();
-                let s2 = self.scale * self.scale;
-                let w = Vector6::new(1.0, 1.0, 1.0, s2, s2, s2);
-                let wdx = dx.component_mul(&w);
-                let denom = dx.dot(&wdx);
-                if denom > 0.0 {
-                    self.jacobian += (de - self.jacobian * dx) * wdx.transpose() / denom;
+        let noise = match noise {
+            Some(n) => {
+                if !n.iter().all(|v| v.is_finite() && *v >= 0.0) {
+                    return Err(Error::Input(format!(
+                        "noise: standard errors must be finite and >= 0, got {n:?}"
+                    )));
                 }
-                self.updates += 1;
+                n
             }
+            None => [0.1 * p.threshold_position, 0.1 * p.threshold_angle],
+        };
+        let e = Self::error_vector(err);
+        if let Some(prev) = self.last.take() {
+            self.learn(&prev, &e, noise);
         }
         if converged(err, p) {
             return Ok(Step::Converged);
@@ -228,25 +259,65 @@ impl Broyden {
         if n > self.radius {
             dx *= self.radius / n;
         }
-        self.last = Some((dx, e));
+        self.last = Some(Pending { dx, e, noise });
         Ok(Step::Twist {
             delta: dx.fixed_rows::<3>(0).into_owned(),
             rotvec: dx.fixed_rows::<3>(3).into_owned(),
         })
     }
 
-    /// Fit `Q` (weighted Kabsch of observed against modelled responses) and then the lever arm
-    /// (least squares, where the rotations seen span it) to the history.
+    fn learn(&mut self, prev: &Pending, e: &Vector6<f64>, noise: [f64; 2]) {
+        let (dx, e_prev) = (prev.dx, prev.e);
+        let de = e - e_prev;
+        let (de_pos, de_rot) = split(&de);
+        let s = Secant {
+            dx,
+            de,
+            var_pos: prev.noise[0].powi(2)
+                + noise[0].powi(2)
+                + (MODEL_ERROR * de_pos.norm()).powi(2),
+            var_rot: prev.noise[1].powi(2)
+                + noise[1].powi(2)
+                + (MODEL_ERROR * de_rot.norm()).powi(2),
+        };
+        let predicted_before =
+            self.weighted_norm(&e_prev) - self.weighted_norm(&(e_prev + self.jacobian * dx));
+        self.history.push(s);
+        self.refit();
+        self.updates += 1;
+        // Trust region: the decrease achieved against the one predicted. A step that failed only
+        // because the sensitivity was wrong, and that the refitted one now explains, is no reason
+        // to shrink (that is how a wrong R_og is learnt); responses within the noise say nothing.
+        let achieved = self.weighted_norm(&e_prev) - self.weighted_norm(e);
+        let noise_norm = (s.var_pos.sqrt() + self.scale * s.var_rot.sqrt()) * 3.0;
+        if predicted_before.abs() < noise_norm {
+            return;
+        }
+        let ratio = achieved / predicted_before;
+        let taken = self.weighted_norm(&dx);
+        let residual = de - self.jacobian * dx;
+        let (r_pos, r_rot) = split(&residual);
+        let explained = r_pos.norm_squared() / s.var_pos + r_rot.norm_squared() / s.var_rot < 25.0;
+        if ratio < 0.25 && !explained {
+            self.radius = (0.5 * taken).max(1e-5);
+        } else if ratio > 0.75 || explained {
+            self.radius = self.radius.max(2.0 * taken);
+        }
+    }
+
+    /// Fit `Q` (weighted Kabsch of observed against modelled responses, with the prior) and the
+    /// lever arm (weighted least squares with the prior), alternately, to every response seen.
     fn refit(&mut self) {
-        for _ in 0..2 {
-            let mut h = Matrix3::zeros();
-            for (dx, de) in &self.history {
-                let dr = dx.fixed_rows::<3>(0).into_owned();
-                let dth = dx.fixed_rows::<3>(3).into_owned();
+        let prior_q = 1.0 / (2.0 * self.rog_sigma * self.rog_sigma);
+        let prior_l = 1.0 / (self.lever_sigma * self.lever_sigma);
+        for _ in 0..50 {
+            // Q maximises tr(Q^T H): H = sum w b a^T, plus the prior's pull to the identity.
+            let mut h = Matrix3::identity() * prior_q;
+            for s in &self.history {
+                let (dr, dth) = split(&s.dx);
+                let (b_pos, b_rot) = split(&s.de);
                 let a_pos = dr + dth.cross(&self.lever);
-                let b_pos = de.fixed_rows::<3>(0).into_owned();
-                let b_rot = de.fixed_rows::<3>(3).into_owned() * self.scale;
-                h += b_pos * a_pos.transpose() + b_rot * (dth * self.scale).transpose();
+                h += b_pos * a_pos.transpose() / s.var_pos + b_rot * dth.transpose() / s.var_rot;
             }
             let svd = h.svd(true, true);
             let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
@@ -254,24 +325,24 @@ impl Broyden {
             };
             let d = (u * vt).determinant().signum();
             self.q = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt;
-            // Q^T dc - dr = dth x l = -[dth]x l, for every move with a rotation in it
-            let mut ata = Matrix3::zeros();
-            let mut aty = Vector3::zeros();
-            for (dx, de) in &self.history {
-                let dr = dx.fixed_rows::<3>(0).into_owned();
-                let dth = dx.fixed_rows::<3>(3).into_owned();
-                let a = -dth.cross_matrix();
-                let y = self.q.transpose() * de.fixed_rows::<3>(0).into_owned() - dr;
-                ata += a.transpose() * a;
-                aty += a.transpose() * y;
+            // Q^T de_pos - dr = dtheta x l = [dtheta]x l, for every move.
+            let mut ata = Matrix3::identity() * prior_l;
+            let mut aty = self.lever_prior * prior_l;
+            for s in &self.history {
+                let (dr, dth) = split(&s.dx);
+                let (b_pos, _) = split(&s.de);
+                let a = dth.cross_matrix();
+                let y = self.q.transpose() * b_pos - dr;
+                ata += a.transpose() * a / s.var_pos;
+                aty += a.transpose() * y / s.var_pos;
             }
-            let eig = ata.symmetric_eigen();
-            let min = eig.eigenvalues.min();
-            let max = eig.eigenvalues.max();
-            if max > 0.0 && min > 1e-3 * max {
-                if let Some(l) = ata.cholesky().map(|c| c.solve(&aty)) {
-                    self.lever = l;
-                }
+            let Some(l) = ata.cholesky().map(|c| c.solve(&aty)) else {
+                return;
+            };
+            let change = (l - self.lever).norm();
+            self.lever = l;
+            if change < 1e-9 {
+                break;
             }
         }
         self.jacobian = structured(&self.q, &self.lever);
@@ -282,14 +353,14 @@ impl Broyden {
         self.last = None;
     }
 
-    /// The lever-arm block `-[l]x` of the current sensitivity, as the lever `l` it implies.
+    /// The lever arm of the current sensitivity (m, in H_O).
     pub fn lever(&self) -> Vector3<f64> {
-        let m: Matrix3<f64> = -self.jacobian.fixed_view::<3, 3>(0, 3).into_owned();
-        Vector3::new(
-            m[(2, 1)] - m[(1, 2)],
-            m[(0, 2)] - m[(2, 0)],
-            m[(1, 0)] - m[(0, 1)],
-        ) * 0.5
+        self.lever
+    }
+
+    /// The fitted error of the given `R_og` (`Q`, identity when it is right).
+    pub fn rog_error(&self) -> Matrix3<f64> {
+        self.q
     }
 }
 
@@ -462,43 +533,109 @@ mod tests {
         assert!((exp(&rotvec) * off).angle() < 1e-9);
     }
 
-    #[test]
-    fn broyden_learns_a_wrong_model() {
-        // A linear plant: e = A x with A the model rotated by 60 deg (a wrong R_og) and a lever.
-        let lever = Vector3::new(0.0, 0.1, -0.3);
-        let mut a = Matrix6::identity();
-        a.fixed_view_mut::<3, 3>(0, 3)
-            .copy_from(&(-lever.cross_matrix()));
-        let wrong = elementary(2, 60f64.to_radians()).unwrap();
-        let mut rot6 = Matrix6::zeros();
-        rot6.fixed_view_mut::<3, 3>(0, 0).copy_from(wrong.matrix());
-        rot6.fixed_view_mut::<3, 3>(3, 3).copy_from(wrong.matrix());
-        let a = rot6 * a;
-        let mut x = Vector6::new(0.004, -0.003, 0.009, 0.004, -0.002, 0.005);
+    /// A linear plant with the structure: `e = A (x - x*)`, `A` the model turned by `wrong` (an
+    /// error of the given R_og) with lever arm `lever`.
+    fn plant(wrong: Rotation3<f64>, lever: Vector3<f64>) -> Matrix6<f64> {
+        structured(wrong.matrix(), &lever)
+    }
+
+    fn error_of(e: Vector6<f64>) -> PoseError {
+        let rot = exp(&e.fixed_rows::<3>(3).into_owned());
+        PoseError {
+            e: rot,
+            euler_et: crate::rotation::euler_from_rotation(&rot.inverse()),
+            dc_o: e.fixed_rows::<3>(0).into_owned(),
+        }
+    }
+
+    /// Runs the strategy on `a` from `x`, with measurement noise `sigma` (m, rad) drawn from a
+    /// fixed LCG; returns the iterations to convergence and the final true error.
+    fn run(
+        b: &mut Broyden,
+        a: &Matrix6<f64>,
+        mut x: Vector6<f64>,
+        sigma: [f64; 2],
+        seed: u64,
+    ) -> (usize, Vector6<f64>) {
         let p = CorrectionParams::default();
-        let mut b = Broyden::new(Vector3::zeros(), 0.5, 0.02).unwrap();
-        let mut iterations = 0;
-        loop {
-            let e = a * x;
-            let err = PoseError {
-                e: exp(&e.fixed_rows::<3>(3).into_owned()),
-                euler_et: crate::rotation::euler_from_rotation(
-                    &exp(&e.fixed_rows::<3>(3).into_owned()).inverse(),
-                ),
-                dc_o: e.fixed_rows::<3>(0).into_owned(),
+        let mut state = seed;
+        let mut gauss = move || {
+            // Box-Muller on a 64-bit LCG: deterministic noise, no dependency.
+            let mut u = || {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
             };
-            match b.step(&err, &p).unwrap() {
-                Step::Converged => break,
+            let (u1, u2) = (u(), u());
+            (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+        };
+        for iterations in 0..30 {
+            let mut e = a * x;
+            for i in 0..6 {
+                e[i] += gauss() * sigma[i / 3];
+            }
+            match b.step(&error_of(e), &p, Some(sigma)).unwrap() {
+                Step::Converged => return (iterations, a * x),
                 Step::Twist { delta, rotvec } => {
                     x.fixed_rows_mut::<3>(0).add_assign(delta);
                     x.fixed_rows_mut::<3>(3).add_assign(rotvec);
                 }
                 s => panic!("{s:?}"),
             }
-            iterations += 1;
-            assert!(iterations < 20, "no convergence");
         }
-        assert!(iterations <= 12, "{iterations} iterations");
+        panic!("no convergence in 30 iterations: {x:?}")
+    }
+
+    #[test]
+    fn broyden_learns_a_wrong_rog_and_the_lever() {
+        // R_og 60 deg off about x, the lever guessed 5 cm off: after one move Q is known, after
+        // two the lever; the paper-like start (about 10 mm, 0.5 deg) needs a few iterations only.
+        let lever = Vector3::new(-0.1, -0.07, -0.3);
+        let a = plant(elementary(0, 60f64.to_radians()).unwrap(), lever);
+        let x = Vector6::new(0.004, -0.003, 0.009, 0.004, -0.002, 0.005);
+        let mut b = Broyden::new(lever + Vector3::new(0.03, -0.03, 0.03), 0.5, 0.02).unwrap();
+        let (iterations, e) = run(&mut b, &a, x, [0.0, 0.0], 1);
+        assert!(iterations <= 5, "{iterations} iterations");
+        assert!(e.fixed_rows::<3>(0).amax() < 1e-4 && e.fixed_rows::<3>(3).amax() < 1.75e-4);
+        let q = elementary(0, 60f64.to_radians()).unwrap();
+        // Up to the priors' pull (to the identity, to the guess), against a 2 % model error.
+        let angle = Rotation3::from_matrix(&(b.rog_error() * q.matrix().transpose())).angle();
+        assert!(angle < 0.1f64.to_radians(), "Q off by {angle} rad");
+        assert!((b.lever() - lever).norm() < 5e-3, "{}", b.lever());
+    }
+
+    #[test]
+    fn broyden_learns_with_noisy_measurements() {
+        // Noise at a quarter of the thresholds (the early stop of a measurement window): small
+        // moves near the end must not corrupt what the large ones taught.
+        let lever = Vector3::new(0.0, 0.75, 0.0);
+        let a = plant(elementary(2, 60f64.to_radians()).unwrap(), lever);
+        let x = Vector6::new(-0.018, 0.009, -0.006, -0.005, -0.015, 0.008);
+        for seed in 0..20 {
+            let mut b = Broyden::new(Vector3::new(0.0, 0.7, 0.05), 0.5, 0.02).unwrap();
+            let sigma = [0.025e-3, 0.0025f64.to_radians()];
+            let (iterations, e) = run(&mut b, &a, x, sigma, seed);
+            assert!(iterations <= 8, "seed {seed}: {iterations} iterations");
+            // Converged on a noisy measurement: the truth is within threshold + a few sigma.
+            assert!(e.fixed_rows::<3>(0).amax() < 0.2e-3, "seed {seed}: {e}");
+            let q = elementary(2, 60f64.to_radians()).unwrap();
+            let angle = Rotation3::from_matrix(&(b.rog_error() * q.matrix().transpose())).angle();
+            assert!(
+                angle < 1f64.to_radians(),
+                "seed {seed}: Q off by {angle} rad"
+            );
+        }
+    }
+
+    #[test]
+    fn broyden_refuses_bad_noise() {
+        let mut b = Broyden::new(Vector3::zeros(), 0.5, 0.02).unwrap();
+        let e = error_of(Vector6::new(0.001, 0.0, 0.0, 0.0, 0.0, 0.0));
+        let p = CorrectionParams::default();
+        assert!(b.step(&e, &p, Some([f64::NAN, 0.0])).is_err());
+        assert!(b.step(&e, &p, Some([-1.0, 0.0])).is_err());
+        assert!(b.step(&e, &p, None).is_ok());
     }
 
     #[test]

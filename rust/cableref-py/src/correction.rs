@@ -132,17 +132,20 @@ impl PyBroyden {
             .map_err(to_py)
     }
 
-    /// Learn from the last move, then decide the next step.
+    /// Learn from the last move, then decide the next step; `noise` is the measurement's
+    /// standard error `[position (m), rotation (rad)]`.
+    #[pyo3(signature = (e, euler_et, dc_o, params_si, noise=None))]
     fn step(
         &mut self,
         e: PyReadonlyArray2<'_, f64>,
         euler_et: [f64; 3],
         dc_o: [f64; 3],
         params_si: [f64; 4],
+        noise: Option<[f64; 2]>,
     ) -> PyResult<StepTuple> {
         let err = error_of(Some(e), euler_et, dc_o)?;
         self.inner
-            .step(&err, &params(params_si))
+            .step(&err, &params(params_si), noise)
             .map(step_tuple)
             .map_err(to_py)
     }
@@ -161,6 +164,13 @@ impl PyBroyden {
     #[getter]
     fn lever(&self) -> [f64; 3] {
         self.inner.lever().into()
+    }
+
+    /// The fitted error `Q` of the given R_og (identity when it is right).
+    #[getter]
+    fn rog_error<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let q = self.inner.rog_error();
+        Array2::from_shape_fn((3, 3), |(i, k)| q[(i, k)]).into_pyarray(py)
     }
 
     #[getter]

@@ -1,0 +1,145 @@
+"""Beyond the paper on the simulated cell: the geodesic and jacobian strategies, a wrong R_og,
+the paper's camera, shorter measurement phases."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cableref as cr
+from cableref.demo import run_demo
+from cableref.procedure.correction import CorrectionParams, Strategy, measurement_noise
+from cableref.procedure.log import read_log
+from cableref.rotation import PoseError, exp
+from cableref.vision.filters import PoseEstimate
+
+
+def largest_angle(entry: dict[str, list[float]]) -> float:
+    return max(abs(v) for v in entry["orientation_deg"])
+
+
+@pytest.mark.parametrize("axis", [0, 2])
+def test_jacobian_with_rog_sixty_degrees_off(tmp_path: Path, axis: int) -> None:
+    # The paper's strategy stalls in a limit cycle from about 60 deg; the jacobian strategy learns
+    # the error of R_og from its first responses and converges in a few iterations.
+    rog = [0.0, 0.0, 0.0]
+    rog[axis] = 60.0
+    s = run_demo(
+        "homing", seed=3, strategy="jacobian", rog_error_deg=rog, quick_measure=True, out=tmp_path
+    )
+    assert s["converged"], s["message"]
+    assert s["iterations"] <= 8
+    assert np.linalg.norm(s["error_before"]["position_mm"]) > 5.0
+    assert np.linalg.norm(s["error_after"]["position_mm"]) < 0.2
+    assert largest_angle(s["error_after"]) < 0.015
+    # What it learnt: the given R_og is 60 deg off, to a few degrees (the moves are mostly along
+    # z, which say little of a rotation about z; a few degrees cost nothing in convergence).
+    assert s["learned_rog_error_deg"] == pytest.approx(60.0, abs=5.0)
+    # every correction was one simultaneous 6-DOF twist
+    kinds = {r["step"]["kind"] for r in read_log(tmp_path / "log.jsonl") if r["event"] == "command"}
+    assert kinds == {"twist"}
+
+
+def test_paper_strategy_fails_with_rog_sixty_degrees_off(tmp_path: Path) -> None:
+    s = run_demo("homing", seed=3, strategy="paper", rog_error_deg=[60.0, 0, 0], out=tmp_path)
+    assert not s["converged"] and s["status"] in ("stalled", "max_iterations", "diverged")
+    assert "learned_rog_error_deg" not in s
+
+
+def test_jacobian_with_the_paper_camera(tmp_path: Path) -> None:
+    # Seed 3 with the paper's noisy wireless camera (and vibration): a rank-one update from the
+    # small, noisy last moves used to corrupt the sensitivity and make this run diverge.
+    s = run_demo(
+        "homing",
+        seed=3,
+        strategy="jacobian",
+        camera_preset="paper",
+        quick_measure=True,
+        out=tmp_path,
+    )
+    assert s["converged"], s["message"]
+    assert s["iterations"] <= 8
+    assert np.linalg.norm(s["error_after"]["position_mm"]) < 0.3
+    assert largest_angle(s["error_after"]) < 0.03
+    assert s["learned_rog_error_deg"] < 1.0  # the given R_og is right here
+
+
+def test_geodesic_and_jacobian_need_fewer_iterations(tmp_path: Path) -> None:
+    runs = {
+        st: run_demo("homing", seed=1, strategy=st, quick_measure=True, out=tmp_path / st)
+        for st in ("paper", "geodesic", "jacobian")
+    }
+    for st, s in runs.items():
+        assert s["converged"], (st, s["message"])
+        assert np.linalg.norm(s["error_after"]["position_mm"]) < 0.2, st
+    assert runs["geodesic"]["iterations"] < runs["paper"]["iterations"]
+    assert 2 * runs["jacobian"]["iterations"] <= runs["paper"]["iterations"]
+    # geodesic: whole-rotation twists first (no translation in them), then the paper's translations
+    steps = [
+        r["step"] for r in read_log(tmp_path / "geodesic" / "log.jsonl") if r["event"] == "command"
+    ]
+    kinds = [st["kind"] for st in steps]
+    assert kinds[0] == "twist" and "translate" in kinds
+    assert all(k == "translate" for k in kinds[kinds.index("translate") :])
+    assert all(np.allclose(st["delta_mm"], 0.0) for st in steps if st["kind"] == "twist")
+
+
+def test_quick_measure_waits_for_fresh_frames_only(tmp_path: Path) -> None:
+    fixed = run_demo("homing", seed=2, strategy="jacobian", out=tmp_path / "fixed")
+    quick = run_demo("homing", seed=2, strategy="jacobian", quick_measure=True, out=tmp_path / "q")
+    assert fixed["converged"] and quick["converged"]
+    assert quick["sim_time_s"] < 0.6 * fixed["sim_time_s"]
+    recs = read_log(tmp_path / "q" / "log.jsonl")
+    moved = [r for r in recs if r["event"] == "moved"]
+    measures = [r for r in recs if r["event"] == "measure"][1:]
+    assert len(moved) == len(measures) and moved
+    for mv, me in zip(moved, measures, strict=True):
+        # no frame from before the motion ended (plus the vibration's settle) enters a window
+        assert me["t_start"] >= mv["t_move"] + mv["duration_s"]
+
+
+def estimate(std_mm: float, std_deg: float, n: int, depth_m: float = 0.5) -> PoseEstimate:
+    T = np.eye(4)
+    T[2, 3] = depth_m
+    return PoseEstimate(
+        T_cw=T,
+        std_mm=np.array([std_mm / 2, std_mm, std_mm / 3]),
+        std_deg=np.array([std_deg, 0.0, 0.0]),
+        n_frames=n,
+        n_total=n,
+        n_missing=0,
+        n_high_error=0,
+        n_outliers=0,
+        reprojection_rms_px=0.1,
+    )
+
+
+def test_measurement_noise() -> None:
+    p = CorrectionParams()
+    # 0.08 mm per frame over 40 frames of the WMA (n_eff = 3*40*41/(2*81) = 30.37)
+    s_t, s_r = measurement_noise(estimate(0.08, 0.04, 40), "camera_fixed", p)
+    assert s_t == pytest.approx(0.08e-3 / math.sqrt(30.37), rel=1e-3)
+    assert s_r == pytest.approx(math.radians(0.04) / math.sqrt(30.37), rel=1e-3)
+    # never below a tenth of the thresholds
+    s_t, s_r = measurement_noise(estimate(0.0, 0.0, 40), "camera_fixed", p)
+    assert (s_t, s_r) == pytest.approx((0.01e-3, math.radians(0.001)))
+    # camera on the platform: c = -R^T t carries the rotation's noise times the distance
+    s_t2, _ = measurement_noise(estimate(0.08, 0.04, 40, depth_m=2.0), "camera_on_platform", p)
+    assert s_t2 > 2.0 * math.radians(0.04) / math.sqrt(30.37)
+
+
+def test_jacobian_strategy_input_errors() -> None:
+    st = Strategy("jacobian", CorrectionParams(), lever_m=(0.0, 0.0, -0.3))
+    err = PoseError(E=exp([0.0, 0.0, 0.001]), euler_et=np.array([0, 0, -0.001]), dc_o=np.ones(3))
+    with pytest.raises(cr.CablerefError, match="noise"):
+        st.decide(err, noise=(float("nan"), 0.0))
+    with pytest.raises(cr.CablerefError, match="noise"):
+        st.decide(err, noise=(-1e-5, 0.0))
+    step = st.decide(err, noise=(1e-5, 1e-5))
+    assert step.kind == "twist"
+    assert st.rog_error_deg == pytest.approx(0.0)
+    with pytest.raises(cr.CablerefError, match="strategy"):
+        Strategy("newton", CorrectionParams())
