@@ -95,7 +95,19 @@ def main() -> None:
             "position_error_after_mm": stats(pos),
             "largest_angle_after_deg": stats(ang),
             "eq16": eq16_stats(rs),
+            "per_seed": [
+                {"seed": r["seed"], "status": r["status"], "iterations": r["iterations"]}
+                for r in rs
+            ],
         }
+    by = {st: {r["seed"]: r for r in runs if r["strategy"] == st} for st in strategies}
+    if "paper" in by and "jacobian" in by:
+        # The target is per seed: jacobian at most half the paper's iterations.
+        pairs = [(by["paper"][k], by["jacobian"][k]) for k in by["paper"]]
+        out["jacobian_at_most_half_of_paper"] = sum(
+            j["converged"] and (not p["converged"] or 2 * j["iterations"] <= p["iterations"])
+            for p, j in pairs
+        )
     print(json.dumps(out, indent=2))
     print(
         "\n| strategy | converged | iterations (mean ± std, max) | simulated time [s] "
@@ -111,6 +123,12 @@ def main() -> None:
             f"{it['max']:.0f} "
             f"| {tt['mean']:.1f} ± {tt['std']:.1f} | {p['mean']:.3f} / {p['max']:.3f} "
             f"| {g['mean']:.4f} / {g['max']:.4f} |",
+            file=sys.stderr,
+        )
+    if "jacobian_at_most_half_of_paper" in out:
+        print(
+            f"\njacobian converged in at most half the paper's iterations (or where paper did not "
+            f"converge) on {out['jacobian_at_most_half_of_paper']} of {a.seeds} seeds",
             file=sys.stderr,
         )
 
