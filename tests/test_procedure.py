@@ -16,17 +16,12 @@ import numpy as np
 import pytest
 
 import cableref as cr
+from _procedure_common import HOMING, ROOT, drifted, fast_cfg, reference
 from cableref.config import load_cell
 from cableref.procedure.correction import CorrectionParams, Step, apply_step, paper_step
-from cableref.procedure.log import RunLog, read_log
-from cableref.procedure.run import record_target, run_reference
+from cableref.procedure.log import read_log
 from cableref.procedure.targets import Target, TargetStore
 from cableref.rotation import PoseError, elementary, matrix_from_euler
-from cableref.runtime import CellRuntime, open_cell
-
-ROOT = Path(__file__).resolve().parents[1]
-HOMING = ROOT / "examples" / "cells" / "homing.toml"
-FACADE = ROOT / "examples" / "cells" / "facade.toml"
 
 
 def err(euler_deg: list[float], dc_mm: list[float]) -> PoseError:
@@ -58,52 +53,6 @@ def test_correction_law_by_hand() -> None:
     np.testing.assert_allclose(new, cmd + [0.001, -0.002, 0, 0, 0, 0], atol=1e-15)
     with pytest.raises(cr.CablerefError, match="saturation_angle"):
         paper_step(err([1, 0, 0], [0, 0, 0]), CorrectionParams(saturation_angle_deg=0.0))
-
-
-def fast_cfg(path: Path = HOMING, tmp: Path | None = None, **proc: object):  # type: ignore[no-untyped-def]
-    cfg = load_cell(path)
-    proc.setdefault("window_s", 1.0)
-    cfg = cfg.with_overrides(procedure=dataclasses.replace(cfg.procedure, **proc))
-    if tmp is not None:
-        cfg = cfg.with_overrides(data_dir=tmp)
-    return cfg
-
-
-def record(rt: CellRuntime, name: str = "home") -> Target:
-    return record_target(
-        name,
-        rt.source,
-        rt.sensor,
-        rt.clock,
-        rt.controller,
-        proc=rt.config.procedure,
-        mounting=rt.config.mounting,
-    )
-
-
-def reference(rt: CellRuntime, target: Target, tmp: Path, R_og: object = None):  # type: ignore[no-untyped-def]
-    cfg = rt.config
-    with RunLog(tmp / "log.jsonl", clock=rt.clock) as log:
-        return run_reference(
-            target,
-            rt.controller,
-            rt.source,
-            rt.sensor,
-            rt.clock,
-            proc=cfg.procedure,
-            limits=cfg.limits,
-            R_og=cfg.R_og if R_og is None else R_og,
-            mounting=cfg.mounting,
-            log=log,
-        )
-
-
-def drifted(cfg, d_mm=(1.0, -1.0, -8.0), d_deg=(0.2, -0.1, 0.3)):  # type: ignore[no-untyped-def]
-    rt = open_cell(cfg, fast=True)
-    target = record(rt)
-    rt.sim.drift(np.array(d_mm) / 1000, np.radians(d_deg))
-    rt.clock.sleep(cfg.procedure.settle_s)
-    return rt, target
 
 
 def test_homing_converges_and_logs_everything(tmp_path: Path) -> None:

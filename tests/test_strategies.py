@@ -11,16 +11,12 @@ import numpy as np
 import pytest
 
 import cableref as cr
-from cableref.config import load_cell
+from _procedure_common import drifted, fast_cfg, reference
 from cableref.demo import run_demo
 from cableref.procedure.correction import CorrectionParams, Strategy, measurement_noise
-from cableref.procedure.log import RunLog, read_log
-from cableref.procedure.run import record_target, run_reference
+from cableref.procedure.log import read_log
 from cableref.rotation import PoseError, exp
-from cableref.runtime import default_perturbation, open_cell, perturb
 from cableref.vision.filters import PoseEstimate
-
-HOMING = Path(__file__).resolve().parents[1] / "examples" / "cells" / "homing.toml"
 
 
 def largest_angle(entry: dict[str, list[float]]) -> float:
@@ -52,36 +48,12 @@ def test_jacobian_with_rog_sixty_degrees_off(tmp_path: Path, axis: int) -> None:
 def test_paper_strategy_fails_with_rog_sixty_degrees_off(tmp_path: Path) -> None:
     # The same drift and R_og error as above, on a budget of 15 corrections: the paper's
     # strategy, one elementary rotation at a time through a wrong R_og, does not get there.
-    cfg = load_cell(HOMING)
+    cfg = fast_cfg(max_iterations=15)
     cfg = cfg.with_overrides(
         sim=dataclasses.replace(cfg.sim, seed=3, rog_error_deg=(60.0, 0.0, 0.0)),
-        procedure=dataclasses.replace(cfg.procedure, max_iterations=15, window_s=1.0),
     )
-    rt = open_cell(cfg, fast=True)
-    target = record_target(
-        "home",
-        rt.source,
-        rt.sensor,
-        rt.clock,
-        rt.controller,
-        proc=cfg.procedure,
-        mounting=cfg.mounting,
-    )
-    perturb(rt.sim.drift, rt.controller, cfg.mounting, *default_perturbation(cfg), cfg.limits)
-    rt.clock.sleep(cfg.procedure.settle_s)  # the camera sees the drifted platform from now on
-    with RunLog(tmp_path / "log.jsonl", clock=rt.clock) as log:
-        res = run_reference(
-            target,
-            rt.controller,
-            rt.source,
-            rt.sensor,
-            rt.clock,
-            proc=cfg.procedure,
-            limits=cfg.limits,
-            R_og=rt.R_og,
-            mounting=cfg.mounting,
-            log=log,
-        )
+    rt, target = drifted(cfg, d_mm=None)
+    res = reference(rt, target, tmp_path)
     assert not res.converged and res.status in ("stalled", "max_iterations"), res.message
     assert res.learned_rog_error_deg is None  # only the jacobian strategy learns
 

@@ -300,7 +300,7 @@ impl Broyden {
         let explained = r_pos.norm_squared() / s.var_pos + r_rot.norm_squared() / s.var_rot < 25.0;
         if ratio < 0.25 && !explained {
             self.radius = (0.5 * taken).max(1e-5);
-        } else if ratio > 0.75 || explained {
+        } else if ratio > 0.75 {
             self.radius = self.radius.max(2.0 * taken);
         }
     }
@@ -626,6 +626,33 @@ mod tests {
                 "seed {seed}: Q off by {angle} rad"
             );
         }
+    }
+
+    #[test]
+    fn broyden_trust_region() {
+        let p = CorrectionParams::default();
+        let e0 = Vector6::new(0.004, -0.003, 0.004, 0.002, -0.001, 0.001);
+        let after = |b: &mut Broyden, a: &Matrix6<f64>| -> f64 {
+            let Step::Twist { delta, rotvec } = b.step(&error_of(e0), &p, None).unwrap() else {
+                panic!()
+            };
+            let mut dx = Vector6::zeros();
+            dx.fixed_rows_mut::<3>(0).copy_from(&delta);
+            dx.fixed_rows_mut::<3>(3).copy_from(&rotvec);
+            b.step(&error_of(e0 + a * dx), &p, None).unwrap();
+            b.radius
+        };
+        // A response no rotation Q and lever can explain (a tenth of the move: a rotation keeps
+        // lengths): shrink to half the step taken.
+        let mut b = Broyden::new(Vector3::zeros(), 0.5, 0.02).unwrap();
+        assert!(after(&mut b, &(Matrix6::identity() * 0.1)) < 0.005);
+        // A wrong R_og: the step fails, but the refit explains it, so the radius stays.
+        let mut b = Broyden::new(Vector3::zeros(), 0.5, 0.02).unwrap();
+        let wrong = plant(
+            elementary(1, 100f64.to_radians()).unwrap(),
+            Vector3::zeros(),
+        );
+        assert_eq!(after(&mut b, &wrong), 0.02);
     }
 
     #[test]
