@@ -21,7 +21,7 @@ from cableref.config import load_cell
 from cableref.procedure.correction import CorrectionParams, Step, apply_step, paper_step
 from cableref.procedure.log import read_log
 from cableref.procedure.targets import Target, TargetStore
-from cableref.rotation import PoseError, elementary, matrix_from_euler
+from cableref.rotation import PoseError, angle_between, elementary, matrix_from_euler
 
 
 def err(euler_deg: list[float], dc_mm: list[float]) -> PoseError:
@@ -254,6 +254,17 @@ def test_target_and_reference_cli(tmp_path: Path) -> None:
     p = run_cli("home", "--cell", str(cell), "--json", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["converged"] is True
+    # R_og given 12 deg off: estimated from probe moves first, then the paper's strategy works
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        cell.read_text().replace("rog_error_deg = [0.0, 0.0, 0.0]", "rog_error_deg = [0, 0, 12]")
+    )
+    p = run_cli("home", "--cell", str(bad), "--estimate-rog", "--json", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["converged"] is True
+    R_est = matrix_from_euler(np.radians(d["rog_estimate"]["euler_deg"]))
+    assert math.degrees(angle_between(R_est, load_cell(bad).R_og)) < 0.5
     p = run_cli("reference", "nothere", "--cell", str(cell), cwd=tmp_path)
     assert p.returncode == 2 and "not found" in p.stderr and "Traceback" not in p.stderr
     p = run_cli("target", "delete", "home", "--cell", str(cell), "--yes", cwd=tmp_path)

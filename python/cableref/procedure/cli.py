@@ -51,6 +51,14 @@ def _progress(quiet: bool) -> Any:
         elif d.get("event") == "end":
             colour = "green" if d["converged"] else "red"
             console.print(f"[{colour}]{d['status']}[/{colour}]: {d['message']}", highlight=False)
+            learned = d.get("learned_rog_error_deg")
+            if learned is not None and learned > 1.0:
+                # The jacobian strategy copes, but the paper's would not: worth fixing the cell.
+                console.print(
+                    f"[yellow]the responses say the configured R_og is off by {learned:.1f} deg"
+                    "[/yellow]: re-measure it, or estimate it with --estimate-rog",
+                    highlight=False,
+                )
 
     return cb
 
@@ -166,6 +174,17 @@ def target_delete(
     console.print(f"deleted {name}")
 
 
+EstimateRogOpt = Annotated[
+    bool,
+    typer.Option(
+        "--estimate-rog",
+        help="Before the procedure, estimate R_og from small probe moves along the axes of H_O "
+        "(5 mm each way, the platform returns to its start) and use it instead of the cell's "
+        "mounting.R_og_deg: no laser tracker needed.",
+    ),
+]
+
+
 def reference_cmd(
     name: Annotated[str, typer.Argument(help="The stored target to bring the platform back to.")],
     cell: CellOpt,
@@ -175,10 +194,12 @@ def reference_cmd(
     ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No per-iteration progress.")] = False,
     json_out: JsonOpt = False,
+    estimate_rog: EstimateRogOpt = False,
 ) -> None:
     """Reference the platform to a stored target (the paper's look-and-move procedure)."""
     from cableref.config import load_cell
     from cableref.procedure.log import RunLog
+    from cableref.procedure.rog import estimate_rog as probe_rog
     from cableref.procedure.run import run_reference
     from cableref.runtime import open_cell
 
@@ -187,10 +208,34 @@ def reference_cmd(
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%f")
     run_dir = out if out is not None else cfg.data_dir / "runs" / f"{stamp}-{name}"
     run_dir.mkdir(parents=True, exist_ok=True)
+    estimate: dict[str, Any] = {}
     with (
         open_cell(cfg, fast=fast, perturbed=True) as rt,
         RunLog(run_dir / "log.jsonl", clock=rt.clock) as log,
     ):
+        R_og = rt.R_og
+        if estimate_rog:
+            if not (quiet or json_out):
+                console.print("estimating R_og from probe moves along x, y, z of H_O...")
+            est = probe_rog(
+                rt.controller,
+                rt.source,
+                rt.sensor,
+                rt.clock,
+                proc=cfg.procedure,
+                limits=cfg.limits,
+                mounting=cfg.mounting,
+            )
+            R_og = est.R_og
+            estimate = {"rog_estimate": est.to_dict()}
+            log.write("rog_estimate", **est.to_dict())
+            if not (quiet or json_out):
+                e = ", ".join(f"{v:.3f}" for v in est.euler_deg)
+                console.print(
+                    f"R_og_deg = [{e}]  (1 sigma {est.spread_deg:.3f} deg; the cell file says "
+                    f"{list(cfg.r_og_deg)})",
+                    highlight=False,
+                )
         res = run_reference(
             target,
             rt.controller,
@@ -199,12 +244,12 @@ def reference_cmd(
             rt.clock,
             proc=cfg.procedure,
             limits=cfg.limits,
-            R_og=rt.R_og,
+            R_og=R_og,
             mounting=cfg.mounting,
             log=log,
             progress=_progress(quiet or json_out),
         )
-    summary = {**res.to_dict(), "run_dir": str(run_dir), "target": name}
+    summary = {**res.to_dict(), "run_dir": str(run_dir), "target": name, **estimate}
     if json_out:
         _print_json(summary)
     if not res.converged:
@@ -217,9 +262,10 @@ def home_cmd(
     out: Annotated[Path | None, typer.Option(help="Run directory.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No per-iteration progress.")] = False,
     json_out: JsonOpt = False,
+    estimate_rog: EstimateRogOpt = False,
 ) -> None:
     """Homing: reference to the target named 'home'."""
-    reference_cmd("home", cell, fast, out, quiet, json_out)
+    reference_cmd("home", cell, fast, out, quiet, json_out, estimate_rog)
 
 
 def _floats(text: str | None, what: str) -> list[float] | None:
@@ -285,12 +331,6 @@ def _print_eq16(summaries: list[dict[str, Any]]) -> None:
     out = Console()
     out.print(eq16_rich_table(summaries))
     if len(summaries) == 1:
-        learned = summaries[0].get("learned_rog_error_deg")
-        if learned is not None:
-            out.print(
-                f"strategy jacobian: the responses say the given R_og is off by {learned:.2f} deg"
-                f" (the simulator's truth: {summaries[0].get('rog_error_deg')} deg, xyz Euler)"
-            )
         out.print(f"run directory: {summaries[0]['run_dir']}  report: {summaries[0].get('report')}")
 
 

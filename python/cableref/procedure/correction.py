@@ -17,7 +17,7 @@ import numpy as np
 from cableref import _core
 from cableref._arrays import F64, pose6
 from cableref.errors import CablerefError
-from cableref.rotation import PoseError
+from cableref.rotation import PoseError, angle_between
 
 
 @dataclass(frozen=True)
@@ -147,8 +147,7 @@ class Strategy:
         """Strategy jacobian: the angle (deg) of the R_og error it has learnt, else None."""
         if self._broyden is None:
             return None
-        Q = np.asarray(self._broyden.rog_error)
-        return math.degrees(math.acos(max(-1.0, min(1.0, (float(np.trace(Q)) - 1.0) / 2.0))))
+        return math.degrees(angle_between(self._broyden.rog_error, np.eye(3)))
 
     def cancel(self) -> None:
         if self._broyden is not None:
