@@ -253,7 +253,12 @@ def test_target_and_reference_cli(tmp_path: Path) -> None:
     assert json.loads(p.stdout)["c_m"] == rec["c_m"]
     p = run_cli("home", "--cell", str(cell), "--json", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
-    assert json.loads(p.stdout)["converged"] is True
+    d = json.loads(p.stdout)
+    assert d["converged"] is True
+    # the run directory of a real procedure gets its report too (no ground truth in it)
+    run_dir = Path(d["run_dir"])
+    assert Path(d["report"]) == run_dir / "report.html" and (run_dir / "convergence.png").exists()
+    assert json.loads((run_dir / "summary.json").read_text())["iterations"] == d["iterations"]
     # R_og given 12 deg off: estimated from probe moves first, then the paper's strategy works
     bad = tmp_path / "bad.toml"
     bad.write_text(

@@ -249,9 +249,20 @@ def reference_cmd(
             log=log,
             progress=_progress(quiet or json_out),
         )
-    summary = {**res.to_dict(), "run_dir": str(run_dir), "target": name, **estimate}
+    from cableref.procedure.report import write_report
+
+    report = write_report(run_dir)["report_html"]  # convergence.png, summary.json, report.html
+    summary = {
+        **res.to_dict(),
+        "run_dir": str(run_dir),
+        "target": name,
+        **estimate,
+        "report": str(report),
+    }
     if json_out:
         _print_json(summary)
+    elif not quiet:
+        console.print(f"run directory: {run_dir}  report: {report}", highlight=False)
     if not res.converged:
         raise typer.Exit(3)
 
