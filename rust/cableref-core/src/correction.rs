@@ -108,7 +108,8 @@ pub fn geodesic_step(err: &PoseError, p: &CorrectionParams) -> Result<Step> {
 /// `dr + dtheta x l` (`l` the lever arm from P to P', in H_O) and turns it by `dtheta`; the camera
 /// sees both through the true `R_og`, while the error is formed with the given one, so
 /// `J = [[Q, -Q [l]x], [0, Q]]`, i.e. `de_pos = Q (dr + dtheta x l)` and `de_rot = Q dtheta`,
-/// with `Q` the error of the given `R_og`. Six numbers, against 36 for a general matrix: one or two moves determine them where a rank-one Broyden update needs six.
+/// with `Q = R_og(given) R_og(true)^T` the error of the given `R_og`. Six numbers, against 36
+/// for a general matrix: one or two moves determine them where rank-one updates need six.
 ///
 /// The update (Broyden-type, multi-secant): after every move, `Q` and `l` are refitted to the
 /// secant equations `de_k = J dx_k` of *all* moves so far, each weighted by the inverse variance
