@@ -232,7 +232,11 @@ impl Broyden {
                         "noise: standard errors must be finite and >= 0, got {n:?}"
                     )));
                 }
-                n
+                // A floor far below any camera's: weights stay finite for a zero response.
+                [
+                    n[0].max(1e-3 * p.threshold_position),
+                    n[1].max(1e-3 * p.threshold_angle),
+                ]
             }
             None => [0.1 * p.threshold_position, 0.1 * p.threshold_angle],
         };
@@ -311,13 +315,14 @@ impl Broyden {
     fn refit(&mut self) {
         let prior_q = 1.0 / (2.0 * self.rog_sigma * self.rog_sigma);
         let prior_l = 1.0 / (self.lever_sigma * self.lever_sigma);
+        let (mut q, mut lever) = (self.q, self.lever);
         for _ in 0..50 {
             // Q maximises tr(Q^T H): H = sum w b a^T, plus the prior's pull to the identity.
             let mut h = Matrix3::identity() * prior_q;
             for s in &self.history {
                 let (dr, dth) = split(&s.dx);
                 let (b_pos, b_rot) = split(&s.de);
-                let a_pos = dr + dth.cross(&self.lever);
+                let a_pos = dr + dth.cross(&lever);
                 h += b_pos * a_pos.transpose() / s.var_pos + b_rot * dth.transpose() / s.var_rot;
             }
             let svd = h.svd(true, true);
@@ -325,7 +330,7 @@ impl Broyden {
                 return;
             };
             let d = (u * vt).determinant().signum();
-            self.q = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt;
+            q = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt;
             // Q^T de_pos - dr = dtheta x l = [dtheta]x l, for every move.
             let mut ata = Matrix3::identity() * prior_l;
             let mut aty = self.lever_prior * prior_l;
@@ -333,20 +338,26 @@ impl Broyden {
                 let (dr, dth) = split(&s.dx);
                 let (b_pos, _) = split(&s.de);
                 let a = dth.cross_matrix();
-                let y = self.q.transpose() * b_pos - dr;
+                let y = q.transpose() * b_pos - dr;
                 ata += a.transpose() * a / s.var_pos;
                 aty += a.transpose() * y / s.var_pos;
             }
             let Some(l) = ata.cholesky().map(|c| c.solve(&aty)) else {
                 return;
             };
-            let change = (l - self.lever).norm();
-            self.lever = l;
+            let change = (l - lever).norm();
+            lever = l;
             if change < 1e-9 {
                 break;
             }
         }
-        self.jacobian = structured(&self.q, &self.lever);
+        // Keep the last good fit when this one is not finite (it cannot be, with the variances'
+        // floors, but a NaN here would reach the robot as a command).
+        if q.iter().chain(lever.iter()).all(|v| v.is_finite()) {
+            self.q = q;
+            self.lever = lever;
+            self.jacobian = structured(&q, &lever);
+        }
     }
 
     /// Forget the last step (the move was not made).
@@ -654,6 +665,29 @@ mod tests {
             Vector3::zeros(),
         );
         assert_eq!(after(&mut b, &wrong), 0.02);
+    }
+
+    #[test]
+    fn broyden_with_a_robot_that_does_not_move() {
+        // Every response zero (a controller that ignores commands), noise given as zero: the
+        // steps stay finite and the trust region shrinks, so the loop's stall check ends it.
+        let p = CorrectionParams::default();
+        let mut b = Broyden::new(Vector3::new(0.0, 0.0, -0.3), 0.5, 0.02).unwrap();
+        let e = error_of(Vector6::new(0.004, -0.003, 0.009, 0.004, -0.002, 0.005));
+        for _ in 0..12 {
+            match b.step(&e, &p, Some([0.0, 0.0])).unwrap() {
+                Step::Twist { delta, rotvec } => {
+                    assert!(delta.iter().chain(rotvec.iter()).all(|v| v.is_finite()));
+                }
+                s => panic!("{s:?}"),
+            }
+        }
+        assert!(b.radius < 1e-4, "{}", b.radius);
+        assert!(b
+            .rog_error()
+            .iter()
+            .chain(b.lever().iter())
+            .all(|v| v.is_finite()));
     }
 
     #[test]
