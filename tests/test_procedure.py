@@ -267,9 +267,25 @@ def test_target_and_reference_cli(tmp_path: Path) -> None:
     p = run_cli("home", "--cell", str(bad), "--estimate-rog", "--json", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout)
-    assert d["converged"] is True
+    assert d["converged"] is True and "learned_rog_error_deg" not in d  # the cell's: paper
     R_est = matrix_from_euler(np.radians(d["rog_estimate"]["euler_deg"]))
     assert math.degrees(angle_between(R_est, load_cell(bad).R_og)) < 0.5
+    # without the estimate, the jacobian strategy learns the 12 deg from its responses
+    p = run_cli(
+        "home",
+        "--cell",
+        str(bad),
+        "--strategy",
+        "jacobian",
+        "--quick-measure",
+        "--json",
+        cwd=tmp_path,
+    )
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["converged"] is True and abs(d["learned_rog_error_deg"] - 12.0) < 3.0
+    p = run_cli("home", "--cell", str(cell), "--strategy", "newton", cwd=tmp_path)
+    assert p.returncode == 2 and "--strategy" in p.stderr and "Traceback" not in p.stderr
     p = run_cli("reference", "nothere", "--cell", str(cell), cwd=tmp_path)
     assert p.returncode == 2 and "not found" in p.stderr and "Traceback" not in p.stderr
     p = run_cli("target", "delete", "home", "--cell", str(cell), "--yes", cwd=tmp_path)

@@ -152,3 +152,25 @@ def test_jacobian_strategy_input_errors() -> None:
     assert st.rog_error_deg == pytest.approx(0.0)
     with pytest.raises(cr.CablerefError, match="strategy"):
         Strategy("newton", CorrectionParams())
+
+
+def test_divergence_watch_by_phase() -> None:
+    from cableref.procedure.run import DivergenceWatch
+
+    # geodesic: pure rotations (no translation) while the lever arm drags the position error up
+    w = DivergenceWatch()
+    counts = [
+        w.update("twist", (0.0, 0.0, 0.0), a, p) for a, p in [(300, 0), (200, 90), (100, 180)]
+    ]
+    assert counts == [0, 0, 0]
+    # the orientation error of that phase growing is divergence
+    assert [w.update("twist", (0.0, 0.0, 0.0), a, 0) for a in (150, 200, 260)] == [1, 2, 3]
+    # a 6-DOF twist watches the larger of both; translations watch the position
+    w = DivergenceWatch()
+    assert [w.update("twist", (1e-3, 0, 0), a, p) for a, p in [(5, 50), (60, 4), (70, 2)]] == [
+        0,
+        1,
+        2,
+    ]
+    w = DivergenceWatch()
+    assert [w.update("translate", (1e-3, 0, 0), 0.5, p) for p in (40, 80, 2.0, 2.5)] == [0, 1, 0, 0]

@@ -127,6 +127,23 @@ class CellConfig:
     def with_overrides(self, **kw: Any) -> CellConfig:
         return replace(self, **kw)
 
+    def with_procedure(
+        self, *, strategy: str | None = None, quick_measure: bool = False
+    ) -> CellConfig:
+        """The command line's procedure options over the file's: ``strategy`` (None keeps the
+        file's); ``quick_measure``: stale frames skipped by their capture stamps instead of the
+        fixed settle, and windows ended once the standard error is a quarter of the thresholds."""
+        proc = self.procedure
+        if strategy is not None:
+            if strategy not in STRATEGIES:
+                raise ConfigError(
+                    f"--strategy: unknown strategy {strategy!r} (have: {', '.join(STRATEGIES)})"
+                )
+            proc = replace(proc, strategy=strategy)
+        if quick_measure:
+            proc = replace(proc, settle_mode="timestamps", early_stop_fraction=0.25)
+        return replace(self, procedure=proc)
+
 
 def default_cell(name: str) -> Path:
     """The cell file shipped with the package (``homing`` or ``facade``)."""

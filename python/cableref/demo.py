@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -18,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from cableref.camera.base import FrameSource
-from cableref.config import STRATEGIES, default_cell, load_cell
+from cableref.config import default_cell, load_cell
 from cableref.errors import CablerefError
 from cableref.procedure.controller import Controller
 from cableref.procedure.log import RunLog
@@ -86,18 +85,7 @@ def run_demo(
         sim = type(sim)(**{**sim.__dict__, "drift_mm": tuple(float(v) for v in drift_mm)})
     if drift_deg is not None:
         sim = type(sim)(**{**sim.__dict__, "drift_deg": tuple(float(v) for v in drift_deg)})
-    if strategy != cfg.procedure.strategy:
-        proc = type(cfg.procedure)(**{**cfg.procedure.__dict__, "strategy": strategy})
-        if strategy not in STRATEGIES:
-            raise CablerefError(
-                f"--strategy: unknown strategy {strategy!r} (have: {', '.join(STRATEGIES)})"
-            )
-        cfg = cfg.with_overrides(procedure=proc)
-    cfg = cfg.with_overrides(sim=sim)
-    if quick_measure:
-        cfg = cfg.with_overrides(
-            procedure=replace(cfg.procedure, settle_mode="timestamps", early_stop_fraction=0.25)
-        )
+    cfg = cfg.with_overrides(sim=sim).with_procedure(strategy=strategy, quick_measure=quick_measure)
     clock = VirtualClock() if fast and not network else RealClock()
     cell = SimCell(cfg, clock)
 

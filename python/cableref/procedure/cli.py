@@ -185,6 +185,20 @@ EstimateRogOpt = Annotated[
 ]
 
 
+StrategyOpt = Annotated[
+    str | None,
+    typer.Option(help="Correction strategy: paper, geodesic or jacobian (default: the cell's)."),
+]
+QuickOpt = Annotated[
+    bool,
+    typer.Option(
+        "--quick-measure",
+        help="Skip stale frames by their capture stamps instead of the fixed settle, and end "
+        "each window once the standard error is a quarter of the thresholds.",
+    ),
+]
+
+
 def reference_cmd(
     name: Annotated[str, typer.Argument(help="The stored target to bring the platform back to.")],
     cell: CellOpt,
@@ -195,6 +209,8 @@ def reference_cmd(
     quiet: Annotated[bool, typer.Option("--quiet", help="No per-iteration progress.")] = False,
     json_out: JsonOpt = False,
     estimate_rog: EstimateRogOpt = False,
+    strategy: StrategyOpt = None,
+    quick_measure: QuickOpt = False,
 ) -> None:
     """Reference the platform to a stored target (the paper's look-and-move procedure)."""
     from cableref.config import load_cell
@@ -203,7 +219,7 @@ def reference_cmd(
     from cableref.procedure.run import run_reference
     from cableref.runtime import open_cell
 
-    cfg = load_cell(cell)
+    cfg = load_cell(cell).with_procedure(strategy=strategy, quick_measure=quick_measure)
     target = _store(cfg).load(name)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%f")
     run_dir = out if out is not None else cfg.data_dir / "runs" / f"{stamp}-{name}"
@@ -274,9 +290,11 @@ def home_cmd(
     quiet: Annotated[bool, typer.Option("--quiet", help="No per-iteration progress.")] = False,
     json_out: JsonOpt = False,
     estimate_rog: EstimateRogOpt = False,
+    strategy: StrategyOpt = None,
+    quick_measure: QuickOpt = False,
 ) -> None:
     """Homing: reference to the target named 'home'."""
-    reference_cmd("home", cell, fast, out, quiet, json_out, estimate_rog)
+    reference_cmd("home", cell, fast, out, quiet, json_out, estimate_rog, strategy, quick_measure)
 
 
 def _floats(text: str | None, what: str) -> list[float] | None:
@@ -382,17 +400,8 @@ def _demo_command(scenario: str) -> Any:
         ads_mode: Annotated[
             str, typer.Option("--ads-mode", help="With --network: ADS mode pose or cables.")
         ] = "pose",
-        estimate_rog: Annotated[
-            bool, typer.Option("--estimate-rog", help="Estimate R_og from probe moves first.")
-        ] = False,
-        quick_measure: Annotated[
-            bool,
-            typer.Option(
-                "--quick-measure",
-                help="Skip stale frames by their capture stamps (no fixed settle) and end each "
-                "window once precise enough.",
-            ),
-        ] = False,
+        estimate_rog: EstimateRogOpt = False,
+        quick_measure: QuickOpt = False,
         camera_preset: Annotated[
             str | None,
             typer.Option(

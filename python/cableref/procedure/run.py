@@ -103,6 +103,29 @@ def measure(
     )
 
 
+@dataclass
+class DivergenceWatch:
+    """Divergence: the error of the phase being corrected grows k times in a row (in units of
+    its threshold). Wobbles at the measurement's floor (up to 3 thresholds) are not divergence:
+    they end as a stall."""
+
+    last: tuple[str, float] | None = None
+    growing: int = 0
+
+    def update(self, kind: str, delta_m: Any, a_m: float, p_m: float) -> int:
+        """Record one decision (its kind and translation) with the errors it was made on; returns
+        how many times in a row the phase's error grew."""
+        # A twist without translation (geodesic) corrects the orientation only: rotating about P
+        # moves P' by the lever arm, and that position error is the next phase's, not divergence.
+        phase = "rotate" if kind == "twist" and not any(delta_m) else kind
+        metric = {"rotate": a_m, "translate": p_m}.get(phase, max(a_m, p_m))
+        last = self.last
+        grew = last is not None and last[0] == phase and metric > last[1] and metric > 3.0
+        self.growing = self.growing + 1 if grew else 0
+        self.last = (phase, metric)
+        return self.growing
+
+
 def run_reference(
     target: Target,
     controller: Controller,
@@ -133,8 +156,7 @@ def run_reference(
         "start", target=target.name, commanded=start, strategy=proc.strategy, params=params.__dict__
     )
     moves = 0
-    last: tuple[str, float] | None = None
-    growing = 0
+    watch = DivergenceWatch()
     best, best_at = (math.inf, math.inf), 0
     history: list[dict[str, Any]] = []
     err: PoseError | None = None
@@ -191,12 +213,7 @@ def run_reference(
         if moves >= proc.max_iterations:
             controller.halt()
             return finish("max_iterations", f"not converged in max_iterations = {moves}")
-        # Divergence: the error of the phase being corrected grows k times in a row. Wobbles at
-        # the measurement's floor (a few thresholds) are not divergence: they end as a stall.
-        metric = {"rotate": a_m, "translate": p_m}.get(step.kind, max(a_m, p_m))
-        grew = last is not None and last[0] == step.kind and metric > last[1] and metric > 3.0
-        growing = growing + 1 if grew else 0
-        last = (step.kind, metric)
+        growing = watch.update(step.kind, step.delta_m, a_m, p_m)
         # Stall: neither the orientation nor the position error reached a new best in n
         # corrections (each is tracked on its own: while the paper's strategy works on the
         # orientation, the position error stays where it is, and that is no stall).
