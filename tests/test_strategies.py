@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import cableref as cr
-from _procedure_common import drifted, fast_cfg, reference
+from _procedure_common import HOMING, drifted, fast_cfg, reference
 from cableref.demo import run_demo
 from cableref.procedure.correction import CorrectionParams, Strategy, measurement_noise
 from cableref.procedure.log import read_log
@@ -174,3 +174,14 @@ def test_divergence_watch_by_phase() -> None:
     ]
     w = DivergenceWatch()
     assert [w.update("translate", (1e-3, 0, 0), 0.5, p) for p in (40, 80, 2.0, 2.5)] == [0, 1, 0, 0]
+
+
+def test_demo_keeps_the_cells_strategy(tmp_path: Path) -> None:
+    # No --strategy: the cell file's strategy, not the paper's by default
+    cell = tmp_path / "cell.toml"
+    text = HOMING.read_text().replace('"../robots/', f'"{HOMING.parents[1]}/robots/')
+    cell.write_text(text.replace('strategy = "paper"', 'strategy = "geodesic"'))
+    s = run_demo("homing", cell_file=cell, seed=1, quick_measure=True, out=tmp_path / "run")
+    assert s["strategy"] == "geodesic" and s["converged"]
+    with pytest.raises(cr.CablerefError, match="--strategy"):
+        run_demo("homing", cell_file=cell, strategy="newton", out=tmp_path / "bad")

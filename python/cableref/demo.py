@@ -42,7 +42,7 @@ def run_demo(
     cell_file: str | Path | None = None,
     seed: int | None = None,
     fast: bool = True,
-    strategy: str = "paper",
+    strategy: str | None = None,
     drift_mm: Any = None,
     drift_deg: Any = None,
     rog_error_deg: Any = None,

@@ -369,9 +369,7 @@ def _demo_command(scenario: str) -> Any:
             int, typer.Option(help="Seed of the simulated cell (and of the drift).")
         ] = 0,
         fast: FastOpt = True,
-        strategy: Annotated[
-            str, typer.Option(help="Correction strategy: paper, geodesic or jacobian.")
-        ] = "paper",
+        strategy: StrategyOpt = None,
         drift_mm: Annotated[
             str | None, typer.Option("--drift-mm", help="Perturbation x,y,z (mm).")
         ] = None,
