@@ -18,6 +18,7 @@ from cableref import _core
 from cableref._arrays import F64, pose6
 from cableref.errors import CablerefError
 from cableref.rotation import PoseError, angle_between
+from cableref.vision.filters import PoseEstimate
 
 
 @dataclass(frozen=True)
@@ -155,7 +156,7 @@ class Strategy:
 
 
 def measurement_noise(
-    estimate: Any, mounting: str, params: CorrectionParams
+    estimate: PoseEstimate, mounting: str, params: CorrectionParams
 ) -> tuple[float, float]:
     """Standard errors ``(position m, rotation rad)`` of a measurement window's mean.
 
