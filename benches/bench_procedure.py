@@ -3,7 +3,7 @@
 ``python benches/bench_procedure.py [--seeds 20] [--scenario homing] [--quick-measure]
 [--rog-error-deg a,b,c] [--camera-preset paper] [--jobs 2]`` prints one JSON object (per
 strategy: mean, std, max) and a table like the README's. Each run is
-``cableref.demo.run_demo`` with the built-in cell.
+``cableref.app.demo.run_demo`` with the built-in cell.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ Task = tuple[str, str, int, bool, list[float] | None, str | None]
 
 
 def one(args: Task) -> dict[str, Any]:
-    from cableref.demo import run_demo
+    from cableref.app.demo import run_demo
 
     scenario, strategy, seed, quick, rog, preset = args
     with tempfile.TemporaryDirectory() as d:
@@ -63,7 +63,7 @@ def main() -> None:
     ap.add_argument("--camera-preset", default=None, choices=("default", "paper"))
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     a = ap.parse_args()
-    from cableref.procedure.report import eq16_stats
+    from cableref.reports.report import eq16_stats
 
     rog = None if a.rog_error_deg is None else [float(x) for x in a.rog_error_deg.split(",")]
     strategies = a.strategies.split(",")

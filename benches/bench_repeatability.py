@@ -26,7 +26,8 @@ import time
 
 import cv2
 
-from cableref.sim.camera_presets import CAMERA_PRESETS, measure_repeatability
+from cableref.app.repeatability import measure_repeatability
+from cableref.sim.camera_presets import CAMERA_PRESETS
 
 
 def _fmt(v: list[float], digits: int) -> str:

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from cableref.config import load_cell
+from cableref.app.cell import load_cell
+from cableref.app.runtime import CellRuntime, default_perturbation, open_cell, perturb
 from cableref.procedure.log import RunLog
 from cableref.procedure.run import record_target, run_reference
 from cableref.procedure.targets import Target
-from cableref.runtime import CellRuntime, default_perturbation, open_cell, perturb
 
 ROOT = Path(__file__).resolve().parents[1]
 HOMING = ROOT / "examples" / "cells" / "homing.toml"

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from _camera_fakes import BOUNDARY, jpeg_of, part, read_seq, seq_image
+from cableref.base.errors import CablerefError, CameraError
 from cableref.camera import (
     FolderSource,
     Frame,
@@ -22,7 +23,6 @@ from cableref.camera import (
     redact_text,
     redact_url,
 )
-from cableref.errors import CablerefError, CameraError
 
 
 def test_seq_image_roundtrip_through_jpeg() -> None:
@@ -48,7 +48,8 @@ def test_frame_rejects_bad_images() -> None:
         Frame(np.zeros((4, 4, 3), np.float32), 1, 0.0)  # type: ignore[arg-type]
     with pytest.raises(CameraError, match=r"Frame.image"):
         Frame([1, 2, 3], 1, 0.0)  # type: ignore[arg-type]
-    assert issubclass(CameraError, CablerefError) and issubclass(CameraError, ValueError)
+    # A device failure, not bad input: no `except ValueError` may swallow a lost camera.
+    assert issubclass(CameraError, CablerefError) and not issubclass(CameraError, ValueError)
 
 
 def test_frame_from_gray_keeps_gray() -> None:

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from _camera_fakes import read_seq, seq_image
+from cableref.base.errors import CameraError
 from cableref.camera import (
     EndOfStream,
     FolderSource,
@@ -18,7 +19,6 @@ from cableref.camera import (
     VideoCaptureSource,
     open_source,
 )
-from cableref.errors import CameraError
 
 
 def _write_session(folder: Path, n: int, ext: str = "png") -> None:

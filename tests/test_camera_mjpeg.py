@@ -24,8 +24,8 @@ from _camera_fakes import (
     seq_image,
     wait_until,
 )
+from cableref.base.errors import CameraError
 from cableref.camera import MjpegServer, MjpegSource
-from cableref.errors import CameraError
 
 
 @pytest.fixture

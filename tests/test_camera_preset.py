@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cableref.config import load_cell
-from cableref.demo import eq16_norms, run_demo
-from cableref.errors import ConfigError
+from cableref.app.cell import load_cell
+from cableref.app.demo import eq16_norms, run_demo
+from cableref.app.repeatability import measure_repeatability
+from cableref.base.clock import VirtualClock
+from cableref.base.errors import ConfigError
 from cableref.procedure.controller import move_to
-from cableref.sim.camera_presets import measure_repeatability
 from cableref.sim.cell import SimCell
-from cableref.sim.clock import VirtualClock
 from cableref.vision import PoseSensor, procedure_pose
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from _camera_fakes import read_seq, seq_image, wait_until
+from cableref.base.errors import CameraError
 from cableref.camera import FolderSource, MjpegServer, MjpegSource, decode_image
-from cableref.errors import CameraError
 
 ROOT = Path(__file__).resolve().parents[1]
 

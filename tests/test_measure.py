@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from _procedure_common import fast_cfg
+from cableref.app.runtime import CellRuntime, open_cell
+from cableref.base.clock import RealClock
+from cableref.base.errors import ProcedureError
 from cableref.camera import FolderSource
-from cableref.errors import ProcedureError
 from cableref.procedure.measure import measure_window
-from cableref.runtime import CellRuntime, open_cell
-from cableref.sim.clock import RealClock
 
 
 @pytest.fixture(scope="module")

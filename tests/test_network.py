@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cableref.config import PACKAGE_DATA, default_cell
+from cableref.app.cell import PACKAGE_DATA, default_cell
 from cableref.plc.interface import State
 
 SHORT = {
@@ -45,7 +45,7 @@ def short_cell(tmp_path: Path, scenario: str) -> Path:
 
 
 def test_network_homing_demo_converges_like_the_in_process_one(tmp_path: Path) -> None:
-    from cableref.demo import run_demo
+    from cableref.app.demo import run_demo
 
     cell = short_cell(tmp_path, "homing")
     t0 = time.monotonic()
@@ -67,7 +67,7 @@ def test_network_homing_demo_converges_like_the_in_process_one(tmp_path: Path) -
 
 
 def test_network_facade_demo_in_cables_mode(tmp_path: Path) -> None:
-    from cableref.demo import run_demo
+    from cableref.app.demo import run_demo
 
     cell = short_cell(tmp_path, "facade")
     s = run_demo("facade", cell_file=cell, network=True, ads_mode="cables", out=tmp_path / "f")
@@ -76,10 +76,10 @@ def test_network_facade_demo_in_cables_mode(tmp_path: Path) -> None:
 
 
 def test_serve_cell_moves_the_true_platform(tmp_path: Path) -> None:
-    from cableref.config import load_cell
+    from cableref.app.cell import load_cell
+    from cableref.base.clock import RealClock, VirtualClock
     from cableref.procedure.controller import move_to
     from cableref.sim.cell import SimCell
-    from cableref.sim.clock import RealClock, VirtualClock
     from cableref.sim.network import serve_cell
 
     cfg = load_cell(short_cell(tmp_path, "homing"))
@@ -121,8 +121,8 @@ def _read_line(proc: subprocess.Popen[str], timeout_s: float) -> str:
 
 
 def test_sim_serve_cell_subprocess_serves_ads_and_mjpeg(tmp_path: Path) -> None:
+    from cableref.app.cell import load_cell
     from cableref.camera.mjpeg import MjpegSource
-    from cableref.config import load_cell
     from cableref.plc import AdsController
 
     cell = short_cell(tmp_path, "homing")

@@ -17,11 +17,11 @@ import pytest
 
 import cableref as cr
 from _procedure_common import HOMING, ROOT, drifted, fast_cfg, reference
-from cableref.config import load_cell
+from cableref.app.cell import load_cell
 from cableref.procedure.correction import CorrectionParams, Step, apply_step, paper_step
 from cableref.procedure.log import read_log
 from cableref.procedure.targets import Target, TargetStore
-from cableref.rotation import PoseError, angle_between, elementary, matrix_from_euler
+from cableref.robot.rotation import PoseError, angle_between, elementary, matrix_from_euler
 
 
 def err(euler_deg: list[float], dc_mm: list[float]) -> PoseError:
@@ -125,7 +125,7 @@ def test_rog_error_of_five_degrees(tmp_path: Path) -> None:
 
 
 def test_facade_converges(tmp_path: Path) -> None:
-    from cableref.demo import run_demo
+    from cableref.app.demo import run_demo
 
     s = run_demo("facade", seed=3, out=tmp_path)
     assert s["converged"], s

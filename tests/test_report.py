@@ -13,9 +13,9 @@ import cv2
 import numpy as np
 import pytest
 
-from cableref.errors import CablerefError
+from cableref.base.errors import CablerefError
 from cableref.procedure.log import RunLog, read_log
-from cableref.procedure.report import (
+from cableref.reports.report import (
     PAPER_EQ16,
     eq16_rich_table,
     eq16_stats,
@@ -334,7 +334,7 @@ def test_cli_report(tmp_path: Path) -> None:
 
 
 def test_demo_writes_its_report(tmp_path: Path) -> None:
-    from cableref.demo import run_demo
+    from cableref.app.demo import run_demo
 
     # a small drift: one correction, so that the test stays fast
     s = run_demo("homing", seed=3, out=tmp_path / "demo", drift_mm=[0, 0, 0.5], drift_deg=[0, 0, 0])

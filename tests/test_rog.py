@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 import cableref as cr
-from cableref.config import CellConfig, load_cell
-from cableref.demo import run_demo
-from cableref.errors import ProcedureError, TrajectoryError
+from cableref.app.cell import CellConfig, load_cell
+from cableref.app.demo import run_demo
+from cableref.base.clock import VirtualClock
+from cableref.base.errors import ProcedureError, TrajectoryError
 from cableref.procedure.controller import move_to
 from cableref.procedure.rog import estimate_rog, kabsch
-from cableref.rotation import angle_between, exp, matrix_from_euler
+from cableref.robot.rotation import angle_between, exp, matrix_from_euler
 from cableref.sim.cell import SimCell
-from cableref.sim.clock import VirtualClock
 from cableref.vision import PoseSensor
 from cableref.vision.filters import procedure_pose
 

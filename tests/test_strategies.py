@@ -12,10 +12,10 @@ import pytest
 
 import cableref as cr
 from _procedure_common import HOMING, drifted, fast_cfg, reference
-from cableref.demo import run_demo
+from cableref.app.demo import run_demo
 from cableref.procedure.correction import CorrectionParams, Strategy, measurement_noise
 from cableref.procedure.log import read_log
-from cableref.rotation import PoseError, exp
+from cableref.robot.rotation import PoseError, exp
 from cableref.vision.filters import PoseEstimate
 
 

@@ -9,7 +9,7 @@ import pytest
 
 import cableref as cr
 from cableref import rotation as rot
-from cableref.trajectory import PEAK_ACCELERATION, PEAK_JERK, PEAK_VELOCITY, septic
+from cableref.robot.trajectory import PEAK_ACCELERATION, PEAK_JERK, PEAK_VELOCITY, septic
 
 START = np.array([0.1, 0.2, 1.0, 0.05, -0.05, 0.2])
 END = np.array([-0.2, 0.4, 1.3, -0.1, 0.1, -0.3])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from _vision_common import CHARUCO, CHESS, board_pose
-from cableref.errors import VisionError
+from cableref.base.errors import VisionError
 from cableref.sim.render import render
 from cableref.vision import Camera, Pattern, PoseSensor, calibrate, load_gray
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from _vision_common import rot
-from cableref.errors import VisionError
+from cableref.base.errors import VisionError
 from cableref.vision import (
     PoseMeasurement,
     WMAFilter,

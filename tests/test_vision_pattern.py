@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from _vision_common import CHESS, board_pose, pose_error
-from cableref.errors import CablerefError, ConfigError, VisionError
+from cableref.base.errors import CablerefError, ConfigError, VisionError
 from cableref.sim.render import render
 from cableref.vision import Camera, Pattern, PoseSensor, load_gray
 from cableref.vision.pattern import orient_grid

@@ -1,7 +1,6 @@
 """cableref: vision-based look-and-move referencing for cable-driven parallel robots."""
 
-from cableref import rotation
-from cableref.errors import (
+from cableref.base.errors import (
     CablerefError,
     CameraError,
     ConfigError,
@@ -11,8 +10,8 @@ from cableref.errors import (
     TrajectoryError,
     VisionError,
 )
-from cableref.robot import FkSolution, IkDetails, Robot
-from cableref.trajectory import MotionLimits, Trajectory
+from cableref.robot import FkSolution, IkDetails, Robot, rotation
+from cableref.robot.trajectory import MotionLimits, Trajectory
 
 __version__ = "0.1.0"
 

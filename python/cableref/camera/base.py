@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from cableref.errors import CameraError
+from cableref.base.errors import CameraError
 
 ImageArray = npt.NDArray[np.uint8]
 """A decoded image: ``uint8``, shape ``(H, W, 3)`` (BGR) or ``(H, W)`` (grayscale)."""
@@ -132,7 +132,7 @@ class FrameSource(Protocol):
 
         Returns at once when such a frame is already there; otherwise waits for one at most
         ``timeout`` seconds of the source's clock (a simulated source may produce it instead of
-        waiting). Raises :class:`~cableref.errors.CameraError` on timeout, naming the source and,
+        waiting). Raises :class:`CameraError` on timeout, naming the source and,
         when known, why no frame came (connection refused, authentication failed, ...);
         :class:`EndOfStream` when a finite source is exhausted.
 

@@ -26,6 +26,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from cableref.base.errors import CameraError
 from cableref.camera.base import (
     EndOfStream,
     Frame,
@@ -35,7 +36,6 @@ from cableref.camera.base import (
     decode_image,
     redact_url,
 )
-from cableref.errors import CameraError
 
 IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".pgm", ".ppm"})
 

@@ -31,9 +31,9 @@ from urllib.parse import unquote, urlsplit, urlunsplit
 
 import httpx
 
+from cableref.base.errors import CameraError
 from cableref.camera.base import Frame as Frame
 from cableref.camera.base import NewestFrameSlot, SourceBase, decode_image, redact_url
-from cableref.errors import CameraError
 
 log = logging.getLogger("cableref.camera")
 

@@ -20,8 +20,8 @@ from typing import Any
 
 import cv2
 
+from cableref.base.errors import CameraError
 from cableref.camera.base import EndOfStream, Frame, FrameSource
-from cableref.errors import CameraError
 
 
 def probe(

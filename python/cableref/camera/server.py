@@ -36,8 +36,8 @@ from typing import Any, Self
 
 import numpy as np
 
+from cableref.base.errors import CameraError
 from cableref.camera.base import EndOfStream, FrameSource, ImageArray, encode_jpeg, redact_text
-from cableref.errors import CameraError
 
 log = logging.getLogger("cableref.camera.server")
 

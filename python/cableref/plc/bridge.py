@@ -31,8 +31,8 @@ from pyads import constants as ads_const
 from pyads.pyads_ex import ADSError
 from pyads.structs import SAdsSumRequest, SAdsSymbolEntry
 
-from cableref._arrays import F64
-from cableref.errors import CablerefError, PlcError
+from cableref.base.arrays import F64
+from cableref.base.errors import InputError, PlcError
 from cableref.plc.interface import (
     ADSERR_CLIENT_SYNCTIMEOUT,
     CYCLE_S,
@@ -50,7 +50,7 @@ from cableref.plc.interface import (
     samples_per_chunk,
 )
 from cableref.robot import Robot
-from cableref.trajectory import Trajectory
+from cableref.robot.trajectory import Trajectory
 
 T = TypeVar("T")
 
@@ -134,9 +134,9 @@ class AdsController:
         local_ams_net_id: str | None = None,
     ) -> None:
         if mode not in ("pose", "cables"):
-            raise CablerefError(f"mode: expected 'pose' or 'cables', got {mode!r}")
+            raise InputError(f"mode: expected 'pose' or 'cables', got {mode!r}")
         if robot.n_cables > MAX_CABLES:
-            raise CablerefError(
+            raise InputError(
                 f"robot: {robot.n_cables} cables, the PLC interface carries at most {MAX_CABLES}"
             )
         for name, v in (
@@ -145,7 +145,7 @@ class AdsController:
             ("heartbeat_period_s", heartbeat_period_s),
         ):
             if not (math.isfinite(v) and v > 0):
-                raise CablerefError(f"{name}: must be > 0, got {v}")
+                raise InputError(f"{name}: must be > 0, got {v}")
         self._robot = robot
         self.mode = mode
         self.ams_net_id = ams_net_id
@@ -496,13 +496,13 @@ class AdsController:
         """Check ``trajectory`` and start it; returns once the PLC has accepted the move."""
         action = "starting a move"
         if not isinstance(trajectory, Trajectory):
-            raise CablerefError(f"trajectory: expected Trajectory, got {type(trajectory).__name__}")
+            raise InputError(f"trajectory: expected Trajectory, got {type(trajectory).__name__}")
         if trajectory.robot.n_cables != self._m:
-            raise CablerefError(
+            raise InputError(
                 f"trajectory: {trajectory.robot.n_cables} cables, the controller has {self._m}"
             )
         if self.mode == "pose" and trajectory.space != "operational":
-            raise CablerefError(
+            raise InputError(
                 "trajectory: mode 'pose' runs operational-space moves (the PLC interpolates the "
                 f"pose); got space {trajectory.space!r}: use mode='cables'"
             )
@@ -519,7 +519,7 @@ class AdsController:
         pose = self.commanded_pose()
         gap = float(np.max(np.abs(start - pose)))
         if gap > self.pose_tolerance:
-            raise CablerefError(
+            raise InputError(
                 f"trajectory: starts {gap:.3g} away from the commanded pose "
                 f"{np.round(pose, 6).tolist()}: plan it from commanded_pose()"
             )

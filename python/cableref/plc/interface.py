@@ -41,7 +41,7 @@ SYMBOLS = (SYM_COMMAND, SYM_STATUS, SYM_PC_HEARTBEAT)
 ADSERR_DEVICE_INVALIDSIZE = 0x705
 ADSERR_DEVICE_SYMBOLNOTFOUND = 0x710
 ADSERR_CLIENT_SYNCTIMEOUT = 0x745
-#: Not an ADS code: what a :class:`~cableref.errors.PlcError` carries when the PLC itself
+#: Not an ADS code: what a :class:`~cableref.base.errors.PlcError` carries when the PLC itself
 #: reported the failure (its ``error_id`` is then set) or the bridge found it (timeouts, torn).
 PLC_REPORTED = -1
 

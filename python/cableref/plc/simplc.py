@@ -32,8 +32,8 @@ from pyads.testserver import AdsTestServer, AdvancedHandler
 from pyads.testserver.advanced_handler import PLCVariable
 from pyads.testserver.handler import AmsPacket, AmsResponseData
 
-from cableref._arrays import F64, pose6
-from cableref.errors import CablerefError, PlcError, TrajectoryError
+from cableref.base.arrays import F64, pose6
+from cableref.base.errors import CablerefError, InputError, PlcError, TrajectoryError
 from cableref.plc.interface import (
     ADSERR_DEVICE_INVALIDSIZE,
     ADSERR_DEVICE_SYMBOLNOTFOUND,
@@ -55,7 +55,7 @@ from cableref.plc.interface import (
     State,
 )
 from cableref.robot import Robot
-from cableref.trajectory import Trajectory
+from cableref.robot.trajectory import Trajectory
 
 DEFAULT_PORT = 48898
 _ADSERR_DEVICE_ERROR = 0x700
@@ -374,11 +374,11 @@ class SimulatedPlc:
         max_batch: int = 200,
     ) -> None:
         if robot.n_cables > MAX_CABLES:
-            raise CablerefError(
+            raise InputError(
                 f"robot: {robot.n_cables} cables, the PLC interface carries at most {MAX_CABLES}"
             )
         if not speed > 0:
-            raise CablerefError(f"speed: must be > 0, got {speed}")
+            raise InputError(f"speed: must be > 0, got {speed}")
         pose = np.zeros(6) if initial_pose is None else pose6(initial_pose, "initial_pose")
         self.robot = robot
         self.plant: Plant = plant if plant is not None else RecordingPlant(robot.ik(pose))

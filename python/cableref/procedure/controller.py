@@ -3,8 +3,8 @@
 Two implementations: the simulated controller of ``cableref.sim`` (in process, virtual clock)
 and the ADS bridge of ``cableref.plc`` (TwinCAT over ADS). Both share these rules:
 
-- every move is a septic :class:`~cableref.trajectory.Trajectory` of the *nominal* robot, checked
-  against the cable limits and the workspace before its first sample is sent;
+- every move is a septic :class:`~cableref.robot.trajectory.Trajectory` of the *nominal* robot,
+  checked against the cable limits and the workspace before its first sample is sent;
 - ``commanded_pose()`` is the controller's commanded pose ``r_d,CNC`` / ``R_OP_d,CNC`` (the pose the
   nominal model believes it is at), which the correction law accumulates on (eqs. 12 and 14);
 - every wait has a timeout, and ``halt()`` stops motion at once.
@@ -14,9 +14,9 @@ from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
-from cableref._arrays import F64, pose6
+from cableref.base.arrays import F64, pose6
 from cableref.robot import Robot
-from cableref.trajectory import MotionLimits, Trajectory
+from cableref.robot.trajectory import MotionLimits, Trajectory
 
 
 @runtime_checkable

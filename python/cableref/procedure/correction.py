@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 
 from cableref import _core
-from cableref._arrays import F64, pose6
-from cableref.errors import CablerefError
-from cableref.rotation import PoseError, angle_between
+from cableref.base.arrays import F64, pose6
+from cableref.base.errors import InputError
+from cableref.robot.rotation import PoseError, angle_between
 from cableref.vision.filters import PoseEstimate
 
 
@@ -118,7 +118,7 @@ class Strategy:
 
     def __init__(self, name: str, params: CorrectionParams, lever_m: Any = (0.0, 0.0, 0.0)):
         if name not in STRATEGIES:
-            raise CablerefError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {name!r}")
+            raise InputError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {name!r}")
         self.name = name
         self.params = params
         self._broyden = (

@@ -10,11 +10,11 @@ from typing import Any
 
 import numpy as np
 
-from cableref._arrays import F64
+from cableref.base.arrays import F64
+from cableref.base.clock import Clock
+from cableref.base.errors import CablerefError, InputError, ProcedureError
 from cableref.camera.base import FrameSource
-from cableref.errors import CablerefError, ProcedureError
-from cableref.rotation import log
-from cableref.sim.clock import Clock
+from cableref.robot.rotation import log
 from cableref.vision import PoseEstimate, PoseSensor, aggregate
 
 
@@ -65,7 +65,7 @@ def measure_window(
     when the camera gives no frame within ``frame_timeout_s``.
     """
     if not (math.isfinite(window_s) and window_s > 0):
-        raise CablerefError(f"window_s: must be > 0, got {window_s}")
+        raise InputError(f"window_s: must be > 0, got {window_s}")
     t0 = clock.now()
     if fresh_after is not None:
         while True:

@@ -31,15 +31,16 @@ from typing import Any
 
 import numpy as np
 
-from cableref._arrays import F64
+from cableref.base.arrays import F64
+from cableref.base.clock import Clock
+from cableref.base.domain import MOUNTINGS
+from cableref.base.errors import CablerefError, InputError, ProcedureError
 from cableref.camera.base import FrameSource
-from cableref.config import MOUNTINGS, ProcedureConfig
-from cableref.errors import CablerefError, ProcedureError
+from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.controller import Controller, move_to
 from cableref.procedure.measure import Measurement
-from cableref.rotation import angle_between, euler_from_matrix, exp, log, matrix_from_euler
-from cableref.sim.clock import Clock
-from cableref.trajectory import MotionLimits
+from cableref.robot.rotation import angle_between, euler_from_matrix, exp, log, matrix_from_euler
+from cableref.robot.trajectory import MotionLimits
 from cableref.vision import PoseSensor
 
 MAX_STEP_M = 0.05  # a probe is a small move: refuse anything larger
@@ -106,12 +107,12 @@ def kabsch(observed: Any, commanded: Any, weights: Any = None) -> F64:
     b = np.asarray(observed, dtype=np.float64).reshape(-1, 3)
     a = np.asarray(commanded, dtype=np.float64).reshape(-1, 3)
     if a.shape != b.shape:
-        raise CablerefError(f"kabsch: {len(b)} observed against {len(a)} commanded vectors")
+        raise InputError(f"kabsch: {len(b)} observed against {len(a)} commanded vectors")
     w = np.ones(len(a)) if weights is None else np.asarray(weights, dtype=np.float64)
     H = (b * w[:, None]).T @ a
     U, S, Vt = np.linalg.svd(H)
     if not (S[0] > 0 and S[1] > 1e-6 * S[0]):
-        raise CablerefError("kabsch: the displacements do not span a plane (degenerate probes)")
+        raise InputError("kabsch: the displacements do not span a plane (degenerate probes)")
     d = 1.0 if np.linalg.det(Vt.T @ U.T) > 0 else -1.0
     return np.asarray(Vt.T @ np.diag([1.0, 1.0, d]) @ U.T, dtype=np.float64)
 
@@ -237,17 +238,17 @@ def estimate_rog(
     (observed displacements off by more than a third of a step, or scaled by more than 20 %).
     """
     if isinstance(step_m, bool) or not isinstance(step_m, int | float):
-        raise CablerefError(f"step_m: must be a number, got {step_m!r}")
+        raise InputError(f"step_m: must be a number, got {step_m!r}")
     if not (math.isfinite(step_m) and 0 < step_m <= MAX_STEP_M):
-        raise CablerefError(f"step_m: must be > 0 and <= {MAX_STEP_M} m, got {step_m}")
+        raise InputError(f"step_m: must be > 0 and <= {MAX_STEP_M} m, got {step_m}")
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
-        raise CablerefError(f"repeats: must be an integer >= 1, got {repeats!r}")
+        raise InputError(f"repeats: must be an integer >= 1, got {repeats!r}")
     if isinstance(step_deg, bool) or not isinstance(step_deg, int | float):
-        raise CablerefError(f"step_deg: must be a number, got {step_deg!r}")
+        raise InputError(f"step_deg: must be a number, got {step_deg!r}")
     if not (math.isfinite(step_deg) and 0 < step_deg <= MAX_STEP_DEG):
-        raise CablerefError(f"step_deg: must be > 0 and <= {MAX_STEP_DEG} deg, got {step_deg}")
+        raise InputError(f"step_deg: must be > 0 and <= {MAX_STEP_DEG} deg, got {step_deg}")
     if mounting not in MOUNTINGS:
-        raise CablerefError(f"mounting: must be one of {', '.join(MOUNTINGS)}, got {mounting!r}")
+        raise InputError(f"mounting: must be one of {', '.join(MOUNTINGS)}, got {mounting!r}")
     step_m = float(step_m)
     step_rad = math.radians(step_deg)
     t0 = clock.now()

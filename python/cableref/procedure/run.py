@@ -16,18 +16,18 @@ from typing import Any
 
 import numpy as np
 
-from cableref._arrays import F64
+from cableref.base.arrays import F64
+from cableref.base.clock import Clock
+from cableref.base.errors import InputError, ProcedureError, TrajectoryError
 from cableref.camera.base import FrameSource
-from cableref.config import ProcedureConfig
-from cableref.errors import CablerefError, ProcedureError, TrajectoryError
+from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.controller import Controller, plan_move
 from cableref.procedure.correction import Strategy, apply_step, error_metric, measurement_noise
 from cableref.procedure.log import RunLog
 from cableref.procedure.measure import Measurement, measure_window
 from cableref.procedure.targets import Target
-from cableref.rotation import PoseError, matrix_from_euler, pose_error
-from cableref.sim.clock import Clock
-from cableref.trajectory import MotionLimits
+from cableref.robot.rotation import PoseError, matrix_from_euler, pose_error
+from cableref.robot.trajectory import MotionLimits
 from cableref.vision import PoseSensor
 
 Progress = Callable[[dict[str, Any]], None]
@@ -142,7 +142,7 @@ def run_reference(
 ) -> ReferenceResult:
     """Bring the measured relative pose back to ``target`` (the paper's strategy)."""
     if target.mounting != mounting:
-        raise CablerefError(
+        raise InputError(
             f"target {target.name!r} was recorded with mounting {target.mounting!r}, "
             f"this cell has {mounting!r}"
         )
@@ -265,7 +265,7 @@ def run_reference(
 
 
 def _euler(R: F64) -> F64:
-    from cableref.rotation import euler_from_matrix
+    from cableref.robot.rotation import euler_from_matrix
 
     return euler_from_matrix(R)
 

@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from cableref._arrays import F64
-from cableref._io import atomic_write_text
-from cableref.errors import CablerefError, ConfigError
+from cableref.base.arrays import F64
+from cableref.base.errors import ConfigError, InputError
+from cableref.base.files import atomic_write_text
 
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
@@ -71,7 +71,7 @@ class Target:
 
 def check_name(name: str) -> str:
     if not NAME_RE.match(name):
-        raise CablerefError(
+        raise InputError(
             f"target name {name!r}: use 1 to 64 letters, digits, '_', '-' or '.', starting with a "
             "letter or digit"
         )
@@ -99,7 +99,7 @@ class TargetStore:
             d = json.loads(p.read_text(encoding="utf-8"))
         except FileNotFoundError:
             have = ", ".join(self.names()) or "none"
-            raise CablerefError(f"target {name!r} not found in {self.dir} (have: {have})") from None
+            raise InputError(f"target {name!r} not found in {self.dir} (have: {have})") from None
         except (OSError, json.JSONDecodeError) as exc:
             raise ConfigError(f"{p}: unreadable target ({exc})") from None
         return Target.from_dict(d, str(p))
@@ -114,4 +114,4 @@ class TargetStore:
         try:
             p.unlink()
         except FileNotFoundError:
-            raise CablerefError(f"target {name!r} not found in {self.dir}") from None
+            raise InputError(f"target {name!r} not found in {self.dir}") from None

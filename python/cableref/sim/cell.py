@@ -15,15 +15,15 @@ from typing import Any
 import cv2
 import numpy as np
 
-from cableref._arrays import F64, pose6
+from cableref.base.arrays import F64, pose6
+from cableref.base.clock import Clock, sleep_until
+from cableref.base.errors import CameraError, ProcedureError
 from cableref.camera.base import Frame
-from cableref.config import CellConfig
-from cableref.errors import CameraError, ProcedureError
 from cableref.robot import Robot
-from cableref.rotation import euler_from_matrix, matrix_from_euler
-from cableref.sim.clock import Clock, sleep_until
+from cableref.robot.rotation import euler_from_matrix, matrix_from_euler
+from cableref.robot.trajectory import Trajectory
+from cableref.sim.config import SimSetup
 from cableref.sim.render import render
-from cableref.trajectory import Trajectory
 
 
 def pose_matrix(pose: Any) -> F64:
@@ -333,7 +333,7 @@ class Truth:
 class SimCell:
     """The whole simulated cell built from a cell config."""
 
-    def __init__(self, config: CellConfig, clock: Clock) -> None:
+    def __init__(self, config: SimSetup, clock: Clock) -> None:
         self.config = config
         self.clock = clock
         s = config.sim

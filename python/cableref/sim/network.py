@@ -1,7 +1,7 @@
 """The simulated cell behind the real I/O path: ADS (simulated PLC) and MJPEG over HTTP.
 
 :func:`serve_cell` puts a :class:`~cableref.sim.cell.SimCell` (built on a
-:class:`~cableref.sim.clock.RealClock`) behind
+:class:`~cableref.base.clock.RealClock`) behind
 
 - a :class:`~cableref.plc.simplc.SimulatedPlc` for the cell's *nominal* robot, started at the
   controller's commanded pose, whose 1 ms consumer drives the cell's true plant through
@@ -32,10 +32,10 @@ from typing import Any
 
 import numpy as np
 
-from cableref._arrays import F64
+from cableref.base.arrays import F64
+from cableref.base.errors import CameraError, InputError
 from cableref.camera.mjpeg import MjpegSource
 from cableref.camera.server import MjpegServer
-from cableref.errors import CablerefError, CameraError
 from cableref.plc.bridge import AdsController
 from cableref.plc.simplc import SimulatedPlc
 from cableref.robot import Robot
@@ -120,7 +120,7 @@ class NetworkCell:
         first_frame_timeout_s: float = 30.0,
     ) -> None:
         if cell.clock.virtual:
-            raise CablerefError(
+            raise InputError(
                 "serve_cell: the cell runs on a virtual clock; build it with RealClock() "
                 "(the PLC cycle and the camera run in real time)"
             )

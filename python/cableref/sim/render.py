@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from cableref.errors import VisionError
+from cableref.base.errors import VisionError
 from cableref.vision.camera_model import Camera
 from cableref.vision.pattern import Pattern
 

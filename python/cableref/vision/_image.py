@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from cableref.errors import VisionError
+from cableref.base.errors import VisionError
 
 GrayImage = NDArray[np.uint8]
 

@@ -25,8 +25,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from cableref._io import atomic_write_text
-from cableref.errors import ConfigError, VisionError
+from cableref.base.errors import ConfigError, VisionError
+from cableref.base.files import atomic_write_text
 
 
 def _matrix(value: Any, what: str, shape: tuple[int, int]) -> NDArray[np.float64]:

@@ -12,17 +12,15 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from cableref import rotation
-from cableref.errors import VisionError
+from cableref.base.domain import MOUNTINGS
+from cableref.base.errors import VisionError
+from cableref.robot import rotation
 from cableref.vision.pose import PoseMeasurement
-
-Mounting = Literal["camera_fixed", "camera_on_platform"]
-MOUNTINGS: tuple[str, ...] = ("camera_fixed", "camera_on_platform")
 
 
 def mean_rotation(

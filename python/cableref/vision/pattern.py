@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from cableref.errors import VisionError
+from cableref.base.errors import VisionError
 from cableref.vision._image import as_gray
 
 Detector = Literal["classic", "sb", "charuco"]

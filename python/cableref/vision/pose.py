@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from cableref.errors import VisionError
+from cableref.base.errors import VisionError
 from cableref.vision._image import as_gray
 from cableref.vision.camera_model import Camera
 from cableref.vision.pattern import Corners, Detector, Pattern

@@ -10,7 +10,7 @@ use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 
-use crate::{pose_of, to_py, CablerefError};
+use crate::{pose_of, to_py, InputError};
 
 /// `(kind, axis, angle, delta, rotvec)`; kind is converged, rotate, translate or twist.
 type StepTuple = (String, usize, f64, [f64; 3], [f64; 3]);
@@ -43,7 +43,7 @@ fn error_of(
         Some(m) => {
             let v = m.as_array();
             if v.shape() != [3, 3] {
-                return Err(CablerefError::new_err(format!(
+                return Err(InputError::new_err(format!(
                     "E: expected (3, 3), got {:?}",
                     v.shape()
                 )));
@@ -104,7 +104,7 @@ fn apply_step<'py>(
             rotvec: Vector3::from(rotvec),
         },
         other => {
-            return Err(CablerefError::new_err(format!(
+            return Err(InputError::new_err(format!(
                 "kind: must be converged, rotate, translate or twist, got {other:?}"
             )))
         }

@@ -14,10 +14,10 @@ use pyo3::prelude::*;
 mod correction;
 mod traj;
 
-pyo3::import_exception!(cableref.errors, CablerefError);
-pyo3::import_exception!(cableref.errors, ConfigError);
-pyo3::import_exception!(cableref.errors, KinematicsError);
-pyo3::import_exception!(cableref.errors, TrajectoryError);
+pyo3::import_exception!(cableref.base.errors, InputError);
+pyo3::import_exception!(cableref.base.errors, ConfigError);
+pyo3::import_exception!(cableref.base.errors, KinematicsError);
+pyo3::import_exception!(cableref.base.errors, TrajectoryError);
 
 /// Map a core error onto the Python class of the same kind.
 pub(crate) fn to_py(e: core::Error) -> PyErr {
@@ -25,21 +25,21 @@ pub(crate) fn to_py(e: core::Error) -> PyErr {
         core::Error::Config(m) => ConfigError::new_err(m),
         core::Error::Kinematics(m) => KinematicsError::new_err(m),
         core::Error::Trajectory(m) => TrajectoryError::new_err(m),
-        core::Error::Input(m) => CablerefError::new_err(m),
+        core::Error::Input(m) => InputError::new_err(m),
     }
 }
 
 pub(crate) fn pose_of(name: &str, a: &PyReadonlyArray1<'_, f64>) -> PyResult<core::Pose> {
     let s = a.as_slice()?;
     <[f64; 6]>::try_from(s).map_err(|_| {
-        crate::CablerefError::new_err(format!("{name}: expected 6 values, got {}", s.len()))
+        crate::InputError::new_err(format!("{name}: expected 6 values, got {}", s.len()))
     })
 }
 
 pub(crate) fn poses_of(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<core::Pose>> {
     let v = a.as_array();
     if v.ncols() != 6 {
-        return Err(crate::CablerefError::new_err(format!(
+        return Err(crate::InputError::new_err(format!(
             "{name}: expected (N, 6), got {:?}",
             v.shape()
         )));
@@ -53,7 +53,7 @@ pub(crate) fn poses_of(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Ve
 fn rows3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<[f64; 3]>> {
     let v = a.as_array();
     if v.ncols() != 3 {
-        return Err(crate::CablerefError::new_err(format!(
+        return Err(crate::InputError::new_err(format!(
             "{name}: expected (m, 3), got {:?}",
             v.shape()
         )));
@@ -64,7 +64,7 @@ fn rows3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<[f64; 3]>> {
 fn mat3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Matrix3<f64>> {
     let v = a.as_array();
     if v.shape() != [3, 3] {
-        return Err(crate::CablerefError::new_err(format!(
+        return Err(crate::InputError::new_err(format!(
             "{name}: expected (3, 3), got {:?}",
             v.shape()
         )));
@@ -75,7 +75,7 @@ fn mat3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Matrix3<f64>> {
 fn vec3(name: &str, a: &PyReadonlyArray1<'_, f64>) -> PyResult<Vector3<f64>> {
     let s = a.as_slice()?;
     <[f64; 3]>::try_from(s).map(Vector3::from).map_err(|_| {
-        crate::CablerefError::new_err(format!("{name}: expected 3 values, got {}", s.len()))
+        crate::InputError::new_err(format!("{name}: expected 3 values, got {}", s.len()))
     })
 }
 
@@ -137,7 +137,7 @@ impl PyRobot {
         .any(|&k| k != m)
             || limits.ncols() != 2
         {
-            return Err(crate::CablerefError::new_err(
+            return Err(crate::InputError::new_err(
                 "from_parts: every per-cable array needs m rows",
             ));
         }
@@ -158,7 +158,7 @@ impl PyRobot {
             )),
             (None, None) => None,
             _ => {
-                return Err(crate::CablerefError::new_err(
+                return Err(crate::InputError::new_err(
                     "workspace: give both min and max, or neither",
                 ))
             }
@@ -407,7 +407,7 @@ fn matrix_from_quaternion<'py>(
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let s = q.as_slice()?;
     let q: [f64; 4] = s.try_into().map_err(|_| {
-        crate::CablerefError::new_err(format!("q: expected 4 values, got {}", s.len()))
+        crate::InputError::new_err(format!("q: expected 4 values, got {}", s.len()))
     })?;
     Ok(rot3(
         py,

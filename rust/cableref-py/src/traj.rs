@@ -37,7 +37,7 @@ impl PyTrajectory {
             "operational" => Space::Operational,
             "joint" => Space::Joint,
             other => {
-                return Err(crate::CablerefError::new_err(format!(
+                return Err(crate::InputError::new_err(format!(
                     "space: must be 'operational' or 'joint', got {other:?}"
                 )))
             }
@@ -174,7 +174,7 @@ impl PySampler {
     fn next_into(&mut self, mut out: PyReadwriteArray1<'_, f64>) -> PyResult<Option<f64>> {
         let o = out.as_slice_mut()?;
         if o.len() != self.m {
-            return Err(crate::CablerefError::new_err(format!(
+            return Err(crate::InputError::new_err(format!(
                 "out: expected {} entries, got {}",
                 self.m,
                 o.len()

@@ -11,7 +11,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from cableref.errors import CablerefError
+from cableref.base.errors import InputError
+from cableref.cli._common import parse_floats, print_json
 
 console = Console(stderr=True)
 target_app = typer.Typer(help="Record, list, show and delete stored targets.", no_args_is_help=True)
@@ -26,12 +27,6 @@ FastOpt = Annotated[
     bool,
     typer.Option("--fast/--real-time", help="Virtual clock (seconds) or wall clock (simulator)."),
 ]
-
-
-def _print_json(obj: Any) -> None:
-    from cableref.cli import print_json
-
-    print_json(obj)
 
 
 def _progress(quiet: bool) -> Any:
@@ -80,10 +75,10 @@ def target_record(
     json_out: JsonOpt = False,
 ) -> None:
     """Run a full measurement phase at the current pose and store it as target NAME."""
-    from cableref.config import load_cell
+    from cableref.app.cell import load_cell
+    from cableref.app.runtime import open_cell
     from cableref.procedure.run import record_target
     from cableref.procedure.targets import check_name
-    from cableref.runtime import open_cell
 
     check_name(name)
     cfg = load_cell(cell)
@@ -103,7 +98,7 @@ def target_record(
         )
     path = _store(cfg).save(t)
     if json_out:
-        _print_json({"name": name, "path": str(path), **t.to_dict()})
+        print_json({"name": name, "path": str(path), **t.to_dict()})
     else:
         console.print(
             f"stored {path}: c = {[round(v * 1000, 3) for v in t.c_m]} mm, "
@@ -114,13 +109,13 @@ def target_record(
 @target_app.command("list")
 def target_list(cell: CellOpt, json_out: JsonOpt = False) -> None:
     """List the stored targets of a cell."""
-    from cableref.config import load_cell
+    from cableref.app.cell import load_cell
 
     cfg = load_cell(cell)
     store = _store(cfg)
     names = store.names()
     if json_out:
-        _print_json({"dir": str(store.dir), "targets": names})
+        print_json({"dir": str(store.dir), "targets": names})
         return
     table = Table(title=f"targets in {store.dir}")
     for col in ("name", "recorded", "frames", "c [mm]"):
@@ -140,13 +135,13 @@ def target_show(
     json_out: JsonOpt = False,
 ) -> None:
     """Show one stored target."""
-    from cableref.config import load_cell
+    from cableref.app.cell import load_cell
 
     t = _store(load_cell(cell)).load(name)
     if json_out:
-        _print_json(t.to_dict())
+        print_json(t.to_dict())
         return
-    from cableref.rotation import euler_from_matrix
+    from cableref.robot.rotation import euler_from_matrix
 
     e = [math.degrees(v) for v in euler_from_matrix(t.R)]
     Console().print(
@@ -164,7 +159,7 @@ def target_delete(
     yes: Annotated[bool, typer.Option("--yes", help="Do not ask.")] = False,
 ) -> None:
     """Delete a stored target."""
-    from cableref.config import load_cell
+    from cableref.app.cell import load_cell
 
     store = _store(load_cell(cell))
     store.load(name)  # exists and readable, or a clear error
@@ -213,11 +208,11 @@ def reference_cmd(
     quick_measure: QuickOpt = False,
 ) -> None:
     """Reference the platform to a stored target (the paper's look-and-move procedure)."""
-    from cableref.config import load_cell
+    from cableref.app.cell import load_cell
+    from cableref.app.runtime import open_cell
     from cableref.procedure.log import RunLog
     from cableref.procedure.rog import estimate_rog as probe_rog
     from cableref.procedure.run import run_reference
-    from cableref.runtime import open_cell
 
     cfg = load_cell(cell).with_procedure(strategy=strategy, quick_measure=quick_measure)
     target = _store(cfg).load(name)
@@ -265,7 +260,7 @@ def reference_cmd(
             log=log,
             progress=_progress(quiet or json_out),
         )
-    from cableref.procedure.report import write_report
+    from cableref.reports.report import write_report
 
     report = write_report(run_dir)["report_html"]  # convergence.png, summary.json, report.html
     summary = {
@@ -276,7 +271,7 @@ def reference_cmd(
         "report": str(report),
     }
     if json_out:
-        _print_json(summary)
+        print_json(summary)
     elif not quiet:
         console.print(f"run directory: {run_dir}  report: {report}", highlight=False)
     if not res.converged:
@@ -300,19 +295,17 @@ def home_cmd(
 def _floats(text: str | None, what: str) -> list[float] | None:
     if text is None:
         return None
-    from cableref.cli import parse_floats
-
     return parse_floats(text, 3, what)
 
 
 def _demo(scenario: str, **kw: Any) -> None:
-    from cableref.demo import run_demo
+    from cableref.app.demo import run_demo
 
     json_out = kw.pop("json_out")
     repeat = kw.pop("repeat")
     quiet = kw.pop("quiet")
     if repeat < 1:
-        raise CablerefError(f"--repeat: must be >= 1, got {repeat}")
+        raise InputError(f"--repeat: must be >= 1, got {repeat}")
     for key, what in (
         ("drift_mm", "--drift-mm"),
         ("drift_deg", "--drift-deg"),
@@ -341,21 +334,21 @@ def _demo(scenario: str, **kw: Any) -> None:
     if repeat == 1:
         s = summaries[0]
         if json_out:
-            _print_json(s)
+            print_json(s)
         else:
             _print_eq16([s])
         if not s["converged"]:
             raise typer.Exit(3)
         return
     if json_out:
-        _print_json({"scenario": scenario, "runs": summaries})
+        print_json({"scenario": scenario, "runs": summaries})
     else:
         _print_eq16(summaries)
 
 
 def _print_eq16(summaries: list[dict[str, Any]]) -> None:
     """Error before and after against the ground truth, laid out like the paper's eq. (16)."""
-    from cableref.procedure.report import eq16_rich_table
+    from cableref.reports.report import eq16_rich_table
 
     out = Console()
     out.print(eq16_rich_table(summaries))

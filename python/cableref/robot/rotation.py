@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from cableref import _core
-from cableref._arrays import F64, as_f64, check_shape
+from cableref.base.arrays import F64, as_f64, check_shape
 
 
 def _vec(x: Any, name: str, n: int) -> F64:

@@ -13,89 +13,25 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from cableref.errors import CablerefError, ConfigError
-from cableref.procedure.correction import CorrectionParams
+from cableref.base.arrays import F64
+from cableref.base.domain import (
+    CONTROLLER_KINDS,
+    MOUNTINGS,
+    SETTLE_MODES,
+    STRATEGIES,
+    ControllerKind,
+    Mounting,
+)
+from cableref.base.errors import CablerefError, ConfigError
+from cableref.procedure.config import ProcedureConfig
 from cableref.robot import Robot
-from cableref.trajectory import MotionLimits
+from cableref.robot.rotation import matrix_from_euler
+from cableref.robot.trajectory import MotionLimits
+from cableref.sim.camera_presets import CAMERA_PRESETS, TUNING_KEYS, preset_camera, preset_sim
+from cableref.sim.config import SimConfig
 from cableref.vision import Camera, Pattern
 
-MOUNTINGS = ("camera_fixed", "camera_on_platform")
-STRATEGIES = ("paper", "geodesic", "jacobian")
 PACKAGE_DATA = Path(__file__).resolve().parent / "data"
-
-
-@dataclass(frozen=True)
-class ProcedureConfig:
-    """``[procedure]``: thresholds, saturations, timing and safety of the referencing procedure."""
-
-    threshold_angle_deg: float = 0.01
-    threshold_position_mm: float = 0.1
-    saturation_angle_deg: float = 3.0
-    saturation_position_mm: float = 5.0
-    settle_s: float = 2.0
-    window_s: float = 2.5
-    min_frames: int = 5
-    max_reprojection_px: float = 1.0
-    max_iterations: int = 40
-    timeout_s: float = 900.0
-    divergence_iterations: int = 3
-    stall_iterations: int = 10
-    min_move_s: float = 0.2
-    strategy: str = "paper"
-    frame_timeout_s: float = 5.0
-    #: "fixed": wait settle_s after a move (the paper); "timestamps": skip the frames the camera
-    #: captured before the move ended plus vibration_settle_s, and start measuring at once.
-    settle_mode: str = "fixed"
-    vibration_settle_s: float = 0.3
-    #: End a window once every standard error is below this fraction of its threshold (0: off).
-    early_stop_fraction: float = 0.0
-    #: Strategy jacobian: a rough guess of the lever arm from P to P' in H_P (m), a tape-measure
-    #: figure; the sensitivity it starts from is corrected after every move anyway.
-    lever_guess_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-
-    @property
-    def correction(self) -> CorrectionParams:
-        return CorrectionParams(
-            threshold_angle_deg=self.threshold_angle_deg,
-            threshold_position_mm=self.threshold_position_mm,
-            saturation_angle_deg=self.saturation_angle_deg,
-            saturation_position_mm=self.saturation_position_mm,
-        )
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """``[sim]``: the simulated cell (its ground truth plays the paper's laser tracker)."""
-
-    seed: int = 0
-    target_position_m: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    target_orientation_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    drift_mm: tuple[float, float, float] | None = None
-    drift_deg: tuple[float, float, float] | None = None
-    anchor_sigma_mm: float = 3.0
-    pulley_radius_sigma_mm: float = 2.0
-    length_offset_sigma_mm: float = 2.0
-    stretch_strain: float = 3e-4
-    rog_error_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    ground_part_position_m: tuple[float, float, float] = (0.0, 0.0, 0.2)
-    platform_part_position_m: tuple[float, float, float] = (-0.1044, -0.06525, -0.3)
-    platform_part_orientation_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    noise_std: float = 1.5
-    blur_px: float = 0.8
-    jpeg_quality: int = 85
-    delay_s: float = 1.5
-    fps: float = 30.0
-    #: Camera preset (cableref.sim.camera_presets): "default" (the cell as written) or "paper"
-    #: (the paper's wireless camera: 640 x 480, JPEG, noise, blur, wobble, vibration).
-    camera: str = "default"
-    #: Per-frame wobble of the image: a random shift (px) and roll (deg), 1 sigma.
-    jitter_px: float = 0.0
-    jitter_roll_deg: float = 0.0
-    #: After every move, the pose the camera sees oscillates about the settled one (elastic
-    #: cables): amplitude (mm) along the last motion, frequency, envelope time constant.
-    vibration_mm: float = 0.0
-    vibration_hz: float = 3.0
-    vibration_decay_s: float = 0.15
 
 
 @dataclass(frozen=True)
@@ -109,19 +45,17 @@ class CellConfig:
     camera: Camera
     camera_source: str
     pattern: Pattern
-    mounting: str
+    mounting: Mounting
     r_og_deg: tuple[float, float, float]
     procedure: ProcedureConfig
     limits: MotionLimits
-    controller: str
+    controller: ControllerKind
     ads: dict[str, Any]
     data_dir: Path
     sim: SimConfig = field(default_factory=SimConfig)
 
     @property
-    def R_og(self) -> Any:
-        from cableref.rotation import matrix_from_euler
-
+    def R_og(self) -> F64:
         return matrix_from_euler([math.radians(v) for v in self.r_og_deg])
 
     def with_overrides(self, **kw: Any) -> CellConfig:
@@ -218,13 +152,6 @@ def _camera_preset(
 ) -> tuple[Camera, dict[str, Any]]:
     """Apply ``[sim] camera`` (or ``override``): the preset's intrinsics and ``[sim]`` values;
     the table's own tuning keys (``jitter_*``, ``vibration_*``) win."""
-    from cableref.sim.camera_presets import (
-        CAMERA_PRESETS,
-        TUNING_KEYS,
-        preset_camera,
-        preset_sim,
-    )
-
     name = override if override is not None else simd.get("camera", "default")
     if name not in CAMERA_PRESETS:
         raise ConfigError(f"sim.camera: must be one of {', '.join(CAMERA_PRESETS)}, got {name!r}")
@@ -333,9 +260,10 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
             - {"strategy", "settle_mode", "early_stop_fraction"},
         )
     )
-    if proc.settle_mode not in ("fixed", "timestamps"):
+    if proc.settle_mode not in SETTLE_MODES:
         raise ConfigError(
-            f"procedure.settle_mode: must be 'fixed' or 'timestamps', got {proc.settle_mode!r}"
+            f"procedure.settle_mode: must be one of {', '.join(SETTLE_MODES)}, "
+            f"got {proc.settle_mode!r}"
         )
     if not 0.0 <= proc.early_stop_fraction < 1.0:
         raise ConfigError(
@@ -373,8 +301,10 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
     sim = SimConfig(**simd)
 
     controller = raw.get("controller", "sim")
-    if controller not in ("sim", "ads"):
-        raise ConfigError(f"controller: must be 'sim' or 'ads', got {controller!r}")
+    if controller not in CONTROLLER_KINDS:
+        raise ConfigError(
+            f"controller: must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}"
+        )
     ads = raw.get("ads", {})
     if not isinstance(ads, dict):
         raise ConfigError("ads: must be a table")
@@ -392,11 +322,11 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
         camera=camera,
         camera_source=source,
         pattern=pattern,
-        mounting=str(kind),
+        mounting=kind,
         r_og_deg=r_og,
         procedure=proc,
         limits=lim,
-        controller=str(controller),
+        controller=controller,
         ads=ads,
         data_dir=ddir,
         sim=sim,

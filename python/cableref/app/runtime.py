@@ -14,12 +14,12 @@ from typing import Any
 
 import numpy as np
 
+from cableref.app.cell import CellConfig
+from cableref.base.clock import Clock, RealClock, VirtualClock
+from cableref.base.errors import ConfigError
 from cableref.camera.base import FrameSource
-from cableref.config import CellConfig
-from cableref.errors import ConfigError
 from cableref.procedure.controller import Controller, move_to
-from cableref.rotation import euler_from_matrix, matrix_from_euler
-from cableref.sim.clock import Clock, RealClock, VirtualClock
+from cableref.robot.rotation import euler_from_matrix, matrix_from_euler
 from cableref.vision import PoseSensor
 
 

@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from cableref.cli._common import print_json
+
 
 def report(
     run_dir: Annotated[
@@ -17,8 +19,7 @@ def report(
     """Render a run's report again: convergence.png, summary.json and report.html."""
     import json
 
-    from cableref.cli import print_json
-    from cableref.procedure.report import write_report
+    from cableref.reports.report import write_report
 
     files = write_report(run_dir)
     summary = json.loads(files["summary_json"].read_text(encoding="utf-8"))

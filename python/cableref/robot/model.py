@@ -9,8 +9,8 @@ from typing import Any
 import numpy as np
 
 from cableref import _core
-from cableref._arrays import F64, as_f64, check_shape, pose6
-from cableref.errors import CablerefError, ConfigError
+from cableref.base.arrays import F64, as_f64, check_shape, pose6
+from cableref.base.errors import ConfigError, InputError
 
 
 @dataclass(frozen=True)
@@ -174,9 +174,9 @@ class Robot:
         lengths_a = check_shape(as_f64(lengths, "lengths"), "lengths", (self.n_cables,))
         g = None if guess is None else pose6(guess, "guess")
         if max_iterations < 1:
-            raise CablerefError(f"max_iterations: must be >= 1, got {max_iterations}")
+            raise InputError(f"max_iterations: must be >= 1, got {max_iterations}")
         if not max_residual > 0:
-            raise CablerefError(f"max_residual: must be > 0, got {max_residual}")
+            raise InputError(f"max_residual: must be > 0, got {max_residual}")
         pose, it, res = self._core.fk(lengths_a, g, max_iterations, 1e-12, max_residual)
         return FkSolution(pose=pose, iterations=it, residual_rms_m=res)
 

@@ -13,9 +13,9 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from cableref import _core
-from cableref._arrays import F64, pose6
-from cableref.errors import CablerefError
-from cableref.robot import Robot
+from cableref.base.arrays import F64, pose6
+from cableref.base.errors import InputError
+from cableref.robot.model import Robot
 
 #: Peak values of the septic law's derivatives with respect to tau (DESIGN.md: s' peaks at 35/16).
 PEAK_VELOCITY = 35.0 / 16.0
@@ -41,13 +41,11 @@ class MotionLimits:
         if isinstance(value, MotionLimits):
             return value
         if not isinstance(value, dict):
-            raise CablerefError(
-                f"limits: expected MotionLimits or a dict, got {type(value).__name__}"
-            )
+            raise InputError(f"limits: expected MotionLimits or a dict, got {type(value).__name__}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(value) - known)
         if unknown:
-            raise CablerefError(
+            raise InputError(
                 f"limits: unknown key {unknown[0]!r} (known: {', '.join(sorted(known))})"
             )
         return cls(**{k: float(v) for k, v in value.items()})
@@ -103,9 +101,9 @@ class Trajectory:
         cycle: float = 0.001,
     ) -> None:
         if not isinstance(robot, Robot):
-            raise CablerefError(f"robot: expected cableref.Robot, got {type(robot).__name__}")
+            raise InputError(f"robot: expected cableref.Robot, got {type(robot).__name__}")
         if duration is not None and limits is not None:
-            raise CablerefError("give either duration or limits, not both")
+            raise InputError("give either duration or limits, not both")
         self.robot = robot
         self.limits = MotionLimits.from_any(limits)
         self._core = _core.Trajectory(

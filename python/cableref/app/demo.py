@@ -16,16 +16,16 @@ from typing import Any
 
 import numpy as np
 
+from cableref.app.cell import default_cell, load_cell
+from cableref.app.runtime import default_perturbation, perturb
+from cableref.base.clock import RealClock, VirtualClock
+from cableref.base.errors import InputError
 from cableref.camera.base import FrameSource
-from cableref.config import default_cell, load_cell
-from cableref.errors import CablerefError
 from cableref.procedure.controller import Controller
 from cableref.procedure.log import RunLog
 from cableref.procedure.run import Progress, record_target, run_reference
 from cableref.procedure.targets import TargetStore
-from cableref.runtime import default_perturbation, perturb
 from cableref.sim.cell import SimCell, pose_difference
-from cableref.sim.clock import RealClock, VirtualClock
 from cableref.vision import PoseSensor
 
 SCENARIOS = ("homing", "facade")
@@ -72,7 +72,7 @@ def run_demo(
     (``ads_mode`` ``"pose"`` or ``"cables"``) and an ``MjpegSource``, on the wall clock.
     """
     if scenario not in SCENARIOS:
-        raise CablerefError(f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
+        raise InputError(f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
     cfg = load_cell(
         cell_file if cell_file is not None else default_cell(scenario), camera_preset=camera_preset
     )
@@ -147,7 +147,7 @@ def run_demo(
         rog_estimate: dict[str, float] = {}
         if estimate_rog:
             from cableref.procedure.rog import estimate_rog as probe_rog
-            from cableref.rotation import angle_between
+            from cableref.robot.rotation import angle_between
 
             est = probe_rog(
                 controller,
@@ -203,7 +203,7 @@ def run_demo(
             ),
         }
         log.write("summary", **summary)
-    from cableref.procedure.report import write_report
+    from cableref.reports.report import write_report
 
     summary["report"] = str(write_report(run_dir)["report_html"])
     return summary

@@ -9,7 +9,8 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from cableref.errors import VisionError
+from cableref.base.errors import VisionError
+from cableref.cli._common import out, print_json
 
 
 def _finite(x: float | None) -> float | None:
@@ -54,7 +55,6 @@ def calibrate(
     ] = 3.0,
 ) -> None:
     """Calibrate a camera from views of a chessboard or ChArUco board; write camera.toml."""
-    from cableref.cli import out, print_json
     from cableref.vision.calibrate import calibrate as run_calibration
     from cableref.vision.pattern import Pattern
 
@@ -112,7 +112,6 @@ def pose(
     """Pose of the pattern in each image (pattern to camera, T_cw); found false if absent."""
     from rich.table import Table
 
-    from cableref.cli import out, print_json
     from cableref.vision._image import load_gray
     from cableref.vision.camera_model import Camera
     from cableref.vision.pattern import Pattern

@@ -7,6 +7,8 @@ from typing import Annotated, Any
 
 import typer
 
+from cableref.cli._common import print_json
+
 camera_app = typer.Typer(
     help="Camera sources: probe an MJPEG URL, a device, a video file or a recorded folder.",
     no_args_is_help=True,
@@ -48,8 +50,6 @@ def probe_cmd(
     with open_source(url, timeout=timeout) as source:
         result = probe(source, seconds=seconds, snapshot=snapshot, frame_timeout=timeout)
     if json_out:
-        from cableref.cli import print_json
-
         print_json(result)
         return
     from rich.console import Console

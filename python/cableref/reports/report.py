@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from cableref._io import atomic_write_bytes
-from cableref.errors import CablerefError
+from cableref.base.errors import InputError
+from cableref.base.files import atomic_write_bytes
 from cableref.procedure.log import read_log
 
 LOG_NAME = "log.jsonl"
@@ -127,15 +127,15 @@ def load_run(run_dir: str | Path) -> RunData:
     """Read ``RUN_DIR/log.jsonl``; a missing directory, log or an empty log is a CablerefError."""
     d = Path(run_dir)
     if not d.exists():
-        raise CablerefError(f"RUN_DIR: {d} does not exist")
+        raise InputError(f"RUN_DIR: {d} does not exist")
     if not d.is_dir():
-        raise CablerefError(f"RUN_DIR: {d} is not a directory")
+        raise InputError(f"RUN_DIR: {d} is not a directory")
     log_path = d / LOG_NAME
     if not log_path.is_file():
-        raise CablerefError(f"RUN_DIR: no {LOG_NAME} in {d} (not a run directory)")
+        raise InputError(f"RUN_DIR: no {LOG_NAME} in {d} (not a run directory)")
     records = [r for r in read_log(log_path) if isinstance(r, dict) and "event" in r]
     if not records:
-        raise CablerefError(f"RUN_DIR: {log_path} has no records (empty run log)")
+        raise InputError(f"RUN_DIR: {log_path} has no records (empty run log)")
     run = RunData(run_dir=d, records=records)
     single = {"demo", "target", "perturbed", "start", "end", "summary"}
     for r in records:
@@ -734,7 +734,7 @@ def eq16_stats(summaries: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     ``sim_time_s`` are ``{"mean", "std"}``.
     """
     if not summaries:
-        raise CablerefError("eq. (16): no summaries to average")
+        raise InputError("eq. (16): no summaries to average")
     out: dict[str, Any] = {"n": len(summaries)}
     scen = {str(s.get("scenario")) for s in summaries if s.get("scenario") is not None}
     strat = {str(s.get("strategy")) for s in summaries if s.get("strategy") is not None}

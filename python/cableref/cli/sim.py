@@ -8,6 +8,9 @@ from typing import Annotated
 
 import typer
 
+from cableref.base.errors import InputError
+from cableref.cli._common import print_json
+
 sim_app = typer.Typer(
     help="Simulated cell: the simulated PLC on the pyads test server (ADS on loopback).",
     no_args_is_help=True,
@@ -66,20 +69,18 @@ def serve_cmd(
     printed as one JSON object as soon as the servers listen; the counters go
     to stderr when it stops.
     """
-    from cableref.cli import print_json
-    from cableref.errors import CablerefError
     from cableref.plc.simplc import RecordingPlant, SimulatedPlc
     from cableref.robot import Robot
 
     if seconds is not None and not seconds >= 0:
-        raise CablerefError(f"--seconds: must be >= 0, got {seconds}")
+        raise InputError(f"--seconds: must be >= 0, got {seconds}")
     if cell_file is not None:
         if robot_file is not None:
-            raise CablerefError("--robot: not with --cell (the cell file names its robot)")
+            raise InputError("--robot: not with --cell (the cell file names its robot)")
         _serve_cell(cell_file, seconds, ip, camera_port, perturbed, json_out)
         return
     if robot_file is None:
-        raise CablerefError("--robot: a robot file is required")
+        raise InputError("--robot: a robot file is required")
     robot = Robot.from_toml(robot_file)
     plant = RecordingPlant(robot.ik([0.0] * 6))
     plc = SimulatedPlc(robot, plant, ip_address=ip)
@@ -138,11 +139,10 @@ def _serve_cell(
     """``sim serve --cell``: the simulated cell behind ADS and MJPEG until Ctrl-C / ``seconds``."""
     import numpy as np
 
-    from cableref.cli import print_json
-    from cableref.config import load_cell
-    from cableref.runtime import default_perturbation, perturb
+    from cableref.app.cell import load_cell
+    from cableref.app.runtime import default_perturbation, perturb
+    from cableref.base.clock import RealClock
     from cableref.sim.cell import SimCell
-    from cableref.sim.clock import RealClock
     from cableref.sim.network import serve_cell
 
     cfg = load_cell(cell_file)

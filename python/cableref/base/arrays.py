@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cableref.errors import CablerefError
+from cableref.base.errors import InputError
 
 F64 = NDArray[np.float64]
 
@@ -17,11 +17,11 @@ def as_f64(x: Any, name: str, *, finite: bool = True) -> F64:
     try:
         a = np.ascontiguousarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise CablerefError(f"{name}: expected numbers, got {type(x).__name__}") from exc
+        raise InputError(f"{name}: expected numbers, got {type(x).__name__}") from exc
     if finite and not np.all(np.isfinite(a)):
         bad = np.argwhere(~np.isfinite(a))[0]
         where = ", ".join(str(int(i)) for i in bad)
-        raise CablerefError(f"{name}[{where}] is not finite ({a[tuple(bad)]})")
+        raise InputError(f"{name}[{where}] is not finite ({a[tuple(bad)]})")
     return a
 
 
@@ -33,7 +33,7 @@ def check_shape(a: F64, name: str, *shapes: tuple[int | None, ...]) -> F64:
     want = " or ".join(
         str(tuple("N" if w is None else w for w in s)).replace("'", "") for s in shapes
     )
-    raise CablerefError(f"{name}: expected shape {want}, got {a.shape}")
+    raise InputError(f"{name}: expected shape {want}, got {a.shape}")
 
 
 def pose6(x: Any, name: str = "pose") -> F64:

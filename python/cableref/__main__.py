@@ -1,0 +1,5 @@
+"""``python -m cableref``: the command line."""
+
+from cableref.cli import main
+
+main()

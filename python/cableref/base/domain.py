@@ -1,0 +1,27 @@
+"""The domain's closed sets, as types that mypy checks and tuples that validators list.
+
+Each set is written once here; cell files, the command line, the procedure and the reports use
+these names.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+#: Which sensor part sits on the platform (P'): the pattern (camera fixed to the ground, G = the
+#: camera: homing) or the camera (G = the pattern: task-space referencing). See docs/DESIGN.md.
+Mounting = Literal["camera_fixed", "camera_on_platform"]
+MOUNTINGS: tuple[Mounting, ...] = get_args(Mounting)
+
+#: Correction strategies: the paper's (eqs. 10 to 15), geodesic, jacobian.
+StrategyName = Literal["paper", "geodesic", "jacobian"]
+STRATEGIES: tuple[StrategyName, ...] = get_args(StrategyName)
+
+#: How a measurement waits after a move: "fixed" waits ``settle_s`` (the paper); "timestamps"
+#: skips the frames captured before the move ended plus ``vibration_settle_s``.
+SettleMode = Literal["fixed", "timestamps"]
+SETTLE_MODES: tuple[SettleMode, ...] = get_args(SettleMode)
+
+#: Where the commands go: the simulated cell in process, or a TwinCAT PLC over ADS.
+ControllerKind = Literal["sim", "ads"]
+CONTROLLER_KINDS: tuple[ControllerKind, ...] = get_args(ControllerKind)

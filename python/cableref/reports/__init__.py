@@ -1,0 +1,1 @@
+"""Reports of a run: read its log, summarise it, plot it, write the HTML page."""

@@ -1,0 +1,35 @@
+"""The error hierarchy: input errors are ValueErrors, link and device failures are not."""
+
+from __future__ import annotations
+
+import pytest
+
+import cableref as cr
+from cableref.base import errors
+
+
+@pytest.mark.parametrize(
+    "cls",
+    [
+        errors.InputError,
+        errors.ConfigError,
+        errors.KinematicsError,
+        errors.TrajectoryError,
+        errors.VisionError,
+    ],
+)
+def test_input_errors_are_value_errors(cls: type[Exception]) -> None:
+    assert issubclass(cls, cr.CablerefError) and issubclass(cls, ValueError)
+
+
+@pytest.mark.parametrize(
+    "cls", [errors.DeviceError, errors.CameraError, errors.PlcError, errors.ProcedureError]
+)
+def test_device_and_safety_errors_are_not_value_errors(cls: type[Exception]) -> None:
+    assert issubclass(cls, cr.CablerefError) and not issubclass(cls, ValueError)
+
+
+def test_rust_core_raises_the_input_class(ipanema: cr.Robot) -> None:
+    # The bindings map the core's input errors onto InputError (a ValueError).
+    with pytest.raises(errors.InputError, match="pose"):
+        ipanema.ik([0.0, 0.0])
