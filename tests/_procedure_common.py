@@ -9,8 +9,8 @@ import numpy as np
 
 from cableref.app.cell import load_cell
 from cableref.app.runtime import CellRuntime, default_perturbation, open_cell, perturb
-from cableref.procedure.log import RunLog
-from cableref.procedure.run import record_target, run_reference
+from cableref.app.workflow import referencing_run
+from cableref.procedure.run import record_target
 from cableref.procedure.targets import Target
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,20 +42,8 @@ def record(rt: CellRuntime, name: str = "home") -> Target:
 def reference(rt: CellRuntime, target: Target, tmp: Path, R_og: object = None):  # type: ignore[no-untyped-def]
     """Run the procedure; ``R_og`` defaults to the runtime's (on the simulator: the given one,
     off the truth by ``[sim] rog_error_deg``)."""
-    cfg = rt.config
-    with RunLog(tmp / "log.jsonl", clock=rt.clock) as log:
-        return run_reference(
-            target,
-            rt.controller,
-            rt.source,
-            rt.sensor,
-            rt.clock,
-            proc=cfg.procedure,
-            limits=cfg.limits,
-            R_og=rt.R_og if R_og is None else R_og,
-            mounting=cfg.mounting,
-            log=log,
-        )
+    with referencing_run(tmp, rt.clock, report=False) as run:
+        return run.reference(rt, target, R_og=None if R_og is None else np.asarray(R_og))
 
 
 def drifted(cfg, d_mm=(1.0, -1.0, -8.0), d_deg=(0.2, -0.1, 0.3)):  # type: ignore[no-untyped-def]

@@ -184,8 +184,7 @@ def load_cell(path: str | Path, *, camera_preset: str | None = None) -> CellConf
     try:
         return _parse(p, raw, camera_preset)
     except CablerefError as exc:
-        if str(exc).startswith(str(p)):
-            raise
+        # Named after the cell file, then the key (or the robot or camera file it names).
         raise ConfigError(f"{p}: {exc}") from None
 
 

@@ -17,14 +17,16 @@ from typing import Any
 import numpy as np
 
 from cableref.app.cell import default_cell, load_cell
-from cableref.app.runtime import default_perturbation, perturb
+from cableref.app.runtime import CellRuntime, default_perturbation, perturb
+from cableref.app.workflow import referencing_run
 from cableref.base.clock import RealClock, VirtualClock
 from cableref.base.errors import InputError
 from cableref.camera.base import FrameSource
 from cableref.procedure.controller import Controller
-from cableref.procedure.log import RunLog
-from cableref.procedure.run import Progress, record_target, run_reference
+from cableref.procedure.rog import RogEstimate
+from cableref.procedure.run import Progress, record_target
 from cableref.procedure.targets import TargetStore
+from cableref.robot.rotation import angle_between
 from cableref.sim.cell import SimCell, pose_difference
 from cableref.vision import PoseSensor
 
@@ -93,11 +95,11 @@ def run_demo(
     run_dir = (
         Path(out) if out is not None else cfg.data_dir / "runs" / f"{stamp}-{scenario}-s{sim.seed}"
     )
-    run_dir.mkdir(parents=True, exist_ok=True)
     store = TargetStore(run_dir / "targets")
     sensor = PoseSensor(cfg.camera, cfg.pattern)
 
-    with RunLog(run_dir / "log.jsonl", clock=clock) as log, contextlib.ExitStack() as stack:
+    with referencing_run(run_dir, clock) as run, contextlib.ExitStack() as stack:
+        log = run.log
         log.write("demo", scenario=scenario, seed=sim.seed, cell=str(cfg.path), fast=fast)
         # 1. The manual installation: the true platform exactly at the target, then record.
         target_pose = np.r_[sim.target_position_m, np.radians(sim.target_orientation_deg)]
@@ -142,44 +144,25 @@ def run_demo(
             error_before=before,
         )
 
+        # The configured R_og is off the truth by [sim] rog_error_deg.
+        rt = CellRuntime(cfg, controller, camera, clock, sensor, sim=cell, R_og=cell.R_og_given)
+
         # 2b. Optionally, R_og from probe moves instead of the configured (laser tracker) one.
-        R_og = cell.R_og_given  # the configured R_og, off by [sim] rog_error_deg
         rog_estimate: dict[str, float] = {}
         if estimate_rog:
-            from cableref.procedure.rog import estimate_rog as probe_rog
-            from cableref.robot.rotation import angle_between
 
-            est = probe_rog(
-                controller,
-                camera,
-                sensor,
-                clock,
-                proc=cfg.procedure,
-                limits=cfg.limits,
-                mounting=cfg.mounting,
-            )
-            R_og = est.R_og
-            rog_estimate = {
-                "rog_estimate_error_deg": math.degrees(angle_between(R_og, cell.T_OG[:3, :3])),
-                "rog_estimate_spread_deg": est.spread_deg,
-            }
-            log.write("rog_estimate", **est.to_dict(), **rog_estimate)
+            def against_truth(est: RogEstimate) -> dict[str, float]:
+                err = math.degrees(angle_between(est.R_og, cell.T_OG[:3, :3]))
+                rog_estimate.update(
+                    rog_estimate_error_deg=err, rog_estimate_spread_deg=est.spread_deg
+                )
+                return rog_estimate
+
+            run.estimate_rog(rt, against_truth)
 
         # 3. The procedure.
         t_run = clock.now()
-        res = run_reference(
-            target,
-            controller,
-            camera,
-            sensor,
-            clock,
-            proc=cfg.procedure,
-            limits=cfg.limits,
-            R_og=R_og,
-            mounting=cfg.mounting,
-            log=log,
-            progress=progress,
-        )
+        res = run.reference(rt, target, progress=progress)
         after = error_entry(cell.true_pose, truth)
         summary = {
             "scenario": scenario,
@@ -203,9 +186,7 @@ def run_demo(
             ),
         }
         log.write("summary", **summary)
-    from cableref.reports.report import write_report
-
-    summary["report"] = str(write_report(run_dir)["report_html"])
+    summary["report"] = str(run.report["report_html"])
     return summary
 
 

@@ -210,64 +210,42 @@ def reference_cmd(
     """Reference the platform to a stored target (the paper's look-and-move procedure)."""
     from cableref.app.cell import load_cell
     from cableref.app.runtime import open_cell
-    from cableref.procedure.log import RunLog
-    from cableref.procedure.rog import estimate_rog as probe_rog
-    from cableref.procedure.run import run_reference
+    from cableref.app.workflow import reference_cell
 
     cfg = load_cell(cell).with_procedure(strategy=strategy, quick_measure=quick_measure)
     target = _store(cfg).load(name)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%f")
     run_dir = out if out is not None else cfg.data_dir / "runs" / f"{stamp}-{name}"
-    run_dir.mkdir(parents=True, exist_ok=True)
-    estimate: dict[str, Any] = {}
-    with (
-        open_cell(cfg, fast=fast, perturbed=True) as rt,
-        RunLog(run_dir / "log.jsonl", clock=rt.clock) as log,
-    ):
-        R_og = rt.R_og
-        if estimate_rog:
-            if not (quiet or json_out):
-                console.print("estimating R_og from probe moves along x, y, z of H_O...")
-            est = probe_rog(
-                rt.controller,
-                rt.source,
-                rt.sensor,
-                rt.clock,
-                proc=cfg.procedure,
-                limits=cfg.limits,
-                mounting=cfg.mounting,
-            )
-            R_og = est.R_og
-            estimate = {"rog_estimate": est.to_dict()}
-            log.write("rog_estimate", **est.to_dict())
-            if not (quiet or json_out):
-                e = ", ".join(f"{v:.3f}" for v in est.euler_deg)
-                console.print(
-                    f"R_og_deg = [{e}]  (1 sigma {est.spread_deg:.3f} deg; the cell file says "
-                    f"{list(cfg.r_og_deg)})",
-                    highlight=False,
-                )
-        res = run_reference(
-            target,
-            rt.controller,
-            rt.source,
-            rt.sensor,
-            rt.clock,
-            proc=cfg.procedure,
-            limits=cfg.limits,
-            R_og=R_og,
-            mounting=cfg.mounting,
-            log=log,
-            progress=_progress(quiet or json_out),
-        )
-    from cableref.reports.report import write_report
+    talk = not (quiet or json_out)
+    if estimate_rog and talk:
+        console.print("estimating R_og from probe moves along x, y, z of H_O...")
 
-    report = write_report(run_dir)["report_html"]  # convergence.png, summary.json, report.html
+    def said(est: Any) -> None:
+        if talk:
+            e = ", ".join(f"{v:.3f}" for v in est.euler_deg)
+            console.print(
+                f"R_og_deg = [{e}]  (1 sigma {est.spread_deg:.3f} deg; the cell file says "
+                f"{list(cfg.r_og_deg)})",
+                highlight=False,
+            )
+
+    with open_cell(cfg, fast=fast, perturbed=True) as rt:
+        run = reference_cell(
+            rt,
+            target,
+            run_dir,
+            estimate=estimate_rog,
+            progress=_progress(quiet or json_out),
+            on_estimate=said,
+        )
+    res = run.result
+    assert res is not None  # reference_cell returns only once the procedure has ended
+    report = run.report["report_html"]  # convergence.png, summary.json, report.html
     summary = {
         **res.to_dict(),
         "run_dir": str(run_dir),
         "target": name,
-        **estimate,
+        **({"rog_estimate": run.rog_estimate.to_dict()} if run.rog_estimate else {}),
         "report": str(report),
     }
     if json_out:

@@ -81,6 +81,11 @@ class AdsPlcError(PlcError):
         super().__init__(f"{action}: {detail} ({code})")
 
 
+class PlcWatchdogError(AdsPlcError):
+    """The PLC's heartbeat stood still: the PLC (or its task) is not running. Cleared only when
+    the heartbeat moves again, not by the next successful read."""
+
+
 def _error_name(error_id: int) -> str:
     try:
         return f"{PlcErrorId(error_id).name} ({error_id})"
@@ -685,7 +690,9 @@ class AdsController:
                     self._hb_value = (self._hb_value + 1) & 0xFFFFFFFF
                     self._io("writing the PC heartbeat", self._write_heartbeat)
                 st = self.status()
-                if self._link_error is not None and self._link_error.action != "PLC watchdog":
+                if self._link_error is not None and not isinstance(
+                    self._link_error, PlcWatchdogError
+                ):
                     self._link_error = None
             except AdsPlcError as exc:
                 self._link_error = exc
@@ -696,13 +703,13 @@ class AdsController:
             now = time.monotonic()
             if st.heartbeat != last_plc:
                 last_plc, last_change = st.heartbeat, now
-                if self._link_error is not None and self._link_error.action == "PLC watchdog":
+                if isinstance(self._link_error, PlcWatchdogError):
                     self._link_error = None
             elif now - last_change > self.plc_watchdog_s:
-                self._link_error = AdsPlcError(
+                self._link_error = PlcWatchdogError(
                     "PLC watchdog",
                     f"the PLC heartbeat stood still for {now - last_change:.2f} s",
                 )
 
 
-__all__ = ["ADS_LOCK", "AdsController", "AdsPlcError"]
+__all__ = ["ADS_LOCK", "AdsController", "AdsPlcError", "PlcWatchdogError"]
