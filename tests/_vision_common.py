@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+DATA = Path(__file__).resolve().parents[1] / "examples" / "data"
 SAMPLES = DATA / "opencv-samples"
 CHESS = SAMPLES / "chessboard"
 CHARUCO = SAMPLES / "charuco"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.resources
 import re
 import threading
 import time
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 
 import cableref as cr
-from conftest import IPANEMA, SHARED_DATA
+from conftest import IPANEMA
 
 TEXT = IPANEMA.read_text()
 
@@ -46,8 +47,10 @@ def random_poses(n: int, seed: int = 1) -> np.ndarray:
     return lo + (hi - lo) * rng.random((n, 6))
 
 
-def test_shared_robot_file_loads_same_as_example() -> None:
-    a = cr.Robot.from_toml(SHARED_DATA / "robots" / "ipanema3.toml")
+def test_package_robot_file_loads_same_as_example() -> None:
+    """The robot file installed with the package is the one the examples use."""
+    packaged = importlib.resources.files("cableref") / "data" / "robots" / "ipanema3.toml"
+    a = cr.Robot.from_toml_str(packaged.read_text(encoding="utf-8"))
     b = cr.Robot.from_toml(IPANEMA)
     assert a.n_cables == b.n_cables == 8
     np.testing.assert_array_equal(a.base, b.base)
