@@ -18,7 +18,7 @@ TEXT = IPANEMA.read_text()
 
 
 def reference_ik(robot: cr.Robot, pose: np.ndarray) -> np.ndarray:
-    """DESIGN.md's formula, written independently in NumPy (hypot, two acos)."""
+    """docs/DESIGN.md's formula, written independently in NumPy (hypot, two acos)."""
     a, b, c = pose[3:]
     ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
     Rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
