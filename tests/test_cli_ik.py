@@ -15,7 +15,7 @@ from conftest import IPANEMA
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "cableref.cli", *args], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "cableref", *args], capture_output=True, text=True, timeout=60
     )
 
 

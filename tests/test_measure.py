@@ -78,7 +78,7 @@ def test_camera_without_capture_stamps_waits_instead(rt: CellRuntime, tmp_path: 
         src,
         rt.sensor,
         clock,
-        window_s=0.2,
+        window_s=1.0,  # room for slow frames on a busy machine: the test is of the wait
         mounting=rt.config.mounting,
         fresh_after=t0,
         fallback_settle_s=0.5,

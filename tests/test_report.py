@@ -300,7 +300,7 @@ def test_eq16_numbers_and_layout() -> None:
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "cableref.cli", *args],
+        [sys.executable, "-m", "cableref", *args],
         capture_output=True,
         text=True,
         timeout=60,

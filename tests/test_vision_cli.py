@@ -23,7 +23,7 @@ def run(*args: str) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ)
     # the installed package (README test line), never the source tree: it has no _core there
     return subprocess.run(
-        [sys.executable, "-m", "cableref.cli", *args],
+        [sys.executable, "-m", "cableref", *args],
         capture_output=True,
         text=True,
         env=env,

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import contextlib
 import math
+from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cableref.app.cell import default_cell, load_cell
 from cableref.app.runtime import CellRuntime, default_perturbation, perturb
@@ -33,7 +35,7 @@ from cableref.vision import PoseSensor
 SCENARIOS = ("homing", "facade")
 
 
-def error_entry(x: Any, x_ref: Any) -> dict[str, list[float]]:
+def error_entry(x: ArrayLike, x_ref: ArrayLike) -> dict[str, list[float]]:
     dp, de = pose_difference(x, x_ref)
     return {"position_mm": (dp * 1000).tolist(), "orientation_deg": np.degrees(de).tolist()}
 
@@ -45,9 +47,9 @@ def run_demo(
     seed: int | None = None,
     fast: bool = True,
     strategy: str | None = None,
-    drift_mm: Any = None,
-    drift_deg: Any = None,
-    rog_error_deg: Any = None,
+    drift_mm: Sequence[float] | None = None,
+    drift_deg: Sequence[float] | None = None,
+    rog_error_deg: Sequence[float] | None = None,
     out: str | Path | None = None,
     progress: Progress | None = None,
     network: bool = False,

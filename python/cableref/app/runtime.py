@@ -13,13 +13,17 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cableref.app.cell import CellConfig
+from cableref.base.arrays import F64
 from cableref.base.clock import Clock, RealClock, VirtualClock
 from cableref.base.errors import ConfigError
 from cableref.camera.base import FrameSource
 from cableref.procedure.controller import Controller, move_to
 from cableref.robot.rotation import euler_from_matrix, matrix_from_euler
+from cableref.robot.trajectory import MotionLimits
+from cableref.sim.cell import SimCell
 from cableref.vision import PoseSensor
 
 
@@ -32,8 +36,10 @@ class CellRuntime:
     source: FrameSource
     clock: Clock
     sensor: PoseSensor
-    sim: Any = None  # the SimCell when simulated: its ground truth
-    R_og: Any = None  # the R_og the procedure works with (the cell's, or the simulator's given)
+    sim: SimCell | None = None  # the SimCell when simulated: its ground truth
+    R_og: F64 | None = (
+        None  # the R_og the procedure works with (the cell's, or the simulator's given)
+    )
     closers: list[Callable[[], None]] = field(default_factory=list)
 
     def close(self) -> None:
@@ -68,9 +74,9 @@ def perturb(
     drift: Callable[[Any, Any], None],
     controller: Controller,
     mounting: str,
-    d_mm: Any,
-    d_deg: Any,
-    limits: Any,
+    d_mm: ArrayLike,
+    d_deg: ArrayLike,
+    limits: MotionLimits,
 ) -> None:
     """Homing (camera fixed): the home drifts under a constant command (``drift(m, rad)``).
     Facade (camera on the platform): the platform is commanded to a pose ``d_mm``, ``d_deg`` off
@@ -100,8 +106,6 @@ def open_cell(cfg: CellConfig, *, fast: bool = True, perturbed: bool = False) ->
     """Build the runtime of a cell; with the simulator, ``perturbed`` applies its perturbation."""
     sensor = PoseSensor(cfg.camera, cfg.pattern)
     if cfg.controller == "sim":
-        from cableref.sim.cell import SimCell
-
         clock: Clock = VirtualClock() if fast else RealClock()
         sim = SimCell(cfg, clock)
         sim.place_true(np.r_[cfg.sim.target_position_m, np.radians(cfg.sim.target_orientation_deg)])

@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from cableref.base.errors import InputError
 
 F64 = NDArray[np.float64]
 
 
-def as_f64(x: Any, name: str, *, finite: bool = True) -> F64:
+def as_f64(x: ArrayLike, name: str, *, finite: bool = True) -> F64:
     """``x`` as a C-contiguous float64 array, or a CablerefError naming ``name``."""
     try:
         a = np.ascontiguousarray(x, dtype=np.float64)
@@ -36,6 +34,6 @@ def check_shape(a: F64, name: str, *shapes: tuple[int | None, ...]) -> F64:
     raise InputError(f"{name}: expected shape {want}, got {a.shape}")
 
 
-def pose6(x: Any, name: str = "pose") -> F64:
+def pose6(x: ArrayLike, name: str = "pose") -> F64:
     """One pose ``[x, y, z, a, b, c]``."""
     return check_shape(as_f64(x, name), name, (6,))

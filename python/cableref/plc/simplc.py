@@ -27,6 +27,7 @@ from types import TracebackType
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pyads import constants as ads_const
 from pyads.testserver import AdsTestServer, AdvancedHandler
 from pyads.testserver.advanced_handler import PLCVariable
@@ -77,7 +78,7 @@ class Plant(Protocol):
 class RecordingPlant:
     """A perfect plant: actual = last commanded; keeps a count and, optionally, every set-point."""
 
-    def __init__(self, initial_lengths: Any, *, keep_history: bool = False) -> None:
+    def __init__(self, initial_lengths: ArrayLike, *, keep_history: bool = False) -> None:
         self.last: F64 = np.array(initial_lengths, dtype=np.float64)
         self.count = 0
         self.keep_history = keep_history
@@ -368,7 +369,7 @@ class SimulatedPlc:
         ip_address: str = "127.0.0.1",
         ams_net_id: str = "127.0.0.1.1.1",
         ams_port: int = 851,
-        initial_pose: Any = None,
+        initial_pose: ArrayLike | None = None,
         speed: float = 1.0,
         heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_MS / 1000.0,
         max_batch: int = 200,

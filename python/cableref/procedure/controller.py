@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
+from numpy.typing import ArrayLike
+
 from cableref.base.arrays import F64, pose6
 from cableref.robot import Robot
 from cableref.robot.trajectory import MotionLimits, Trajectory
@@ -51,7 +53,7 @@ class Controller(Protocol):
 
 def plan_move(
     controller: Controller,
-    target: Any,
+    target: ArrayLike,
     *,
     duration: float | None = None,
     limits: MotionLimits | None = None,
@@ -77,7 +79,7 @@ def plan_move(
 
 
 def move_to(
-    controller: Controller, target: Any, *, timeout_s: float = 30.0, **kw: Any
+    controller: Controller, target: ArrayLike, *, timeout_s: float = 30.0, **kw: Any
 ) -> Trajectory:
     """Plan, send and wait for a move to ``target``; returns the trajectory that ran."""
     traj = plan_move(controller, target, **kw)

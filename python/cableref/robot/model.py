@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cableref import _core
 from cableref.base.arrays import F64, as_f64, check_shape, pose6
@@ -37,7 +38,7 @@ class FkSolution:
 
 
 class Robot:
-    """A cable-driven parallel robot (DESIGN.md robot file); immutable."""
+    """A cable-driven parallel robot (docs/DESIGN.md robot file); immutable."""
 
     def __init__(self, core: _core.Robot) -> None:
         self._core = core
@@ -146,26 +147,26 @@ class Robot:
         return f"Robot(name={self.name!r}, n_cables={self.n_cables})"
 
     # --- kinematics -----------------------------------------------------------------------------
-    def ik(self, poses: Any) -> F64:
+    def ik(self, poses: ArrayLike) -> F64:
         """Cable lengths of a pose ``(6,)`` -> ``(m,)`` or of poses ``(N, 6)`` -> ``(N, m)``."""
         x = check_shape(as_f64(poses, "poses"), "poses", (6,), (None, 6))
         if x.ndim == 1:
             return self._core.ik(x)
         return self._core.ik_batch(x)
 
-    def ik_details(self, pose: Any) -> IkDetails:
+    def ik_details(self, pose: ArrayLike) -> IkDetails:
         """Lengths, swivel and wrap angles, leave points and unit directions of one pose."""
         d: dict[str, Any] = self._core.ik_details(pose6(pose))
         return IkDetails(**d)
 
-    def structure_matrix(self, pose: Any) -> F64:
+    def structure_matrix(self, pose: ArrayLike) -> F64:
         """The structure (wrench) matrix ``(6, m)``: column i is ``[u_i; (R b_i) x u_i]``."""
         return self._core.structure_matrix(pose6(pose))
 
     def fk_solve(
         self,
-        lengths: Any,
-        guess: Any = None,
+        lengths: ArrayLike,
+        guess: ArrayLike | None = None,
         *,
         max_iterations: int = 100,
         max_residual: float = 1e-6,
@@ -180,11 +181,11 @@ class Robot:
         pose, it, res = self._core.fk(lengths_a, g, max_iterations, 1e-12, max_residual)
         return FkSolution(pose=pose, iterations=it, residual_rms_m=res)
 
-    def fk(self, lengths: Any, guess: Any = None, **kwargs: Any) -> F64:
+    def fk(self, lengths: ArrayLike, guess: ArrayLike | None = None, **kwargs: Any) -> F64:
         """The pose ``(6,)`` whose IK gives ``lengths`` (least squares), from ``guess``."""
         return self.fk_solve(lengths, guess, **kwargs).pose
 
-    def limit_violation(self, lengths: Any) -> tuple[int, float] | None:
+    def limit_violation(self, lengths: ArrayLike) -> tuple[int, float] | None:
         """The first cable outside its length limits as ``(cable, length)``, or None."""
         a = check_shape(as_f64(lengths, "lengths"), "lengths", (self.n_cables,))
         return self._core.limit_violation(a)

@@ -1,4 +1,4 @@
-"""Rotations in the convention of DESIGN.md and the pose-error algebra (paper eqs. 6 to 9).
+"""Rotations in the convention of docs/DESIGN.md and the pose-error algebra (paper eqs. 6 to 9).
 
 ``R = Rz(c) @ Ry(b) @ Rx(a)``: rotations about the fixed axes x, then y, then z of H_O. All
 functions run in the Rust core (nalgebra).

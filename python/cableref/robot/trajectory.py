@@ -10,14 +10,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+
+from numpy.typing import ArrayLike
 
 from cableref import _core
 from cableref.base.arrays import F64, pose6
 from cableref.base.errors import InputError
 from cableref.robot.model import Robot
 
-#: Peak values of the septic law's derivatives with respect to tau (DESIGN.md: s' peaks at 35/16).
+#: Peak values of the septic law's derivatives with respect to tau (docs/DESIGN.md: s' peaks at
+#: 35/16).
 PEAK_VELOCITY = 35.0 / 16.0
 PEAK_ACCELERATION = 84.0 * math.sqrt(5.0) / 25.0
 PEAK_JERK = 52.5
@@ -91,8 +93,8 @@ class Trajectory:
     def __init__(
         self,
         robot: Robot,
-        start: Any,
-        end: Any,
+        start: ArrayLike,
+        end: ArrayLike,
         duration: float | None = None,
         limits: MotionLimits | dict[str, float] | None = None,
         space: str = "operational",
@@ -142,7 +144,7 @@ class Trajectory:
         p = self._core.profile(float(t))
         return (p[0], p[1], p[2], p[3])
 
-    def at(self, t: float, guess: Any = None) -> State:
+    def at(self, t: float, guess: ArrayLike | None = None) -> State:
         """Pose, lengths and cable velocities at time ``t`` (clamped to [0, T])."""
         g = None if guess is None else pose6(guess, "guess")
         pose, lengths, vel = self._core.at(float(t), g)

@@ -14,6 +14,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cableref.base.arrays import F64, pose6
 from cableref.base.clock import Clock, sleep_until
@@ -26,7 +27,7 @@ from cableref.sim.config import SimSetup
 from cableref.sim.render import render
 
 
-def pose_matrix(pose: Any) -> F64:
+def pose_matrix(pose: ArrayLike) -> F64:
     """``T_OP`` (4 x 4) of a pose ``[x, y, z, a, b, c]``."""
     x = pose6(pose)
     T = np.eye(4)
@@ -37,10 +38,10 @@ def pose_matrix(pose: Any) -> F64:
 
 def pose_of_matrix(T: Any) -> F64:
     T = np.asarray(T, dtype=np.float64)
-    return np.r_[T[:3, 3], euler_from_matrix(T[:3, :3])]
+    return np.asarray(np.r_[T[:3, 3], euler_from_matrix(T[:3, :3])], dtype=np.float64)
 
 
-def pose_difference(x: Any, x_ref: Any) -> tuple[F64, F64]:
+def pose_difference(x: ArrayLike, x_ref: ArrayLike) -> tuple[F64, F64]:
     """Eq. 16's error: position ``x - x_ref`` (m) and the Euler triplet of ``R R_ref^T`` (rad)."""
     a, b = pose6(x), pose6(x_ref)
     dR = matrix_from_euler(a[3:]) @ matrix_from_euler(b[3:]).T
@@ -71,7 +72,9 @@ class TruePlant:
     stiffness, quasi-static), warm-started from where it was.
     """
 
-    def __init__(self, true_robot: Robot, offsets_m: Any, strain: float, pose: Any) -> None:
+    def __init__(
+        self, true_robot: Robot, offsets_m: ArrayLike, strain: float, pose: ArrayLike
+    ) -> None:
         self.robot = true_robot
         self.offsets = np.array(offsets_m, dtype=np.float64)
         self.strain = float(strain)
@@ -79,14 +82,14 @@ class TruePlant:
         self.lengths = np.zeros(true_robot.n_cables)
         self.cycles = 0
 
-    def geometric(self, lengths: Any) -> F64:
+    def geometric(self, lengths: ArrayLike) -> F64:
         return np.asarray(lengths, dtype=np.float64) * (1.0 + self.strain) + self.offsets
 
-    def pose_for(self, lengths: Any, guess: Any = None) -> F64:
+    def pose_for(self, lengths: ArrayLike, guess: ArrayLike | None = None) -> F64:
         g = self.pose if guess is None else guess
         return self.robot.fk(self.geometric(lengths), g, max_residual=0.05)
 
-    def command_lengths(self, lengths: Any) -> None:
+    def command_lengths(self, lengths: ArrayLike) -> None:
         """One controller cycle: the drives reach ``lengths``; the platform follows."""
         self.lengths = np.array(lengths, dtype=np.float64)
         self.pose = self.pose_for(self.lengths)
@@ -112,7 +115,7 @@ def vibration_offset(
     if env < 1e-7 or n == 0.0:
         return np.zeros(6)
     s = env * math.sin(2.0 * math.pi * hz * dt) / n
-    return np.r_[d[:3] * s, d[3:] * (s / VIBRATION_LEVER_M)]
+    return np.asarray(np.r_[d[:3] * s, d[3:] * (s / VIBRATION_LEVER_M)], dtype=np.float64)
 
 
 class PoseHistory:
@@ -124,7 +127,7 @@ class PoseHistory:
     """
 
     def __init__(
-        self, t0: float, pose: Any, vibration: tuple[float, float, float] = (0.0, 3.0, 0.15)
+        self, t0: float, pose: ArrayLike, vibration: tuple[float, float, float] = (0.0, 3.0, 0.15)
     ) -> None:
         self.t: list[float] = [t0]
         self.poses: list[F64] = [pose6(pose).copy()]
@@ -132,7 +135,7 @@ class PoseHistory:
         #: per entry: when the pose last changed (by more than 0.1 um or urad), and by how much
         self.moved: list[tuple[float, F64]] = [(-math.inf, np.zeros(6))]
 
-    def add(self, t: float, pose: Any) -> None:
+    def add(self, t: float, pose: ArrayLike) -> None:
         if t < self.t[-1]:
             raise ValueError("history must grow in time")
         x = pose6(pose).copy()
@@ -161,7 +164,7 @@ class SimController:
         plant: TruePlant,
         clock: Clock,
         history: PoseHistory,
-        commanded: Any,
+        commanded: ArrayLike,
         history_dt: float = 0.05,
     ) -> None:
         self._robot = robot
@@ -365,21 +368,21 @@ class SimCell:
     def true_pose(self) -> F64:
         return self.plant.pose.copy()
 
-    def T_cw_true(self, pose: Any) -> F64:
+    def T_cw_true(self, pose: ArrayLike) -> F64:
         """Pattern-to-camera transform the camera sees with the platform at ``pose``."""
         T_GPp = np.linalg.inv(self.T_OG) @ pose_matrix(pose) @ self.T_PPp
         if self.config.mounting == "camera_fixed":
             return np.asarray(T_GPp, dtype=np.float64)  # G = camera, P' = pattern
         return np.asarray(np.linalg.inv(T_GPp), dtype=np.float64)  # P' = camera, G = pattern
 
-    def set_commanded(self, pose: Any) -> None:
+    def set_commanded(self, pose: ArrayLike) -> None:
         """Jog the controller to ``pose`` at once (set-up only, not a procedure move)."""
         x = pose6(pose)
         self.controller._commanded = x.copy()
         self.plant.command_lengths(self.nominal.ik(x))
         self.history.add(self.clock.now(), self.plant.pose)
 
-    def place_true(self, target: Any, iterations: int = 20) -> F64:
+    def place_true(self, target: ArrayLike, iterations: int = 20) -> F64:
         """Put the true platform at ``target`` (the paper's manual installation, done with the
         simulator's ground truth); returns the commanded pose that gets it there."""
         x_t = pose6(target)
@@ -397,7 +400,7 @@ class SimCell:
         self.truth = Truth(target_pose=self.true_pose)
         return cmd
 
-    def drift(self, drift_m: Any, drift_rad: Any) -> None:
+    def drift(self, drift_m: ArrayLike, drift_rad: ArrayLike) -> None:
         """Make the home drift: cable offsets change so that the same commanded pose now puts
         the true platform at ``truth + drift`` (creep, temperature, a slipped drum)."""
         x = self.true_pose

@@ -31,6 +31,7 @@ from types import TracebackType
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cableref.base.arrays import F64
 from cableref.base.errors import CameraError, InputError
@@ -56,7 +57,7 @@ class LockedPoseHistory(PoseHistory):
         self.moved = list(other.moved)
         self._lock = threading.Lock()
 
-    def add(self, t: float, pose: Any) -> None:
+    def add(self, t: float, pose: ArrayLike) -> None:
         with self._lock:
             super().add(max(t, self.t[-1]), pose)
 
@@ -226,7 +227,7 @@ class NetworkCell:
         with self.plant.lock:
             return self.cell.true_pose
 
-    def drift(self, drift_m: Any, drift_rad: Any) -> None:
+    def drift(self, drift_m: ArrayLike, drift_rad: ArrayLike) -> None:
         """:meth:`SimCell.drift` under the plant's lock (call it while no move runs)."""
         with self.plant.lock:
             self.cell.drift(drift_m, drift_rad)

@@ -23,13 +23,13 @@ from typing import Any
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from cableref.base.errors import ConfigError, VisionError
 from cableref.base.files import atomic_write_text
 
 
-def _matrix(value: Any, what: str, shape: tuple[int, int]) -> NDArray[np.float64]:
+def _matrix(value: ArrayLike, what: str, shape: tuple[int, int]) -> NDArray[np.float64]:
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):

@@ -57,7 +57,7 @@ def mean_pose(
 def wma_weights(n: int) -> NDArray[np.float64]:
     """The WMA's linear weights ``1..n`` (oldest to newest), normalised to sum 1."""
     w = np.arange(1, n + 1, dtype=np.float64)
-    return w / w.sum()
+    return np.asarray(w / w.sum(), dtype=np.float64)
 
 
 class WMAFilter:
@@ -101,7 +101,7 @@ def wma(poses: Sequence[NDArray[Any]], window: int | None = None) -> NDArray[np.
 def procedure_pose(
     T_cw: NDArray[Any], mounting: str
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The procedure's ``(c, R_gp)`` from a pattern-to-camera pose (DESIGN.md conventions).
+    """The procedure's ``(c, R_gp)`` from a pattern-to-camera pose (docs/DESIGN.md conventions).
 
     ``camera_fixed`` (homing; G = camera, P' = pattern): ``c = t``, ``R_gp = R``.
     ``camera_on_platform`` (G = pattern, P' = camera): ``c = -R^T t``, ``R_gp = R^T``.
@@ -157,7 +157,7 @@ class PoseEstimate:
 def _mad_inliers(x: NDArray[np.float64], k: float, floor: float) -> NDArray[np.bool_]:
     med = np.median(x, axis=0)
     scale = np.maximum(1.4826 * np.median(np.abs(x - med), axis=0), floor)
-    return np.all(np.abs(x - med) <= k * scale, axis=1)
+    return np.asarray(np.all(np.abs(x - med) <= k * scale, axis=1), dtype=np.bool_)
 
 
 def aggregate(

@@ -27,11 +27,12 @@ def left_jacobian_so3(phi: NDArray[np.float64]) -> NDArray[np.float64]:
     k = skew(phi)
     if theta < 1e-8:
         return np.eye(3) + 0.5 * k
-    return (
+    J: NDArray[np.float64] = (
         np.eye(3)
         + (1.0 - np.cos(theta)) / theta**2 * k
         + (theta - np.sin(theta)) / theta**3 * (k @ k)
     )
+    return J
 
 
 def pose_matrix(rvec: NDArray[np.float64], tvec: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -1,5 +1,5 @@
 //! Robot geometry: cables with swivelling pulleys, length limits, workspace box; loading and
-//! validation of the robot file (DESIGN.md, "Robot file").
+//! validation of the robot file (docs/DESIGN.md, "Robot file").
 
 use nalgebra::{Matrix3, Vector3};
 use toml::{Table, Value};
@@ -89,7 +89,7 @@ impl Cable {
             )));
         }
         let z = axis / n;
-        // Zero swivel direction, made orthogonal to the axis (DESIGN.md).
+        // Zero swivel direction, made orthogonal to the axis (docs/DESIGN.md).
         let x_raw = reference - z * reference.dot(&z);
         if x_raw.norm() < 1e-6 * reference.norm().max(1e-300) || reference.norm() < 1e-9 {
             return Err(Error::Config(format!(

@@ -1,4 +1,4 @@
-//! Inverse kinematics with swivelling pulleys (paper eq. 2; DESIGN.md steps 1 to 5), which is the
+//! Inverse kinematics with swivelling pulleys (paper eq. 2; docs/DESIGN.md steps 1 to 5), which is the
 //! point-anchor model of eq. 1 when the pulley radius is zero.
 
 use nalgebra::{DMatrix, Matrix3, Vector3};
@@ -34,7 +34,7 @@ pub struct IkDetails {
     pub within_limits: bool,
 }
 
-/// One cable's geometry at one platform point (steps 1 to 5 of DESIGN.md).
+/// One cable's geometry at one platform point (steps 1 to 5 of docs/DESIGN.md).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct CableState {
     pub length: f64,
@@ -326,7 +326,7 @@ pub(crate) mod tests {
         Robot::new(&r.name, &specs, None, None).unwrap()
     }
 
-    /// Six identical cables at the origin with R_A = I, r_p = 0.1 (DESIGN.md check values).
+    /// Six identical cables at the origin with R_A = I, r_p = 0.1 (docs/DESIGN.md check values).
     fn single(b: [f64; 3]) -> Robot {
         let s = CableSpec {
             base: [0.0; 3],
@@ -380,7 +380,7 @@ pub(crate) mod tests {
         }
     }
 
-    /// An independent implementation of DESIGN.md's formula, written from the text (hypot, two
+    /// An independent implementation of docs/DESIGN.md's formula, written from the text (hypot, two
     /// acos), to check the fast path's single-atan2 form.
     fn reference_length(c: &Cable, p: &Vector3<f64>) -> f64 {
         let v = c.pulley_frame.transpose() * (p - c.base);

@@ -5,7 +5,7 @@
 //! the referencing procedure (paper eqs. 6 to 9), the correction law (eqs. 10 to 14) and septic
 //! operational-space trajectories with a 1 ms sampler (paper section 3.3).
 //!
-//! Pose convention (DESIGN.md): `x = [x, y, z, a, b, c]`, position of P in H_O and
+//! Pose convention (docs/DESIGN.md): `x = [x, y, z, a, b, c]`, position of P in H_O and
 //! `R = Rz(c) Ry(b) Rx(a)` (fixed axes x, then y, then z). SI units throughout.
 
 pub mod correction;

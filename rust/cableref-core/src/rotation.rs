@@ -1,6 +1,6 @@
 //! Rotations and the pose-error algebra of the referencing procedure (paper section 3.2).
 //!
-//! Orientation convention (DESIGN.md, paper 3.2): `R = Rz(c) Ry(b) Rx(a)`, rotations about the
+//! Orientation convention (docs/DESIGN.md, paper 3.2): `R = Rz(c) Ry(b) Rx(a)`, rotations about the
 //! *fixed* axes x, then y, then z of H_O. That is exactly nalgebra's roll-pitch-yaw
 //! (`Rotation3::from_euler_angles(roll = a, pitch = b, yaw = c)`), so nalgebra does the work.
 

@@ -1,6 +1,6 @@
 //! Seventh-order (septic) rest-to-rest motions and the cycle sampler (paper section 3.3).
 //!
-//! `s(tau) = 35 tau^4 - 84 tau^5 + 70 tau^6 - 20 tau^7` (DESIGN.md): position, velocity,
+//! `s(tau) = 35 tau^4 - 84 tau^5 + 70 tau^6 - 20 tau^7` (docs/DESIGN.md): position, velocity,
 //! acceleration and jerk are continuous; velocity, acceleration and jerk vanish at both ends.
 //! In the operational space the position runs along the straight line and the orientation along
 //! the geodesic `R(t) = exp(s(t) log(R_end R_start^T)) R_start`, a rotation about one fixed axis
