@@ -30,6 +30,7 @@ from cableref.procedure.run import Progress, record_target
 from cableref.procedure.targets import TargetStore
 from cableref.robot.rotation import angle_between
 from cableref.sim.cell import SimCell, pose_difference
+from cableref.sim.network import serve_cell
 from cableref.vision import PoseSensor
 
 SCENARIOS = ("homing", "facade")
@@ -110,8 +111,6 @@ def run_demo(
         camera: FrameSource = cell.camera
         drift = cell.drift
         if network:
-            from cableref.sim.network import serve_cell
-
             net = stack.enter_context(serve_cell(cell))
             controller, camera = net.connect(mode=ads_mode)
             stack.callback(controller.close)

@@ -19,7 +19,9 @@ from cableref.app.cell import CellConfig
 from cableref.base.arrays import F64
 from cableref.base.clock import Clock, RealClock, VirtualClock
 from cableref.base.errors import ConfigError
+from cableref.camera import open_source
 from cableref.camera.base import FrameSource
+from cableref.plc import AdsController
 from cableref.procedure.controller import Controller, move_to
 from cableref.robot.rotation import euler_from_matrix, matrix_from_euler
 from cableref.robot.trajectory import MotionLimits
@@ -117,9 +119,6 @@ def open_cell(cfg: CellConfig, *, fast: bool = True, perturbed: bool = False) ->
             cfg, sim.controller, sim.camera, clock, sensor, sim=sim, R_og=sim.R_og_given
         )
     # controller = "ads": real I/O, wall clock
-    from cableref.camera import open_source
-    from cableref.plc import AdsController
-
     if cfg.camera_source == "sim":
         raise ConfigError(
             "camera.source: 'sim' needs controller = 'sim'; with controller = 'ads' give the "

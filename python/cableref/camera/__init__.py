@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 from cableref.camera.base import (
     EndOfStream,
@@ -24,7 +25,7 @@ from cableref.camera.base import (
     redact_text,
     redact_url,
 )
-from cableref.camera.capture import FolderSource, VideoCaptureSource
+from cableref.camera.capture import IMAGE_SUFFIXES, FolderSource, VideoCaptureSource
 from cableref.camera.mjpeg import MjpegSource, MultipartParser
 from cableref.camera.server import MjpegServer
 
@@ -36,10 +37,6 @@ def open_source(spec: str | int | os.PathLike[str], *, timeout: float = 5.0) -> 
     URL, or a video file -> :class:`VideoCaptureSource`; a directory, a glob (``*``, ``?``, ``[``)
     or an image file -> :class:`FolderSource`.
     """
-    from pathlib import Path
-
-    from cableref.camera.capture import IMAGE_SUFFIXES
-
     if isinstance(spec, int):
         return VideoCaptureSource(spec, timeout=timeout)
     text = os.fspath(spec)

@@ -32,8 +32,14 @@ from urllib.parse import unquote, urlsplit, urlunsplit
 import httpx
 
 from cableref.base.errors import CameraError
+from cableref.camera.base import (
+    _SECRET_QUERY_KEYS,
+    NewestFrameSlot,
+    SourceBase,
+    decode_image,
+    redact_url,
+)
 from cableref.camera.base import Frame as Frame
-from cableref.camera.base import NewestFrameSlot, SourceBase, decode_image, redact_url
 
 log = logging.getLogger("cableref.camera")
 
@@ -267,8 +273,6 @@ def split_credentials(url: str) -> tuple[str, tuple[str, str] | None]:
 
 def _query_secrets(url: str) -> list[str]:
     """Values of credential-like query parameters (``?user=...&pwd=...``), to scrub them."""
-    from cableref.camera.base import _SECRET_QUERY_KEYS
-
     out = []
     for item in urlsplit(url).query.split("&"):
         key, sep, value = item.partition("=")
