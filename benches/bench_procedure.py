@@ -63,7 +63,7 @@ def main() -> None:
     ap.add_argument("--camera-preset", default=None, choices=("default", "paper"))
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     a = ap.parse_args()
-    from cableref.reports.report import eq16_stats
+    from cableref.reports import eq16_stats
 
     rog = None if a.rog_error_deg is None else [float(x) for x in a.rog_error_deg.split(",")]
     strategies = a.strategies.split(",")

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from cableref.base.errors import CablerefError
-from cableref.procedure.log import RunLog, read_log
-from cableref.reports.report import (
+from cableref.procedure.log import Event, RunLog, read_log
+from cableref.reports import (
     PAPER_EQ16,
     eq16_rich_table,
     eq16_stats,
@@ -73,24 +73,24 @@ def make_run(run_dir: Path, *, demo: bool = True, end: bool = True) -> Path:
     clock = _Clock()
     with RunLog(run_dir / "log.jsonl", clock=clock, fsync=False) as log:
         if demo:
-            log.write("demo", scenario="homing", seed=7, cell="homing.toml", fast=True)
+            log.write(Event.DEMO, scenario="homing", seed=7, cell="homing.toml", fast=True)
             clock.t = 4.5
-            log.write("target", name="home", c_m=[-0.1, -0.06, 0.42], true_pose=[0.0] * 6)
+            log.write(Event.TARGET, name="home", c_m=[-0.1, -0.06, 0.42], true_pose=[0.0] * 6)
             clock.t = 6.5
             log.write(
-                "perturbed",
+                Event.PERTURBED,
                 drift_mm=[-0.13, -1.41, -4.85],
                 drift_deg=[0.39, 0.15, -0.13],
                 true_pose=[0.0] * 6,
                 error_before=BEFORE,
             )
         t0 = clock.t
-        log.write("start", target="home", commanded=[0.0] * 6, strategy="paper", params=PARAMS)
+        log.write(Event.START, target="home", commanded=[0.0] * 6, strategy="paper", params=PARAMS)
         for i, (e, p, step) in enumerate(_ITERS):
             ts = clock.t
             clock.t += 2.5
             log.write(
-                "measure",
+                Event.MEASURE,
                 iteration=i,
                 euler_et_deg=e,
                 dc_o_mm=p,
@@ -107,7 +107,7 @@ def make_run(run_dir: Path, *, demo: bool = True, end: bool = True) -> Path:
             if step["kind"] == "converged":
                 break
             log.write(
-                "command",
+                Event.COMMAND,
                 iteration=i,
                 start=[0.0] * 6,
                 end=[0.0] * 6,
@@ -117,7 +117,7 @@ def make_run(run_dir: Path, *, demo: bool = True, end: bool = True) -> Path:
             t_move = clock.t
             clock.t += 0.3 + 0.1 * i + 2.0
             log.write(
-                "moved",
+                Event.MOVED,
                 iteration=i + 1,
                 t_move=t_move,
                 duration_s=0.3 + 0.1 * i,
@@ -125,7 +125,7 @@ def make_run(run_dir: Path, *, demo: bool = True, end: bool = True) -> Path:
             )
         if end:
             log.write(
-                "end",
+                Event.END,
                 status="converged",
                 converged=True,
                 iterations=3,
@@ -137,7 +137,7 @@ def make_run(run_dir: Path, *, demo: bool = True, end: bool = True) -> Path:
             )
         if demo and end:
             log.write(
-                "summary",
+                Event.SUMMARY,
                 scenario="homing",
                 strategy="paper",
                 converged=True,
@@ -204,8 +204,8 @@ def test_report_without_ground_truth_or_end(tmp_path: Path) -> None:
     clock = _Clock()
     clock.t = 20.0
     with RunLog(run / "log.jsonl", clock=clock, fsync=False) as log:  # appends
-        log.write("diverged", message="diverging: the rotate error grew 3 times in a row")
-        log.write("returned", pose=[0.0] * 6)
+        log.write(Event.DIVERGED, message="diverging: the rotate error grew 3 times in a row")
+        log.write(Event.RETURNED, pose=[0.0] * 6)
     files = write_report(run)
     _check_png(files["convergence_png"])
     s = json.loads(files["summary_json"].read_text())
@@ -221,9 +221,9 @@ def test_report_without_ground_truth_or_end(tmp_path: Path) -> None:
 def test_report_of_a_run_without_measurements(tmp_path: Path) -> None:
     clock = _Clock()
     with RunLog(tmp_path / "log.jsonl", clock=clock, fsync=False) as log:
-        log.write("start", target="home", commanded=[0.0] * 6, strategy="paper", params=PARAMS)
+        log.write(Event.START, target="home", commanded=[0.0] * 6, strategy="paper", params=PARAMS)
         clock.t = 1.0
-        log.write("end", status="pattern_lost", converged=False, iterations=0, message="lost")
+        log.write(Event.END, status="pattern_lost", converged=False, iterations=0, message="lost")
     files = write_report(tmp_path)
     _check_png(files["convergence_png"])
     assert json.loads(files["summary_json"].read_text())["status"] == "pattern_lost"

@@ -22,7 +22,7 @@ from cableref.base.clock import RealClock, VirtualClock
 from cableref.base.errors import InputError
 from cableref.camera.base import FrameSource
 from cableref.procedure.controller import Controller
-from cableref.procedure.log import RunLog
+from cableref.procedure.log import Event, RunLog
 from cableref.procedure.run import Progress, record_target, run_reference
 from cableref.procedure.targets import TargetStore
 from cableref.sim.cell import SimCell, pose_difference
@@ -98,7 +98,7 @@ def run_demo(
     sensor = PoseSensor(cfg.camera, cfg.pattern)
 
     with RunLog(run_dir / "log.jsonl", clock=clock) as log, contextlib.ExitStack() as stack:
-        log.write("demo", scenario=scenario, seed=sim.seed, cell=str(cfg.path), fast=fast)
+        log.write(Event.DEMO, scenario=scenario, seed=sim.seed, cell=str(cfg.path), fast=fast)
         # 1. The manual installation: the true platform exactly at the target, then record.
         target_pose = np.r_[sim.target_position_m, np.radians(sim.target_orientation_deg)]
         cell.place_true(target_pose)
@@ -113,7 +113,7 @@ def run_demo(
             stack.callback(controller.close)
             stack.callback(camera.close)
             drift = net.drift  # under the plant's lock (the PLC cycle runs in a thread)
-            log.write("network", **net.info(), ads_mode=ads_mode)
+            log.write(Event.NETWORK, **net.info(), ads_mode=ads_mode)
         clock.sleep(cfg.procedure.settle_s)
         target = record_target(
             "home" if scenario == "homing" else "bracket",
@@ -127,7 +127,7 @@ def run_demo(
         )
         store.save(target)
         truth = cell.truth.target_pose
-        log.write("target", name=target.name, c_m=target.c_m, true_pose=truth)
+        log.write(Event.TARGET, name=target.name, c_m=target.c_m, true_pose=truth)
 
         # 2. The perturbation (drawn from the seed, or as given).
         d_mm, d_deg = default_perturbation(cfg)
@@ -135,7 +135,7 @@ def run_demo(
         clock.sleep(cfg.procedure.settle_s)
         before = error_entry(cell.true_pose, truth)
         log.write(
-            "perturbed",
+            Event.PERTURBED,
             drift_mm=list(d_mm),
             drift_deg=list(d_deg),
             true_pose=cell.true_pose,
@@ -163,7 +163,7 @@ def run_demo(
                 "rog_estimate_error_deg": math.degrees(angle_between(R_og, cell.T_OG[:3, :3])),
                 "rog_estimate_spread_deg": est.spread_deg,
             }
-            log.write("rog_estimate", **est.to_dict(), **rog_estimate)
+            log.write(Event.ROG_ESTIMATE, **est.to_dict(), **rog_estimate)
 
         # 3. The procedure.
         t_run = clock.now()
@@ -202,8 +202,8 @@ def run_demo(
                 else {}
             ),
         }
-        log.write("summary", **summary)
-    from cableref.reports.report import write_report
+        log.write(Event.SUMMARY, **summary)
+    from cableref.reports import write_report
 
     summary["report"] = str(write_report(run_dir)["report_html"])
     return summary

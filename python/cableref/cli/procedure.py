@@ -210,7 +210,7 @@ def reference_cmd(
     """Reference the platform to a stored target (the paper's look-and-move procedure)."""
     from cableref.app.cell import load_cell
     from cableref.app.runtime import open_cell
-    from cableref.procedure.log import RunLog
+    from cableref.procedure.log import Event, RunLog
     from cableref.procedure.rog import estimate_rog as probe_rog
     from cableref.procedure.run import run_reference
 
@@ -239,7 +239,7 @@ def reference_cmd(
             )
             R_og = est.R_og
             estimate = {"rog_estimate": est.to_dict()}
-            log.write("rog_estimate", **est.to_dict())
+            log.write(Event.ROG_ESTIMATE, **est.to_dict())
             if not (quiet or json_out):
                 e = ", ".join(f"{v:.3f}" for v in est.euler_deg)
                 console.print(
@@ -260,7 +260,7 @@ def reference_cmd(
             log=log,
             progress=_progress(quiet or json_out),
         )
-    from cableref.reports.report import write_report
+    from cableref.reports import write_report
 
     report = write_report(run_dir)["report_html"]  # convergence.png, summary.json, report.html
     summary = {
@@ -348,7 +348,7 @@ def _demo(scenario: str, **kw: Any) -> None:
 
 def _print_eq16(summaries: list[dict[str, Any]]) -> None:
     """Error before and after against the ground truth, laid out like the paper's eq. (16)."""
-    from cableref.reports.report import eq16_rich_table
+    from cableref.reports import eq16_rich_table
 
     out = Console()
     out.print(eq16_rich_table(summaries))

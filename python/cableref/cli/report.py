@@ -19,7 +19,7 @@ def report(
     """Render a run's report again: convergence.png, summary.json and report.html."""
     import json
 
-    from cableref.reports.report import write_report
+    from cableref.reports import write_report
 
     files = write_report(run_dir)
     summary = json.loads(files["summary_json"].read_text(encoding="utf-8"))

@@ -80,6 +80,22 @@ class Step:
             "rotvec_deg": [math.degrees(v) for v in self.rotvec_rad],
         }
 
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Step:
+        """The inverse of :meth:`to_dict`, for a logged step (the reports describe it with
+        :meth:`describe`); absent fields are zero. An InputError for an unknown kind or axis or a
+        vector that is not 3 long, which ``describe`` would otherwise misname."""
+        kind = str(d["kind"])
+        axis = int(d.get("axis", 0))
+        if kind not in ("converged", "rotate", "translate", "twist") or axis not in (0, 1, 2):
+            raise InputError(f"step: kind {kind!r} with axis {axis} is no step of the procedure")
+        dm = [float(v) / 1000.0 for v in d.get("delta_mm", (0.0, 0.0, 0.0))]
+        w = [math.radians(float(v)) for v in d.get("rotvec_deg", (0.0, 0.0, 0.0))]
+        if len(dm) != 3 or len(w) != 3:
+            raise InputError(f"step: delta_mm and rotvec_deg must have 3 components, got {d!r}")
+        angle = math.radians(float(d.get("angle_deg", 0.0)))
+        return cls(kind, axis, angle, (dm[0], dm[1], dm[2]), (w[0], w[1], w[2]))
+
 
 def _e(err: PoseError) -> tuple[list[float], list[float]]:
     return [float(v) for v in err.euler_et], [float(v) for v in err.dc_o]

@@ -1,0 +1,90 @@
+"""The run log's schema (``Event`` and its required fields), the JSON sanitiser, and the logged
+step read back as a ``Step``."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cableref.base.errors import InputError
+from cableref.base.jsonsafe import plain_json
+from cableref.procedure.correction import Step
+from cableref.procedure.log import REQUIRED_FIELDS, Event, RunLog, check_record, read_log
+from cableref.reports import describe_step
+
+
+def test_every_event_has_its_fields() -> None:
+    assert set(REQUIRED_FIELDS) == set(Event)
+    assert Event.MEASURE == "measure" and Event("return_refused") is Event.RETURN_REFUSED
+
+
+def test_a_simulated_run_logs_by_the_schema(tmp_path: Path) -> None:
+    from cableref.app.demo import run_demo
+
+    # a small drift keeps it short: the demo's events around one or two corrections
+    run_demo("homing", seed=3, out=tmp_path, drift_mm=[0, 0, 0.5], drift_deg=[0, 0, 0.02])
+    recs = read_log(tmp_path / "log.jsonl")
+    events = [check_record(r) for r in recs]  # every record, read back, against the schema
+    expected = {Event.DEMO, Event.TARGET, Event.PERTURBED, Event.START, Event.MEASURE}
+    assert expected | {Event.COMMAND, Event.MOVED, Event.END, Event.SUMMARY} <= set(events)
+    assert events[0] is Event.DEMO and events[-1] is Event.SUMMARY
+
+
+def test_the_log_refuses_a_wrong_record(tmp_path: Path) -> None:
+    path = tmp_path / "log.jsonl"
+    with RunLog(path, fsync=False) as log:
+        with pytest.raises(InputError, match="unknown event 'mesure'"):
+            log.write("mesure", message="typo")
+        with pytest.raises(InputError, match="'moved' without settled_at, t_move"):
+            log.write(Event.MOVED, iteration=1, duration_s=0.5)
+        # a plain string equal to an event is accepted (run.py writes them), extra fields too
+        log.write("diverged", message="grew 3 times", growing=3)
+        log.write(Event.RETURNED, pose=np.zeros(6))
+    recs = read_log(path)
+    assert [r["event"] for r in recs] == ["diverged", "returned"]  # nothing of the refused
+    assert recs == log.records and recs[1]["pose"] == [0.0] * 6
+    with pytest.raises(InputError, match="without pose"):
+        check_record({"event": "returned", "t": 1.0})
+
+
+def test_plain_json() -> None:
+    v = {
+        "a": np.arange(3),
+        "b": (np.float64(1.5), np.int64(2), np.bool_(True)),
+        "p": Path("/x/y"),
+        1: [math.nan, np.array([math.inf])],
+    }
+    out = plain_json(v)
+    assert out["a"] == [0, 1, 2] and out["b"] == [1.5, 2, True] and out["p"] == "/x/y"
+    assert type(out["b"][0]) is float and type(out["b"][1]) is int
+    assert math.isnan(out["1"][0])  # the log keeps NaN, and json.dumps refuses it there
+    with pytest.raises(ValueError):
+        json.dumps(out, allow_nan=False)
+    assert plain_json(v, nonfinite_to_none=True)["1"] == [None, [None]]  # the reports' null
+
+
+def test_logged_step_is_described_by_step() -> None:
+    steps = [
+        Step("rotate", axis=1, angle_rad=math.radians(-0.15)),
+        Step("translate", delta_m=(0.00104, -0.0012, 0.0046)),
+        Step("twist", delta_m=(0.001, 0.0, 0.0), rotvec_rad=(0.0, 0.002, -0.001)),
+        Step("converged"),
+    ]
+    for s in steps:
+        logged = json.loads(json.dumps(s.to_dict()))
+        back = Step.from_dict(logged)
+        assert back.kind == s.kind and back.axis == s.axis
+        np.testing.assert_allclose(back.delta_m, s.delta_m, rtol=1e-12)
+        np.testing.assert_allclose(back.rotvec_rad, s.rotvec_rad, rtol=1e-12)
+        assert describe_step(logged) == s.describe()
+    # an older log's rotate without rotvec_deg; a kind the procedure does not know
+    assert describe_step({"kind": "rotate", "axis": 0, "angle_deg": -0.4}) == (
+        "rotate -0.4000 deg about x_O"
+    )
+    assert describe_step({"kind": "hop", "gain": 0.5}) == "hop (gain +0.5)"
+    with pytest.raises(InputError):
+        Step.from_dict({"kind": "rotate", "axis": 3})
