@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _procedure_common import HOMING
 from cableref.base.errors import InputError
 from cableref.base.jsonsafe import plain_json
 from cableref.procedure.correction import Step
@@ -25,12 +26,22 @@ def test_every_event_has_its_fields() -> None:
 def test_a_simulated_run_logs_by_the_schema(tmp_path: Path) -> None:
     from cableref.app.demo import run_demo
 
-    # a small drift keeps it short: the demo's events around one or two corrections
-    run_demo("homing", seed=3, out=tmp_path, drift_mm=[0, 0, 0.5], drift_deg=[0, 0, 0.02])
+    # a small drift keeps it short: the demo's events around one or two corrections, with the
+    # R_og estimate's probe moves before them
+    run_demo(
+        "homing",
+        cell_file=HOMING,
+        seed=3,
+        out=tmp_path,
+        drift_mm=[0, 0, 0.5],
+        drift_deg=[0, 0, 0.02],
+        estimate_rog=True,
+    )
     recs = read_log(tmp_path / "log.jsonl")
     events = [check_record(r) for r in recs]  # every record, read back, against the schema
-    expected = {Event.DEMO, Event.TARGET, Event.PERTURBED, Event.START, Event.MEASURE}
-    assert expected | {Event.COMMAND, Event.MOVED, Event.END, Event.SUMMARY} <= set(events)
+    expected = {Event.DEMO, Event.TARGET, Event.PERTURBED, Event.ROG_ESTIMATE, Event.START}
+    expected |= {Event.MEASURE, Event.COMMAND, Event.MOVED, Event.END, Event.SUMMARY}
+    assert expected <= set(events)
     assert events[0] is Event.DEMO and events[-1] is Event.SUMMARY
 
 

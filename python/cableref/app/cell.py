@@ -31,7 +31,7 @@ from cableref.sim.camera_presets import CAMERA_PRESETS, TUNING_KEYS, preset_came
 from cableref.sim.config import SimConfig
 from cableref.vision import Camera, Pattern
 
-PACKAGE_DATA = Path(__file__).resolve().parent / "data"
+PACKAGE_DATA = Path(__file__).resolve().parents[1] / "data"
 
 
 @dataclass(frozen=True)
