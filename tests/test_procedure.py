@@ -205,7 +205,7 @@ def test_cell_config_errors_name_the_key(tmp_path: Path, edit: tuple[str, str], 
 
 def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "cableref.cli", *args],
+        [sys.executable, "-m", "cableref", *args],
         capture_output=True,
         text=True,
         timeout=120,

@@ -223,7 +223,17 @@ def test_report_of_a_run_without_measurements(tmp_path: Path) -> None:
     with RunLog(tmp_path / "log.jsonl", clock=clock, fsync=False) as log:
         log.write(Event.START, target="home", commanded=[0.0] * 6, strategy="paper", params=PARAMS)
         clock.t = 1.0
-        log.write(Event.END, status="pattern_lost", converged=False, iterations=0, message="lost")
+        log.write(
+            Event.END,
+            status="pattern_lost",
+            converged=False,
+            iterations=0,
+            message="lost",
+            start_pose=[0.0] * 6,
+            final_commanded=[0.0] * 6,
+            elapsed_s=1.0,
+            final_error={},  # no measurement: no error (as run.py logs it)
+        )
     files = write_report(tmp_path)
     _check_png(files["convergence_png"])
     assert json.loads(files["summary_json"].read_text())["status"] == "pattern_lost"
@@ -300,7 +310,7 @@ def test_eq16_numbers_and_layout() -> None:
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "cableref.cli", *args],
+        [sys.executable, "-m", "cableref", *args],
         capture_output=True,
         text=True,
         timeout=60,
