@@ -25,7 +25,7 @@ def build_summary(run: RunData, files: Mapping[str, Path] | None = None) -> dict
     end = run.end or {}
     s = run.summary or {}
     # NaN (a vector missing from the log) is null in summary.json: JSON has no NaN
-    return plain_json(
+    out: dict[str, Any] = plain_json(
         {
             "run_dir": str(run.run_dir),
             "generated_at": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -46,6 +46,7 @@ def build_summary(run: RunData, files: Mapping[str, Path] | None = None) -> dict
         },
         nonfinite_to_none=True,
     )
+    return out
 
 
 def write_report(run_dir: str | Path) -> dict[str, Path]:
