@@ -25,6 +25,7 @@ from cableref.base.clock import RealClock, VirtualClock
 from cableref.base.errors import InputError
 from cableref.camera.base import FrameSource
 from cableref.procedure.controller import Controller
+from cableref.procedure.log import Event
 from cableref.procedure.rog import RogEstimate
 from cableref.procedure.run import Progress, record_target
 from cableref.procedure.targets import TargetStore
@@ -103,7 +104,7 @@ def run_demo(
 
     with referencing_run(run_dir, clock) as run, contextlib.ExitStack() as stack:
         log = run.log
-        log.write("demo", scenario=scenario, seed=sim.seed, cell=str(cfg.path), fast=fast)
+        log.write(Event.DEMO, scenario=scenario, seed=sim.seed, cell=str(cfg.path), fast=fast)
         # 1. The manual installation: the true platform exactly at the target, then record.
         target_pose = np.r_[sim.target_position_m, np.radians(sim.target_orientation_deg)]
         cell.place_true(target_pose)
@@ -116,7 +117,7 @@ def run_demo(
             stack.callback(controller.close)
             stack.callback(camera.close)
             drift = net.drift  # under the plant's lock (the PLC cycle runs in a thread)
-            log.write("network", **net.info(), ads_mode=ads_mode)
+            log.write(Event.NETWORK, **net.info(), ads_mode=ads_mode)
         clock.sleep(cfg.procedure.settle_s)
         target = record_target(
             "home" if scenario == "homing" else "bracket",
@@ -130,7 +131,7 @@ def run_demo(
         )
         store.save(target)
         truth = cell.truth.target_pose
-        log.write("target", name=target.name, c_m=target.c_m, true_pose=truth)
+        log.write(Event.TARGET, name=target.name, c_m=target.c_m, true_pose=truth)
 
         # 2. The perturbation (drawn from the seed, or as given).
         d_mm, d_deg = default_perturbation(cfg)
@@ -138,7 +139,7 @@ def run_demo(
         clock.sleep(cfg.procedure.settle_s)
         before = error_entry(cell.true_pose, truth)
         log.write(
-            "perturbed",
+            Event.PERTURBED,
             drift_mm=list(d_mm),
             drift_deg=list(d_deg),
             true_pose=cell.true_pose,
@@ -186,7 +187,7 @@ def run_demo(
                 else {}
             ),
         }
-        log.write("summary", **summary)
+        log.write(Event.SUMMARY, **summary)
     summary["report"] = str(run.report["report_html"])
     return summary
 

@@ -18,11 +18,11 @@ from pathlib import Path
 from cableref.app.runtime import CellRuntime
 from cableref.base.arrays import F64
 from cableref.base.clock import Clock
-from cableref.procedure.log import RunLog
+from cableref.procedure.log import Event, RunLog
 from cableref.procedure.rog import RogEstimate, estimate_rog
 from cableref.procedure.run import Progress, ReferenceResult, run_reference
 from cableref.procedure.targets import Target
-from cableref.reports.report import write_report
+from cableref.reports import write_report
 
 
 @dataclass
@@ -53,7 +53,7 @@ class ReferencingRun:
             mounting=cfg.mounting,
         )
         self.rog_estimate = est
-        self.log.write("rog_estimate", **est.to_dict(), **(extra(est) if extra else {}))
+        self.log.write(Event.ROG_ESTIMATE, **est.to_dict(), **(extra(est) if extra else {}))
         return est
 
     def reference(

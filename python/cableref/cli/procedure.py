@@ -326,7 +326,7 @@ def _demo(scenario: str, **kw: Any) -> None:
 
 def _print_eq16(summaries: list[dict[str, Any]]) -> None:
     """Error before and after against the ground truth, laid out like the paper's eq. (16)."""
-    from cableref.reports.report import eq16_rich_table
+    from cableref.reports import eq16_rich_table
 
     out = Console()
     out.print(eq16_rich_table(summaries))
