@@ -7,9 +7,34 @@
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 
 use crate::error::{check_finite, Error, Result};
-use crate::rotation::{elementary, exp, log, pose_parts, Pose, PoseError};
+use crate::rotation::{elementary, exp, log, pose_parts, rotation_maximising, Pose, PoseError};
 
-/// Thresholds and saturations of the correction (rad, m).
+/// Default convergence threshold on every Euler angle of `E^T` (deg; paper section 4.3).
+pub const THRESHOLD_ANGLE_DEG: f64 = 0.01;
+/// Default convergence threshold on every component of `dc_O` (mm; paper section 4.3).
+pub const THRESHOLD_POSITION_MM: f64 = 0.1;
+/// Default largest elementary rotation per iteration (deg; paper eq. 12).
+pub const SATURATION_ANGLE_DEG: f64 = 3.0;
+/// Default largest translation per component and iteration (mm; paper eq. 14).
+pub const SATURATION_POSITION_MM: f64 = 5.0;
+/// Strategy jacobian: default length (m) that makes radians comparable to metres in its norms.
+pub const JACOBIAN_SCALE_M: f64 = 0.5;
+/// Strategy jacobian: default initial trust radius (m, in the scaled norm).
+pub const JACOBIAN_RADIUS_M: f64 = 0.02;
+/// A measurement's standard error is never taken below this fraction of the thresholds: the
+/// frames of one window share the detector's pose-dependent bias, which averaging does not
+/// remove. Used by `cableref.procedure.correction.measurement_noise` and by [`Broyden::step`]
+/// when no noise is given.
+pub const MEASUREMENT_NOISE_FLOOR: f64 = 0.1;
+/// A different concept from [`MEASUREMENT_NOISE_FLOOR`]: a purely numerical floor (fraction of
+/// the thresholds, far below any camera's noise) under standard errors *given* to
+/// [`Broyden::step`], so that the inverse-variance weights stay finite for a zero response or a
+/// zero given noise. Through the Python loop the given noise is already floored at
+/// [`MEASUREMENT_NOISE_FLOOR`], so there this one never binds.
+pub const WEIGHT_NOISE_FLOOR: f64 = 1e-3;
+
+/// Thresholds and saturations of the correction (rad, m), and the tuning of the strategies.
+/// Every default is one of the named constants above, converted to SI here only.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CorrectionParams {
     /// Converged when every Euler angle of `E^T` is below this (paper: 0.01 deg).
@@ -20,15 +45,24 @@ pub struct CorrectionParams {
     pub saturation_angle: f64,
     /// Largest translation per component and iteration (paper: 5 mm).
     pub saturation_position: f64,
+    /// Strategy jacobian: see [`Broyden::scale`] (m).
+    pub jacobian_scale: f64,
+    /// Strategy jacobian: see [`Broyden::radius`] (m).
+    pub jacobian_radius: f64,
+    /// See [`MEASUREMENT_NOISE_FLOOR`] (fraction of the thresholds).
+    pub noise_floor: f64,
 }
 
 impl Default for CorrectionParams {
     fn default() -> Self {
         CorrectionParams {
-            threshold_angle: 0.01f64.to_radians(),
-            threshold_position: 0.1e-3,
-            saturation_angle: 3f64.to_radians(),
-            saturation_position: 5e-3,
+            threshold_angle: THRESHOLD_ANGLE_DEG.to_radians(),
+            threshold_position: THRESHOLD_POSITION_MM / 1000.0,
+            saturation_angle: SATURATION_ANGLE_DEG.to_radians(),
+            saturation_position: SATURATION_POSITION_MM / 1000.0,
+            jacobian_scale: JACOBIAN_SCALE_M,
+            jacobian_radius: JACOBIAN_RADIUS_M,
+            noise_floor: MEASUREMENT_NOISE_FLOOR,
         }
     }
 }
@@ -40,6 +74,8 @@ impl CorrectionParams {
             ("threshold_position", self.threshold_position),
             ("saturation_angle", self.saturation_angle),
             ("saturation_position", self.saturation_position),
+            ("jacobian_scale", self.jacobian_scale),
+            ("jacobian_radius", self.jacobian_radius),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(Error::Input(format!(
@@ -47,7 +83,60 @@ impl CorrectionParams {
                 )));
             }
         }
+        if !(self.noise_floor.is_finite() && self.noise_floor >= 0.0) {
+            return Err(Error::Input(format!(
+                "noise_floor: must be a finite number >= 0, got {}",
+                self.noise_floor
+            )));
+        }
         Ok(())
+    }
+
+    /// The floor `[position (m), rotation (rad)]` under a measurement's standard errors.
+    pub fn noise_floor_si(&self) -> [f64; 2] {
+        [
+            self.noise_floor * self.threshold_position,
+            self.noise_floor * self.threshold_angle,
+        ]
+    }
+}
+
+/// The correction strategies: the paper's, and two beyond it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Strategy {
+    /// Eqs. 10 to 15: one elementary rotation per iteration, orientation first, then position.
+    Paper,
+    /// The whole orientation error in one rotation about its axis, then position as the paper.
+    Geodesic,
+    /// A simultaneous 6-DOF correction from a learnt sensitivity ([`Broyden`]).
+    Jacobian,
+}
+
+impl Strategy {
+    /// Every strategy, in the order the documentation lists them.
+    pub const ALL: [Strategy; 3] = [Strategy::Paper, Strategy::Geodesic, Strategy::Jacobian];
+
+    /// The name used in cell files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Strategy::Paper => "paper",
+            Strategy::Geodesic => "geodesic",
+            Strategy::Jacobian => "jacobian",
+        }
+    }
+}
+
+impl std::str::FromStr for Strategy {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Strategy> {
+        Strategy::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| {
+                Error::Input(format!(
+                    "strategy: must be one of paper, geodesic, jacobian, got {s:?}"
+                ))
+            })
     }
 }
 
@@ -66,6 +155,93 @@ pub enum Step {
         delta: Vector3<f64>,
         rotvec: Vector3<f64>,
     },
+}
+
+/// The kind of a [`Step`], without its values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum StepKind {
+    Converged,
+    Rotate,
+    Translate,
+    Twist,
+}
+
+impl StepKind {
+    pub const ALL: [StepKind; 4] = [
+        StepKind::Converged,
+        StepKind::Rotate,
+        StepKind::Translate,
+        StepKind::Twist,
+    ];
+
+    /// The name in logs and reports (`Step.to_dict()["kind"]`).
+    pub fn name(self) -> &'static str {
+        match self {
+            StepKind::Converged => "converged",
+            StepKind::Rotate => "rotate",
+            StepKind::Translate => "translate",
+            StepKind::Twist => "twist",
+        }
+    }
+}
+
+impl Step {
+    pub fn kind(&self) -> StepKind {
+        match self {
+            Step::Converged => StepKind::Converged,
+            Step::Rotate { .. } => StepKind::Rotate,
+            Step::Translate { .. } => StepKind::Translate,
+            Step::Twist { .. } => StepKind::Twist,
+        }
+    }
+
+    /// The step of a kind from its values; the values a kind has no use for are ignored.
+    pub fn from_parts(
+        kind: StepKind,
+        axis: usize,
+        angle: f64,
+        delta: Vector3<f64>,
+        rotvec: Vector3<f64>,
+    ) -> Step {
+        match kind {
+            StepKind::Converged => Step::Converged,
+            StepKind::Rotate => Step::Rotate { axis, angle },
+            StepKind::Translate => Step::Translate { delta },
+            StepKind::Twist => Step::Twist { delta, rotvec },
+        }
+    }
+
+    /// Axis of a rotation (0 for the other kinds).
+    pub fn axis(&self) -> usize {
+        match self {
+            Step::Rotate { axis, .. } => *axis,
+            _ => 0,
+        }
+    }
+
+    /// Angle of a rotation (rad; 0 for the other kinds).
+    pub fn angle(&self) -> f64 {
+        match self {
+            Step::Rotate { angle, .. } => *angle,
+            _ => 0.0,
+        }
+    }
+
+    /// Translation of a translation or a twist (m; zero for the other kinds).
+    pub fn delta(&self) -> Vector3<f64> {
+        match self {
+            Step::Translate { delta } | Step::Twist { delta, .. } => *delta,
+            _ => Vector3::zeros(),
+        }
+    }
+
+    /// Rotation vector of a twist (rad; zero for the other kinds).
+    pub fn rotvec(&self) -> Vector3<f64> {
+        match self {
+            Step::Twist { rotvec, .. } => *rotvec,
+            _ => Vector3::zeros(),
+        }
+    }
 }
 
 /// Whether every Euler angle of `E^T` and every component of `dc_O` is below its threshold.
@@ -176,20 +352,15 @@ fn split(v: &Vector6<f64>) -> (Vector3<f64>, Vector3<f64>) {
 }
 
 impl Broyden {
-    /// Start from the model with lever arm `lever` (P to P' in H_O, a guess; zero is allowed).
-    pub fn new(lever: Vector3<f64>, scale: f64, radius: f64) -> Result<Broyden> {
+    /// Start from the model with lever arm `lever` (P to P' in H_O, a guess; zero is allowed),
+    /// with the tuning `jacobian_scale` and `jacobian_radius` of `p`.
+    pub fn new(lever: Vector3<f64>, p: &CorrectionParams) -> Result<Broyden> {
         check_finite("lever", lever.as_slice())?;
-        for (name, v) in [("scale", scale), ("radius", radius)] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(Error::Input(format!(
-                    "{name}: must be a finite number > 0, got {v}"
-                )));
-            }
-        }
+        p.validate()?;
         Ok(Broyden {
             jacobian: structured(&Matrix3::identity(), &lever),
-            scale,
-            radius,
+            scale: p.jacobian_scale,
+            radius: p.jacobian_radius,
             updates: 0,
             lever_sigma: 0.1,
             rog_sigma: 30f64.to_radians(),
@@ -215,8 +386,8 @@ impl Broyden {
     }
 
     /// Learn from the last move's response, then decide the next step. `noise`: the standard
-    /// errors `[position (m), rotation (rad)]` of this measurement; `None` takes a tenth of the
-    /// thresholds.
+    /// errors `[position (m), rotation (rad)]` of this measurement; `None` takes the floor
+    /// `p.noise_floor` of the thresholds.
     pub fn step(
         &mut self,
         err: &PoseError,
@@ -234,11 +405,11 @@ impl Broyden {
                 }
                 // A floor far below any camera's: weights stay finite for a zero response.
                 [
-                    n[0].max(1e-3 * p.threshold_position),
-                    n[1].max(1e-3 * p.threshold_angle),
+                    n[0].max(WEIGHT_NOISE_FLOOR * p.threshold_position),
+                    n[1].max(WEIGHT_NOISE_FLOOR * p.threshold_angle),
                 ]
             }
-            None => [0.1 * p.threshold_position, 0.1 * p.threshold_angle],
+            None => p.noise_floor_si(),
         };
         let e = Self::error_vector(err);
         if let Some(prev) = self.last.take() {
@@ -325,12 +496,11 @@ impl Broyden {
                 let a_pos = dr + dth.cross(&lever);
                 h += b_pos * a_pos.transpose() / s.var_pos + b_rot * dth.transpose() / s.var_rot;
             }
-            let svd = h.svd(true, true);
-            let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+            // No span check here (unlike `kabsch`): the prior keeps H full rank.
+            let Some(fit) = rotation_maximising(&h) else {
                 return;
             };
-            let d = (u * vt).determinant().signum();
-            q = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt;
+            q = fit;
             // Q^T de_pos - dr = dtheta x l = [dtheta]x l, for every move.
             let mut ata = Matrix3::identity() * prior_l;
             let mut aty = self.lever_prior * prior_l;
@@ -606,7 +776,11 @@ mod tests {
         let lever = Vector3::new(-0.1, -0.07, -0.3);
         let a = plant(elementary(0, 60f64.to_radians()).unwrap(), lever);
         let x = Vector6::new(0.004, -0.003, 0.009, 0.004, -0.002, 0.005);
-        let mut b = Broyden::new(lever + Vector3::new(0.03, -0.03, 0.03), 0.5, 0.02).unwrap();
+        let mut b = Broyden::new(
+            lever + Vector3::new(0.03, -0.03, 0.03),
+            &CorrectionParams::default(),
+        )
+        .unwrap();
         let (iterations, e) = run(&mut b, &a, x, [0.0, 0.0], 1);
         assert!(iterations <= 5, "{iterations} iterations");
         assert!(e.fixed_rows::<3>(0).amax() < 1e-4 && e.fixed_rows::<3>(3).amax() < 1.75e-4);
@@ -625,7 +799,8 @@ mod tests {
         let a = plant(elementary(2, 60f64.to_radians()).unwrap(), lever);
         let x = Vector6::new(-0.018, 0.009, -0.006, -0.005, -0.015, 0.008);
         for seed in 0..20 {
-            let mut b = Broyden::new(Vector3::new(0.0, 0.7, 0.05), 0.5, 0.02).unwrap();
+            let mut b =
+                Broyden::new(Vector3::new(0.0, 0.7, 0.05), &CorrectionParams::default()).unwrap();
             let sigma = [0.025e-3, 0.0025f64.to_radians()];
             let (iterations, e) = run(&mut b, &a, x, sigma, seed);
             assert!(iterations <= 8, "seed {seed}: {iterations} iterations");
@@ -656,10 +831,10 @@ mod tests {
         };
         // A response no rotation Q and lever can explain (a tenth of the move: a rotation keeps
         // lengths): shrink to half the step taken.
-        let mut b = Broyden::new(Vector3::zeros(), 0.5, 0.02).unwrap();
+        let mut b = Broyden::new(Vector3::zeros(), &CorrectionParams::default()).unwrap();
         assert!(after(&mut b, &(Matrix6::identity() * 0.1)) < 0.005);
         // A wrong R_og: the step fails, but the refit explains it, so the radius stays.
-        let mut b = Broyden::new(Vector3::zeros(), 0.5, 0.02).unwrap();
+        let mut b = Broyden::new(Vector3::zeros(), &CorrectionParams::default()).unwrap();
         let wrong = plant(
             elementary(1, 100f64.to_radians()).unwrap(),
             Vector3::zeros(),
@@ -672,7 +847,8 @@ mod tests {
         // Every response zero (a controller that ignores commands), noise given as zero: the
         // steps stay finite and the trust region shrinks, so the loop's stall check ends it.
         let p = CorrectionParams::default();
-        let mut b = Broyden::new(Vector3::new(0.0, 0.0, -0.3), 0.5, 0.02).unwrap();
+        let mut b =
+            Broyden::new(Vector3::new(0.0, 0.0, -0.3), &CorrectionParams::default()).unwrap();
         let e = error_of(Vector6::new(0.004, -0.003, 0.009, 0.004, -0.002, 0.005));
         for _ in 0..12 {
             match b.step(&e, &p, Some([0.0, 0.0])).unwrap() {
@@ -692,7 +868,7 @@ mod tests {
 
     #[test]
     fn broyden_refuses_bad_noise() {
-        let mut b = Broyden::new(Vector3::zeros(), 0.5, 0.02).unwrap();
+        let mut b = Broyden::new(Vector3::zeros(), &CorrectionParams::default()).unwrap();
         let e = error_of(Vector6::new(0.001, 0.0, 0.0, 0.0, 0.0, 0.0));
         let p = CorrectionParams::default();
         assert!(b.step(&e, &p, Some([f64::NAN, 0.0])).is_err());

@@ -14,6 +14,7 @@ pub mod fk;
 pub mod geometry;
 pub mod ik;
 pub mod rotation;
+pub mod supervisor;
 pub mod trajectory;
 
 pub use error::{Error, Result};

@@ -128,6 +128,76 @@ pub fn pose_error(
     }
 }
 
+/// The rotation `R` (det +1) maximising `tr(R^T H)` for a correlation matrix `H`: with
+/// `H = sum w_i b_i a_i^T` it minimises `sum w_i |R a_i - b_i|^2` (Kabsch; the sign of the last
+/// singular vector is flipped when `U V^T` is a reflection). `None` when the SVD fails.
+///
+/// The one implementation of the orthogonal fit: [`kabsch`] (R_og from probe moves) and the
+/// Broyden refit of `Q` (whose prior adds `I` to `H`) both end here.
+pub fn rotation_maximising(h: &Matrix3<f64>) -> Option<Matrix3<f64>> {
+    let svd = h.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let d = (u * vt).determinant().signum();
+    Some(u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt)
+}
+
+/// Weighted Kabsch fit: the rotation `R` (det +1) minimising `sum w_i |R observed_i -
+/// commanded_i|^2` (unit weights when `weights` is `None`). The vectors are used as given
+/// (centre point sets first).
+///
+/// Refused: different lengths, non-finite or negative values, and vectors that do not span at
+/// least a plane (the second singular value of `H` below `1e-6` of the first): a rotation about
+/// their common line would be undetermined.
+pub fn kabsch(
+    observed: &[Vector3<f64>],
+    commanded: &[Vector3<f64>],
+    weights: Option<&[f64]>,
+) -> Result<Rotation3<f64>> {
+    if observed.len() != commanded.len() {
+        return Err(Error::Input(format!(
+            "kabsch: {} observed against {} commanded vectors",
+            observed.len(),
+            commanded.len()
+        )));
+    }
+    if let Some(w) = weights {
+        if w.len() != observed.len() {
+            return Err(Error::Input(format!(
+                "kabsch: {} weights for {} vectors",
+                w.len(),
+                observed.len()
+            )));
+        }
+        check_finite("kabsch: weights", w)?;
+        if let Some(i) = w.iter().position(|v| *v < 0.0) {
+            return Err(Error::Input(format!(
+                "kabsch: weights[{i}] is negative ({})",
+                w[i]
+            )));
+        }
+    }
+    for (what, vs) in [("observed", observed), ("commanded", commanded)] {
+        for (i, v) in vs.iter().enumerate() {
+            check_finite(&format!("kabsch: {what}[{i}]"), v.as_slice())?;
+        }
+    }
+    // R maps observed onto commanded: H = sum w commanded observed^T.
+    let mut h = Matrix3::zeros();
+    for (i, (b, a)) in observed.iter().zip(commanded).enumerate() {
+        let w = weights.map_or(1.0, |w| w[i]);
+        h += a * b.transpose() * w;
+    }
+    let mut s: Vec<f64> = h.singular_values().iter().copied().collect();
+    s.sort_by(|x, y| y.total_cmp(x));
+    if !(s[0] > 0.0 && s[1] > 1e-6 * s[0]) {
+        return Err(Error::Input(
+            "kabsch: the displacements do not span a plane (degenerate probes)".into(),
+        ));
+    }
+    let r = rotation_maximising(&h).ok_or_else(|| Error::Input("kabsch: SVD failed".into()))?;
+    Ok(Rotation3::from_matrix_unchecked(r))
+}
+
 /// Split a pose into position and rotation.
 #[inline]
 pub fn pose_parts(x: &Pose) -> (Vector3<f64>, Rotation3<f64>) {
@@ -197,6 +267,34 @@ mod tests {
         assert!(euler_from_matrix(&m).is_err());
         assert!(elementary(3, 0.1).is_err());
         assert!(rotation_from_quaternion([0.0; 4]).is_err());
+    }
+
+    #[test]
+    fn kabsch_recovers_a_rotation_and_refuses_bad_input() {
+        let r = matrix_from_euler([0.4, -0.3, 1.2]);
+        let commanded: Vec<Vector3<f64>> = [[1.0, 0.2, -0.3], [-0.4, 1.0, 0.5], [0.3, -0.2, 0.9]]
+            .iter()
+            .map(|v| Vector3::from(*v))
+            .collect();
+        // observed = R^T commanded, so R observed = commanded
+        let observed: Vec<Vector3<f64>> = commanded.iter().map(|a| r.inverse() * a).collect();
+        let got = kabsch(&observed, &commanded, None).unwrap();
+        assert_relative_eq!(*got.matrix(), *r.matrix(), epsilon = 1e-12);
+        // two vectors span a plane: enough, and det +1 (not the reflection)
+        let two = kabsch(&observed[..2], &commanded[..2], Some(&[1.0, 2.0])).unwrap();
+        assert_relative_eq!(two.matrix().determinant(), 1.0, epsilon = 1e-12);
+        assert_relative_eq!(*two.matrix(), *r.matrix(), epsilon = 1e-12);
+        // weights: an outlier with zero weight changes nothing
+        let mut bad = observed.clone();
+        bad[2] = Vector3::new(5.0, 5.0, 5.0);
+        let w = kabsch(&bad, &commanded, Some(&[1.0, 1.0, 0.0])).unwrap();
+        assert_relative_eq!(*w.matrix(), *r.matrix(), epsilon = 1e-12);
+        assert!(kabsch(&observed[..1], &commanded[..1], None).is_err());
+        assert!(kabsch(&observed[..2], &commanded, None).is_err());
+        assert!(kabsch(&observed, &commanded, Some(&[1.0, 1.0])).is_err());
+        assert!(kabsch(&observed, &commanded, Some(&[1.0, -1.0, 1.0])).is_err());
+        bad[0][1] = f64::NAN;
+        assert!(kabsch(&bad, &commanded, None).is_err());
     }
 
     proptest! {

@@ -1,84 +1,367 @@
-//! Bindings of the correction laws (`paper_step`, `geodesic_step`, `Broyden`, `apply_step`).
+//! Bindings of the correction laws and the stop/go decision: typed classes (`Strategy`,
+//! `CorrectionParams`, `PoseError`, `StepKind`, `Step`, `Broyden`, `Outcome`, `Verdict`,
+//! `Supervisor`) and the functions `paper_step`, `geodesic_step`, `apply_step`, `kabsch`.
+//! Conversions and error mapping only: every rule and every default lives in the core crate.
 
 use cableref_core::correction::{
-    apply_step as core_apply, geodesic_step as core_geodesic, paper_step as core_step, Broyden,
-    CorrectionParams, Step,
+    self as corr, apply_step as core_apply, geodesic_step as core_geodesic,
+    paper_step as core_step, Broyden, CorrectionParams, Step, StepKind, Strategy,
 };
-use cableref_core::rotation::{rotation_from_matrix, PoseError};
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use cableref_core::rotation::{kabsch as core_kabsch, rotation_from_matrix, PoseError};
+use cableref_core::supervisor::{StopRules, Supervisor, Verdict, DIVERGENCE_FLOOR};
+use nalgebra::{Matrix3, Vector3};
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{
+    AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLike1, PyArrayLike2, PyReadonlyArray1,
+    PyReadonlyArray2,
+};
 use pyo3::prelude::*;
 
-use crate::{pose_of, to_py, CablerefError};
+use crate::{pose_of, rot3, rows3, to_py, CablerefError};
 
-/// `(kind, axis, angle, delta, rotvec)`; kind is converged, rotate, translate or twist.
-type StepTuple = (String, usize, f64, [f64; 3], [f64; 3]);
+type V3 = (f64, f64, f64);
 
-fn step_tuple(s: Step) -> StepTuple {
-    match s {
-        Step::Converged => ("converged".into(), 0, 0.0, [0.0; 3], [0.0; 3]),
-        Step::Rotate { axis, angle } => ("rotate".into(), axis, angle, [0.0; 3], [0.0; 3]),
-        Step::Translate { delta } => ("translate".into(), 0, 0.0, delta.into(), [0.0; 3]),
-        Step::Twist { delta, rotvec } => ("twist".into(), 0, 0.0, delta.into(), rotvec.into()),
+fn v3(v: Vector3<f64>) -> V3 {
+    (v.x, v.y, v.z)
+}
+
+/// The correction strategies (the core's `Strategy`).
+#[pyclass(
+    name = "Strategy",
+    module = "cableref._core",
+    eq,
+    eq_int,
+    frozen,
+    from_py_object
+)]
+#[derive(Clone, Copy, PartialEq)]
+pub enum PyStrategy {
+    Paper,
+    Geodesic,
+    Jacobian,
+}
+
+impl From<PyStrategy> for Strategy {
+    fn from(s: PyStrategy) -> Strategy {
+        match s {
+            PyStrategy::Paper => Strategy::Paper,
+            PyStrategy::Geodesic => Strategy::Geodesic,
+            PyStrategy::Jacobian => Strategy::Jacobian,
+        }
     }
 }
 
-fn params(t: [f64; 4]) -> CorrectionParams {
-    CorrectionParams {
-        threshold_angle: t[0],
-        threshold_position: t[1],
-        saturation_angle: t[2],
-        saturation_position: t[3],
+impl From<Strategy> for PyStrategy {
+    fn from(s: Strategy) -> PyStrategy {
+        match s {
+            Strategy::Paper => PyStrategy::Paper,
+            Strategy::Geodesic => PyStrategy::Geodesic,
+            Strategy::Jacobian => PyStrategy::Jacobian,
+        }
     }
 }
 
-fn error_of(
-    e: Option<PyReadonlyArray2<'_, f64>>,
-    euler_et: [f64; 3],
-    dc_o: [f64; 3],
-) -> PyResult<PoseError> {
-    let e = match e {
-        None => Rotation3::identity(),
-        Some(m) => {
-            let v = m.as_array();
-            if v.shape() != [3, 3] {
+#[pymethods]
+impl PyStrategy {
+    /// The name in cell files and on the command line (`paper`, `geodesic`, `jacobian`).
+    #[getter]
+    fn label(&self) -> &'static str {
+        Strategy::from(*self).name()
+    }
+
+    /// Every strategy, in the documented order.
+    #[staticmethod]
+    fn variants() -> Vec<PyStrategy> {
+        Strategy::ALL.into_iter().map(PyStrategy::from).collect()
+    }
+}
+
+/// Thresholds and saturations (rad, m) and the strategies' tuning; every default is the core's.
+#[pyclass(
+    name = "CorrectionParams",
+    module = "cableref._core",
+    frozen,
+    from_py_object
+)]
+#[derive(Clone)]
+pub struct PyCorrectionParams {
+    inner: CorrectionParams,
+}
+
+#[pymethods]
+impl PyCorrectionParams {
+    #[new]
+    #[pyo3(signature = (*, threshold_angle=None, threshold_position=None, saturation_angle=None,
+        saturation_position=None, jacobian_scale=None, jacobian_radius=None, noise_floor=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        threshold_angle: Option<f64>,
+        threshold_position: Option<f64>,
+        saturation_angle: Option<f64>,
+        saturation_position: Option<f64>,
+        jacobian_scale: Option<f64>,
+        jacobian_radius: Option<f64>,
+        noise_floor: Option<f64>,
+    ) -> PyResult<PyCorrectionParams> {
+        let d = CorrectionParams::default();
+        let inner = CorrectionParams {
+            threshold_angle: threshold_angle.unwrap_or(d.threshold_angle),
+            threshold_position: threshold_position.unwrap_or(d.threshold_position),
+            saturation_angle: saturation_angle.unwrap_or(d.saturation_angle),
+            saturation_position: saturation_position.unwrap_or(d.saturation_position),
+            jacobian_scale: jacobian_scale.unwrap_or(d.jacobian_scale),
+            jacobian_radius: jacobian_radius.unwrap_or(d.jacobian_radius),
+            noise_floor: noise_floor.unwrap_or(d.noise_floor),
+        };
+        inner.validate().map_err(to_py)?;
+        Ok(PyCorrectionParams { inner })
+    }
+
+    /// Defaults in the units a person types (deg, mm), as the paper states them.
+    #[classattr]
+    const THRESHOLD_ANGLE_DEG: f64 = corr::THRESHOLD_ANGLE_DEG;
+    #[classattr]
+    const THRESHOLD_POSITION_MM: f64 = corr::THRESHOLD_POSITION_MM;
+    #[classattr]
+    const SATURATION_ANGLE_DEG: f64 = corr::SATURATION_ANGLE_DEG;
+    #[classattr]
+    const SATURATION_POSITION_MM: f64 = corr::SATURATION_POSITION_MM;
+    #[classattr]
+    const WEIGHT_NOISE_FLOOR: f64 = corr::WEIGHT_NOISE_FLOOR;
+
+    #[getter]
+    fn threshold_angle(&self) -> f64 {
+        self.inner.threshold_angle
+    }
+    #[getter]
+    fn threshold_position(&self) -> f64 {
+        self.inner.threshold_position
+    }
+    #[getter]
+    fn saturation_angle(&self) -> f64 {
+        self.inner.saturation_angle
+    }
+    #[getter]
+    fn saturation_position(&self) -> f64 {
+        self.inner.saturation_position
+    }
+    #[getter]
+    fn jacobian_scale(&self) -> f64 {
+        self.inner.jacobian_scale
+    }
+    #[getter]
+    fn jacobian_radius(&self) -> f64 {
+        self.inner.jacobian_radius
+    }
+    #[getter]
+    fn noise_floor(&self) -> f64 {
+        self.inner.noise_floor
+    }
+
+    /// The floor `(position m, rotation rad)` under a measurement's standard errors.
+    fn noise_floor_si(&self) -> (f64, f64) {
+        let [p, a] = self.inner.noise_floor_si();
+        (p, a)
+    }
+
+    fn __repr__(&self) -> String {
+        format!("{:?}", self.inner)
+    }
+}
+
+/// Eqs. 6 to 9: `E` (3 x 3), the Euler triplet of `E^T` (rad), `dc_O` (m).
+#[pyclass(name = "PoseError", module = "cableref._core", frozen)]
+pub struct PyPoseError {
+    pub(crate) inner: PoseError,
+}
+
+#[pymethods]
+impl PyPoseError {
+    #[new]
+    #[allow(non_snake_case)]
+    #[pyo3(signature = (E, euler_et, dc_o))]
+    fn new(
+        E: PyArrayLike2<'_, f64, AllowTypeChange>,
+        euler_et: PyArrayLike1<'_, f64, AllowTypeChange>,
+        dc_o: PyArrayLike1<'_, f64, AllowTypeChange>,
+    ) -> PyResult<PyPoseError> {
+        let m = E.as_array();
+        if m.shape() != [3, 3] {
+            return Err(CablerefError::new_err(format!(
+                "E: expected (3, 3), got {:?}",
+                m.shape()
+            )));
+        }
+        let e =
+            rotation_from_matrix("E", &Matrix3::from_fn(|i, j| m[[i, j]]), 1e-6).map_err(to_py)?;
+        let three = |name: &str, a: &PyArrayLike1<'_, f64, AllowTypeChange>| {
+            let v = a.as_array();
+            if v.len() != 3 {
                 return Err(CablerefError::new_err(format!(
-                    "E: expected (3, 3), got {:?}",
-                    v.shape()
+                    "{name}: expected 3 values, got {}",
+                    v.len()
                 )));
             }
-            rotation_from_matrix("E", &Matrix3::from_fn(|i, j| v[[i, j]]), 1e-6).map_err(to_py)?
-        }
-    };
-    Ok(PoseError {
-        e,
-        euler_et,
-        dc_o: Vector3::from(dc_o),
-    })
+            Ok([v[0], v[1], v[2]])
+        };
+        Ok(PyPoseError {
+            inner: PoseError {
+                e,
+                euler_et: three("euler_et", &euler_et)?,
+                dc_o: Vector3::from(three("dc_o", &dc_o)?),
+            },
+        })
+    }
+
+    #[getter(E)]
+    fn e<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rot3(py, self.inner.e.matrix())
+    }
+
+    #[getter]
+    fn euler_et<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.inner.euler_et.to_vec().into_pyarray(py)
+    }
+
+    #[getter]
+    fn dc_o<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.inner.dc_o.as_slice().to_vec().into_pyarray(py)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "PoseError(euler_et={:?}, dc_o={:?})",
+            self.inner.euler_et,
+            self.inner.dc_o.as_slice()
+        )
+    }
 }
 
-/// The paper's decision from the Euler triplet of E^T and dc_O; params are
-/// `[threshold_angle, threshold_position, saturation_angle, saturation_position]` (rad, m).
+/// The kind of a `Step`.
+#[pyclass(
+    name = "StepKind",
+    module = "cableref._core",
+    eq,
+    eq_int,
+    frozen,
+    from_py_object
+)]
+#[derive(Clone, Copy, PartialEq)]
+pub enum PyStepKind {
+    Converged,
+    Rotate,
+    Translate,
+    Twist,
+}
+
+impl From<PyStepKind> for StepKind {
+    fn from(k: PyStepKind) -> StepKind {
+        match k {
+            PyStepKind::Converged => StepKind::Converged,
+            PyStepKind::Rotate => StepKind::Rotate,
+            PyStepKind::Translate => StepKind::Translate,
+            PyStepKind::Twist => StepKind::Twist,
+        }
+    }
+}
+
+impl From<StepKind> for PyStepKind {
+    fn from(k: StepKind) -> PyStepKind {
+        match k {
+            StepKind::Converged => PyStepKind::Converged,
+            StepKind::Rotate => PyStepKind::Rotate,
+            StepKind::Translate => PyStepKind::Translate,
+            StepKind::Twist => PyStepKind::Twist,
+        }
+    }
+}
+
+#[pymethods]
+impl PyStepKind {
+    /// The name in logs and reports (`converged`, `rotate`, `translate`, `twist`).
+    #[getter]
+    fn label(&self) -> &'static str {
+        StepKind::from(*self).name()
+    }
+
+    #[staticmethod]
+    fn variants() -> Vec<PyStepKind> {
+        StepKind::ALL.into_iter().map(PyStepKind::from).collect()
+    }
+}
+
+/// One decision of a strategy (the core's `Step`); values a kind has no use for read as zero.
+#[pyclass(name = "Step", module = "cableref._core", frozen, eq)]
+#[derive(PartialEq)]
+pub struct PyStep {
+    inner: Step,
+}
+
+#[pymethods]
+impl PyStep {
+    #[new]
+    #[pyo3(signature = (kind, axis=0, angle_rad=0.0, delta_m=(0.0, 0.0, 0.0), rotvec_rad=(0.0, 0.0, 0.0)))]
+    fn new(kind: PyStepKind, axis: usize, angle_rad: f64, delta_m: V3, rotvec_rad: V3) -> PyStep {
+        PyStep {
+            inner: Step::from_parts(
+                kind.into(),
+                axis,
+                angle_rad,
+                Vector3::new(delta_m.0, delta_m.1, delta_m.2),
+                Vector3::new(rotvec_rad.0, rotvec_rad.1, rotvec_rad.2),
+            ),
+        }
+    }
+
+    #[getter]
+    fn kind(&self) -> PyStepKind {
+        self.inner.kind().into()
+    }
+    #[getter]
+    fn axis(&self) -> usize {
+        self.inner.axis()
+    }
+    #[getter]
+    fn angle_rad(&self) -> f64 {
+        self.inner.angle()
+    }
+    #[getter]
+    fn delta_m(&self) -> V3 {
+        v3(self.inner.delta())
+    }
+    #[getter]
+    fn rotvec_rad(&self) -> V3 {
+        v3(self.inner.rotvec())
+    }
+
+    fn __repr__(&self) -> String {
+        format!("{:?}", self.inner)
+    }
+}
+
+fn step_out(s: Step) -> PyStep {
+    PyStep { inner: s }
+}
+
+/// The paper's decision (eqs. 10 to 15).
 #[pyfunction]
-fn paper_step(euler_et: [f64; 3], dc_o: [f64; 3], params_si: [f64; 4]) -> PyResult<StepTuple> {
-    let err = error_of(None, euler_et, dc_o)?;
-    core_step(&err, &params(params_si))
-        .map(step_tuple)
+fn paper_step(
+    err: PyRef<'_, PyPoseError>,
+    params: PyRef<'_, PyCorrectionParams>,
+) -> PyResult<PyStep> {
+    core_step(&err.inner, &params.inner)
+        .map(step_out)
         .map_err(to_py)
 }
 
 /// Strategy geodesic: the whole E^T in one rotation, then position.
 #[pyfunction]
 fn geodesic_step(
-    e: PyReadonlyArray2<'_, f64>,
-    euler_et: [f64; 3],
-    dc_o: [f64; 3],
-    params_si: [f64; 4],
-) -> PyResult<StepTuple> {
-    let err = error_of(Some(e), euler_et, dc_o)?;
-    core_geodesic(&err, &params(params_si))
-        .map(step_tuple)
+    err: PyRef<'_, PyPoseError>,
+    params: PyRef<'_, PyCorrectionParams>,
+) -> PyResult<PyStep> {
+    core_geodesic(&err.inner, &params.inner)
+        .map(step_out)
         .map_err(to_py)
 }
 
@@ -87,33 +370,35 @@ fn geodesic_step(
 fn apply_step<'py>(
     py: Python<'py>,
     commanded: PyReadonlyArray1<'py, f64>,
-    kind: &str,
-    axis: usize,
-    angle: f64,
-    delta: [f64; 3],
-    rotvec: [f64; 3],
+    step: PyRef<'py, PyStep>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let step = match kind {
-        "converged" => Step::Converged,
-        "rotate" => Step::Rotate { axis, angle },
-        "translate" => Step::Translate {
-            delta: Vector3::from(delta),
-        },
-        "twist" => Step::Twist {
-            delta: Vector3::from(delta),
-            rotvec: Vector3::from(rotvec),
-        },
-        other => {
-            return Err(CablerefError::new_err(format!(
-                "kind: must be converged, rotate, translate or twist, got {other:?}"
-            )))
-        }
-    };
     let c = pose_of("commanded", &commanded)?;
-    Ok(core_apply(&c, &step)
+    Ok(core_apply(&c, &step.inner)
         .map_err(to_py)?
         .to_vec()
         .into_pyarray(py))
+}
+
+/// Weighted Kabsch fit: the rotation (det +1) minimising `sum w |R observed_i - commanded_i|^2`.
+#[pyfunction]
+#[pyo3(signature = (observed, commanded, weights=None))]
+fn kabsch<'py>(
+    py: Python<'py>,
+    observed: PyReadonlyArray2<'py, f64>,
+    commanded: PyReadonlyArray2<'py, f64>,
+    weights: Option<PyReadonlyArray1<'py, f64>>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let b: Vec<Vector3<f64>> = rows3("observed", &observed)?
+        .into_iter()
+        .map(Vector3::from)
+        .collect();
+    let a: Vec<Vector3<f64>> = rows3("commanded", &commanded)?
+        .into_iter()
+        .map(Vector3::from)
+        .collect();
+    let w = weights.as_ref().map(|w| w.as_slice()).transpose()?;
+    let r = py.detach(|| core_kabsch(&b, &a, w)).map_err(to_py)?;
+    Ok(rot3(py, r.matrix()))
 }
 
 /// Strategy jacobian: a Broyden-type sensitivity learned from each observed response.
@@ -124,29 +409,28 @@ pub struct PyBroyden {
 
 #[pymethods]
 impl PyBroyden {
+    /// `params`: its `jacobian_scale` and `jacobian_radius` (the core's defaults when None).
     #[new]
-    #[pyo3(signature = (lever, scale=0.5, radius=0.02))]
-    fn new(lever: [f64; 3], scale: f64, radius: f64) -> PyResult<PyBroyden> {
-        Broyden::new(Vector3::from(lever), scale, radius)
+    #[pyo3(signature = (lever, params=None))]
+    fn new(lever: [f64; 3], params: Option<PyRef<'_, PyCorrectionParams>>) -> PyResult<PyBroyden> {
+        let p = params.map_or_else(CorrectionParams::default, |p| p.inner);
+        Broyden::new(Vector3::from(lever), &p)
             .map(|inner| PyBroyden { inner })
             .map_err(to_py)
     }
 
     /// Learn from the last move, then decide the next step; `noise` is the measurement's
-    /// standard error `[position (m), rotation (rad)]`.
-    #[pyo3(signature = (e, euler_et, dc_o, params_si, noise=None))]
+    /// standard error `(position m, rotation rad)`.
+    #[pyo3(signature = (err, params, noise=None))]
     fn step(
         &mut self,
-        e: PyReadonlyArray2<'_, f64>,
-        euler_et: [f64; 3],
-        dc_o: [f64; 3],
-        params_si: [f64; 4],
+        err: PyRef<'_, PyPoseError>,
+        params: PyRef<'_, PyCorrectionParams>,
         noise: Option<[f64; 2]>,
-    ) -> PyResult<StepTuple> {
-        let err = error_of(Some(e), euler_et, dc_o)?;
+    ) -> PyResult<PyStep> {
         self.inner
-            .step(&err, &params(params_si), noise)
-            .map(step_tuple)
+            .step(&err.inner, &params.inner, noise)
+            .map(step_out)
             .map_err(to_py)
     }
 
@@ -169,8 +453,7 @@ impl PyBroyden {
     /// The fitted error `Q` of the given R_og (identity when it is right).
     #[getter]
     fn rog_error<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let q = self.inner.rog_error();
-        Array2::from_shape_fn((3, 3), |(i, k)| q[(i, k)]).into_pyarray(py)
+        rot3(py, &self.inner.rog_error())
     }
 
     #[getter]
@@ -184,10 +467,148 @@ impl PyBroyden {
     }
 }
 
+/// What the stop/go decision says (`label`: the status of the run, or `continue`).
+#[pyclass(
+    name = "Outcome",
+    module = "cableref._core",
+    eq,
+    eq_int,
+    frozen,
+    from_py_object
+)]
+#[derive(Clone, Copy, PartialEq)]
+pub enum PyOutcome {
+    Continue,
+    Converged,
+    MaxIterations,
+    Stalled,
+    Diverged,
+}
+
+#[pymethods]
+impl PyOutcome {
+    #[getter]
+    fn label(&self) -> &'static str {
+        match self {
+            PyOutcome::Continue => "continue",
+            PyOutcome::Converged => "converged",
+            PyOutcome::MaxIterations => "max_iterations",
+            PyOutcome::Stalled => "stalled",
+            PyOutcome::Diverged => "diverged",
+        }
+    }
+}
+
+/// One decision of the `Supervisor`: the outcome, and for `Stalled` the best errors
+/// (orientation, position; thresholds), for `Diverged` the growths in a row.
+#[pyclass(name = "Verdict", module = "cableref._core", frozen)]
+pub struct PyVerdict {
+    inner: Verdict,
+}
+
+#[pymethods]
+impl PyVerdict {
+    #[getter]
+    fn outcome(&self) -> PyOutcome {
+        match self.inner {
+            Verdict::Continue => PyOutcome::Continue,
+            Verdict::Converged => PyOutcome::Converged,
+            Verdict::MaxIterations => PyOutcome::MaxIterations,
+            Verdict::Stalled { .. } => PyOutcome::Stalled,
+            Verdict::Diverged { .. } => PyOutcome::Diverged,
+        }
+    }
+
+    #[getter]
+    fn best(&self) -> Option<(f64, f64)> {
+        match self.inner {
+            Verdict::Stalled {
+                best_orientation,
+                best_position,
+            } => Some((best_orientation, best_position)),
+            _ => None,
+        }
+    }
+
+    #[getter]
+    fn growing(&self) -> Option<usize> {
+        match self.inner {
+            Verdict::Diverged { growing } => Some(growing),
+            _ => None,
+        }
+    }
+
+    fn __repr__(&self) -> String {
+        format!("{:?}", self.inner)
+    }
+}
+
+/// The stop/go decision of the loop (the core's `Supervisor`).
+#[pyclass(name = "Supervisor", module = "cableref._core")]
+pub struct PySupervisor {
+    inner: Supervisor,
+}
+
+#[pymethods]
+impl PySupervisor {
+    #[new]
+    #[pyo3(signature = (*, max_iterations, divergence_iterations, stall_iterations))]
+    fn new(max_iterations: usize, divergence_iterations: usize, stall_iterations: usize) -> Self {
+        PySupervisor {
+            inner: Supervisor::new(StopRules {
+                max_iterations,
+                divergence_iterations,
+                stall_iterations,
+            }),
+        }
+    }
+
+    /// Errors below this many thresholds never count as growing.
+    #[classattr]
+    const DIVERGENCE_FLOOR: f64 = DIVERGENCE_FLOOR;
+
+    /// Decide on iteration `iteration` with the strategy's `step` and the largest orientation
+    /// and position errors in units of their thresholds.
+    fn decide(
+        &mut self,
+        iteration: usize,
+        step: PyRef<'_, PyStep>,
+        orientation: f64,
+        position: f64,
+    ) -> PyVerdict {
+        PyVerdict {
+            inner: self
+                .inner
+                .decide(iteration, &step.inner, orientation, position),
+        }
+    }
+
+    /// Growths in a row of the watched error, as of the last decision.
+    #[getter]
+    fn growing(&self) -> usize {
+        self.inner.growing()
+    }
+
+    /// The best (orientation, position) errors seen, in thresholds.
+    #[getter]
+    fn best(&self) -> (f64, f64) {
+        self.inner.best()
+    }
+}
+
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyStrategy>()?;
+    m.add_class::<PyCorrectionParams>()?;
+    m.add_class::<PyPoseError>()?;
+    m.add_class::<PyStepKind>()?;
+    m.add_class::<PyStep>()?;
+    m.add_class::<PyBroyden>()?;
+    m.add_class::<PyOutcome>()?;
+    m.add_class::<PyVerdict>()?;
+    m.add_class::<PySupervisor>()?;
     m.add_function(wrap_pyfunction!(paper_step, m)?)?;
     m.add_function(wrap_pyfunction!(geodesic_step, m)?)?;
     m.add_function(wrap_pyfunction!(apply_step, m)?)?;
-    m.add_class::<PyBroyden>()?;
+    m.add_function(wrap_pyfunction!(kabsch, m)?)?;
     Ok(())
 }

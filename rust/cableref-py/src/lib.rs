@@ -50,7 +50,7 @@ pub(crate) fn poses_of(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Ve
         .collect())
 }
 
-fn rows3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<[f64; 3]>> {
+pub(crate) fn rows3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<[f64; 3]>> {
     let v = a.as_array();
     if v.ncols() != 3 {
         return Err(crate::CablerefError::new_err(format!(
@@ -61,7 +61,7 @@ fn rows3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<[f64; 3]>> {
     Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
 }
 
-fn mat3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Matrix3<f64>> {
+pub(crate) fn mat3(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Matrix3<f64>> {
     let v = a.as_array();
     if v.shape() != [3, 3] {
         return Err(crate::CablerefError::new_err(format!(
@@ -79,7 +79,7 @@ fn vec3(name: &str, a: &PyReadonlyArray1<'_, f64>) -> PyResult<Vector3<f64>> {
     })
 }
 
-fn rot3<'py>(py: Python<'py>, m: &Matrix3<f64>) -> Bound<'py, PyArray2<f64>> {
+pub(crate) fn rot3<'py>(py: Python<'py>, m: &Matrix3<f64>) -> Bound<'py, PyArray2<f64>> {
     Array2::from_shape_fn((3, 3), |(i, j)| m[(i, j)]).into_pyarray(py)
 }
 
@@ -441,40 +441,30 @@ fn exp_rotation<'py>(
     Ok(rot3(py, core::rotation::exp(&v).matrix()))
 }
 
-type PoseErrorOut<'py> = (
-    Bound<'py, PyArray2<f64>>,
-    Bound<'py, PyArray1<f64>>,
-    Bound<'py, PyArray1<f64>>,
-);
-
-/// Eqs. 6 to 9: `(E, euler of E^T, dc_O)`.
+/// Eqs. 6 to 9: the `PoseError` (E, euler of E^T, dc_O) of a measurement.
 #[pyfunction]
 fn pose_error<'py>(
-    py: Python<'py>,
     r_og: PyReadonlyArray2<'py, f64>,
     r_gp: PyReadonlyArray2<'py, f64>,
     r_gp_star: PyReadonlyArray2<'py, f64>,
     c: PyReadonlyArray1<'py, f64>,
     c_star: PyReadonlyArray1<'py, f64>,
-) -> PyResult<PoseErrorOut<'py>> {
+) -> PyResult<correction::PyPoseError> {
     let rot = |n: &str, a: &PyReadonlyArray2<'py, f64>| {
         core::rotation::rotation_from_matrix(n, &mat3(n, a)?, 1e-6).map_err(to_py)
     };
     let (c, c_star) = (vec3("c", &c)?, vec3("c_star", &c_star)?);
     core::error::check_finite("c", c.as_slice()).map_err(to_py)?;
     core::error::check_finite("c_star", c_star.as_slice()).map_err(to_py)?;
-    let e = core::rotation::pose_error(
-        &rot("R_og", &r_og)?,
-        &rot("R_gp", &r_gp)?,
-        &rot("R_gp_star", &r_gp_star)?,
-        &c,
-        &c_star,
-    );
-    Ok((
-        rot3(py, e.e.matrix()),
-        e.euler_et.to_vec().into_pyarray(py),
-        e.dc_o.as_slice().to_vec().into_pyarray(py),
-    ))
+    Ok(correction::PyPoseError {
+        inner: core::rotation::pose_error(
+            &rot("R_og", &r_og)?,
+            &rot("R_gp", &r_gp)?,
+            &rot("R_gp_star", &r_gp_star)?,
+            &c,
+            &c_star,
+        ),
+    })
 }
 
 #[pymodule]
