@@ -17,6 +17,7 @@ import pytest
 
 import cableref as cr
 from _procedure_common import HOMING, ROOT, drifted, fast_cfg, reference
+from cableref import _core
 from cableref.config import load_cell
 from cableref.procedure.correction import CorrectionParams, Step, apply_step, paper_step
 from cableref.procedure.log import read_log
@@ -53,6 +54,32 @@ def test_correction_law_by_hand() -> None:
     np.testing.assert_allclose(new, cmd + [0.001, -0.002, 0, 0, 0, 0], atol=1e-15)
     with pytest.raises(cr.CablerefError, match="saturation_angle"):
         paper_step(err([1, 0, 0], [0, 0, 0]), CorrectionParams(saturation_angle_deg=0.0))
+
+
+def test_step_crosses_typed() -> None:
+    # the core's Step, with the kind's name for logs and reports; no string is parsed in Rust
+    p = CorrectionParams()
+    s = paper_step(err([0.0, 0.0, 0.0], [0.0, 0.3, 0.0]), p)
+    c = s.core()
+    assert c.kind == _core.StepKind.Translate and c.kind.label == "translate"
+    assert Step.from_core(c) == s
+    assert s.to_dict() == {
+        "kind": "translate",
+        "axis": 0,
+        "angle_deg": 0.0,
+        "delta_mm": [0.0, -0.3, 0.0],
+        "rotvec_deg": [0.0, 0.0, 0.0],
+    }
+    assert s.describe() == "translate [-0.000, -0.300, -0.000] mm"  # -dc_O of zeros: -0.0
+    twist = Step("twist", delta_m=(0.001, 0.0, 0.0), rotvec_rad=(0.0, 0.0, math.radians(0.5)))
+    assert twist.describe() == (
+        "twist [+1.000, +0.000, +0.000] mm, 0.5000 deg about [+0.000, +0.000, +1.000]"
+    )
+    assert Step.from_core(twist.core()) == twist
+    # values a kind has no use for read as zero
+    assert _core.Step(_core.StepKind.Rotate, axis=1, delta_m=(1.0, 0.0, 0.0)).delta_m == (0, 0, 0)
+    with pytest.raises(cr.CablerefError, match="kind"):
+        apply_step(np.zeros(6), Step("jump"))
 
 
 def test_homing_converges_and_logs_everything(tmp_path: Path) -> None:

@@ -70,6 +70,24 @@ def run_estimate(cfg: CellConfig, **kw: Any) -> tuple[SimCell, Any, np.ndarray]:
     return cell, est, start
 
 
+def test_kabsch_weights_and_bad_input() -> None:
+    rng = np.random.default_rng(4)
+    R = exp(rng.normal(size=3))
+    a = rng.normal(size=(6, 3))
+    b = a @ R
+    bad = b.copy()
+    bad[5] = [3.0, -2.0, 1.0]  # an outlier, weighted out
+    w = np.array([1.0, 2.0, 0.5, 1.0, 1.0, 0.0])
+    np.testing.assert_allclose(kabsch(bad, a, w), R, atol=1e-12)
+    assert np.abs(kabsch(bad, a) - R).max() > 1e-3
+    with pytest.raises(cr.CablerefError, match="observed against"):
+        kabsch(b[:3], a)
+    with pytest.raises(cr.CablerefError, match="weights"):
+        kabsch(b, a, w[:2])
+    with pytest.raises(cr.CablerefError, match="not finite"):
+        kabsch(np.full((3, 3), np.nan), a[:3])
+
+
 @pytest.mark.parametrize("scenario", ["homing", "facade"])
 def test_translation_moves_c_by_rog_transpose(scenario: str) -> None:
     # The model behind the estimate, on the simulator's ground truth (no camera): a pure

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -71,3 +73,22 @@ def test_bad_inputs(func, args, match) -> None:  # type: ignore[no-untyped-def]
 def test_pose_error_refuses_non_rotation() -> None:
     with pytest.raises(cr.CablerefError, match="R_gp_star"):
         rot.pose_error(np.eye(3), np.eye(3), 2 * np.eye(3), [0, 0, 0], [0, 0, 0])
+
+
+def test_pose_error_is_the_cores_typed_error() -> None:
+    from cableref import _core
+    from cableref.rotation import PoseError, elementary, pose_error
+
+    R_og = elementary(2, math.pi / 2)
+    e = pose_error(R_og, elementary(0, math.radians(0.5)), np.eye(3), [0.001, 0, 0], [0, 0, 0])
+    assert isinstance(e, _core.PoseError) and PoseError is _core.PoseError
+    np.testing.assert_allclose(e.euler_et, [0.0, -math.radians(0.5), 0.0], atol=1e-12)
+    np.testing.assert_allclose(e.dc_o, [0.0, 0.001, 0.0], atol=1e-15)
+    assert e.E.shape == (3, 3)
+    # built by hand (tests, callers): lists are taken, a non-rotation E is refused
+    h = PoseError(E=np.eye(3), euler_et=[0, 0, 1], dc_o=(0.0, 0.0, 0.0))
+    assert h.euler_et.dtype == np.float64 and h.euler_et[2] == 1.0
+    with pytest.raises(cr.CablerefError, match="E"):
+        PoseError(E=2 * np.eye(3), euler_et=[0, 0, 0], dc_o=[0, 0, 0])
+    with pytest.raises(cr.CablerefError, match="dc_o"):
+        PoseError(E=np.eye(3), euler_et=[0, 0, 0], dc_o=[0, 0])

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 import cableref as cr
+import cableref.config
 from _procedure_common import HOMING, drifted, fast_cfg, reference
+from cableref import _core
 from cableref.demo import run_demo
 from cableref.procedure.correction import CorrectionParams, Strategy, measurement_noise
 from cableref.procedure.log import read_log
@@ -154,26 +156,79 @@ def test_jacobian_strategy_input_errors() -> None:
         Strategy("newton", CorrectionParams())
 
 
-def test_divergence_watch_by_phase() -> None:
-    from cableref.procedure.run import DivergenceWatch
+def supervisor(**kw: int) -> _core.Supervisor:
+    rules = {"max_iterations": 40, "divergence_iterations": 3, "stall_iterations": 10, **kw}
+    return _core.Supervisor(**rules)
 
+
+def twist(delta_m: tuple[float, float, float]) -> _core.Step:
+    return _core.Step(_core.StepKind.Twist, delta_m=delta_m, rotvec_rad=(0.0, 0.0, 1e-3))
+
+
+def test_divergence_watch_by_phase() -> None:
     # geodesic: pure rotations (no translation) while the lever arm drags the position error up
-    w = DivergenceWatch()
-    counts = [
-        w.update("twist", (0.0, 0.0, 0.0), a, p) for a, p in [(300, 0), (200, 90), (100, 180)]
-    ]
-    assert counts == [0, 0, 0]
+    w = supervisor()
+
+    def counts(step: _core.Step, errors: list[tuple[float, float]], start: int = 0) -> list[int]:
+        out = []
+        for i, (a, p) in enumerate(errors):
+            w.decide(start + i, step, a, p)
+            out.append(w.growing)
+        return out
+
+    assert counts(twist((0.0, 0.0, 0.0)), [(300, 0), (200, 90), (100, 180)]) == [0, 0, 0]
     # the orientation error of that phase growing is divergence
-    assert [w.update("twist", (0.0, 0.0, 0.0), a, 0) for a in (150, 200, 260)] == [1, 2, 3]
+    assert counts(twist((0.0, 0.0, 0.0)), [(150, 0), (200, 0), (260, 0)], start=3) == [1, 2, 3]
     # a 6-DOF twist watches the larger of both; translations watch the position
-    w = DivergenceWatch()
-    assert [w.update("twist", (1e-3, 0, 0), a, p) for a, p in [(5, 50), (60, 4), (70, 2)]] == [
-        0,
-        1,
-        2,
-    ]
-    w = DivergenceWatch()
-    assert [w.update("translate", (1e-3, 0, 0), 0.5, p) for p in (40, 80, 2.0, 2.5)] == [0, 1, 0, 0]
+    w = supervisor()
+    assert counts(twist((1e-3, 0, 0)), [(5, 50), (60, 4), (70, 2)]) == [0, 1, 2]
+    w = supervisor()
+    translate = _core.Step(_core.StepKind.Translate, delta_m=(1e-3, 0.0, 0.0))
+    assert counts(translate, [(0.5, p) for p in (40, 80, 2.0, 2.5)]) == [0, 1, 0, 0]
+    assert _core.Supervisor.DIVERGENCE_FLOOR == 3.0
+
+
+def test_supervisor_outcomes_in_order() -> None:
+    rot = _core.Step(_core.StepKind.Rotate, axis=2, angle_rad=1e-3)
+    converged = _core.Step(_core.StepKind.Converged)
+    # converged first, even on a spent budget; then the budget
+    w = supervisor(max_iterations=2)
+    assert w.decide(2, converged, 0.1, 0.1).outcome == _core.Outcome.Converged
+    assert w.decide(2, rot, 5.0, 5.0).outcome == _core.Outcome.MaxIterations
+    v = w.decide(1, rot, 5.0, 5.0)
+    assert (v.outcome, v.best, v.growing) == (_core.Outcome.Continue, None, None)
+    # diverged: the rotation's error grew three times in a row above the floor
+    w = supervisor()
+    verdicts = [w.decide(i, rot, a, 0.5) for i, a in enumerate([10.0, 20.0, 30.0, 40.0])]
+    assert [v.outcome.label for v in verdicts] == ["continue"] * 3 + ["diverged"]
+    assert verdicts[-1].growing == 3
+    # stalled: no new best in n corrections, reported with the best errors; before divergence
+    w = supervisor(stall_iterations=2)
+    verdicts = [w.decide(i, rot, a, 2.0) for i, a in enumerate([4.0, 5.0, 6.0])]
+    assert [v.outcome.label for v in verdicts] == ["continue", "continue", "stalled"]
+    assert verdicts[-1].best == (4.0, 2.0)
+
+
+def test_correction_defaults_are_the_cores() -> None:
+    # one set of defaults: the core's named constants, the Python parameters and the cell files'
+    core = _core.CorrectionParams()
+    p = CorrectionParams()
+    assert p.core().threshold_angle == core.threshold_angle == math.radians(0.01)
+    assert p.core().threshold_position == core.threshold_position == 0.1e-3
+    assert p.core().saturation_angle == core.saturation_angle == math.radians(3.0)
+    assert p.core().saturation_position == core.saturation_position == 5e-3
+    assert (core.jacobian_scale, core.jacobian_radius, core.noise_floor) == (0.5, 0.02, 0.1)
+    assert cr.config.ProcedureConfig().correction == p
+    assert core.noise_floor_si() == (0.1 * 0.1e-3, 0.1 * math.radians(0.01))
+    with pytest.raises(cr.CablerefError, match="jacobian_radius"):
+        _core.CorrectionParams(jacobian_radius=0.0)
+    with pytest.raises(cr.CablerefError, match="noise_floor"):
+        _core.CorrectionParams(noise_floor=-0.1)
+
+
+def test_strategies_are_the_cores() -> None:
+    assert [s.label for s in _core.Strategy.variants()] == ["paper", "geodesic", "jacobian"]
+    assert Strategy("geodesic", CorrectionParams()).kind == _core.Strategy.Geodesic
 
 
 def test_demo_keeps_the_cells_strategy(tmp_path: Path) -> None:

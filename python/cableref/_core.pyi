@@ -1,13 +1,22 @@
 # Hand-written stubs of the Rust extension (checked by `python -m mypy.stubtest cableref._core`).
-from typing import Self, final
+from typing import ClassVar, Self, final
 
 import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
     "Broyden",
-    "geodesic_step",
+    "CorrectionParams",
+    "Outcome",
+    "PoseError",
+    "Step",
+    "StepKind",
+    "Strategy",
+    "Supervisor",
+    "Verdict",
     "apply_step",
+    "geodesic_step",
+    "kabsch",
     "paper_step",
     "Robot",
     "Sampler",
@@ -83,7 +92,7 @@ def quaternion_from_matrix(r: _F) -> _F: ...
 def matrix_from_quaternion(q: _F) -> _F: ...
 def log_rotation(r: _F) -> _F: ...
 def exp_rotation(v: _F) -> _F: ...
-def pose_error(r_og: _F, r_gp: _F, r_gp_star: _F, c: _F, c_star: _F) -> tuple[_F, _F, _F]: ...
+def pose_error(r_og: _F, r_gp: _F, r_gp_star: _F, c: _F, c_star: _F) -> PoseError: ...
 
 @final
 class Trajectory:
@@ -124,44 +133,115 @@ class Sampler:
 
 def septic(tau: float) -> list[float]: ...
 
-_StepTuple = tuple[str, int, float, list[float], list[float]]
+_V3 = tuple[float, float, float]
+_Vec = _F | list[float] | tuple[float, ...]
 
-def paper_step(
-    euler_et: tuple[float, float, float] | list[float],
-    dc_o: tuple[float, float, float] | list[float],
-    params_si: tuple[float, float, float, float] | list[float],
-) -> _StepTuple: ...
-def geodesic_step(
-    e: _F,
-    euler_et: tuple[float, float, float] | list[float],
-    dc_o: tuple[float, float, float] | list[float],
-    params_si: tuple[float, float, float, float] | list[float],
-) -> _StepTuple: ...
-def apply_step(
-    commanded: _F,
-    kind: str,
-    axis: int,
-    angle: float,
-    delta: tuple[float, float, float] | list[float],
-    rotvec: tuple[float, float, float] | list[float],
-) -> _F: ...
+@final
+class Strategy:
+    Paper: ClassVar[Strategy]
+    Geodesic: ClassVar[Strategy]
+    Jacobian: ClassVar[Strategy]
+    @property
+    def label(self) -> str: ...
+    @staticmethod
+    def variants() -> list[Strategy]: ...
+    def __int__(self) -> int: ...
+
+@final
+class CorrectionParams:
+    THRESHOLD_ANGLE_DEG: ClassVar[float]
+    THRESHOLD_POSITION_MM: ClassVar[float]
+    SATURATION_ANGLE_DEG: ClassVar[float]
+    SATURATION_POSITION_MM: ClassVar[float]
+    WEIGHT_NOISE_FLOOR: ClassVar[float]
+    def __new__(
+        cls,
+        *,
+        threshold_angle: float | None = None,
+        threshold_position: float | None = None,
+        saturation_angle: float | None = None,
+        saturation_position: float | None = None,
+        jacobian_scale: float | None = None,
+        jacobian_radius: float | None = None,
+        noise_floor: float | None = None,
+    ) -> Self: ...
+    @property
+    def threshold_angle(self) -> float: ...
+    @property
+    def threshold_position(self) -> float: ...
+    @property
+    def saturation_angle(self) -> float: ...
+    @property
+    def saturation_position(self) -> float: ...
+    @property
+    def jacobian_scale(self) -> float: ...
+    @property
+    def jacobian_radius(self) -> float: ...
+    @property
+    def noise_floor(self) -> float: ...
+    def noise_floor_si(self) -> tuple[float, float]: ...
+
+@final
+class PoseError:
+    def __new__(cls, E: _F | list[list[float]], euler_et: _Vec, dc_o: _Vec) -> Self: ...
+    @property
+    def E(self) -> _F: ...
+    @property
+    def euler_et(self) -> _F: ...
+    @property
+    def dc_o(self) -> _F: ...
+
+@final
+class StepKind:
+    Converged: ClassVar[StepKind]
+    Rotate: ClassVar[StepKind]
+    Translate: ClassVar[StepKind]
+    Twist: ClassVar[StepKind]
+    @property
+    def label(self) -> str: ...
+    @staticmethod
+    def variants() -> list[StepKind]: ...
+    def __int__(self) -> int: ...
+
+@final
+class Step:
+    def __new__(
+        cls,
+        kind: StepKind,
+        axis: int = 0,
+        angle_rad: float = 0.0,
+        delta_m: _V3 = ...,
+        rotvec_rad: _V3 = ...,
+    ) -> Self: ...
+    @property
+    def kind(self) -> StepKind: ...
+    @property
+    def axis(self) -> int: ...
+    @property
+    def angle_rad(self) -> float: ...
+    @property
+    def delta_m(self) -> _V3: ...
+    @property
+    def rotvec_rad(self) -> _V3: ...
+
+def paper_step(err: PoseError, params: CorrectionParams) -> Step: ...
+def geodesic_step(err: PoseError, params: CorrectionParams) -> Step: ...
+def apply_step(commanded: _F, step: Step) -> _F: ...
+def kabsch(observed: _F, commanded: _F, weights: _F | None = None) -> _F: ...
 
 @final
 class Broyden:
     def __new__(
         cls,
         lever: tuple[float, float, float] | list[float],
-        scale: float = 0.5,
-        radius: float = 0.02,
+        params: CorrectionParams | None = None,
     ) -> Self: ...
     def step(
         self,
-        e: _F,
-        euler_et: tuple[float, float, float] | list[float],
-        dc_o: tuple[float, float, float] | list[float],
-        params_si: tuple[float, float, float, float] | list[float],
+        err: PoseError,
+        params: CorrectionParams,
         noise: tuple[float, float] | list[float] | None = None,
-    ) -> _StepTuple: ...
+    ) -> Step: ...
     def cancel(self) -> None: ...
     @property
     def jacobian(self) -> _F: ...
@@ -173,3 +253,37 @@ class Broyden:
     def radius(self) -> float: ...
     @property
     def updates(self) -> int: ...
+
+@final
+class Outcome:
+    Continue: ClassVar[Outcome]
+    Converged: ClassVar[Outcome]
+    MaxIterations: ClassVar[Outcome]
+    Stalled: ClassVar[Outcome]
+    Diverged: ClassVar[Outcome]
+    @property
+    def label(self) -> str: ...
+    def __int__(self) -> int: ...
+
+@final
+class Verdict:
+    @property
+    def outcome(self) -> Outcome: ...
+    @property
+    def best(self) -> tuple[float, float] | None: ...
+    @property
+    def growing(self) -> int | None: ...
+
+@final
+class Supervisor:
+    DIVERGENCE_FLOOR: ClassVar[float]
+    def __new__(
+        cls, *, max_iterations: int, divergence_iterations: int, stall_iterations: int
+    ) -> Self: ...
+    def decide(
+        self, iteration: int, step: Step, orientation: float, position: float
+    ) -> Verdict: ...
+    @property
+    def growing(self) -> int: ...
+    @property
+    def best(self) -> tuple[float, float]: ...

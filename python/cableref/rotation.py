@@ -6,7 +6,6 @@ functions run in the Rust core (nalgebra).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 from cableref import _core
@@ -62,22 +61,17 @@ def angle_between(R1: Any, R2: Any) -> float:
     return float(np.linalg.norm(log(_mat(R1, "R1") @ _mat(R2, "R2").T)))
 
 
-@dataclass(frozen=True)
-class PoseError:
-    """Eqs. 6 to 9: ``E`` (3 x 3), the Euler triplet of ``E^T`` (rad), ``dc_O`` (m)."""
-
-    E: F64
-    euler_et: F64
-    dc_o: F64
+#: Eqs. 6 to 9: ``E`` (3 x 3), the Euler triplet of ``E^T`` (rad), ``dc_O`` (m); the core's typed
+#: error, which the correction laws take as it is (``PoseError(E=..., euler_et=..., dc_o=...)``).
+PoseError = _core.PoseError
 
 
 def pose_error(R_og: Any, R_gp: Any, R_gp_star: Any, c: Any, c_star: Any) -> PoseError:
     """The error of the measured ``(c, R_gp)`` against the stored ``(c*, R_gp*)``."""
-    E, e, dc = _core.pose_error(
+    return _core.pose_error(
         _mat(R_og, "R_og"),
         _mat(R_gp, "R_gp"),
         _mat(R_gp_star, "R_gp_star"),
         _vec(c, "c", 3),
         _vec(c_star, "c_star", 3),
     )
-    return PoseError(E=E, euler_et=e, dc_o=dc)

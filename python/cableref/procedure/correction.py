@@ -20,32 +20,41 @@ from cableref.errors import CablerefError
 from cableref.rotation import PoseError, angle_between
 from cableref.vision.filters import PoseEstimate
 
+_DEFAULT = _core.CorrectionParams
+
 
 @dataclass(frozen=True)
 class CorrectionParams:
-    """Thresholds and saturations, in the units a person types."""
+    """Thresholds and saturations, in the units a person types; the defaults are the core's
+    (paper section 4.3), the strategies' tuning is the core's default."""
 
-    threshold_angle_deg: float = 0.01
-    threshold_position_mm: float = 0.1
-    saturation_angle_deg: float = 3.0
-    saturation_position_mm: float = 5.0
+    threshold_angle_deg: float = _DEFAULT.THRESHOLD_ANGLE_DEG
+    threshold_position_mm: float = _DEFAULT.THRESHOLD_POSITION_MM
+    saturation_angle_deg: float = _DEFAULT.SATURATION_ANGLE_DEG
+    saturation_position_mm: float = _DEFAULT.SATURATION_POSITION_MM
 
-    def si(self) -> tuple[float, float, float, float]:
-        return (
-            math.radians(self.threshold_angle_deg),
-            self.threshold_position_mm / 1000.0,
-            math.radians(self.saturation_angle_deg),
-            self.saturation_position_mm / 1000.0,
+    def core(self) -> _core.CorrectionParams:
+        """The core's parameters (rad, m); raises ``CablerefError`` for a value that is not a
+        finite number > 0."""
+        return _core.CorrectionParams(
+            threshold_angle=math.radians(self.threshold_angle_deg),
+            threshold_position=self.threshold_position_mm / 1000.0,
+            saturation_angle=math.radians(self.saturation_angle_deg),
+            saturation_position=self.saturation_position_mm / 1000.0,
         )
 
 
 Vec3 = tuple[float, float, float]
 
+_KINDS = {k.label: k for k in _core.StepKind.variants()}
+
 
 @dataclass(frozen=True)
 class Step:
     """One decision: ``converged``; ``rotate`` (axis 0/1/2 of H_O, angle rad); ``translate``
-    (``delta_m``); ``twist`` (``delta_m`` and the rotation vector ``rotvec_rad``, in one move)."""
+    (``delta_m``); ``twist`` (``delta_m`` and the rotation vector ``rotvec_rad``, in one move).
+
+    The core's :class:`cableref._core.Step` with the kind as the name logs and reports use."""
 
     kind: str
     axis: int = 0
@@ -54,9 +63,22 @@ class Step:
     rotvec_rad: Vec3 = (0.0, 0.0, 0.0)
 
     @classmethod
-    def from_core(cls, t: tuple[str, int, float, list[float], list[float]]) -> Step:
-        kind, axis, angle, d, w = t
-        return cls(kind, axis, angle, (d[0], d[1], d[2]), (w[0], w[1], w[2]))
+    def from_core(cls, s: _core.Step) -> Step:
+        return cls(s.kind.label, s.axis, s.angle_rad, s.delta_m, s.rotvec_rad)
+
+    def core(self) -> _core.Step:
+        kind = _KINDS.get(self.kind)
+        if kind is None:
+            raise CablerefError(
+                f"kind: must be converged, rotate, translate or twist, got {self.kind!r}"
+            )
+        return _core.Step(
+            kind,
+            axis=self.axis,
+            angle_rad=self.angle_rad,
+            delta_m=self.delta_m,
+            rotvec_rad=self.rotvec_rad,
+        )
 
     def describe(self) -> str:
         d = ", ".join(f"{v * 1000:+.3f}" for v in self.delta_m)
@@ -81,35 +103,25 @@ class Step:
         }
 
 
-def _e(err: PoseError) -> tuple[list[float], list[float]]:
-    return [float(v) for v in err.euler_et], [float(v) for v in err.dc_o]
-
-
 def paper_step(err: PoseError, params: CorrectionParams) -> Step:
     """The paper's decision for one measured error."""
-    return Step.from_core(_core.paper_step(*_e(err), list(params.si())))
+    return Step.from_core(_core.paper_step(err, params.core()))
 
 
 def geodesic_step(err: PoseError, params: CorrectionParams) -> Step:
     """Strategy geodesic: the whole orientation error in one rotation about its axis, then
     position as the paper."""
-    return Step.from_core(_core.geodesic_step(np.asarray(err.E), *_e(err), list(params.si())))
+    return Step.from_core(_core.geodesic_step(err, params.core()))
 
 
 def apply_step(commanded: Any, step: Step) -> F64:
     """The next commanded pose: eq. 12 (rotation accumulated on the commanded orientation),
     eq. 14 (translation accumulated on the commanded position), or both for a twist."""
-    return _core.apply_step(
-        pose6(commanded, "commanded"),
-        step.kind,
-        step.axis,
-        step.angle_rad,
-        list(step.delta_m),
-        list(step.rotvec_rad),
-    )
+    return _core.apply_step(pose6(commanded, "commanded"), step.core())
 
 
-STRATEGIES = ("paper", "geodesic", "jacobian")
+_STRATEGY = {s.label: s for s in _core.Strategy.variants()}
+STRATEGIES = tuple(_STRATEGY)
 
 
 class Strategy:
@@ -117,29 +129,31 @@ class Strategy:
     that was not executed (refused before sending)."""
 
     def __init__(self, name: str, params: CorrectionParams, lever_m: Any = (0.0, 0.0, 0.0)):
-        if name not in STRATEGIES:
+        if name not in _STRATEGY:
             raise CablerefError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {name!r}")
         self.name = name
+        self.kind = _STRATEGY[name]
         self.params = params
         self._broyden = (
-            _core.Broyden([float(v) for v in lever_m], 0.5, 0.02) if name == "jacobian" else None
+            _core.Broyden([float(v) for v in lever_m], params.core())
+            if self.kind == _core.Strategy.Jacobian
+            else None
         )
 
     def decide(self, err: PoseError, noise: tuple[float, float] | None = None) -> Step:
         """The next step for ``err``; ``noise``: the measurement's standard errors
         ``(position m, rotation rad)`` (see :func:`measurement_noise`), used by ``jacobian`` to
         weigh what each response teaches."""
-        if self.name == "paper":
+        if self.kind == _core.Strategy.Paper:
             return paper_step(err, self.params)
-        if self.name == "geodesic":
+        if self.kind == _core.Strategy.Geodesic:
             return geodesic_step(err, self.params)
         assert self._broyden is not None
         return Step.from_core(
             self._broyden.step(
-                np.asarray(err.E),
-                *_e(err),
-                list(self.params.si()),
-                None if noise is None else [float(noise[0]), float(noise[1])],
+                err,
+                self.params.core(),
+                None if noise is None else (float(noise[0]), float(noise[1])),
             )
         )
 
@@ -162,8 +176,9 @@ def measurement_noise(
 
     The per-frame spread over the effective number of frames of the WMA (weights 1..n:
     ``3n(n+1) / (2(2n+1))``); with the camera on the platform ``c = -R^T t`` also carries the
-    rotation's noise times the distance. Never below a tenth of the thresholds: frames of one
-    window share the pose-dependent bias of the detector, which averaging does not remove.
+    rotation's noise times the distance. Never below the core's ``noise_floor`` fraction of the
+    thresholds (a tenth): frames of one window share the pose-dependent bias of the detector,
+    which averaging does not remove.
     """
     n = max(int(estimate.n_frames), 1)
     n_eff = 3.0 * n * (n + 1) / (2.0 * (2 * n + 1))
@@ -171,8 +186,8 @@ def measurement_noise(
     s_r = math.radians(float(np.max(estimate.std_deg))) / math.sqrt(n_eff)
     if mounting == "camera_on_platform":
         s_t = math.hypot(s_t, float(np.linalg.norm(estimate.T_cw[:3, 3])) * s_r)
-    thr_a, thr_p, _, _ = params.si()
-    return max(s_t, 0.1 * thr_p), max(s_r, 0.1 * thr_a)
+    floor_p, floor_a = params.core().noise_floor_si()
+    return max(s_t, floor_p), max(s_r, floor_a)
 
 
 def error_metric(err: PoseError, params: CorrectionParams) -> tuple[float, float]:

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from cableref import _core
 from cableref._arrays import F64
 from cableref.camera.base import FrameSource
 from cableref.config import MOUNTINGS, ProcedureConfig
@@ -101,19 +102,13 @@ def kabsch(observed: Any, commanded: Any, weights: Any = None) -> F64:
     """The rotation ``R`` (det +1) minimising ``sum w |R observed_i - commanded_i|^2``.
 
     ``observed`` and ``commanded`` are ``(N, 3)``; they are used as given (centre them first for
-    point sets). Raises ``CablerefError`` when the vectors do not span at least a plane.
+    point sets). Raises ``CablerefError`` when the vectors do not span at least a plane. The fit
+    is the core's (the same as the jacobian strategy's refit of the R_og error).
     """
-    b = np.asarray(observed, dtype=np.float64).reshape(-1, 3)
-    a = np.asarray(commanded, dtype=np.float64).reshape(-1, 3)
-    if a.shape != b.shape:
-        raise CablerefError(f"kabsch: {len(b)} observed against {len(a)} commanded vectors")
-    w = np.ones(len(a)) if weights is None else np.asarray(weights, dtype=np.float64)
-    H = (b * w[:, None]).T @ a
-    U, S, Vt = np.linalg.svd(H)
-    if not (S[0] > 0 and S[1] > 1e-6 * S[0]):
-        raise CablerefError("kabsch: the displacements do not span a plane (degenerate probes)")
-    d = 1.0 if np.linalg.det(Vt.T @ U.T) > 0 else -1.0
-    return np.asarray(Vt.T @ np.diag([1.0, 1.0, d]) @ U.T, dtype=np.float64)
+    b = np.ascontiguousarray(np.asarray(observed, dtype=np.float64).reshape(-1, 3))
+    a = np.ascontiguousarray(np.asarray(commanded, dtype=np.float64).reshape(-1, 3))
+    w = None if weights is None else np.ascontiguousarray(weights, dtype=np.float64).reshape(-1)
+    return _core.kabsch(b, a, w)
 
 
 def _skew(v: F64) -> F64:

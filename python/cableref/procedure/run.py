@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from cableref import _core
 from cableref._arrays import F64
 from cableref.camera.base import FrameSource
 from cableref.config import ProcedureConfig
@@ -103,29 +104,6 @@ def measure(
     )
 
 
-@dataclass
-class DivergenceWatch:
-    """Divergence: the error of the phase being corrected grows k times in a row (in units of
-    its threshold). Wobbles at the measurement's floor (up to 3 thresholds) are not divergence:
-    they end as a stall."""
-
-    last: tuple[str, float] | None = None
-    growing: int = 0
-
-    def update(self, kind: str, delta_m: Any, a_m: float, p_m: float) -> int:
-        """Record one decision (its kind and translation) with the errors it was made on; returns
-        how many times in a row the phase's error grew."""
-        # A twist without translation (geodesic) corrects the orientation only: rotating about P
-        # moves P' by the lever arm, and that position error is the next phase's, not divergence.
-        phase = "rotate" if kind == "twist" and not any(delta_m) else kind
-        metric = {"rotate": a_m, "translate": p_m}.get(phase, max(a_m, p_m))
-        last = self.last
-        grew = last is not None and last[0] == phase and metric > last[1] and metric > 3.0
-        self.growing = self.growing + 1 if grew else 0
-        self.last = (phase, metric)
-        return self.growing
-
-
 def run_reference(
     target: Target,
     controller: Controller,
@@ -156,8 +134,12 @@ def run_reference(
         "start", target=target.name, commanded=start, strategy=proc.strategy, params=params.__dict__
     )
     moves = 0
-    watch = DivergenceWatch()
-    best, best_at = (math.inf, math.inf), 0
+    # The one stop/go decision (converged, budget, divergence by phase, stall), in the core.
+    supervisor = _core.Supervisor(
+        max_iterations=proc.max_iterations,
+        divergence_iterations=proc.divergence_iterations,
+        stall_iterations=proc.stall_iterations,
+    )
     history: list[dict[str, Any]] = []
     err: PoseError | None = None
     fresh_after: float | None = None
@@ -208,18 +190,16 @@ def run_reference(
         log.write("measure", **rec)
         if progress:
             progress({"event": "measure", **rec, "describe": step.describe()})
-        if step.kind == "converged":
+        verdict = supervisor.decide(moves, step.core(), a_m, p_m)
+        outcome = verdict.outcome
+        if outcome == _core.Outcome.Converged:
             return finish("converged", f"converged after {moves} corrections")
-        if moves >= proc.max_iterations:
+        if outcome == _core.Outcome.MaxIterations:
             controller.halt()
             return finish("max_iterations", f"not converged in max_iterations = {moves}")
-        growing = watch.update(step.kind, step.delta_m, a_m, p_m)
-        # Stall: neither the orientation nor the position error reached a new best in n
-        # corrections (each is tracked on its own: while the paper's strategy works on the
-        # orientation, the position error stays where it is, and that is no stall).
-        if a_m < best[0] or p_m < best[1]:
-            best, best_at = (min(a_m, best[0]), min(p_m, best[1])), moves
-        elif moves - best_at >= proc.stall_iterations:
+        if outcome == _core.Outcome.Stalled:
+            assert verdict.best is not None
+            best = verdict.best
             controller.halt()
             return finish(
                 "stalled",
@@ -227,8 +207,8 @@ def run_reference(
                 f"{best[0]:.2f} and {best[1]:.2f} thresholds in orientation and position): the "
                 "measurement's floor is above the thresholds",
             )
-        if growing >= proc.divergence_iterations:
-            msg = f"diverging: the {step.kind} error grew {growing} times in a row"
+        if outcome == _core.Outcome.Diverged:
+            msg = f"diverging: the {step.kind} error grew {verdict.growing} times in a row"
             log.write("diverged", message=msg)
             _return_to(controller, start, limits, proc, clock, log)
             return finish("diverged", msg + "; returned to the start pose")
