@@ -877,6 +877,54 @@ mod tests {
     }
 
     #[test]
+    fn defaults_are_the_papers_values() {
+        // The SI values the loop has always used (bit for bit: runs are reproducible).
+        let p = CorrectionParams::default();
+        assert_eq!(p.threshold_angle, 0.01f64.to_radians());
+        assert_eq!(p.threshold_position, 0.1e-3);
+        assert_eq!(p.saturation_angle, 3f64.to_radians());
+        assert_eq!(p.saturation_position, 5e-3);
+        assert_eq!((p.jacobian_scale, p.jacobian_radius), (0.5, 0.02));
+        assert_eq!(
+            p.noise_floor_si(),
+            [0.1 * p.threshold_position, 0.1 * p.threshold_angle]
+        );
+        assert!(p.validate().is_ok());
+        let bad = CorrectionParams {
+            noise_floor: -1.0,
+            ..p
+        };
+        assert!(bad.validate().is_err());
+    }
+
+    #[test]
+    fn strategies_and_step_kinds_by_name() {
+        for s in Strategy::ALL {
+            assert_eq!(s.name().parse::<Strategy>().unwrap(), s);
+        }
+        assert!("newton".parse::<Strategy>().is_err());
+        let twist = Step::Twist {
+            delta: Vector3::new(1e-3, 0.0, 0.0),
+            rotvec: Vector3::new(0.0, 0.0, 0.01),
+        };
+        let back = Step::from_parts(twist.kind(), 0, 0.0, twist.delta(), twist.rotvec());
+        assert_eq!(back, twist);
+        assert_eq!(StepKind::Twist.name(), "twist");
+        let rot = Step::from_parts(StepKind::Rotate, 2, 0.1, Vector3::x(), Vector3::y());
+        assert_eq!(
+            rot,
+            Step::Rotate {
+                axis: 2,
+                angle: 0.1
+            }
+        );
+        assert_eq!(
+            (rot.delta(), rot.rotvec()),
+            (Vector3::zeros(), Vector3::zeros())
+        );
+    }
+
+    #[test]
     fn bad_params_are_refused() {
         let p = CorrectionParams {
             saturation_angle: 0.0,

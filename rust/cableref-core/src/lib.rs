@@ -2,7 +2,8 @@
 //!
 //! Geometry of a cable-driven parallel robot (CDPR), inverse kinematics with swivelling pulleys
 //! (paper eq. 2), forward kinematics by Levenberg-Marquardt, the rotation and pose-error algebra of
-//! the referencing procedure (paper eqs. 6 to 9), the correction law (eqs. 10 to 14) and septic
+//! the referencing procedure (paper eqs. 6 to 9) with the Kabsch fit, the correction law (eqs. 10
+//! to 15) and the strategies beyond it, the loop's stop/go decision (`supervisor`) and septic
 //! operational-space trajectories with a 1 ms sampler (paper section 3.3).
 //!
 //! Pose convention (DESIGN.md): `x = [x, y, z, a, b, c]`, position of P in H_O and
@@ -22,3 +23,4 @@ pub use fk::{FkOptions, FkSolution};
 pub use geometry::{Cable, Robot, Workspace};
 pub use ik::IkDetails;
 pub use rotation::Pose;
+pub use supervisor::{StopRules, Supervisor, Verdict};
