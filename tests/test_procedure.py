@@ -76,6 +76,8 @@ def test_step_crosses_typed() -> None:
         "twist [+1.000, +0.000, +0.000] mm, 0.5000 deg about [+0.000, +0.000, +1.000]"
     )
     assert Step.from_core(twist.core()) == twist
+    # any sequence of three numbers is taken for the vectors
+    assert _core.Step(_core.StepKind.Translate, delta_m=np.array([1, 2, 3])).delta_m == (1, 2, 3)
     # values a kind has no use for read as zero
     assert _core.Step(_core.StepKind.Rotate, axis=1, delta_m=(1.0, 0.0, 0.0)).delta_m == (0, 0, 0)
     with pytest.raises(cr.CablerefError, match="kind"):

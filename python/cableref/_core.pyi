@@ -210,8 +210,8 @@ class Step:
         kind: StepKind,
         axis: int = 0,
         angle_rad: float = 0.0,
-        delta_m: _V3 = ...,
-        rotvec_rad: _V3 = ...,
+        delta_m: _Vec = ...,
+        rotvec_rad: _Vec = ...,
     ) -> Self: ...
     @property
     def kind(self) -> StepKind: ...

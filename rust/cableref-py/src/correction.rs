@@ -300,15 +300,21 @@ pub struct PyStep {
 #[pymethods]
 impl PyStep {
     #[new]
-    #[pyo3(signature = (kind, axis=0, angle_rad=0.0, delta_m=(0.0, 0.0, 0.0), rotvec_rad=(0.0, 0.0, 0.0)))]
-    fn new(kind: PyStepKind, axis: usize, angle_rad: f64, delta_m: V3, rotvec_rad: V3) -> PyStep {
+    #[pyo3(signature = (kind, axis=0, angle_rad=0.0, delta_m=[0.0, 0.0, 0.0], rotvec_rad=[0.0, 0.0, 0.0]))]
+    fn new(
+        kind: PyStepKind,
+        axis: usize,
+        angle_rad: f64,
+        delta_m: [f64; 3],
+        rotvec_rad: [f64; 3],
+    ) -> PyStep {
         PyStep {
             inner: Step::from_parts(
                 kind.into(),
                 axis,
                 angle_rad,
-                Vector3::new(delta_m.0, delta_m.1, delta_m.2),
-                Vector3::new(rotvec_rad.0, rotvec_rad.1, rotvec_rad.2),
+                Vector3::from(delta_m),
+                Vector3::from(rotvec_rad),
             ),
         }
     }
