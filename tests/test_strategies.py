@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import cableref as cr
-import cableref.app.cell
 from _procedure_common import HOMING, drifted, fast_cfg, reference
 from cableref import _core
 from cableref.app.demo import run_demo
+from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.correction import CorrectionParams, Strategy, measurement_noise
 from cableref.procedure.log import read_log
 from cableref.robot.rotation import PoseError, exp
@@ -218,7 +218,7 @@ def test_correction_defaults_are_the_cores() -> None:
     assert p.core().saturation_angle == core.saturation_angle == math.radians(3.0)
     assert p.core().saturation_position == core.saturation_position == 5e-3
     assert (core.jacobian_scale, core.jacobian_radius, core.noise_floor) == (0.5, 0.02, 0.1)
-    assert cr.config.ProcedureConfig().correction == p
+    assert ProcedureConfig().correction == p
     assert core.noise_floor_si() == (0.1 * 0.1e-3, 0.1 * math.radians(0.01))
     with pytest.raises(cr.CablerefError, match="jacobian_radius"):
         _core.CorrectionParams(jacobian_radius=0.0)

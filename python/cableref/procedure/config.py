@@ -7,15 +7,18 @@ from dataclasses import dataclass
 from cableref.base.domain import SettleMode, StrategyName
 from cableref.procedure.correction import CorrectionParams
 
+#: The thresholds' and saturations' defaults are the core's (written once, in the Rust core).
+_CORRECTION = CorrectionParams()
+
 
 @dataclass(frozen=True)
 class ProcedureConfig:
     """``[procedure]``: thresholds, saturations, timing and safety of the referencing procedure."""
 
-    threshold_angle_deg: float = 0.01
-    threshold_position_mm: float = 0.1
-    saturation_angle_deg: float = 3.0
-    saturation_position_mm: float = 5.0
+    threshold_angle_deg: float = _CORRECTION.threshold_angle_deg
+    threshold_position_mm: float = _CORRECTION.threshold_position_mm
+    saturation_angle_deg: float = _CORRECTION.saturation_angle_deg
+    saturation_position_mm: float = _CORRECTION.saturation_position_mm
     settle_s: float = 2.0
     window_s: float = 2.5
     min_frames: int = 5
