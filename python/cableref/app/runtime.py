@@ -38,10 +38,9 @@ class CellRuntime:
     source: FrameSource
     clock: Clock
     sensor: PoseSensor
+    #: The R_og the procedure works with (the cell's, or the simulator's given one).
+    R_og: F64
     sim: SimCell | None = None  # the SimCell when simulated: its ground truth
-    R_og: F64 | None = (
-        None  # the R_og the procedure works with (the cell's, or the simulator's given)
-    )
     closers: list[Callable[[], None]] = field(default_factory=list)
 
     def close(self) -> None:

@@ -16,6 +16,7 @@ import numpy as np
 
 from cableref import _core
 from cableref.base.arrays import F64, pose6
+from cableref.base.domain import Mounting
 from cableref.base.errors import InputError
 from cableref.robot.rotation import PoseError, angle_between
 from cableref.vision.filters import PoseEstimate
@@ -186,7 +187,7 @@ class Strategy:
 
 
 def measurement_noise(
-    estimate: PoseEstimate, mounting: str, params: CorrectionParams
+    estimate: PoseEstimate, mounting: Mounting, params: CorrectionParams
 ) -> tuple[float, float]:
     """Standard errors ``(position m, rotation rad)`` of a measurement window's mean.
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from cableref.base.arrays import F64
 from cableref.base.clock import Clock
+from cableref.base.domain import Mounting
 from cableref.base.errors import CablerefError, InputError, ProcedureError
 from cableref.camera.base import FrameSource
 from cableref.robot.rotation import log
@@ -44,7 +45,7 @@ def measure_window(
     clock: Clock,
     *,
     window_s: float,
-    mounting: str,
+    mounting: Mounting,
     min_frames: int = 5,
     max_reprojection_px: float = 1.0,
     frame_timeout_s: float = 5.0,

@@ -34,7 +34,7 @@ import numpy as np
 from cableref import _core
 from cableref.base.arrays import F64
 from cableref.base.clock import Clock
-from cableref.base.domain import MOUNTINGS
+from cableref.base.domain import MOUNTINGS, Mounting
 from cableref.base.errors import CablerefError, InputError, ProcedureError
 from cableref.camera.base import FrameSource
 from cableref.procedure.config import ProcedureConfig
@@ -164,7 +164,7 @@ def _measure(
     sensor: PoseSensor,
     clock: Clock,
     proc: ProcedureConfig,
-    mounting: str,
+    mounting: Mounting,
 ) -> Measurement:
     from cableref.procedure.run import measure
 
@@ -217,7 +217,7 @@ def estimate_rog(
     *,
     proc: ProcedureConfig,
     limits: MotionLimits,
-    mounting: str,
+    mounting: Mounting,
     step_m: float = 0.005,
     repeats: int = 1,
     rotate_probes: bool = False,

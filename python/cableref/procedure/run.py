@@ -12,33 +12,57 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cableref import _core
 from cableref.base.arrays import F64
 from cableref.base.clock import Clock
-from cableref.base.errors import InputError, ProcedureError, TrajectoryError
+from cableref.base.domain import Mounting
+from cableref.base.errors import DeviceError, InputError, ProcedureError, TrajectoryError
 from cableref.camera.base import FrameSource
 from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.controller import Controller, plan_move
-from cableref.procedure.correction import Strategy, apply_step, error_metric, measurement_noise
-from cableref.procedure.log import RunLog
+from cableref.procedure.correction import (
+    Step,
+    Strategy,
+    apply_step,
+    error_metric,
+    measurement_noise,
+)
+from cableref.procedure.log import Event, RunLog
 from cableref.procedure.measure import Measurement, measure_window
 from cableref.procedure.targets import Target
-from cableref.robot.rotation import PoseError, matrix_from_euler, pose_error
-from cableref.robot.trajectory import MotionLimits
+from cableref.robot.rotation import PoseError, euler_from_matrix, matrix_from_euler, pose_error
+from cableref.robot.trajectory import MotionLimits, Trajectory
 from cableref.vision import PoseSensor
 
 Progress = Callable[[dict[str, Any]], None]
+
+#: How a run ended: converged, or one of the safety stops (the supervisor's, the timeout, a lost
+#: pattern, a correction refused by the limits), or ended by an exception: a lost link or device
+#: (``link_lost``), Ctrl-C or SIGTERM (``interrupted``), anything else (``error``).
+RunStatus = Literal[
+    "converged",
+    "max_iterations",
+    "stalled",
+    "diverged",
+    "timeout",
+    "pattern_lost",
+    "limits",
+    "link_lost",
+    "interrupted",
+    "error",
+]
 
 
 @dataclass
 class ReferenceResult:
     """How a referencing run ended."""
 
-    status: str  # converged, max_iterations, stalled, diverged, timeout, pattern_lost, limits
+    status: RunStatus
     iterations: int
     message: str
     start_pose: F64
@@ -83,7 +107,7 @@ def measure(
     sensor: PoseSensor,
     clock: Clock,
     proc: ProcedureConfig,
-    mounting: str,
+    mounting: Mounting,
     fresh_after: float | None = None,
 ) -> Measurement:
     f = proc.early_stop_fraction
@@ -113,95 +137,129 @@ def run_reference(
     *,
     proc: ProcedureConfig,
     limits: MotionLimits,
-    R_og: Any,
-    mounting: str,
+    R_og: ArrayLike,
+    mounting: Mounting,
     log: RunLog,
     progress: Progress | None = None,
 ) -> ReferenceResult:
-    """Bring the measured relative pose back to ``target`` (the paper's strategy)."""
+    """Bring the measured relative pose back to ``target`` (the paper's procedure, or the
+    strategy of ``proc``).
+
+    Every way the run ends writes the log's ``end`` record: the stops the supervisor decides, and
+    any exception inside the loop (a lost link, a camera failure, Ctrl-C), which first halts the
+    controller and then propagates."""
     if target.mounting != mounting:
         raise InputError(
             f"target {target.name!r} was recorded with mounting {target.mounting!r}, "
             f"this cell has {mounting!r}"
         )
-    params = proc.correction
-    R_og = np.asarray(R_og, dtype=np.float64)
-    t0 = clock.now()
-    start = controller.commanded_pose()
-    lever_o = matrix_from_euler(start[3:]) @ np.asarray(proc.lever_guess_m, dtype=np.float64)
-    strategy = Strategy(proc.strategy, params, lever_m=lever_o)
-    log.write(
-        "start", target=target.name, commanded=start, strategy=proc.strategy, params=params.__dict__
-    )
-    moves = 0
-    # The one stop/go decision (converged, budget, divergence by phase, stall), in the core.
-    supervisor = _core.Supervisor(
-        max_iterations=proc.max_iterations,
-        divergence_iterations=proc.divergence_iterations,
-        stall_iterations=proc.stall_iterations,
-    )
-    history: list[dict[str, Any]] = []
-    err: PoseError | None = None
-    fresh_after: float | None = None
+    return _Referencing(
+        target, controller, source, sensor, clock, proc, limits, R_og, mounting, log, progress
+    ).run()
 
-    def finish(status: str, message: str) -> ReferenceResult:
-        res = ReferenceResult(
-            status=status,
-            iterations=moves,
-            message=message,
-            start_pose=start,
-            final_commanded=controller.commanded_pose(),
-            elapsed_s=clock.now() - t0,
-            final_error=error_dict(err) if err is not None else {},
-            history=history,
-            learned_rog_error_deg=strategy.rog_error_deg,
+
+def _status_of(exc: BaseException) -> RunStatus:
+    """The status of a run that ``exc`` ended, by the exception's class (no message is read)."""
+    if isinstance(exc, KeyboardInterrupt | SystemExit):
+        return "interrupted"
+    if isinstance(exc, DeviceError):
+        return "link_lost"
+    return "error"
+
+
+class _Referencing:
+    """One referencing run: the loop orchestrates (measure, decide, move, settle); the decisions
+    are the core's (the correction law, eqs. 10 to 15, and the supervisor's stop/go)."""
+
+    def __init__(
+        self,
+        target: Target,
+        controller: Controller,
+        source: FrameSource,
+        sensor: PoseSensor,
+        clock: Clock,
+        proc: ProcedureConfig,
+        limits: MotionLimits,
+        R_og: ArrayLike,
+        mounting: Mounting,
+        log: RunLog,
+        progress: Progress | None,
+    ) -> None:
+        self.target, self.controller, self.source = target, controller, source
+        self.sensor, self.clock, self.proc, self.limits = sensor, clock, proc, limits
+        self.mounting, self.log, self.progress = mounting, log, progress
+        self.params = proc.correction
+        self.R_og = np.asarray(R_og, dtype=np.float64)
+        self.t0 = clock.now()
+        self.start = controller.commanded_pose()
+        lever_o = matrix_from_euler(self.start[3:]) @ np.asarray(proc.lever_guess_m, np.float64)
+        self.strategy = Strategy(proc.strategy, self.params, lever_m=lever_o)
+        # The one stop/go decision (converged, budget, divergence by phase, stall), in the core.
+        self.supervisor = _core.Supervisor(
+            max_iterations=proc.max_iterations,
+            divergence_iterations=proc.divergence_iterations,
+            stall_iterations=proc.stall_iterations,
         )
-        log.write("end", **res.to_dict())
-        if progress:
-            progress({"event": "end", **res.to_dict()})
-        return res
+        self.moves = 0
+        self.history: list[dict[str, Any]] = []
+        self.err: PoseError | None = None
+        self.fresh_after: float | None = None
+        self.ended = False
 
-    while True:
-        if clock.now() - t0 > proc.timeout_s:
-            controller.halt()
-            return finish("timeout", f"not converged within timeout_s = {proc.timeout_s} s")
+    def run(self) -> ReferenceResult:
+        self.log.write(
+            Event.START,
+            target=self.target.name,
+            commanded=self.start,
+            strategy=self.proc.strategy,
+            params=self.params.__dict__,
+        )
         try:
-            m = measure(source, sensor, clock, proc, mounting, fresh_after)
+            while True:
+                res = self._iteration()
+                if res is not None:
+                    return res
+        except BaseException as exc:
+            if not self.ended:
+                self._halt_after(exc)
+            raise
+
+    def _halt_after(self, exc: BaseException) -> None:
+        """Halt the controller and write the end record for a run that ``exc`` ended; neither
+        may hide ``exc``."""
+        try:
+            self.controller.halt()
+        except Exception as halt_exc:  # noqa: BLE001 - the halt is attempted; exc is what matters
+            exc.add_note(f"halting the controller failed too: {halt_exc}")
+        try:
+            self._finish(_status_of(exc), f"{type(exc).__name__}: {exc}")
+        except Exception as log_exc:  # noqa: BLE001
+            exc.add_note(f"writing the end record failed too: {log_exc}")
+
+    def _iteration(self) -> ReferenceResult | None:
+        """One measure-decide-move cycle; the result when the run ends here."""
+        proc, controller = self.proc, self.controller
+        if self.clock.now() - self.t0 > proc.timeout_s:
+            return self._stop("timeout", f"not converged within timeout_s = {proc.timeout_s} s")
+        try:
+            m = measure(self.source, self.sensor, self.clock, proc, self.mounting, self.fresh_after)
         except ProcedureError as exc:
-            controller.halt()
-            return finish("pattern_lost", str(exc))
-        err = pose_error(R_og, m.R_gp, target.R, m.c, target.c)
-        step = strategy.decide(err, measurement_noise(m.estimate, mounting, params))
-        a_m, p_m = error_metric(err, params)
-        rec = {
-            "iteration": moves,
-            **error_dict(err),
-            "c_m": m.c.tolist(),
-            "euler_gp_deg": np.degrees(_euler(m.R_gp)).tolist(),
-            "std_mm": m.estimate.std_mm.tolist(),
-            "std_deg": m.estimate.std_deg.tolist(),
-            "n_frames": m.estimate.n_frames,
-            "t_start": m.t_start,
-            "t_end": m.t_end,
-            "step": step.to_dict(),
-            "commanded": controller.commanded_pose().tolist(),
-        }
-        history.append(rec)
-        log.write("measure", **rec)
-        if progress:
-            progress({"event": "measure", **rec, "describe": step.describe()})
-        verdict = supervisor.decide(moves, step.core(), a_m, p_m)
+            return self._stop("pattern_lost", str(exc))
+        err = pose_error(self.R_og, m.R_gp, self.target.R, m.c, self.target.c)
+        self.err = err
+        step = self.strategy.decide(err, measurement_noise(m.estimate, self.mounting, self.params))
+        self._record(m, err, step)
+        a_m, p_m = error_metric(err, self.params)
+        verdict = self.supervisor.decide(self.moves, step.core(), a_m, p_m)
         outcome = verdict.outcome
         if outcome == _core.Outcome.Converged:
-            return finish("converged", f"converged after {moves} corrections")
+            return self._finish("converged", f"converged after {self.moves} corrections")
         if outcome == _core.Outcome.MaxIterations:
-            controller.halt()
-            return finish("max_iterations", f"not converged in max_iterations = {moves}")
+            return self._stop("max_iterations", f"not converged in max_iterations = {self.moves}")
         if outcome == _core.Outcome.Stalled:
             assert verdict.best is not None
             best = verdict.best
-            controller.halt()
-            return finish(
+            return self._stop(
                 "stalled",
                 f"no progress in {proc.stall_iterations} corrections (best errors "
                 f"{best[0]:.2f} and {best[1]:.2f} thresholds in orientation and position): the "
@@ -209,45 +267,87 @@ def run_reference(
             )
         if outcome == _core.Outcome.Diverged:
             msg = f"diverging: the {step.kind} error grew {verdict.growing} times in a row"
-            log.write("diverged", message=msg)
-            _return_to(controller, start, limits, proc, clock, log)
-            return finish("diverged", msg + "; returned to the start pose")
+            self.log.write(Event.DIVERGED, message=msg)
+            _return_to(controller, self.start, self.limits, proc, self.clock, self.log)
+            return self._finish("diverged", msg + "; returned to the start pose")
         new_cmd = apply_step(controller.commanded_pose(), step)
         try:
-            traj = plan_move(controller, new_cmd, limits=limits, min_duration=proc.min_move_s)
+            traj = plan_move(controller, new_cmd, limits=self.limits, min_duration=proc.min_move_s)
         except TrajectoryError as exc:
-            strategy.cancel()
-            controller.halt()
-            return finish("limits", f"correction refused before sending: {exc}")
-        log.write(
-            "command",
-            iteration=moves,
+            self.strategy.cancel()
+            return self._stop("limits", f"correction refused before sending: {exc}")
+        self._move(traj, step)
+        return None
+
+    def _record(self, m: Measurement, err: PoseError, step: Step) -> None:
+        rec = {
+            "iteration": self.moves,
+            **error_dict(err),
+            "c_m": m.c.tolist(),
+            "euler_gp_deg": np.degrees(euler_from_matrix(m.R_gp)).tolist(),
+            "std_mm": m.estimate.std_mm.tolist(),
+            "std_deg": m.estimate.std_deg.tolist(),
+            "n_frames": m.estimate.n_frames,
+            "t_start": m.t_start,
+            "t_end": m.t_end,
+            "step": step.to_dict(),
+            "commanded": self.controller.commanded_pose().tolist(),
+        }
+        self.history.append(rec)
+        self.log.write(Event.MEASURE, **rec)
+        if self.progress:
+            self.progress({"event": "measure", **rec, "describe": step.describe()})
+
+    def _move(self, traj: Trajectory, step: Step) -> None:
+        """Send the checked move, wait for it, then settle (a fixed time, or by the camera's
+        capture stamps: the next window skips the frames taken before the move ended)."""
+        proc, clock = self.proc, self.clock
+        self.log.write(
+            Event.COMMAND,
+            iteration=self.moves,
             start=traj.start,
             end=traj.end,
             duration_s=traj.duration,
             step=step.to_dict(),
         )
         t_move = clock.now()
-        controller.move_along(traj)
-        controller.wait_idle(traj.duration + proc.frame_timeout_s)
-        moves += 1
+        self.controller.move_along(traj)
+        self.controller.wait_idle(traj.duration + proc.frame_timeout_s)
+        self.moves += 1
         if proc.settle_mode == "timestamps":
-            fresh_after = clock.now() + proc.vibration_settle_s
+            self.fresh_after = clock.now() + proc.vibration_settle_s
         else:
             clock.sleep(proc.settle_s)
-        log.write(
-            "moved",
-            iteration=moves,
+        self.log.write(
+            Event.MOVED,
+            iteration=self.moves,
             t_move=t_move,
             duration_s=traj.duration,
             settled_at=clock.now(),
         )
 
+    def _stop(self, status: RunStatus, message: str) -> ReferenceResult:
+        """A safety stop: halt the controller, then end the run."""
+        self.controller.halt()
+        return self._finish(status, message)
 
-def _euler(R: F64) -> F64:
-    from cableref.robot.rotation import euler_from_matrix
-
-    return euler_from_matrix(R)
+    def _finish(self, status: RunStatus, message: str) -> ReferenceResult:
+        self.ended = True
+        res = ReferenceResult(
+            status=status,
+            iterations=self.moves,
+            message=message,
+            start_pose=self.start,
+            final_commanded=self.controller.commanded_pose(),
+            elapsed_s=self.clock.now() - self.t0,
+            final_error=error_dict(self.err) if self.err is not None else {},
+            history=self.history,
+            learned_rog_error_deg=self.strategy.rog_error_deg,
+        )
+        self.log.write(Event.END, **res.to_dict())
+        if self.progress:
+            self.progress({"event": "end", **res.to_dict()})
+        return res
 
 
 def _return_to(
@@ -262,11 +362,11 @@ def _return_to(
         traj = plan_move(controller, pose, limits=limits, min_duration=proc.min_move_s)
     except TrajectoryError as exc:
         controller.halt()
-        log.write("return_refused", message=str(exc))
+        log.write(Event.RETURN_REFUSED, message=str(exc))
         return
     controller.move_along(traj)
     controller.wait_idle(traj.duration + proc.frame_timeout_s)
-    log.write("returned", pose=pose)
+    log.write(Event.RETURNED, pose=pose)
 
 
 def record_target(
@@ -277,7 +377,7 @@ def record_target(
     controller: Controller,
     *,
     proc: ProcedureConfig,
-    mounting: str,
+    mounting: Mounting,
     cell: str = "",
     window_s: float | None = None,
 ) -> Target:

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from cableref.base.arrays import F64
+from cableref.base.domain import Mounting
 from cableref.base.errors import ConfigError, InputError
 from cableref.base.files import atomic_write_text
 
@@ -31,7 +32,7 @@ class Target:
     c_m: list[float]
     R_gp: list[list[float]]
     commanded_pose: list[float]
-    mounting: str
+    mounting: Mounting
     pattern: str
     camera: dict[str, Any]
     spread: dict[str, Any]

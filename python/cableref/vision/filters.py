@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cableref.base.domain import MOUNTINGS
+from cableref.base.domain import MOUNTINGS, Mounting
 from cableref.base.errors import VisionError
 from cableref.robot import rotation
 from cableref.vision.pose import PoseMeasurement
@@ -99,7 +99,7 @@ def wma(poses: Sequence[NDArray[Any]], window: int | None = None) -> NDArray[np.
 
 
 def procedure_pose(
-    T_cw: NDArray[Any], mounting: str
+    T_cw: NDArray[Any], mounting: Mounting
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The procedure's ``(c, R_gp)`` from a pattern-to-camera pose (docs/DESIGN.md conventions).
 
@@ -136,7 +136,7 @@ class PoseEstimate:
     n_outliers: int
     reprojection_rms_px: float
 
-    def procedure_pose(self, mounting: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def procedure_pose(self, mounting: Mounting) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(c, R_gp)`` for ``"camera_fixed"`` or ``"camera_on_platform"``."""
         return procedure_pose(self.T_cw, mounting)
 
