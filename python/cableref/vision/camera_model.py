@@ -1,6 +1,6 @@
 """The pinhole camera model with OpenCV distortion, and its files.
 
-``camera.toml`` (written by ``cableref calibrate``)::
+``camera.toml`` (written by ``cableref calibrate``; ``-o camera.yaml`` writes ROS camera_info)::
 
     image_size = [640, 480]                 # [w, h] px
     camera_matrix = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]
@@ -9,8 +9,9 @@
     per_view_rms_px = [...]
     pattern = "chessboard:9x6:25"
 
-:meth:`Camera.from_file` reads that and OpenCV FileStorage files (YAML, XML, JSON) such as the
-``left_intrinsics.yml`` of OpenCV's calibration sample.
+:meth:`Camera.from_file` reads that, ROS camera_info YAML and OpenCV FileStorage files (YAML,
+XML, JSON) such as the ``left_intrinsics.yml`` of OpenCV's calibration sample
+(:mod:`cableref.vision.camera_files`).
 """
 
 from __future__ import annotations
@@ -62,8 +63,12 @@ class Camera:
             raise ConfigError(
                 "camera_matrix: expected [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0"
             )
-        d = np.asarray(self.dist_coeffs if self.dist_coeffs is not None else [], dtype=np.float64)
-        d = d.reshape(-1)
+        try:
+            d = np.asarray(
+                self.dist_coeffs if self.dist_coeffs is not None else [], dtype=np.float64
+            ).reshape(-1)
+        except (TypeError, ValueError):
+            raise ConfigError("dist_coeffs: not a list of numbers") from None
         if d.size == 0:
             d = np.zeros(5)
         if d.size not in (4, 5, 8, 12, 14) or not np.all(np.isfinite(d)):
@@ -116,22 +121,11 @@ class Camera:
 
     @classmethod
     def from_file(cls, path: str | Path) -> Camera:
-        """Read ``camera.toml`` or an OpenCV FileStorage file (``.yml``, ``.yaml``, ``.xml``,
-        ``.json``, optionally gzipped)."""
-        p = Path(path)
-        if not p.exists():
-            raise ConfigError(f"{p}: no such camera file")
-        if not p.is_file():
-            raise ConfigError(f"{p}: not a file")
-        suffixes = "".join(p.suffixes).lower()
-        if suffixes.endswith(".toml"):
-            return cls._from_toml(p)
-        if any(suffixes.endswith(s) for s in (".yml", ".yaml", ".xml", ".json", ".gz")):
-            return cls._from_filestorage(p)
-        head = p.read_bytes()[:64].lstrip()
-        if head.startswith((b"%YAML", b"<?xml", b"<opencv_storage", b"{")):
-            return cls._from_filestorage(p)
-        return cls._from_toml(p)
+        """Read ``camera.toml``, ROS camera_info YAML or an OpenCV calibration file (YAML, XML,
+        JSON, optionally gzipped); see :mod:`cableref.vision.camera_files`."""
+        from cableref.vision.camera_files import read_camera_file
+
+        return read_camera_file(path)
 
     @classmethod
     def _from_toml(cls, p: Path) -> Camera:
@@ -142,74 +136,35 @@ class Camera:
         for key in ("camera_matrix", "image_size"):
             if key not in data:
                 raise ConfigError(f"{p}: missing key {key!r}")
+        rms = data.get("rms_px")
+        if rms is not None and (isinstance(rms, bool) or not isinstance(rms, int | float)):
+            raise ConfigError(f"{p}: rms_px: expected a number, got {rms!r}")
+        per_view = data.get("per_view_rms_px", [])
+        if not isinstance(per_view, list) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in per_view
+        ):
+            raise ConfigError(f"{p}: per_view_rms_px: expected a list of numbers")
+        pattern = data.get("pattern")
+        if pattern is not None and not isinstance(pattern, str):
+            raise ConfigError(f"{p}: pattern: expected a pattern spec string, got {pattern!r}")
+        views = data.get("views", [])
+        if not isinstance(views, list):
+            raise ConfigError(f"{p}: views: expected a list of names")
+        size = data["image_size"]
+        if not isinstance(size, list) or len(size) != 2:
+            raise ConfigError(f"{p}: image_size: expected [w, h], got {size!r}")
         try:
             return cls(
                 camera_matrix=data["camera_matrix"],
                 dist_coeffs=data.get("dist_coeffs", []),
-                image_size=tuple(data["image_size"]),
-                rms_px=data.get("rms_px"),
-                per_view_rms_px=[float(v) for v in data.get("per_view_rms_px", [])],
-                pattern=data.get("pattern"),
-                views=[str(v) for v in data.get("views", [])],
+                image_size=(size[0], size[1]),
+                rms_px=None if rms is None else float(rms),
+                per_view_rms_px=[float(v) for v in per_view],
+                pattern=pattern,
+                views=[str(v) for v in views],
             )
         except ConfigError as exc:
             raise ConfigError(f"{p}: {exc}") from None
-
-    @classmethod
-    def _from_filestorage(cls, p: Path) -> Camera:
-        try:
-            fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-        except cv2.error as exc:
-            raise ConfigError(f"{p}: not an OpenCV FileStorage file ({exc.err})") from None
-        if not fs.isOpened():
-            raise ConfigError(f"{p}: cannot open as an OpenCV FileStorage file")
-        try:
-
-            def node(*names: str) -> Any:
-                for n in names:
-                    nd = fs.getNode(n)
-                    if not nd.empty():
-                        return nd
-                return None
-
-            km = node("camera_matrix", "cameraMatrix", "K", "intrinsics")
-            if km is None:
-                raise ConfigError(f"{p}: no camera_matrix (or cameraMatrix, K) node")
-            dm = node("distortion_coefficients", "dist_coeffs", "distCoeffs", "D")
-            dist = dm.mat() if dm is not None else None
-            wn, hn = node("image_width"), node("image_height")
-            if wn is not None and hn is not None:
-                size = (int(wn.real()), int(hn.real()))
-            else:
-                sn = node("image_size", "imageSize")
-                if sn is None:
-                    raise ConfigError(f"{p}: no image_width / image_height (or image_size) nodes")
-                if sn.isSeq():
-                    size = (int(sn.at(0).real()), int(sn.at(1).real()))
-                else:
-                    m = sn.mat().reshape(-1)
-                    size = (int(m[0]), int(m[1]))
-            rn = node("avg_reprojection_error", "rms", "rms_px")
-            rms = float(rn.real()) if rn is not None else None
-            pv = node("per_view_reprojection_errors")
-            per_view = [float(v) for v in pv.mat().reshape(-1)] if pv is not None else []
-            pattern = None
-            bw, bh, sq = node("board_width"), node("board_height"), node("square_size")
-            if bw is not None and bh is not None and sq is not None:
-                pattern = f"chessboard:{int(bw.real())}x{int(bh.real())}:{sq.real() * 1000:g}"
-            try:
-                return cls(
-                    km.mat(),
-                    dist if dist is not None else np.zeros(5),
-                    size,
-                    rms,
-                    per_view,
-                    pattern,
-                )
-            except ConfigError as exc:
-                raise ConfigError(f"{p}: {exc}") from None
-        finally:
-            fs.release()
 
     def to_dict(self) -> dict[str, Any]:
         """The keys of camera.toml (and of ``cableref calibrate --json``)."""
