@@ -10,7 +10,7 @@ import numpy as np
 import typer
 
 from cableref.base.errors import VisionError
-from cableref.cli._common import out, print_json
+from cableref.cli._common import console, out, print_json
 
 
 def _finite(x: float | None) -> float | None:
@@ -18,7 +18,10 @@ def _finite(x: float | None) -> float | None:
 
 
 def calibrate(
-    images: Annotated[list[Path], typer.Argument(help="Calibration views (image files).")],
+    images: Annotated[
+        list[Path] | None,
+        typer.Argument(help="Calibration views (image files); or give --source instead."),
+    ] = None,
     pattern: Annotated[
         str,
         typer.Option(
@@ -26,9 +29,21 @@ def calibrate(
             help="Pattern spec: 'chessboard:9x6:26.1' (inner corners, square mm) or "
             "'charuco:5x7:40:20:DICT_6X6_250' (squares, square mm, marker mm, dictionary).",
         ),
-    ],
+    ] = "",
+    source: Annotated[
+        str | None,
+        typer.Option(
+            "--source",
+            help="Calibrate live: an MJPEG URL (http://...), a device (0), a folder or glob of "
+            "frames, a video file, or 'sim' (a simulated board in front of a simulated camera). "
+            "Views are taken when the board is still and new, until the coverage is complete.",
+        ),
+    ] = None,
     output: Annotated[
-        Path, typer.Option("-o", "--output", help="Camera file to write (TOML).")
+        Path,
+        typer.Option(
+            "-o", "--output", help="Camera file to write: .toml (cableref) or .yaml (ROS)."
+        ),
     ] = Path("camera.toml"),
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     plot: Annotated[
@@ -53,47 +68,201 @@ def calibrate(
         float,
         typer.Option(help="Leave out views above this many times the median RMS (0: keep all)."),
     ] = 3.0,
+    views: Annotated[
+        int | None,
+        typer.Option("--views", help="--source: stop at this many views, covered or not."),
+    ] = None,
+    min_views: Annotated[
+        int, typer.Option(help="--source: views needed besides complete coverage.")
+    ] = 10,
+    still_frames: Annotated[
+        int,
+        typer.Option(help="--source: detections the board must be still over (1: every frame)."),
+    ] = 3,
+    still_px: Annotated[
+        float, typer.Option(help="--source: largest corner motion over them that is 'still' [px].")
+    ] = 0.5,
+    timeout: Annotated[
+        float, typer.Option(help="--source: give up after this many seconds [s].")
+    ] = 300.0,
+    save_views: Annotated[
+        Path | None,
+        typer.Option(help="--source: also save the views taken as PNG files in this folder."),
+    ] = None,
 ) -> None:
-    """Calibrate a camera from views of a chessboard or ChArUco board; write camera.toml."""
+    """Calibrate a camera from views of a chessboard or ChArUco board; write the camera file.
+
+    With image files, every file is a view. With --source, views are taken from the live camera
+    as ROS's camera_calibration does: when the board is still and adds position (x, y), size or
+    tilt (skew), with progress bars, until the coverage is complete or --views N are in.
+    """
     from cableref.vision.calibrate import calibrate as run_calibration
+    from cableref.vision.camera_files import write_camera_file
     from cableref.vision.pattern import Pattern
 
+    if not pattern:
+        raise VisionError("--pattern: required, e.g. 'chessboard:9x6:25'")
     pat = Pattern.parse(pattern)
     if detector not in ("classic", "sb"):
         raise VisionError(f"--detector: {detector!r} is not 'classic' or 'sb'")
     if subpix_window < 1:
         raise VisionError(f"--subpix-window: must be >= 1, got {subpix_window}")
+    if bool(images) == (source is not None):
+        raise VisionError("calibrate: give either image files or --source, not both or neither")
+    det = None if pat.kind == "charuco" else detector
+    window = subpix_window if pat.kind == "chessboard" else None
+    live: dict[str, Any] | None = None
+    inputs: list[Any]
+    if source is not None:
+        from cableref.app.calibrate_live import LiveSettings, capture_summary, check_enough
+
+        settings = LiveSettings(
+            max_views=views,
+            min_views=min_views,
+            still_frames=still_frames,
+            still_px=still_px,
+            timeout_s=timeout,
+            detector=det,  # type: ignore[arg-type]
+            subpix_window=window,
+            save_dir=save_views,
+        )
+        settings.check()
+        cap = _capture_live(source, pat, settings)
+        check_enough(cap, settings)
+        inputs, names = list(cap.images), list(cap.names)
+        live = capture_summary(cap)
+        live["source"] = _display_source(source)
+    else:
+        assert images is not None
+        inputs, names = [str(p) for p in images], [Path(p).name for p in images]
     result = run_calibration(
-        [str(p) for p in images],
+        inputs,
         pat,
-        detector=None if pat.kind == "charuco" else detector,  # type: ignore[arg-type]
-        subpix_window=subpix_window if pat.kind == "chessboard" else None,
+        detector=det,  # type: ignore[arg-type]
+        subpix_window=window,
         fix_aspect_ratio=fix_aspect_ratio,
         release_object=release_object,
         outlier_factor=outlier_factor if outlier_factor > 0 else None,
+        names=names,
         plot=plot,
     )
-    result.camera.to_toml(output)
+    fmt = write_camera_file(result.camera, output)
     if json_out:
         d = result.to_dict()
         d["output"] = str(output)
+        d["format"] = fmt
         if plot is not None:
             d["plot"] = str(plot)
+        if live is not None:
+            d["live"] = live
         print_json(d)
         return
     cam = result.camera
-    out.print(f"calibrated {len(result.used)} of {len(images)} views with {pat}")
+    out.print(f"calibrated {len(result.used)} of {len(inputs)} views with {pat}", markup=False)
+    if live is not None and not live["coverage_complete"]:
+        out.print(
+            f"  coverage incomplete ({live['stop_reason']}): "
+            + ", ".join(f"{k} {v * 100:.0f} %" for k, v in live["coverage"].items()),
+            markup=False,
+        )
     out.print(f"  fx = {cam.fx:.3f}  fy = {cam.fy:.3f}  cx = {cam.cx:.3f}  cy = {cam.cy:.3f} px")
     out.print("  dist = [" + ", ".join(f"{v:.5g}" for v in cam.dist_coeffs) + "]")
     out.print(f"  RMS = {result.rms_px:.4f} px")
     if result.missing:
-        out.print("  pattern not found in: " + ", ".join(result.missing))
+        out.print("  pattern not found in: " + ", ".join(result.missing), markup=False)
     if result.outliers:
         out.print(
             "  left out as outliers: "
-            + ", ".join(f"{n} ({e:.3f} px)" for n, e in result.outliers.items())
+            + ", ".join(f"{n} ({e:.3f} px)" for n, e in result.outliers.items()),
+            markup=False,
         )
-    out.print(f"  wrote {output}" + (f" and {plot}" if plot is not None else ""))
+    out.print(
+        f"  wrote {output} ({fmt})" + (f" and {plot}" if plot is not None else ""), markup=False
+    )
+
+
+def _display_source(source: str) -> str:
+    from cableref.camera.base import redact_url
+
+    return redact_url(source) if "://" in source else source
+
+
+def _capture_live(source: str, pat: Any, settings: Any) -> Any:
+    """Open the source, take views with a live display on stderr (rich), close the source."""
+    from rich.live import Live
+    from rich.markup import escape
+
+    from cableref.app.calibrate_live import LiveState, capture_views
+    from cableref.camera import open_source
+
+    if source == "sim":
+        from cableref.sim.calib_board import BoardSweep
+
+        src: Any = BoardSweep(pat)
+    else:
+        src = open_source(source, timeout=settings.frame_timeout_s)
+    shown = escape(_display_source(source))
+
+    def view(state: LiveState) -> Any:
+        return _coverage_table(state, shown, settings.max_views)
+
+    with src, Live(view(LiveState()), console=console, refresh_per_second=8) as display:
+
+        def update(state: LiveState) -> None:
+            if state.event == "view" and state.last_params is not None:
+                x, y, size, skew = state.last_params
+                display.console.print(
+                    f"view {state.views:2d} taken: x {x:.2f}  y {y:.2f}  size {size:.2f}  "
+                    f"skew {skew:.2f}",
+                    markup=False,
+                    highlight=False,
+                )
+            display.update(view(state))
+
+        cap = capture_views(src, pat, settings, on_update=update)
+        display.update(view(cap.state))
+    console.line()  # the live table ends without a newline when stderr is not a terminal
+    console.print(
+        f"stopped ({cap.stop_reason}) after {cap.state.elapsed_s:.0f} s: "
+        f"{len(cap.images)} views of {cap.state.frames} frames",
+        markup=False,
+        highlight=False,
+    )
+    return cap
+
+
+def _coverage_table(state: Any, source: str, max_views: int | None) -> Any:
+    """ROS camera_calibration's bars: x, y, size, skew (green when full), the view count."""
+    from rich.progress_bar import ProgressBar
+    from rich.table import Table
+
+    from cableref.vision.coverage import PARAM_NAMES
+
+    table = Table.grid(padding=(0, 1))
+    table.add_column(justify="right")
+    table.add_column(width=30)
+    table.add_column(justify="right")
+    for name, value in zip(PARAM_NAMES, state.progress, strict=True):
+        done = value >= 1.0
+        bar = ProgressBar(
+            total=1.0,
+            completed=min(value, 1.0),
+            width=30,
+            complete_style="green" if done else "yellow",
+            finished_style="green",
+        )
+        table.add_row(name, bar, f"{value * 100:3.0f} %")
+    if not state.found:
+        board = "[red]board not found[/red]"
+    elif state.still:
+        board = "[green]still[/green]"
+    else:
+        board = f"[yellow]moving ({state.motion_px:.1f} px)[/yellow]"
+    count = f"{state.views}" + (f" / {max_views}" if max_views else "")
+    table.add_row("views", count, "")
+    table.add_row("board", board, "")
+    table.add_row("source", f"{source} ({state.frames} frames, {state.elapsed_s:.0f} s)", "")
+    return table
 
 
 def pose(

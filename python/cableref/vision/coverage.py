@@ -145,15 +145,20 @@ class Stillness:
             self.motion_px = math.inf
             return False
         newest = self._recent[-1]
-        where = {int(i): k for k, i in enumerate(newest.ids)}
         motion = 0.0
         for old in list(self._recent)[:-1]:
-            pairs = [(k, where[int(i)]) for k, i in enumerate(old.ids) if int(i) in where]
-            if len(pairs) < self.min_shared:
-                self.motion_px = math.inf
-                return False
-            a = old.image_points[[p[0] for p in pairs]]
-            b = newest.image_points[[p[1] for p in pairs]]
-            motion = max(motion, float(np.max(np.linalg.norm(a - b, axis=1))))
+            motion = max(motion, corner_motion(old, newest, self.min_shared))
         self.motion_px = motion
         return motion <= self.tolerance_px
+
+
+def corner_motion(a: Corners, b: Corners, min_shared: int = 4) -> float:
+    """The largest distance a corner seen in both ``a`` and ``b`` moved (px); inf when fewer than
+    ``min_shared`` corners are in both."""
+    where = {int(i): k for k, i in enumerate(b.ids)}
+    pairs = [(k, where[int(i)]) for k, i in enumerate(a.ids) if int(i) in where]
+    if len(pairs) < min_shared:
+        return math.inf
+    pa = a.image_points[[p[0] for p in pairs]]
+    pb = b.image_points[[p[1] for p in pairs]]
+    return float(np.max(np.linalg.norm(pa - pb, axis=1)))
