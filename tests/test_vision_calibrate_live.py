@@ -184,3 +184,34 @@ def _distort(xy: np.ndarray, d: np.ndarray) -> np.ndarray:
     xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
     yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
     return np.c_[xd, yd]
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "cableref", "calibrate", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_cli_timeout_and_usage_errors(tmp_path: Path) -> None:
+    out = tmp_path / "camera.toml"
+    r = _cli("--source", "sim", "--pattern", str(PAT), "-o", str(out), "--timeout", "1")
+    assert r.returncode == 2, r.stderr
+    text = " ".join(r.stderr.split())
+    assert "timed out after 1 s" in text and "no camera file written" in text
+    assert "Traceback" not in r.stderr and not out.exists()
+    r = _cli("x.png", "--source", "sim", "--pattern", str(PAT))
+    assert r.returncode == 2 and "either image files or --source" in r.stderr
+    r = _cli("--source", "sim", "--pattern", str(PAT), "--views", "2")
+    assert r.returncode == 2 and "--views: need at least 3" in r.stderr
+
+
+def test_cli_sim_views_to_toml(tmp_path: Path) -> None:
+    out = tmp_path / "camera.toml"
+    r = _cli("--source", "sim", "--pattern", str(PAT), "-o", str(out), "--views", "6", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["live"]["stop_reason"] == "views" and len(d["views"]) == 6
+    assert d["format"] == "camera.toml" and Camera.from_file(out).pattern == str(PAT)
