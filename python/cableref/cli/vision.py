@@ -92,9 +92,11 @@ def calibrate(
 ) -> None:
     """Calibrate a camera from views of a chessboard or ChArUco board; write the camera file.
 
-    With image files, every file is a view. With --source, views are taken from the live camera
-    as ROS's camera_calibration does: when the board is still and adds position (x, y), size or
-    tilt (skew), with progress bars, until the coverage is complete or --views N are in.
+    With image files, every file is a view.
+
+    With --source, views are taken as ROS's camera_calibration takes them (still and new).
+
+    It stops when the x, y, size and skew bars are full or --views N are in.
     """
     from cableref.vision.calibrate import calibrate as run_calibration
     from cableref.vision.camera_files import write_camera_file
