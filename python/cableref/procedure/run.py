@@ -153,8 +153,9 @@ def run_reference(
             f"target {target.name!r} was recorded with mounting {target.mounting!r}, "
             f"this cell has {mounting!r}"
         )
+    R = np.asarray(R_og, dtype=np.float64)
     return _Referencing(
-        target, controller, source, sensor, clock, proc, limits, R_og, mounting, log, progress
+        target, controller, source, sensor, clock, proc, limits, R, mounting, log, progress
     ).run()
 
 
@@ -167,31 +168,34 @@ def _status_of(exc: BaseException) -> RunStatus:
     return "error"
 
 
+@dataclass
 class _Referencing:
     """One referencing run: the loop orchestrates (measure, decide, move, settle); the decisions
     are the core's (the correction law, eqs. 10 to 15, and the supervisor's stop/go)."""
 
-    def __init__(
-        self,
-        target: Target,
-        controller: Controller,
-        source: FrameSource,
-        sensor: PoseSensor,
-        clock: Clock,
-        proc: ProcedureConfig,
-        limits: MotionLimits,
-        R_og: ArrayLike,
-        mounting: Mounting,
-        log: RunLog,
-        progress: Progress | None,
-    ) -> None:
-        self.target, self.controller, self.source = target, controller, source
-        self.sensor, self.clock, self.proc, self.limits = sensor, clock, proc, limits
-        self.mounting, self.log, self.progress = mounting, log, progress
+    target: Target
+    controller: Controller
+    source: FrameSource
+    sensor: PoseSensor
+    clock: Clock
+    proc: ProcedureConfig
+    limits: MotionLimits
+    R_og: F64
+    mounting: Mounting
+    log: RunLog
+    progress: Progress | None
+    moves: int = 0
+    history: list[dict[str, Any]] = field(default_factory=list)
+    err: PoseError | None = None
+    #: settle_mode "timestamps": the capture time the next window's frames must be taken after.
+    fresh_after: float | None = None
+    ended: bool = False
+
+    def __post_init__(self) -> None:
+        proc = self.proc
         self.params = proc.correction
-        self.R_og = np.asarray(R_og, dtype=np.float64)
-        self.t0 = clock.now()
-        self.start = controller.commanded_pose()
+        self.t0 = self.clock.now()
+        self.start = self.controller.commanded_pose()
         lever_o = matrix_from_euler(self.start[3:]) @ np.asarray(proc.lever_guess_m, np.float64)
         self.strategy = Strategy(proc.strategy, self.params, lever_m=lever_o)
         # The one stop/go decision (converged, budget, divergence by phase, stall), in the core.
@@ -200,11 +204,6 @@ class _Referencing:
             divergence_iterations=proc.divergence_iterations,
             stall_iterations=proc.stall_iterations,
         )
-        self.moves = 0
-        self.history: list[dict[str, Any]] = []
-        self.err: PoseError | None = None
-        self.fresh_after: float | None = None
-        self.ended = False
 
     def run(self) -> ReferenceResult:
         self.log.write(
