@@ -6,6 +6,7 @@ command round trip (write + acknowledgement, p50 / p99). Prints one JSON object.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import sys
 import time
@@ -84,7 +85,7 @@ def main() -> None:
         "robot": robot.name,
         "n_cables": robot.n_cables,
         "samples_per_chunk": samples_per_chunk(robot.n_cables),
-        "chunk_bytes": 3920,
+        "chunk_bytes": ctypes.sizeof(CableRefCommand),
     }
     out["stream_burst_real_time_plc"] = _stream(robot, 1.0, 2.0)
     out["stream_sustained_plc_at_20x"] = _stream(robot, 20.0, 5.0 if quick else 20.0)

@@ -1,49 +1,44 @@
-"""The Structured Text declarations in plc/twincat agree with cableref.plc.interface."""
+"""The TwinCAT declarations (parsed by blark) agree with the mirror cableref.plc.interface.
+
+The structures are compared through blark's syntax tree and the ctypes layout built from it (the
+layout the simulated PLC serves), never through regular expressions over the text: a declaration
+TwinCAT would read differently (another type, bound, order, a missing pack_mode) cannot pass.
+"""
 
 from __future__ import annotations
 
 import ctypes
-import re
-from pathlib import Path
+import hashlib
+import json
 
 import pytest
 
 from cableref.plc import interface as itf
+from cableref.plc.project import default_project
+from cableref.plc.stexec import ArrayT, EnumT, Sources, StructT, load_sources, type_name
 
-TWINCAT = Path(__file__).resolve().parents[1] / "plc" / "twincat"
-_COMMENT = re.compile(r"//[^\n]*|\(\*.*?\*\)", re.S)
-
-
-def _read(rel: str) -> str:
-    return _COMMENT.sub("", (TWINCAT / rel).read_text(encoding="utf-8"))
-
-
-def parse_struct(rel: str) -> tuple[str, bool, list[tuple[str, str, int]]]:
-    """(type name, pack_mode 1?, [(field, elementary type, element count)])."""
-    raw = (TWINCAT / rel).read_text(encoding="utf-8")
-    packed = "{attribute 'pack_mode' := '1'}" in raw
-    text = _read(rel)
-    name = re.search(r"TYPE\s+(\w+)\s*:", text)
-    body = re.search(r"STRUCT(.*?)END_STRUCT", text, re.S)
-    assert name and body, rel
-    fields = []
-    for m in re.finditer(r"(\w+)\s*:\s*([^;]+);", body.group(1)):
-        field, decl = m.group(1), m.group(2).strip()
-        arr = re.fullmatch(r"ARRAY\s*\[\s*(\d+)\s*\.\.\s*(\d+)\s*\]\s*OF\s+(\w+)", decl)
-        if arr:
-            fields.append((field, arr.group(3), int(arr.group(2)) - int(arr.group(1)) + 1))
-        else:
-            assert re.fullmatch(r"\w+", decl), f"{rel}: unparsed declaration {decl!r}"
-            fields.append((field, decl, 1))
-    return name.group(1), packed, fields
+#: INTERFACE_VERSION -> fingerprint of every interface declaration. A change of a declaration
+#: without a new version fails here: bump GVL_CableRefParams.INTERFACE_VERSION and the mirror's,
+#: and add the new fingerprint (printed by the failure).
+FINGERPRINTS = {2: "c077ef29fd017051"}
 
 
-def parse_enum(rel: str) -> tuple[str, str, dict[str, int]]:
-    text = _read(rel)
-    m = re.search(r"TYPE\s+(\w+)\s*:\s*\((.*?)\)\s*(\w+)\s*;", text, re.S)
-    assert m, rel
-    values = {k: int(v) for k, v in re.findall(r"(\w+)\s*:=\s*(\d+)", m.group(2))}
-    return m.group(1), m.group(3), values
+@pytest.fixture(scope="module")
+def src() -> Sources:
+    return load_sources(default_project())
+
+
+def _elementary(t: object) -> tuple[str, int]:
+    """(elementary type name, element count) of a field type; enums by their base type."""
+    count = 1
+    if isinstance(t, ArrayT):
+        for lo, hi in t.dims:
+            count *= hi - lo + 1
+        t = t.elem
+    if isinstance(t, EnumT):
+        return t.name, count
+    assert isinstance(t, str), t
+    return t, count
 
 
 def _ctype_of(field_type: object) -> tuple[type, int]:
@@ -53,31 +48,40 @@ def _ctype_of(field_type: object) -> tuple[type, int]:
 
 
 @pytest.mark.parametrize(
-    ("rel", "py"),
-    [
-        ("DUTs/ST_CableRefCommand.st", itf.CableRefCommand),
-        ("DUTs/ST_CableRefStatus.st", itf.CableRefStatus),
-    ],
+    ("st_name", "py"),
+    [("ST_CableRefCommand", itf.CableRefCommand), ("ST_CableRefStatus", itf.CableRefStatus)],
 )
-def test_structs_agree_field_by_field(rel: str, py: type[ctypes.Structure]) -> None:
-    name, packed, st_fields = parse_struct(rel)
-    assert packed and py._pack_ == 1
-    assert name == "ST_" + py.__name__
-    py_fields = py._fields_
-    assert [f[0] for f in st_fields] == [f[0] for f in py_fields]  # names and order
-    offset = 0
-    for (fname, st_type, count), (pname, ptype) in zip(st_fields, py_fields, strict=True):
+def test_structs_agree_field_by_field(
+    src: Sources, st_name: str, py: type[ctypes.Structure]
+) -> None:
+    st = src.types[st_name]
+    assert isinstance(st, StructT)
+    assert st.packed and py._pack_ == 1  # the pragma, read from blark's tokens
+    assert st_name == "ST_" + py.__name__
+    assert [f for f, _ in st.fields] == [f[0] for f in py._fields_]  # names and order
+    for (fname, ftype), (pname, ptype) in zip(st.fields, py._fields_, strict=True):
+        st_type, count = _elementary(ftype)
         elem, n = _ctype_of(ptype)
         assert st_type in itf.ST_TYPES, f"{fname}: unknown ST type {st_type}"
         assert itf.ST_TYPES[st_type] is elem, f"{fname}: {st_type} vs {elem}"
         assert n == count, f"{fname}: {count} elements in ST, {n} in Python"
-        assert getattr(py, pname).offset == offset, fname
-        offset += ctypes.sizeof(elem) * count
-    assert offset == ctypes.sizeof(py)
+        # the offset of the layout built from the ST (what the simulated PLC serves)
+        assert getattr(st.ctype, fname).offset == getattr(py, pname).offset, fname
+    assert ctypes.sizeof(st.ctype) == ctypes.sizeof(py)
+
+
+@pytest.mark.parametrize("py", [itf.CableRefCommand, itf.CableRefStatus])
+def test_every_member_naturally_aligned(py: type[ctypes.Structure]) -> None:
+    """pack_mode 1 with each member at a multiple of its own size: the layout is the same under
+    any pack mode and on ARM controllers (an unaligned LREAL faults or is slow there)."""
+    for name, ptype in py._fields_:
+        elem, _ = _ctype_of(ptype)
+        assert getattr(py, name).offset % ctypes.sizeof(elem) == 0, name
+    assert itf.CableRefCommand.setpoints.offset == 80
 
 
 def test_sizes_fit_one_request() -> None:
-    assert ctypes.sizeof(itf.CableRefCommand) == 3920
+    assert ctypes.sizeof(itf.CableRefCommand) == 3924
     assert ctypes.sizeof(itf.CableRefStatus) == 296
     for sym, t in itf.PC_WRITTEN.items():
         assert ctypes.sizeof(t) <= itf.MAX_WRITE_BYTES, sym
@@ -85,23 +89,24 @@ def test_sizes_fit_one_request() -> None:
 
 
 @pytest.mark.parametrize(
-    ("rel", "py"),
+    ("st_name", "py"),
     [
-        ("DUTs/E_CableRefCommand.st", itf.Command),
-        ("DUTs/E_CableRefState.st", itf.State),
-        ("DUTs/E_CableRefError.st", itf.PlcErrorId),
+        ("E_CableRefCommand", itf.Command),
+        ("E_CableRefState", itf.State),
+        ("E_CableRefError", itf.PlcErrorId),
     ],
 )
-def test_enums_agree(rel: str, py: type) -> None:
-    name, base, values = parse_enum(rel)
-    assert values == {m.name: m.value for m in py}  # type: ignore[attr-defined]
-    assert itf.ST_TYPES[name] is itf.ST_TYPES[base]
+def test_enums_agree(src: Sources, st_name: str, py: type) -> None:
+    enum = src.types[st_name]
+    assert isinstance(enum, EnumT)
+    assert dict(enum.values) == {m.name: m.value for m in py}  # type: ignore[attr-defined]
+    assert itf.ST_TYPES[st_name] is itf.ST_TYPES[enum.base]
 
 
-def test_constants_and_symbols_agree() -> None:
-    text = _read("GVLs/GVL_CableRefParams.st")
-    consts = {k: int(v) for k, v in re.findall(r"(\w+)\s*:\s*\w+\s*:=\s*(\d+)\s*;", text)}
+def test_constants_and_symbols_agree(src: Sources) -> None:
+    consts = {k: v for k, (_, v) in src.constants["GVL_CableRefParams"].items()}
     for key in (
+        "INTERFACE_VERSION",
         "MAX_CABLES",
         "CHUNK_VALUES",
         "RING_SAMPLES",
@@ -110,15 +115,55 @@ def test_constants_and_symbols_agree() -> None:
         "TORN_TIMEOUT_MS",
     ):
         assert consts[key] == getattr(itf, key), key
-    gvl = _read("GVLs/GVL_CableRef.st")
-    decl = dict(re.findall(r"(\w+)\s*:\s*(\w+)\s*;", gvl))
+    decl = {n: type_name(t) for n, t, _ in src.gvl_vars["GVL_CableRef"]}
     assert decl == {
         "stCommand": "ST_CableRefCommand",
         "stStatus": "ST_CableRefStatus",
         "nPcHeartbeat": "UDINT",
+        "nInterfaceVersion": "UDINT",
     }
     assert {f"{itf.GVL}.{k}" for k in decl} == set(itf.SYMBOLS)
-    name, _, fields = parse_struct("DUTs/ST_CableRefCommand.st")
-    assert dict((f, n) for f, _, n in fields)["setpoints"] == itf.CHUNK_VALUES
-    _, _, sfields = parse_struct("DUTs/ST_CableRefStatus.st")
-    assert dict((f, n) for f, _, n in sfields)["lengths_act"] == itf.MAX_CABLES
+    cmd = src.types["ST_CableRefCommand"]
+    status = src.types["ST_CableRefStatus"]
+    assert isinstance(cmd, StructT) and isinstance(status, StructT)
+    assert _elementary(dict(cmd.fields)["setpoints"])[1] == itf.CHUNK_VALUES
+    assert _elementary(dict(status.fields)["lengths_act"])[1] == itf.MAX_CABLES
+
+
+def fingerprint(src: Sources) -> str:
+    """A hash of every declaration the PC depends on (types, symbols, constants)."""
+
+    def t(x: object) -> object:
+        if isinstance(x, StructT):
+            return {
+                "struct": x.name,
+                "packed": x.packed,
+                "fields": [(f, t(v)) for f, v in x.fields],
+            }
+        if isinstance(x, EnumT):
+            return {"enum": x.name, "base": x.base, "values": list(x.values)}
+        if isinstance(x, ArrayT):
+            return {"array": list(x.dims), "of": t(x.elem)}
+        return str(x)
+
+    data = {
+        "types": {k: t(v) for k, v in sorted(src.types.items()) if not k.startswith("I_")},
+        "gvl": [(n, t(v)) for n, v, _ in src.gvl_vars["GVL_CableRef"]],
+        "constants": sorted(
+            (k, v)
+            for k, (_, v) in src.constants["GVL_CableRefParams"].items()
+            if k != "INTERFACE_VERSION"
+        ),
+    }
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def test_interface_version_bumped_with_the_declarations(src: Sources) -> None:
+    version = src.constants["GVL_CableRefParams"]["INTERFACE_VERSION"][1]
+    fp = fingerprint(src)
+    assert FINGERPRINTS.get(version) == fp, (
+        f"the interface declarations changed (fingerprint {fp}) without a new "
+        f"INTERFACE_VERSION (still {version}): bump it in GVL_CableRefParams and "
+        f"cableref.plc.interface, and add {{{version + 1}: {fp!r}}} to FINGERPRINTS"
+    )
+    assert max(FINGERPRINTS) == version == itf.INTERFACE_VERSION

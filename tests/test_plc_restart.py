@@ -90,3 +90,15 @@ def test_server_gone_for_good_fails_cleanly(robot: cr.Robot) -> None:
     finally:
         ctrl.close()
         plc.stop()
+
+
+def test_wrong_interface_version_is_refused_naming_both(robot: cr.Robot) -> None:
+    from cableref.plc.interface import INTERFACE_VERSION
+
+    old = INTERFACE_VERSION - 1  # the same sizes: only the version tells the layouts apart
+    with SimulatedPlc(robot, _plant(robot), interface_version=old) as plc:
+        with pytest.raises(cr.PlcError) as info:
+            AdsController(robot, **plc.address, timeout_s=1.0)
+        msg = str(info.value)
+        assert f"interface version {old}" in msg and f"version {INTERFACE_VERSION}" in msg
+        assert plc.latched == []  # nothing was written

@@ -27,19 +27,22 @@ from typing import Any, TypeVar
 
 import numpy as np
 import pyads
+from pyads import ADSError
 from pyads import constants as ads_const
-from pyads.pyads_ex import ADSError
 from pyads.structs import SAdsSumRequest, SAdsSymbolEntry
 
 from cableref.base.arrays import F64
 from cableref.base.errors import InputError, PlcError
 from cableref.plc.interface import (
     ADSERR_CLIENT_SYNCTIMEOUT,
+    ADSERR_DEVICE_SYMBOLNOTFOUND,
     CYCLE_S,
+    INTERFACE_VERSION,
     MAX_CABLES,
     PLC_REPORTED,
     RING_SAMPLES,
     SYM_COMMAND,
+    SYM_INTERFACE_VERSION,
     SYM_PC_HEARTBEAT,
     SYM_STATUS,
     CableRefCommand,
@@ -281,6 +284,7 @@ class AdsController:
         conn.set_timeout(max(int(self.ads_timeout_s * 1000), 1))
         handles = {}
         sums = (SAdsSumRequest * 2)()
+        self._check_version(conn)
         for name in (SYM_COMMAND, SYM_STATUS, SYM_PC_HEARTBEAT):
             handles[name] = int(conn.get_handle(name))
         for i, name in enumerate((SYM_STATUS, SYM_COMMAND)):
@@ -304,6 +308,27 @@ class AdsController:
         self._generation += 1
         st, _ = self._snapshot_raw(conn)
         return st
+
+    def _check_version(self, conn: pyads.Connection) -> None:
+        # Before the sizes: two layouts of the same size would pass a size check.
+        action = f"connecting to the PLC at {self.address}"
+        try:
+            version = int(conn.read_by_name(SYM_INTERFACE_VERSION, pyads.PLCTYPE_UDINT))
+        except ADSError as exc:
+            if _ads_code(exc) != ADSERR_DEVICE_SYMBOLNOTFOUND:
+                raise  # a link failure: retried by the caller
+            raise AdsPlcError(
+                action,
+                f"the PLC has no {SYM_INTERFACE_VERSION} (an interface older than version 2); "
+                f"this cableref speaks interface version {INTERFACE_VERSION}",
+                _ads_code(exc),
+            ) from exc
+        if version != INTERFACE_VERSION:
+            raise AdsPlcError(
+                action,
+                f"the PLC runs interface version {version}, this cableref speaks version "
+                f"{INTERFACE_VERSION}: load the PLC project of this cableref release (plc/)",
+            )
 
     def _snapshot_raw(self, conn: pyads.Connection) -> tuple[CableRefStatus, CableRefCommand]:
         raw = conn.read_write(

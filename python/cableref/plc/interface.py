@@ -1,10 +1,12 @@
 """The PC <-> PLC interface over ADS: symbols, structure layouts, enums and fixed sizes.
 
-This module is the Python mirror of the Structured Text in ``plc/twincat/`` (the DUTs
-``ST_CableRefCommand``, ``ST_CableRefStatus``, the enums and ``GVL_CableRef``); a test parses the
-``.st`` files and checks that both agree field by field (names, types, order, sizes). Every
-structure is packed (``{attribute 'pack_mode' := '1'}`` on the PLC, ``_pack_ = 1`` here), little
-endian, and the structures the PC writes stay under 4 KB so that one ADS request carries each.
+This module is the Python mirror of the TwinCAT project in ``plc/CableRef/`` (the DUTs
+``ST_CableRefCommand``, ``ST_CableRefStatus``, the enums, ``GVL_CableRef`` and the constants of
+``GVL_CableRefParams``); ``tests/test_plc_interface.py`` parses the project with blark and checks
+that both agree field by field (names, types, order, offsets) and that :data:`INTERFACE_VERSION`
+is the PLC's. Every structure is packed (``{attribute 'pack_mode' := '1'}`` on the PLC,
+``_pack_ = 1`` here) with every member at a multiple of its own size (the same layout on x64 and
+ARM), little endian, and the structures the PC writes stay under 4 KB (one ADS request each).
 
 See ``plc/README.md`` for the protocol (handshake, ring buffer, heartbeat, error ids).
 """
@@ -16,6 +18,9 @@ from enum import IntEnum
 
 #: Largest number of cables the interface carries (arrays are sized for it).
 MAX_CABLES = 12
+#: ``GVL_CableRefParams.INTERFACE_VERSION``: bumped with every change of a declaration; the bridge
+#: refuses a PLC whose ``GVL_CableRef.nInterfaceVersion`` differs.
+INTERFACE_VERSION = 2
 #: LREAL set-point values per command chunk: ``CHUNK_VALUES // n_cables`` samples per chunk
 #: (60 samples with 8 cables, 40 with 12). Sample k, cable i sits at ``k * n_cables + i``.
 CHUNK_VALUES = 480
@@ -35,7 +40,8 @@ GVL = "GVL_CableRef"
 SYM_COMMAND = f"{GVL}.stCommand"
 SYM_STATUS = f"{GVL}.stStatus"
 SYM_PC_HEARTBEAT = f"{GVL}.nPcHeartbeat"
-SYMBOLS = (SYM_COMMAND, SYM_STATUS, SYM_PC_HEARTBEAT)
+SYM_INTERFACE_VERSION = f"{GVL}.nInterfaceVersion"
+SYMBOLS = (SYM_COMMAND, SYM_STATUS, SYM_PC_HEARTBEAT, SYM_INTERFACE_VERSION)
 
 #: ADS error codes used by the bridge and the simulated PLC (Beckhoff ADS return codes).
 ADSERR_DEVICE_INVALIDSIZE = 0x705
@@ -85,7 +91,7 @@ class PlcErrorId(IntEnum):
 
 
 class CableRefCommand(ctypes.LittleEndianStructure):
-    """``ST_CableRefCommand``: the command mailbox the PC writes in one request (3920 bytes)."""
+    """``ST_CableRefCommand``: the command mailbox the PC writes in one request (3924 bytes)."""
 
     _pack_ = 1
     _fields_ = [
@@ -97,6 +103,7 @@ class CableRefCommand(ctypes.LittleEndianStructure):
         ("total_count", ctypes.c_uint32),  # samples of the whole MOVE_CABLES move
         ("chunk_start", ctypes.c_uint32),  # index of the chunk's first sample in the move
         ("chunk_count", ctypes.c_uint32),  # samples in this chunk
+        ("reserved", ctypes.c_uint32),  # 0: puts setpoints at offset 80 (8-byte aligned)
         ("setpoints", ctypes.c_double * CHUNK_VALUES),  # lengths, m, sample-major
         ("tail", ctypes.c_uint32),  # the same sequence number, written last
     ]
@@ -163,11 +170,13 @@ __all__ = [
     "CHUNK_VALUES",
     "CYCLE_S",
     "HEARTBEAT_TIMEOUT_MS",
+    "INTERFACE_VERSION",
     "MAX_CABLES",
     "PREFILL_SAMPLES",
     "RING_SAMPLES",
     "SYMBOLS",
     "SYM_COMMAND",
+    "SYM_INTERFACE_VERSION",
     "SYM_PC_HEARTBEAT",
     "SYM_STATUS",
     "TORN_TIMEOUT_MS",

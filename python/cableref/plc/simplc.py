@@ -41,11 +41,13 @@ from cableref.plc.interface import (
     CHUNK_VALUES,
     CYCLE_S,
     HEARTBEAT_TIMEOUT_MS,
+    INTERFACE_VERSION,
     MAX_CABLES,
     PLC_REPORTED,
     PREFILL_SAMPLES,
     RING_SAMPLES,
     SYM_COMMAND,
+    SYM_INTERFACE_VERSION,
     SYM_PC_HEARTBEAT,
     SYM_STATUS,
     TORN_TIMEOUT_MS,
@@ -373,6 +375,7 @@ class SimulatedPlc:
         speed: float = 1.0,
         heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_MS / 1000.0,
         max_batch: int = 200,
+        interface_version: int = INTERFACE_VERSION,
     ) -> None:
         if robot.n_cables > MAX_CABLES:
             raise InputError(
@@ -401,7 +404,9 @@ class SimulatedPlc:
             SYM_STATUS, ctypes.sizeof(CableRefStatus), "ST_CableRefStatus"
         )
         self._hb_var = _make_variable(SYM_PC_HEARTBEAT, 4, "UDINT")
-        for v in (self._cmd_var, self._status_var, self._hb_var):
+        self._version_var = _make_variable(SYM_INTERFACE_VERSION, 4, "UDINT")
+        self._version_var.value = struct.pack("<I", interface_version)
+        for v in (self._cmd_var, self._status_var, self._hb_var, self._version_var):
             self._handler.add_variable(v)
         self._publish()
         self._server: AdsTestServer | None = None

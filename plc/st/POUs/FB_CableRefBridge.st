@@ -1,9 +1,11 @@
+// GENERATED from plc/CableRef/POUs/FB_CableRefBridge.TcPOU: do not edit (edit the TwinCAT file, then run
+// python -m cableref.plc.project --write-views).
 // The PLC side of the cableref ADS bridge; call once per 1 ms task cycle (MAIN).
 // - latches GVL_CableRef.stCommand only when head = tail and head <> seq_ack;
 //   head <> tail for TORN_TIMEOUT_MS cycles is reported as TORN_COMMAND (never latched);
 // - MOVE_CABLES chunks are copied into aRing; one set-point is consumed per cycle;
 // - halts (holds the last set-point) and goes to ERROR when the PC heartbeat stops during a move.
-// The simulated PLC (cableref.plc.simplc) implements the same logic in Python.
+// The simulated PLC (cableref.plc.simplc) runs this very source, translated to Python at start-up.
 FUNCTION_BLOCK FB_CableRefBridge
 VAR_INPUT
     ipCnc          : I_CableRefCnc;                 // MOVE_POSE executor
@@ -12,10 +14,12 @@ VAR_INPUT
     aLimitMax      : ARRAY[0..11] OF LREAL;
     aActualLengths : ARRAY[0..11] OF LREAL;         // from the drives, m
     nBootId        : UDINT;                         // set once at PLC start (e.g. from the RTC)
+    bOperatorHalt  : BOOL;                          // TRUE: halt the move (the machine's stop)
 END_VAR
 VAR_OUTPUT
     aSetpoints     : ARRAY[0..11] OF LREAL;         // to the drives, m
     bEnable        : BOOL;                          // FALSE: hold (drives stop at aSetpoints)
+    bNewSetpoint   : BOOL;                          // TRUE in a cycle that took a new set-point
 END_VAR
 VAR
     aRing          : ARRAY[0..2047, 0..11] OF LREAL;  // RING_SAMPLES x MAX_CABLES
@@ -25,6 +29,7 @@ VAR
     nTornAge       : UDINT;
     nTornReported  : UDINT;
     bStarted       : BOOL;
+    bInitDone      : BOOL;
     bBusyPose      : BOOL;
     eErr           : E_CableRefError;
     nHead          : UDINT;
@@ -34,6 +39,17 @@ VAR
     c              : UINT;
     fValue         : LREAL;
 END_VAR
+// --- first cycle: the CNC's pose and set-points are the commanded state
+IF NOT bInitDone THEN
+    bInitDone := TRUE;
+    GVL_CableRef.stStatus.state := E_CableRefState.IDLE;
+    GVL_CableRef.stStatus.pose_valid := ipCnc.GetPose(aPose => GVL_CableRef.stStatus.pose,
+                                                      aSetpoints => aSetpoints);
+END_IF
+bNewSetpoint := FALSE;
+IF bOperatorHalt THEN
+    M_Stop();
+END_IF
 
 // --- heartbeats
 GVL_CableRef.stStatus.heartbeat := GVL_CableRef.stStatus.heartbeat + 1;
@@ -78,6 +94,7 @@ IF GVL_CableRef.stStatus.state = E_CableRefState.BUSY THEN
         IF NOT ipCnc.Step(aPose => GVL_CableRef.stStatus.pose, aSetpoints => aSetpoints) THEN
             GVL_CableRef.stStatus.state := E_CableRefState.DONE;
         END_IF
+        bNewSetpoint := TRUE;
         GVL_CableRef.stStatus.ring_read := GVL_CableRef.stStatus.ring_read + 1;
     ELSE
         IF NOT bStarted AND GVL_CableRef.stStatus.ring_write >=
@@ -93,6 +110,7 @@ IF GVL_CableRef.stStatus.state = E_CableRefState.BUSY THEN
                 FOR c := 0 TO nCables - 1 DO
                     aSetpoints[c] := aRing[nSlot, c];
                 END_FOR
+                bNewSetpoint := TRUE;
                 GVL_CableRef.stStatus.ring_read := GVL_CableRef.stStatus.ring_read + 1;
                 IF GVL_CableRef.stStatus.ring_read >= GVL_CableRef.stStatus.total_count THEN
                     GVL_CableRef.stStatus.pose := aPoseEnd;
@@ -135,8 +153,10 @@ END_METHOD
 
 METHOD PRIVATE M_Latch : E_CableRefError
 VAR
-    nStart : UDINT;
-    nCount : UDINT;
+    nStart   : UDINT;
+    nCount   : UDINT;
+    nSamples : UDINT;
+    eCnc     : E_CableRefError;
 END_VAR
 IF GVL_CableRef.stCommand.head <> GVL_CableRef.stStatus.seq_ack + 1 THEN
     M_Latch := E_CableRefError.BAD_SEQUENCE; RETURN;
@@ -169,14 +189,18 @@ IF GVL_CableRef.stCommand.command = E_CableRefCommand.MOVE_POSE THEN
         M_Latch := E_CableRefError.BUSY; RETURN;
     ELSIF NOT GVL_CableRef.stStatus.pose_valid THEN
         M_Latch := E_CableRefError.NOT_READY; RETURN;
-    ELSIF GVL_CableRef.stCommand.duration <= 0 OR NOT ipCnc.StartMove(
-            aStart := GVL_CableRef.stStatus.pose, aTarget := GVL_CableRef.stCommand.target_pose,
-            fDuration := GVL_CableRef.stCommand.duration) THEN
+    ELSIF NOT (GVL_CableRef.stCommand.duration > 0) THEN      // also rejects NaN
         M_Latch := E_CableRefError.BAD_POSE; RETURN;
     END_IF
+    eCnc := ipCnc.StartMove(aStart := GVL_CableRef.stStatus.pose,
+                            aTarget := GVL_CableRef.stCommand.target_pose,
+                            fDuration := GVL_CableRef.stCommand.duration, nSamples => nSamples);
+    IF eCnc <> E_CableRefError.NONE THEN
+        M_Latch := eCnc; RETURN;
+    END_IF
     M_Begin();
-    GVL_CableRef.stStatus.total_count := LREAL_TO_UDINT(GVL_CableRef.stCommand.duration * 1000.0) + 1;
-    GVL_CableRef.stStatus.ring_write := GVL_CableRef.stStatus.total_count;
+    GVL_CableRef.stStatus.total_count := nSamples;
+    GVL_CableRef.stStatus.ring_write := nSamples;
     M_Latch := E_CableRefError.NONE; RETURN;
 END_IF
 

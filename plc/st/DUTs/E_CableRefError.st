@@ -1,3 +1,5 @@
+// GENERATED from plc/CableRef/DUTs/E_CableRefError.TcDUT: do not edit (edit the TwinCAT file, then run
+// python -m cableref.plc.project --write-views).
 // Error ids (ST_CableRefStatus.error_id). Mirror: cableref.plc.interface.PlcErrorId
 {attribute 'qualified_only'}
 {attribute 'strict'}

@@ -1,0 +1,85 @@
+"""The TwinCAT 3 project in plc/CableRef: every object parses with blark, the project lists every
+file, the task runs MAIN at 1 ms, the skeleton CNC implements the interface, and the generated
+.st views in plc/st agree with the TwinCAT files (the source of truth)."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+from blark.parse import parse as blark_parse
+
+from cableref.plc import project
+from cableref.plc.stexec import ItfT, _var_blocks, load_sources, type_name
+
+PLCPROJ = project.default_project()
+PLC = PLCPROJ.parent.parent
+MSB = "{http://schemas.microsoft.com/developer/msbuild/2003}"
+
+
+def _all_plc_files() -> list[Path]:
+    return sorted(
+        p for p in PLC.rglob("*") if p.suffix in (*project.CODE_SUFFIXES, ".st", ".plcproj")
+    )
+
+
+@pytest.mark.parametrize("path", _all_plc_files(), ids=lambda p: p.relative_to(PLC).as_posix())
+def test_every_plc_file_parses_with_blark(path: Path) -> None:
+    results = list(blark_parse(path))
+    assert results, f"{path}: blark found no code"
+    for res in results:
+        assert res.exception is None, f"{path} ({res.identifier}): {res.exception}"
+        res.transform()
+
+
+def test_project_lists_every_object_and_the_libraries() -> None:
+    listed = {p.resolve() for p in project.compiled_files(PLCPROJ)}
+    on_disk = {
+        p.resolve()
+        for p in PLCPROJ.parent.rglob("*")
+        if p.suffix in (*project.CODE_SUFFIXES, ".TcTTO")
+    }
+    assert listed == on_disk
+    root = ET.parse(PLCPROJ).getroot()
+    libs = {r.get("Include") for r in root.iter(f"{MSB}PlaceholderReference")}
+    assert {"Tc2_Standard", "Tc2_System"} <= libs  # F_GetSystemTime is Tc2_System's
+    objects = project.read_project(PLCPROJ)
+    ids = [o.path.read_text("utf-8") for o in objects.values()]
+    assert all('Version="1.1.0.1"' in text for text in ids)
+    main = objects["MAIN"].implementation or ""
+    assert "F_GetSystemTime" in main and "GETSYSTEMTIME" not in main
+
+
+def test_task_runs_main_every_millisecond() -> None:
+    task = ET.parse(PLCPROJ.parent / "PlcTask.TcTTO").getroot().find("Task")
+    assert task is not None
+    assert task.findtext("CycleTime") == "1000"  # microseconds
+    assert task.findtext("PouCall/Name") == "MAIN"
+
+
+def test_cnc_skeleton_implements_the_interface() -> None:
+    src = load_sources(PLCPROJ)
+    itf = src.types["I_CableRefCnc"]
+    assert isinstance(itf, ItfT)
+    fb = src.pous["FB_CableRefCnc"]
+    assert fb.decl.implements is not None and "I_CableRefCnc" in str(fb.decl.implements)
+    assert set(fb.methods) == set(itf.methods)
+    for name, meth in itf.methods.items():
+        decl, body = fb.methods[name]
+        blocks = _var_blocks(src, decl.declarations, fb.path)
+        ins = [(n, type_name(t)) for k, n, t, _ in blocks if k == "input"]
+        outs = [(n, type_name(t)) for k, n, t, _ in blocks if k == "output"]
+        assert ins == [(n, type_name(t)) for n, t in meth.inputs], name
+        assert outs == [(n, type_name(t)) for n, t in meth.outputs], name
+        assert body is not None and body.statements, f"{name}: the skeleton has a body"
+    main_vars = load_sources(PLCPROJ).pous["MAIN"].decl
+    assert "FB_CableRefCnc" in str(main_vars)  # MAIN instantiates a type that exists
+
+
+def test_st_views_agree_with_the_twincat_files() -> None:
+    want = project.expected_views(PLCPROJ)
+    on_disk = {p.resolve() for p in (PLC / "st").rglob("*.st")}
+    assert {p.resolve() for p in want} == on_disk, "a view without an object, or the reverse"
+    stale = [p for p, text in want.items() if p.read_text("utf-8") != text]
+    assert not stale, f"stale views {stale}: run python -m cableref.plc.project --write-views"
