@@ -1,5 +1,8 @@
-"""The simulated PLC: the ADS symbols of ``plc/twincat`` on a pyads test server, and the logic of
-``FB_CableRefBridge`` in a 1 ms consumer thread that drives a pluggable :class:`Plant`.
+"""The simulated PLC: the ADS symbols of ``GVL_CableRef`` on a pyads test server, and the shipped
+``FB_CableRefBridge`` (``plc/CableRef``, translated from its Structured Text once at start-up by
+:mod:`cableref.plc.stexec`) called once per 1 ms cycle, driving a pluggable :class:`Plant`. The
+CNC behind ``I_CableRefCnc`` is :class:`TrajectoryCnc` (the nominal robot's ``Trajectory``).
+There is one implementation of the PLC logic: the Structured Text.
 
 The server is ``pyads.testserver.AdsTestServer`` with an ``AdvancedHandler`` whose variables are
 created up front (the command mailbox, the status, the PC heartbeat). Two changes make it behave
@@ -7,15 +10,17 @@ like PLC memory: a write shorter than a variable overwrites only its first bytes
 write leaves ``head != tail`` as on a real PLC), and a failing request (unknown symbol, oversize
 write) is answered with its ADS error code instead of killing the server's connection thread.
 
-The consumer runs cycles of ``cycle_s`` (1 ms) in virtual time: it sleeps, then runs every cycle
+The thread plays MAIN: it runs cycles of 1 ms in virtual time: it sleeps, then runs every cycle
 that is due in one batch (at ``speed`` times real time; a batch is capped, the excess is dropped
-and counted in :attr:`SimulatedPlc.dropped_cycles`). The heartbeat watchdog uses wall-clock time.
+and counted in :attr:`SimulatedPlc.dropped_cycles`). The FB counts its heartbeat timeout in
+cycles: ``heartbeat_timeout_s`` sets ``HEARTBEAT_TIMEOUT_MS`` to that wall time at ``speed``.
 """
 
 from __future__ import annotations
 
 import collections
 import ctypes
+import functools
 import math
 import random
 import socket
@@ -23,6 +28,7 @@ import struct
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from types import TracebackType
 from typing import Any, Protocol, runtime_checkable
 
@@ -38,29 +44,27 @@ from cableref.base.errors import CablerefError, InputError, PlcError, Trajectory
 from cableref.plc.interface import (
     ADSERR_DEVICE_INVALIDSIZE,
     ADSERR_DEVICE_SYMBOLNOTFOUND,
-    CHUNK_VALUES,
     CYCLE_S,
     HEARTBEAT_TIMEOUT_MS,
     INTERFACE_VERSION,
     MAX_CABLES,
     PLC_REPORTED,
-    PREFILL_SAMPLES,
-    RING_SAMPLES,
     SYM_COMMAND,
     SYM_INTERFACE_VERSION,
     SYM_PC_HEARTBEAT,
     SYM_STATUS,
-    TORN_TIMEOUT_MS,
-    CableRefCommand,
     CableRefStatus,
-    Command,
     PlcErrorId,
     State,
 )
+from cableref.plc.project import default_project
+from cableref.plc.stexec import Sources, StRuntimeError, build, load_sources
 from cableref.robot import Robot
 from cableref.robot.trajectory import Trajectory
 
 DEFAULT_PORT = 48898
+#: The function block the simulated PLC runs.
+FB_NAME = "FB_CableRefBridge"
 _ADSERR_DEVICE_ERROR = 0x700
 
 
@@ -145,7 +149,7 @@ def _make_variable(name: str, size: int, symbol_type: str) -> _MemoryVariable:
     return _MemoryVariable(name, bytes(size), ads_const.ADST_VOID, symbol_type)
 
 
-# --- the PLC logic (FB_CableRefBridge) ----------------------------------------------------------
+# --- the PLC logic: the shipped FB_CableRefBridge, translated from its Structured Text ----------
 @dataclass(frozen=True)
 class LatchedCommand:
     """One command the simulated PLC latched (for tests and diagnostics)."""
@@ -157,203 +161,64 @@ class LatchedCommand:
     error_id: int
 
 
-class _Logic:
-    """The function block's state, stepped one cycle at a time (not thread-safe by itself)."""
+class TrajectoryCnc:
+    """``I_CableRefCnc`` in Python: MOVE_POSE samples a :class:`~cableref.Trajectory` of the
+    nominal robot at 1 ms (the IPAnema 3 CNC interpolates the septic move and runs the pulley IK).
 
-    def __init__(self, robot: Robot, plant: Plant, pose: F64, boot_id: int) -> None:
+    The methods mirror the interface's: inputs as keywords, and a method with ``VAR_OUTPUT``
+    returns ``(result, output1, output2, ...)`` in declaration order.
+    """
+
+    def __init__(self, robot: Robot, pose: F64) -> None:
         self.robot = robot
-        self.plant = plant
         self.m = robot.n_cables
-        self.limits = robot.length_limits.copy()
-        self.ring = np.zeros((RING_SAMPLES, self.m))
-        self.st = CableRefStatus()
-        self.st.boot_id = boot_id
-        self.st.n_cables = self.m
-        self.st.state = State.IDLE
-        self.st.pose_valid = 1
-        self.st.pose[:] = [float(v) for v in pose]
-        lengths = robot.ik(pose)
-        self.st.lengths_cmd[: self.m] = [float(v) for v in lengths]
-        self.pose_samples: F64 | None = None
-        self.pose_lengths: F64 | None = None
-        self.cable_target: F64 = pose.copy()
-        self.started = False
-        self.cycles = 0
-        self.torn_since: int | None = None
-        self.torn_reported: int | None = None
-        self.latched: list[LatchedCommand] = []
-        self.moves_started: list[tuple[int, int]] = []  # (seq, command)
+        self.pose = pose.copy()
+        self._poses: list[list[float]] = []
+        self._lengths: list[list[float]] = []
+        self._k = 0
 
-    # -- helpers
-    def _fail(self, error: PlcErrorId, seq: int) -> None:
-        self._stop_motion()
-        self.st.state = State.ERROR
-        self.st.error_id = error
-        self.st.error_seq = seq
+    def _padded(self, lengths: F64) -> list[float]:
+        out = [0.0] * MAX_CABLES
+        out[: self.m] = [float(v) for v in lengths]
+        return out
 
-    def _stop_motion(self) -> None:
-        if self.st.state != State.BUSY:
-            return
-        if self.st.active_command == Command.MOVE_POSE and self.pose_samples is not None:
-            k = max(self.st.ring_read - 1, 0)
-            self.st.pose[:] = [float(v) for v in self.pose_samples[k]]
-        elif self.st.active_command == Command.MOVE_CABLES and self.st.ring_read > 0:
-            self.st.pose_valid = 0  # stopped somewhere along streamed lengths: pose unknown
-        self.pose_samples = None
-        self.started = False
-        self.st.state = State.IDLE
+    def GetPose(self) -> tuple[bool, list[float], list[float]]:  # noqa: N802 - the ST name
+        return True, [float(v) for v in self.pose], self._padded(self.robot.ik(self.pose))
 
-    def halt(self) -> None:
-        self._stop_motion()
-
-    def heartbeat_lost(self) -> None:
-        if self.st.state == State.BUSY:
-            self._fail(PlcErrorId.HEARTBEAT_LOST, self.st.move_seq)
-
-    # -- the mailbox
-    def check_mailbox(self, raw: bytes) -> None:
-        head = struct.unpack_from("<I", raw, 0)[0]
-        tail = struct.unpack_from("<I", raw, len(raw) - 4)[0]
-        if head != tail:
-            if self.torn_since is None:
-                self.torn_since = self.cycles
-            elif self.cycles - self.torn_since >= TORN_TIMEOUT_MS and self.torn_reported != head:
-                self.torn_reported = head
-                self._fail(PlcErrorId.TORN_COMMAND, head)
-            return
-        self.torn_since = None
-        if head == self.st.seq_ack:
-            return
-        cmd = CableRefCommand.from_buffer_copy(raw)
-        err = self._latch(cmd)
-        self.st.seq_ack = head
-        self.latched.append(
-            LatchedCommand(head, cmd.command, cmd.chunk_start, cmd.chunk_count, int(err))
-        )
-        if err != PlcErrorId.NONE:
-            self._fail(err, head)
-
-    def _latch(self, cmd: CableRefCommand) -> PlcErrorId:
-        st = self.st
-        seq = cmd.head
-        if seq != (st.seq_ack + 1) & 0xFFFFFFFF:
-            return PlcErrorId.BAD_SEQUENCE
-        if cmd.command == Command.RESET:
-            if st.state == State.ERROR:
-                st.state = State.IDLE
-                st.error_id = PlcErrorId.NONE
-                st.error_seq = 0
-            return PlcErrorId.NONE
-        if cmd.command == Command.HALT:
-            self._stop_motion()
-            return PlcErrorId.NONE
-        if cmd.command not in (Command.MOVE_POSE, Command.MOVE_CABLES):
-            return PlcErrorId.BAD_COMMAND
-        if cmd.n_cables != self.m:
-            return PlcErrorId.BAD_CABLE_COUNT
-        if st.state == State.ERROR:
-            return PlcErrorId.NOT_READY
-        if cmd.command == Command.MOVE_POSE:
-            return self._latch_pose(cmd)
-        return self._latch_chunk(cmd)
-
-    def _latch_pose(self, cmd: CableRefCommand) -> PlcErrorId:
-        st = self.st
-        if st.state == State.BUSY:
-            return PlcErrorId.BUSY
-        if not st.pose_valid:
-            return PlcErrorId.NOT_READY
-        target = np.array(cmd.target_pose[:], dtype=np.float64)
-        if not (math.isfinite(cmd.duration) and cmd.duration > 0) or not np.all(
-            np.isfinite(target)
-        ):
-            return PlcErrorId.BAD_POSE
+    def StartMove(  # noqa: N802 - the ST name
+        self,
+        aStart: list[float],
+        aTarget: list[float],
+        fDuration: float,  # noqa: N803
+    ) -> tuple[int, int]:
+        start = np.array(aStart, dtype=np.float64)
+        target = np.array(aTarget, dtype=np.float64)
+        if not (math.isfinite(fDuration) and np.all(np.isfinite(target))):
+            return PlcErrorId.BAD_POSE, 0
         try:
-            start = np.array(st.pose[:], dtype=np.float64)
-            samples = Trajectory(self.robot, start, target, duration=cmd.duration).sample(CYCLE_S)
+            samples = Trajectory(self.robot, start, target, duration=fDuration).sample(CYCLE_S)
         except TrajectoryError:
-            return PlcErrorId.LIMITS
+            return PlcErrorId.LIMITS, 0
         except CablerefError:
-            return PlcErrorId.BAD_POSE
-        self.pose_samples = samples.poses
-        self.cable_target = target
-        self._begin(cmd, len(samples.t))
-        self.pose_lengths = samples.lengths
-        st.ring_write = st.total_count
-        return PlcErrorId.NONE
+            return PlcErrorId.BAD_POSE, 0
+        self._poses = samples.poses.tolist()
+        self._lengths = [self._padded(row) for row in samples.lengths]
+        self._k = 0
+        return PlcErrorId.NONE, len(self._poses)
 
-    def _begin(self, cmd: CableRefCommand, total: int) -> None:
-        st = self.st
-        st.state = State.BUSY
-        st.active_command = cmd.command
-        st.move_seq = cmd.head
-        st.total_count = total
-        st.ring_read = 0
-        st.ring_write = 0
-        st.move_time = 0.0
-        self.started = False
-        self.moves_started.append((cmd.head, cmd.command))
+    def Step(self) -> tuple[bool, list[float], list[float]]:  # noqa: N802 - the ST name
+        k = min(self._k, len(self._poses) - 1)
+        self._k += 1
+        return self._k < len(self._poses), self._poses[k], self._lengths[k]
 
-    def _latch_chunk(self, cmd: CableRefCommand) -> PlcErrorId:
-        st = self.st
-        k = cmd.chunk_count
-        if k < 1 or k * self.m > CHUNK_VALUES:
-            return PlcErrorId.BAD_COMMAND
-        if cmd.chunk_start == 0:
-            if st.state == State.BUSY:
-                return PlcErrorId.BUSY
-            if cmd.total_count < k:
-                return PlcErrorId.BAD_COMMAND
-        elif not (st.state == State.BUSY and st.active_command == Command.MOVE_CABLES):
-            return PlcErrorId.CHUNK_GAP
-        elif cmd.chunk_start != st.ring_write:
-            return PlcErrorId.CHUNK_GAP
-        elif cmd.chunk_start + k > st.total_count:
-            return PlcErrorId.BAD_COMMAND
-        elif st.ring_write + k - st.ring_read > RING_SAMPLES:
-            return PlcErrorId.RING_OVERFLOW
-        values = np.ctypeslib.as_array(cmd.setpoints)[: k * self.m].reshape(k, self.m)
-        lo, hi = self.limits[:, 0], self.limits[:, 1]
-        if not (np.all(np.isfinite(values)) and np.all(values >= lo) and np.all(values <= hi)):
-            return PlcErrorId.LIMITS
-        if cmd.chunk_start == 0:
-            self._begin(cmd, cmd.total_count)
-            self.cable_target = np.array(cmd.target_pose[:], dtype=np.float64)
-        rows = (st.ring_write + np.arange(k)) % RING_SAMPLES
-        self.ring[rows] = values
-        st.ring_write += k
-        return PlcErrorId.NONE
+    def Stop(self) -> None:  # noqa: N802 - the ST name
+        self._k = len(self._poses)
 
-    # -- motion, one cycle
-    def step_motion(self) -> None:
-        st = self.st
-        if st.state != State.BUSY:
-            return
-        if st.active_command == Command.MOVE_POSE:
-            i = st.ring_read
-            assert self.pose_samples is not None and self.pose_lengths is not None
-            lengths = self.pose_lengths[i].copy()
-            st.pose[:] = [float(v) for v in self.pose_samples[i]]
-        else:
-            if not self.started:
-                if st.ring_write < min(st.total_count, PREFILL_SAMPLES):
-                    return
-                self.started = True
-                st.pose_valid = 0
-            if st.ring_read >= st.ring_write:
-                self._fail(PlcErrorId.UNDERRUN, st.move_seq)
-                return
-            lengths = self.ring[st.ring_read % RING_SAMPLES].copy()
-        self.plant.command_lengths(lengths)
-        st.lengths_cmd[: self.m] = lengths.tolist()
-        st.ring_read += 1
-        st.move_time = st.ring_read * CYCLE_S
-        if st.ring_read >= st.total_count:
-            if st.active_command == Command.MOVE_CABLES:
-                st.pose[:] = [float(v) for v in self.cable_target]
-                st.pose_valid = 1
-            self.pose_samples = None
-            st.state = State.DONE
+
+@functools.lru_cache(maxsize=4)
+def _sources(plcproj: Path) -> Sources:
+    # blark parses the project in seconds: once per process, each SimulatedPlc translates anew
+    return load_sources(plcproj)
 
 
 class SimulatedPlc:
@@ -376,6 +241,7 @@ class SimulatedPlc:
         heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_MS / 1000.0,
         max_batch: int = 200,
         interface_version: int = INTERFACE_VERSION,
+        project: Path | None = None,
     ) -> None:
         if robot.n_cables > MAX_CABLES:
             raise InputError(
@@ -395,24 +261,46 @@ class SimulatedPlc:
         self.max_batch = int(max_batch)
         self.boot_id = random.randrange(1, 2**32)
         self.dropped_cycles = 0
-        self._logic = _Logic(robot, self.plant, pose, self.boot_id)
+        self.fault: StRuntimeError | None = None
+        self.cnc = TrajectoryCnc(robot, pose)
+        # The PLC logic is the shipped FB, translated once; the heartbeat timeout (a count of
+        # cycles on the PLC) is heartbeat_timeout_s of wall time at this speed.
+        constants = {
+            "GVL_CableRefParams.HEARTBEAT_TIMEOUT_MS": max(
+                round(self.heartbeat_timeout_s * self.speed / CYCLE_S), 1
+            ),
+            "GVL_CableRefParams.INTERFACE_VERSION": int(interface_version),
+        }
+        self.project = project or default_project()
+        self.fb = build(_sources(self.project), FB_NAME, {"ipCnc": self.cnc}, constants)
+        self._gvl = self.fb.gvl["GVL_CableRef"]
+        fbv = self.fb.vars
+        fbv.nCables = robot.n_cables
+        fbv.nBootId = self.boot_id
+        for i, (lo, hi) in enumerate(robot.length_limits):
+            fbv.aLimitMin[i], fbv.aLimitMax[i] = float(lo), float(hi)
+        self._setpoints = np.ctypeslib.as_array(fbv.aSetpoints)[: robot.n_cables]
+        self._cycles = 0
+        self._latched: list[LatchedCommand] = []
+        self._moves: list[tuple[int, int]] = []
+        self._halt_request = False
         self._handler = _Handler()
-        self._cmd_var = _make_variable(
-            SYM_COMMAND, ctypes.sizeof(CableRefCommand), "ST_CableRefCommand"
-        )
-        self._status_var = _make_variable(
-            SYM_STATUS, ctypes.sizeof(CableRefStatus), "ST_CableRefStatus"
-        )
+        sizes = {n: ctypes.sizeof(t) for n, t in type(self._gvl)._fields_}
+        self._cmd_var = _make_variable(SYM_COMMAND, sizes["stCommand"], "ST_CableRefCommand")
+        self._status_var = _make_variable(SYM_STATUS, sizes["stStatus"], "ST_CableRefStatus")
         self._hb_var = _make_variable(SYM_PC_HEARTBEAT, 4, "UDINT")
         self._version_var = _make_variable(SYM_INTERFACE_VERSION, 4, "UDINT")
-        self._version_var.value = struct.pack("<I", interface_version)
+        self._version_var.value = struct.pack("<I", self._gvl.nInterfaceVersion)
         for v in (self._cmd_var, self._status_var, self._hb_var, self._version_var):
             self._handler.add_variable(v)
+        self._cmd_seen: bytes = b""
+        self._hb_seen: bytes = b""
+        self._lock = threading.Lock()
+        self._run_cycles(1)  # the first cycle (GetPose): a client never sees an empty status
         self._publish()
         self._server: AdsTestServer | None = None
         self._thread: threading.Thread | None = None
         self._run = threading.Event()
-        self._lock = threading.Lock()
 
     # --- lifecycle
     @property
@@ -500,39 +388,62 @@ class SimulatedPlc:
     @property
     def latched(self) -> list[LatchedCommand]:
         with self._lock:
-            return list(self._logic.latched)
+            return list(self._latched)
 
     @property
     def moves_started(self) -> list[tuple[int, int]]:
         """``(seq, command)`` of every move the PLC started."""
         with self._lock:
-            return list(self._logic.moves_started)
+            return list(self._moves)
 
     @property
     def cycles(self) -> int:
-        return self._logic.cycles
+        return self._cycles
 
     def halt(self) -> None:
-        """Halt from the PLC side (like an operator's stop)."""
+        """Halt from the PLC side (like an operator's stop): ``bOperatorHalt`` for one cycle."""
         with self._lock:
-            self._logic.halt()
+            self._halt_request = True
+            self._run_cycles(1)
             self._publish()
 
     # --- the cycle
     def _publish(self) -> None:
-        st = self._logic.st
-        st.heartbeat = self._logic.cycles & 0xFFFFFFFF
-        act = self.plant.actual_lengths()
-        st.lengths_act[: self._logic.m] = [float(v) for v in act]
-        self._status_var.value = bytes(st)
+        self._status_var.value = bytes(self._gvl.stStatus)
+
+    def _run_cycles(self, n: int) -> None:
+        """``n`` calls of the FB, as MAIN does (the caller holds the lock)."""
+        gvl, fbv, st = self._gvl, self.fb.vars, self._gvl.stStatus
+        fbv.aActualLengths[: self.robot.n_cables] = [float(v) for v in self.plant.actual_lengths()]
+        for _ in range(n):
+            raw = self._cmd_var.value  # replaced whole by each ADS write: a consistent copy
+            if raw is not self._cmd_seen:
+                ctypes.memmove(ctypes.addressof(gvl.stCommand), raw, len(raw))
+                self._cmd_seen = raw
+            hb = self._hb_var.value
+            if hb is not self._hb_seen:
+                gvl.nPcHeartbeat = struct.unpack("<I", hb)[0]
+                self._hb_seen = hb
+            fbv.bOperatorHalt = self._halt_request
+            self._halt_request = False
+            seq, move = st.seq_ack, st.move_seq
+            self.fb.cycle()
+            self._cycles += 1
+            if fbv.bNewSetpoint:
+                self.plant.command_lengths(self._setpoints.copy())
+            if st.seq_ack != seq:
+                cmd = gvl.stCommand
+                err = st.error_id if st.state == State.ERROR and st.error_seq == st.seq_ack else 0
+                self._latched.append(
+                    LatchedCommand(st.seq_ack, cmd.command, cmd.chunk_start, cmd.chunk_count, err)
+                )
+            if st.move_seq != move:
+                self._moves.append((st.move_seq, st.active_command))
 
     def _loop(self) -> None:
         period = CYCLE_S / self.speed
         t0 = time.monotonic()
         done = 0
-        last_hb = self._hb_var.value
-        last_hb_change = t0
-        last_seq = self._logic.st.seq_ack
         while self._run.is_set():
             now = time.monotonic()
             due = int((now - t0) / period) - done
@@ -543,22 +454,24 @@ class SimulatedPlc:
                 self.dropped_cycles += due - self.max_batch
                 done += due - self.max_batch
                 due = self.max_batch
-            hb = self._hb_var.value
-            if hb != last_hb:
-                last_hb, last_hb_change = hb, now
             with self._lock:
-                logic = self._logic
-                logic.st.pc_heartbeat = struct.unpack("<I", hb)[0]
-                if logic.st.seq_ack != last_seq:
-                    last_seq, last_hb_change = logic.st.seq_ack, now
-                if now - last_hb_change > self.heartbeat_timeout_s:
-                    logic.heartbeat_lost()
-                for _ in range(due):
-                    logic.cycles += 1
-                    logic.check_mailbox(self._cmd_var.value)
-                    logic.step_motion()
+                try:
+                    self._run_cycles(due)
+                except StRuntimeError as exc:
+                    # the PLC stops with an exception: its heartbeat stands still (the bridge's
+                    # watchdog reports it); the error stays in .fault
+                    self.fault = exc
+                    self._publish()
+                    return
                 self._publish()
             done += due
 
 
-__all__ = ["DEFAULT_PORT", "LatchedCommand", "Plant", "RecordingPlant", "SimulatedPlc"]
+__all__ = [
+    "DEFAULT_PORT",
+    "LatchedCommand",
+    "Plant",
+    "RecordingPlant",
+    "SimulatedPlc",
+    "TrajectoryCnc",
+]
