@@ -407,6 +407,20 @@ class SimulatedPlc:
             self._run_cycles(1)
             self._publish()
 
+    def step(self, n: int = 1) -> None:
+        """Run ``n`` cycles now (tests drive the FB this way, with the thread not started)."""
+        with self._lock:
+            self._run_cycles(int(n))
+            self._publish()
+
+    def write(self, symbol: str, data: bytes) -> None:
+        """Write ``data`` at the start of ``symbol``, as an ADS write does (a short write keeps
+        the rest: a torn mailbox)."""
+        var = {SYM_COMMAND: self._cmd_var, SYM_PC_HEARTBEAT: self._hb_var}.get(symbol)
+        if var is None:
+            raise InputError(f"symbol: {symbol!r} is not written by the PC")
+        var.write(bytes(data))
+
     # --- the cycle
     def _publish(self) -> None:
         self._status_var.value = bytes(self._gvl.stStatus)
