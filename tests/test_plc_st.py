@@ -182,15 +182,43 @@ def test_shipped_fb(ipanema: cr.Robot, scenario: Callable[[Bench], None]) -> Non
 
 #: (what it breaks, the FB's text, its single-token mutation)
 MUTATIONS = [
-    ("torn-write comparison", "IF nHead <> GVL_CableRef.stCommand.tail", "IF nHead = GVL_CableRef.stCommand.tail"),
-    ("torn timeout bound", "nTornAge >= GVL_CableRefParams.TORN_TIMEOUT_MS", "nTornAge > GVL_CableRefParams.TORN_TIMEOUT_MS"),
-    ("heartbeat timeout check", "nBeatAge > GVL_CableRefParams.HEARTBEAT_TIMEOUT_MS", "nBeatAge >= GVL_CableRefParams.HEARTBEAT_TIMEOUT_MS"),
-    ("ring-overflow bound", "+ nCount - GVL_CableRef.stStatus.ring_read", "+ nCount + GVL_CableRef.stStatus.ring_read"),
-    ("sequence check", "<> GVL_CableRef.stStatus.seq_ack + 1 THEN", "<> GVL_CableRef.stStatus.seq_ack + 2 THEN"),
+    (
+        "torn-write comparison",
+        "IF nHead <> GVL_CableRef.stCommand.tail",
+        "IF nHead = GVL_CableRef.stCommand.tail",
+    ),
+    (
+        "torn timeout bound",
+        "nTornAge >= GVL_CableRefParams.TORN_TIMEOUT_MS",
+        "nTornAge > GVL_CableRefParams.TORN_TIMEOUT_MS",
+    ),
+    (
+        "heartbeat timeout check",
+        "nBeatAge > GVL_CableRefParams.HEARTBEAT_TIMEOUT_MS",
+        "nBeatAge >= GVL_CableRefParams.HEARTBEAT_TIMEOUT_MS",
+    ),
+    (
+        "ring-overflow bound",
+        "+ nCount - GVL_CableRef.stStatus.ring_read",
+        "+ nCount + GVL_CableRef.stStatus.ring_read",
+    ),
+    (
+        "sequence check",
+        "<> GVL_CableRef.stStatus.seq_ack + 1 THEN",
+        "<> GVL_CableRef.stStatus.seq_ack + 2 THEN",
+    ),
     ("limits check", "fValue <= aLimitMax[c]", "fValue < aLimitMax[c]"),
-    ("underrun check", "ring_read >= GVL_CableRef.stStatus.ring_write THEN", "ring_read > GVL_CableRef.stStatus.ring_write THEN"),
-    ("prefill bound", "MIN(GVL_CableRef.stStatus.total_count", "MAX(GVL_CableRef.stStatus.total_count"),
-]  # fmt: skip
+    (
+        "underrun check",
+        "ring_read >= GVL_CableRef.stStatus.ring_write THEN",
+        "ring_read > GVL_CableRef.stStatus.ring_write THEN",
+    ),
+    (
+        "prefill bound",
+        "MIN(GVL_CableRef.stStatus.total_count",
+        "MAX(GVL_CableRef.stStatus.total_count",
+    ),
+]
 
 
 def _mutated_project(tmp_path: Path, old: str, new: str) -> Path:
