@@ -40,7 +40,7 @@ from pyads.testserver.advanced_handler import PLCVariable
 from pyads.testserver.handler import AmsPacket, AmsResponseData
 
 from cableref.base.arrays import F64, pose6
-from cableref.base.errors import CablerefError, InputError, PlcError, TrajectoryError
+from cableref.base.errors import CablerefError, ConfigError, InputError, PlcError, TrajectoryError
 from cableref.plc.interface import (
     ADSERR_DEVICE_INVALIDSIZE,
     ADSERR_DEVICE_SYMBOLNOTFOUND,
@@ -272,6 +272,12 @@ class SimulatedPlc:
             "GVL_CableRefParams.INTERFACE_VERSION": int(interface_version),
         }
         self.project = project or default_project()
+        if not self.project.is_file():
+            # the project ships in the source tree (plc/), not inside the wheel
+            raise ConfigError(
+                f"simulated PLC: no TwinCAT project at {self.project}; pass project= the "
+                "CableRef.plcproj of a cableref checkout"
+            )
         self.fb = build(_sources(self.project), FB_NAME, {"ipCnc": self.cnc}, constants)
         self._gvl = self.fb.gvl["GVL_CableRef"]
         fbv = self.fb.vars

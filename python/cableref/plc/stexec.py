@@ -440,6 +440,9 @@ class _Translator:
         self.line_map: dict[int, int] = {}  # generated line -> ST line
         self.const_override = dict(constants_override or {})
         self.tmp = itertools.count()
+        # name -> expression: structures and arrays of the GVLs and of the FB live at fixed
+        # addresses, so their ctypes views are made once, not at every access in every cycle
+        self.prebound: dict[str, str] = {}
 
     def namespace(self) -> dict[str, Any]:
         ns = dict(_HELPERS)
@@ -488,6 +491,7 @@ class _Translator:
             if fname not in gtypes:
                 raise _unsupported(node, self.path, f"{head} has no variable {fname}")
             code, t = f"{code}.{fname}", gtypes[fname]
+            code = self._bind(code, t)
         elif head in self.src.types and isinstance(self.src.types[head], EnumT):
             enum = self.src.types[head]
             assert isinstance(enum, EnumT)
@@ -511,6 +515,7 @@ class _Translator:
                 if fname not in ftypes:
                     raise _unsupported(node, self.path, f"{t.name} has no field {fname}")
                 code, t = f"{code}.{fname}", ftypes[fname]
+                code = self._bind(code, t)
             elif isinstance(el, tf.SubscriptList):
                 if not isinstance(t, ArrayT) or len(el.subscripts) != len(t.dims):
                     raise _unsupported(node, self.path, "subscripts do not match the array")
@@ -519,7 +524,12 @@ class _Translator:
                     sc, st = self.expr(sub)
                     if not is_int(st):
                         raise _unsupported(node, self.path, "a non-integer subscript")
-                    code = f"{code}[_ix({sc}, {lo}, {hi}, {where})]"
+                    if lo == 0 and sc.replace(".", "").replace("_", "").isalnum():
+                        # a plain name: checked inline (no call), evaluated twice harmlessly
+                        ix = f"({sc} if 0 <= {sc} <= {hi} else _ix({sc}, 0, {hi}, {where}))"
+                    else:
+                        ix = f"_ix({sc}, {lo}, {hi}, {where})"
+                    code = f"{code}[{ix}]"
                 t = t.elem
             else:
                 raise _unsupported(node, self.path)
@@ -529,7 +539,20 @@ class _Translator:
         t = self.fb_vars[name]
         if isinstance(t, ItfT):
             return f"self.{name}", t
-        return f"v.{name}", t
+        return self._bind(f"v.{name}", t), t
+
+    def _bind(self, code: str, t: StType) -> str:
+        """A pre-made view for a fixed aggregate (``v.aRing``, ``G_GVL.stStatus``), else code."""
+        if (
+            not isinstance(t, StructT | ArrayT)
+            or not code.replace(".", "").replace("_", "").isalnum()
+        ):
+            return code
+        if not code.startswith(("G_", "v.", "P_")):
+            return code
+        name = "P_" + code.replace(".", "__")
+        self.prebound.setdefault(name, code)
+        return name
 
     def _name(self, name: str, node: Any) -> tuple[str, StType]:
         if name in self.scope.method_vars:
@@ -1103,6 +1126,8 @@ def build(
                 _statement_init(gtr, f"G_{gname}.{n}", t, init, 0)
                 exec(compile("\n".join(gtr.lines), f"<st:{gname}>", "exec"), ns)  # noqa: S102
     v = vars_ctype()
+    for name, expr in tr.prebound.items():  # inner views first: insertion order
+        ns[name] = eval(expr, ns, {"v": v})  # noqa: S307 - generated from the parsed ST
     impl = ns["Impl"](v, dict(bindings))
     return StInstance(impl, v, gvl, source, filename, tr.line_map, pou.path)
 
