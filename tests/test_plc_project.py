@@ -13,7 +13,7 @@ from blark.parse import parse as blark_parse
 from cableref.plc import project
 from cableref.plc.stexec import ItfT, _var_blocks, load_sources, type_name
 
-PLCPROJ = project.default_project()
+PLCPROJ = project.repo_project()
 PLC = PLCPROJ.parent.parent
 MSB = "{http://schemas.microsoft.com/developer/msbuild/2003}"
 
@@ -83,3 +83,13 @@ def test_st_views_agree_with_the_twincat_files() -> None:
     assert {p.resolve() for p in want} == on_disk, "a view without an object, or the reverse"
     stale = [p for p, text in want.items() if p.read_text("utf-8") != text]
     assert not stale, f"stale views {stale}: run python -m cableref.plc.project --write-views"
+
+
+def test_the_package_carries_the_same_project() -> None:
+    # An installed wheel runs the simulated PLC from its own copy: it must be plc/CableRef's.
+    want = project.expected_copies(PLCPROJ)
+    assert want, "plc/CableRef is empty"
+    stale = [str(p) for p, data in want.items() if not p.exists() or p.read_bytes() != data]
+    assert not stale, f"run python -m cableref.plc.project --write-views: {stale}"
+    extra = {p for p in project.PACKAGED.rglob("*") if p.is_file()} - set(want)
+    assert not extra, f"files in the package's copy that plc/CableRef lacks: {sorted(extra)}"

@@ -35,9 +35,26 @@ def repo_plc_dir() -> Path:
     return Path(__file__).resolve().parents[3] / "plc"
 
 
-def default_project() -> Path:
-    """The shipped project file, ``plc/CableRef/CableRef.plcproj``."""
+def repo_project() -> Path:
+    """The project an engineer adds to a TwinCAT solution: ``plc/CableRef/CableRef.plcproj``,
+    the source of truth."""
     return repo_plc_dir() / "CableRef" / "CableRef.plcproj"
+
+
+#: The copy of ``plc/CableRef`` inside the package, so that an installed wheel (``sim serve``,
+#: ``demo --network``) runs the same Structured Text; written by ``--write-views``, checked in CI.
+PACKAGED = Path(__file__).resolve().parents[1] / "data" / "twincat" / "CableRef"
+
+
+def default_project() -> Path:
+    """The project the simulated PLC runs: the package's copy of ``plc/CableRef``."""
+    return PACKAGED / "CableRef.plcproj"
+
+
+def expected_copies(repo: Path | None = None) -> dict[Path, bytes]:
+    """The bytes every file of the package's copy must have: those of ``plc/CableRef``."""
+    src = (repo or repo_project()).parent
+    return {PACKAGED / f.relative_to(src): f.read_bytes() for f in src.rglob("*") if f.is_file()}
 
 
 @dataclass(frozen=True)
@@ -150,7 +167,7 @@ def view_header(obj: PlcObject, plcproj: Path) -> str:
 
 def expected_views(plcproj: Path | None = None, views: Path | None = None) -> dict[Path, str]:
     """The text every view file must have."""
-    plcproj = plcproj or default_project()
+    plcproj = plcproj or repo_project()
     views = views or plcproj.parent.parent / "st"
     return {
         view_path(o, views, plcproj): view_header(o, plcproj) + o.st_view()
@@ -161,14 +178,20 @@ def expected_views(plcproj: Path | None = None, views: Path | None = None) -> di
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m cableref.plc.project", description=__doc__)
     ap.add_argument("--project", type=Path, default=None, help="the .plcproj (default: shipped)")
-    ap.add_argument("--write-views", action="store_true", help="rewrite plc/st/ from the project")
+    ap.add_argument(
+        "--write-views",
+        action="store_true",
+        help="rewrite plc/st/ and the package's copy from the project",
+    )
     args = ap.parse_args(argv)
-    want = expected_views(args.project)
-    stale = [p for p, text in want.items() if not p.exists() or p.read_text("utf-8") != text]
+    want = {p: t.encode("utf-8") for p, t in expected_views(args.project).items()}
+    if args.project is None:
+        want.update(expected_copies())
+    stale = [p for p, data in want.items() if not p.exists() or p.read_bytes() != data]
     if args.write_views:
         for p in stale:
             p.parent.mkdir(parents=True, exist_ok=True)
-            p.write_text(want[p], encoding="utf-8")
+            p.write_bytes(want[p])
             print(f"wrote {p}")
         return 0
     for p in stale:
