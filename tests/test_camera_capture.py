@@ -148,5 +148,5 @@ def test_probe_on_a_recorded_session(tmp_path: Path) -> None:
     assert out["frames"] == 4 and out["ended"] is True and out["timeouts"] == 0
     assert (out["width"], out["height"]) == (320, 240)
     assert read_seq(cv2.imread(str(snap))) == 4
-    with pytest.raises(CameraError, match="--seconds"):
+    with pytest.raises(ValueError, match="--seconds"):  # an input error, not a device one
         probe(FolderSource(str(tmp_path / "frame*.png")), seconds=0.0)

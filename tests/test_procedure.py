@@ -186,7 +186,8 @@ def test_target_store_is_atomic(tmp_path: Path) -> None:
         "    k += 1\n"
         "    s.save(Target(name='home', c_m=[k * 1.0, 0.0, 0.5], R_gp=np.eye(3).tolist(),\n"
         "        commanded_pose=[0.0] * 6, mounting='camera_fixed', pattern='p', camera={},\n"
-        "        spread={}, n_frames=3, extra={'pad': 'x' * 2_000_000}))\n"
+        "        spread={}, n_frames=3, extra={'pad': 'x' * 2_000_000}),\n"
+        "        force=True, backup=False)\n"
     )
     for delay in (0.3, 0.45, 0.6, 0.8):
         p = subprocess.Popen([sys.executable, "-c", code, str(tmp_path)])

@@ -153,6 +153,24 @@ def test_bad_robot_files_name_the_field(
     assert str(p) in str(info.value)
 
 
+def test_pulley_radius_is_required(tmp_path: Path) -> None:
+    """Omitted, it used to mean a point anchor: 86 mm of cable length on IPAnema 3's cable 0."""
+    p = tmp_path / "robot.toml"
+    p.write_text(TEXT.replace("pulley_radius = 0.10", "", 1))
+    with pytest.raises(
+        cr.ConfigError, match=r"cables\[0\]\.pulley_radius: missing .*0 for a point"
+    ):
+        cr.Robot.from_toml(p)
+
+
+def test_duplicate_anchors_are_refused(tmp_path: Path) -> None:
+    bases = re.findall(r"^base = \[.*\]", TEXT, flags=re.M)
+    p = tmp_path / "robot.toml"
+    p.write_text(TEXT.replace(bases[3], bases[1], 1))
+    with pytest.raises(cr.ConfigError, match=r"cables\[3\]\.base: the same anchor as cables\[1\]"):
+        cr.Robot.from_toml(p)
+
+
 def test_fewer_than_six_cables(tmp_path: Path) -> None:
     blocks = TEXT.split("[[cables]]")
     p = tmp_path / "five.toml"
@@ -171,9 +189,11 @@ def test_unreadable_robot_files(tmp_path: Path) -> None:
 
 
 def test_point_anchor_defaults(tmp_path: Path) -> None:
-    """pulley_radius omitted: a point anchor (eq. 1), no pulley frame needed."""
+    """pulley_radius = 0: a point anchor (eq. 1), no pulley frame needed."""
     lines = [
-        ln for ln in TEXT.splitlines() if not re.match(r"pulley_(radius|axis|ref)", ln.strip())
+        "pulley_radius = 0" if ln.strip().startswith("pulley_radius") else ln
+        for ln in TEXT.splitlines()
+        if not re.match(r"pulley_(axis|ref)", ln.strip())
     ]
     robot = cr.Robot.from_toml_str("\n".join(lines))
     x = np.array([0.2, 0.1, 1.2, 0.0, 0.1, 0.0])

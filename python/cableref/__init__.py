@@ -7,6 +7,7 @@ from cableref.base.errors import (
     KinematicsError,
     PlcError,
     ProcedureError,
+    StorageError,
     TrajectoryError,
     VisionError,
 )
@@ -26,6 +27,7 @@ __all__ = [
     "MotionLimits",
     "PlcError",
     "ProcedureError",
+    "StorageError",
     "Trajectory",
     "TrajectoryError",
     "VisionError",

@@ -35,6 +35,9 @@ from cableref.vision.coverage import (
 )
 from cableref.vision.pattern import Detector, Pattern
 
+MAX_VIEWS = 1000
+MAX_TIMEOUT_S = 3600.0
+
 StopReason = Literal["coverage", "views", "end of source", "timeout"]
 
 
@@ -54,16 +57,24 @@ class LiveSettings:
     save_dir: Path | None = None
 
     def check(self) -> None:
-        if self.max_views is not None and self.max_views < 3:
-            raise VisionError(f"--views: need at least 3 views, got {self.max_views}")
-        if self.min_views < 3:
-            raise VisionError(f"--min-views: need at least 3 views, got {self.min_views}")
-        if self.still_frames < 1:
-            raise VisionError(f"--still-frames: must be >= 1, got {self.still_frames}")
+        # Upper bounds too: far beyond a real calibration (ROS takes ~40 views), near enough
+        # that no value holds a person or the memory of the views for ever.
+        if self.max_views is not None and not 3 <= self.max_views <= MAX_VIEWS:
+            raise VisionError(f"--views: must be in 3..{MAX_VIEWS}, got {self.max_views}")
+        if not 3 <= self.min_views <= MAX_VIEWS:
+            raise VisionError(f"--min-views: must be in 3..{MAX_VIEWS}, got {self.min_views}")
+        if not 1 <= self.still_frames <= 1000:
+            raise VisionError(f"--still-frames: must be in 1..1000, got {self.still_frames}")
         if not self.still_px > 0:
             raise VisionError(f"--still-px: must be > 0, got {self.still_px}")
-        if not self.timeout_s > 0:
-            raise VisionError(f"--timeout: must be > 0 s, got {self.timeout_s}")
+        if not 0 < self.timeout_s <= MAX_TIMEOUT_S:
+            raise VisionError(
+                f"--timeout: must be in (0, {MAX_TIMEOUT_S:g}] s, got {self.timeout_s}"
+            )
+        if not 0 < self.frame_timeout_s <= MAX_TIMEOUT_S:
+            raise VisionError(
+                f"frame_timeout_s: must be in (0, {MAX_TIMEOUT_S:g}] s, got {self.frame_timeout_s}"
+            )
         if self.save_dir is not None and not self.save_dir.is_dir():
             raise VisionError(f"--save-views: {self.save_dir} is not a folder")
 

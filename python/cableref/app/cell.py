@@ -8,7 +8,8 @@ the key's name says otherwise (``threshold_angle_deg``, ``drift_mm``).
 from __future__ import annotations
 
 import math
-import tomllib
+import os
+import re
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ from cableref.base.domain import (
     Mounting,
 )
 from cableref.base.errors import CablerefError, ConfigError
+from cableref.base.files import loads_toml, read_input_text
 from cableref.procedure.config import ProcedureConfig
 from cableref.robot import Robot
 from cableref.robot.rotation import matrix_from_euler
@@ -85,6 +87,107 @@ def default_cell(name: str) -> Path:
     if not p.exists():
         raise ConfigError(f"no built-in cell named {name!r} (have: homing, facade)")
     return p
+
+
+#: Upper (and, for the motion limits, lower) bounds of every duration, rate and count a cell
+#: takes: far beyond any real cell, near enough that no accepted value makes a run hang, spin or
+#: exhaust memory (``settle_s = 1e308``, ``fps = 1e6`` and ``window_s = 1e9`` did). A motion
+#: limit near zero is a move that never ends, hence the lower bounds there.
+PROCEDURE_BOUNDS: dict[str, tuple[float, float]] = {
+    "settle_s": (0.0, 600.0),
+    "window_s": (0.0, 600.0),
+    "min_frames": (1, 10_000),
+    "max_iterations": (1, 1000),
+    "timeout_s": (0.0, 86_400.0),
+    "divergence_iterations": (1, 1000),
+    "stall_iterations": (1, 1000),
+    "min_move_s": (0.0, 600.0),
+    "frame_timeout_s": (0.0, 600.0),
+    "vibration_settle_s": (0.0, 600.0),
+}
+SIM_BOUNDS: dict[str, tuple[float, float]] = {
+    "seed": (0, 2**32 - 1),  # numpy's seeds are >= 0; 32 bits are plenty
+    "fps": (0.0, 240.0),
+    "delay_s": (0.0, 60.0),
+    "vibration_hz": (0.0, 1000.0),
+    "vibration_decay_s": (0.0, 60.0),
+}
+LIMITS_BOUNDS: dict[str, tuple[float, float]] = {
+    "linear_velocity_m_s": (1e-4, 10.0),
+    "linear_acceleration_m_s2": (1e-4, 100.0),
+    "linear_jerk_m_s3": (1e-4, 10_000.0),
+    "angular_velocity_rad_s": (1e-4, 10.0),
+    "angular_acceleration_rad_s2": (1e-4, 100.0),
+    "angular_jerk_rad_s3": (1e-4, 10_000.0),
+}
+#: ``[ads]``: the keys of :class:`cableref.plc.AdsController` a cell may set.
+ADS_KEYS = ("ams_net_id", "ams_port", "ip_address", "mode", "timeout_s")
+ADS_TIMEOUT_MAX_S = 600.0
+_AMS_NET_ID = re.compile(r"^\d{1,3}(\.\d{1,3}){5}$")
+#: The largest camera image side accepted (px): beyond any sensor, a bound on frame buffers.
+MAX_IMAGE_SIDE = 20_000
+
+
+def _bounded(section: str, d: dict[str, Any], bounds: dict[str, tuple[float, float]]) -> None:
+    for k, (lo, hi) in bounds.items():
+        if k in d and not lo <= d[k] <= hi:
+            raise ConfigError(f"{section}.{k}: must be in [{lo:g}, {hi:g}], got {d[k]:g}")
+
+
+def _ads(d: Any) -> dict[str, Any]:
+    """``[ads]`` checked when the cell loads, not on connect: a typo is one line at once."""
+    if not isinstance(d, dict):
+        raise ConfigError("ads: must be a table")
+    _reject_unknown("ads", d, set(ADS_KEYS))
+    for k in ("ams_net_id", "ip_address", "mode"):
+        if k in d and not isinstance(d[k], str):
+            raise ConfigError(f"ads.{k}: must be a string, got {d[k]!r}")
+    if "ams_net_id" in d and not _AMS_NET_ID.match(d["ams_net_id"]):
+        raise ConfigError(
+            f"ads.ams_net_id: six numbers with dots (a.b.c.d.1.1), got {d['ams_net_id']!r}"
+        )
+    if "mode" in d and d["mode"] not in ("pose", "cables"):
+        raise ConfigError(f"ads.mode: must be one of pose, cables, got {d['mode']!r}")
+    if "ams_port" in d:
+        port = d["ams_port"]
+        if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
+            raise ConfigError(f"ads.ams_port: must be an integer in 1..65535, got {port!r}")
+    if "timeout_s" in d:
+        t = _number("ads.timeout_s", d["timeout_s"], positive=True)
+        if t > ADS_TIMEOUT_MAX_S:
+            raise ConfigError(f"ads.timeout_s: must be <= {ADS_TIMEOUT_MAX_S:g}, got {t:g}")
+    return dict(d)
+
+
+def _image_size(v: Any) -> tuple[int, int]:
+    if (
+        not isinstance(v, list)
+        or len(v) != 2
+        or not all(isinstance(x, int) and not isinstance(x, bool) for x in v)
+    ):
+        raise ConfigError(f"camera.image_size: must be [width, height] in pixels, got {v!r}")
+    w, h = v
+    if not (1 <= w <= MAX_IMAGE_SIDE and 1 <= h <= MAX_IMAGE_SIDE):
+        raise ConfigError(f"camera.image_size: each side in 1..{MAX_IMAGE_SIDE} px, got {v!r}")
+    return (w, h)
+
+
+def check_data_dir(d: Path) -> None:
+    """``data_dir`` must be a directory that can be created and written, checked when the cell
+    loads: a target measured for a whole window and then not storable is lost work. Nothing is
+    created here (loading a cell has no side effects); the first existing ancestor must be a
+    writable directory."""
+    p = d
+    while not p.exists():
+        if p.is_symlink():  # a dangling link: mkdir would fail
+            raise ConfigError(f"data_dir: {p} is a broken symbolic link")
+        p = p.parent
+    if not p.is_dir():
+        what = "is a file" if p == d else f"cannot be created: {p} is a file"
+        raise ConfigError(f"data_dir: {d} {what}, not a directory")
+    if not os.access(p, os.W_OK | os.X_OK):
+        what = "is not writable" if p == d else f"cannot be created: {p} is not writable"
+        raise ConfigError(f"data_dir: {d} {what}")
 
 
 def _reject_unknown(section: str, d: dict[str, Any], allowed: set[str]) -> None:
@@ -173,14 +276,7 @@ def _camera_preset(
 def load_cell(path: str | Path, *, camera_preset: str | None = None) -> CellConfig:
     """Load and validate a cell file; ``camera_preset`` overrides its ``[sim] camera``."""
     p = Path(path)
-    try:
-        raw = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{p}: cell file not found") from exc
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: cannot read cell file ({exc})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: invalid TOML: {exc}") from exc
+    raw = loads_toml(read_input_text(p, "cell file"), str(p))
     try:
         return _parse(p, raw, camera_preset)
     except CablerefError as exc:
@@ -224,11 +320,16 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
         for k in ("image_size", "camera_matrix"):
             if k not in cam:
                 raise ConfigError(f"camera.{k}: missing (or give camera.intrinsics = FILE)")
-        camera = Camera(
-            camera_matrix=cam["camera_matrix"],
-            dist_coeffs=cam.get("dist_coeffs", [0.0] * 5),
-            image_size=tuple(cam["image_size"]),
-        )
+        try:
+            camera = Camera(
+                camera_matrix=cam["camera_matrix"],
+                dist_coeffs=cam.get("dist_coeffs", [0.0] * 5),
+                image_size=_image_size(cam["image_size"]),
+            )
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, CablerefError):
+                raise ConfigError(f"camera: {exc}") from None
+            raise ConfigError(f"camera.camera_matrix: not a 3 x 3 matrix ({exc})") from None
     source = cam.get("source", "sim")
     if not isinstance(source, str):
         raise ConfigError("camera.source: must be a string ('sim', an MJPEG URL, a folder)")
@@ -259,6 +360,7 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
             - {"strategy", "settle_mode", "early_stop_fraction"},
         )
     )
+    _bounded("procedure", vars(proc), PROCEDURE_BOUNDS)
     if proc.settle_mode not in SETTLE_MODES:
         raise ConfigError(
             f"procedure.settle_mode: must be one of {', '.join(SETTLE_MODES)}, "
@@ -280,7 +382,9 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
             positive={f.name for f in fields(MotionLimits)},
         )
     )
+    _bounded("limits", vars(lim), LIMITS_BOUNDS)
     simd = _section(SimConfig, "sim", raw.get("sim"))
+    _bounded("sim", simd, SIM_BOUNDS)
     for k in (
         "noise_std",
         "blur_px",
@@ -304,15 +408,14 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
         raise ConfigError(
             f"controller: must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}"
         )
-    ads = raw.get("ads", {})
-    if not isinstance(ads, dict):
-        raise ConfigError("ads: must be a table")
+    ads = _ads(raw.get("ads", {}))
     data_dir = raw.get("data_dir", "cableref-data")
-    if not isinstance(data_dir, str):
+    if not isinstance(data_dir, str) or not data_dir or "\x00" in data_dir:
         raise ConfigError("data_dir: must be a string (a directory)")
     ddir = Path(data_dir)
     if not ddir.is_absolute():
         ddir = Path.cwd() / ddir  # relative to where the command runs: the user's working data
+    check_data_dir(ddir)
     return CellConfig(
         path=p,
         name=str(raw.get("name", p.stem)),

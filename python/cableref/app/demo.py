@@ -129,7 +129,7 @@ def run_demo(
             mounting=cfg.mounting,
             cell=str(cfg.path),
         )
-        store.save(target)
+        store.save(target, force=True)  # a reused --out: this demo's own target
         truth = cell.truth.target_pose
         log.write(Event.TARGET, name=target.name, c_m=target.c_m, true_pose=truth)
 
@@ -188,7 +188,10 @@ def run_demo(
             ),
         }
         log.write(Event.SUMMARY, **summary)
-    summary["report"] = str(run.report["report_html"])
+    html = run.report.get("report_html")  # absent when it could not be written
+    summary["report"] = None if html is None else str(html)
+    if run.report_error is not None:
+        summary["report_error"] = run.report_error
     return summary
 
 

@@ -34,6 +34,8 @@ class ReferencingRun:
     rog_estimate: RogEstimate | None = None
     result: ReferenceResult | None = None
     report: dict[str, Path] = field(default_factory=dict)
+    #: Why the report could not be written (a full disk), or None: the run's outcome stands.
+    report_error: str | None = None
 
     def estimate_rog(
         self,
@@ -105,7 +107,12 @@ def referencing_run(
                     run.report = write_report(run_dir)
             raise
     if report:
-        run.report = write_report(run_dir)
+        # The log (flushed as written) is the record; a report that does not fit on the disk
+        # must not turn a converged run into a failure: a warning for the caller to print.
+        try:
+            run.report = write_report(run_dir)
+        except Exception as exc:  # noqa: BLE001 (whatever broke the report, the run stands)
+            run.report_error = f"report not written in {run_dir}: {type(exc).__name__}: {exc}"
 
 
 def reference_cell(

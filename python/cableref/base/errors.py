@@ -51,6 +51,11 @@ class PlcError(DeviceError):
     """The PLC link failed or the PLC reported an error."""
 
 
+class StorageError(CablerefError):
+    """A record could not be written (disk full, permissions); the message says where the data
+    went instead, so that nothing measured is lost."""
+
+
 class ProcedureError(CablerefError):
     """The referencing procedure stopped for safety (limits, divergence, timeout, pattern lost)."""
 
@@ -64,6 +69,7 @@ __all__ = [
     "KinematicsError",
     "PlcError",
     "ProcedureError",
+    "StorageError",
     "TrajectoryError",
     "VisionError",
 ]

@@ -7,6 +7,7 @@ import contextlib
 import os
 import tempfile
 from pathlib import Path
+from typing import Any
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
@@ -33,3 +34,48 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 
 def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+#: The largest input file (robot, cell, camera, target) read: real ones are a few KB. Checked
+#: before parsing, so that a huge file (a 48 MB TOML array took 2.4 GB to parse) is refused at
+#: once instead of exhausting memory.
+MAX_INPUT_BYTES = 1_000_000
+
+
+def read_input_text(path: str | Path, what: str, *, max_bytes: int = MAX_INPUT_BYTES) -> str:
+    """The text of an input file, refused with one ``ConfigError`` when it is missing,
+    unreadable, not UTF-8 or larger than ``max_bytes`` (checked before reading it whole: at most
+    ``max_bytes + 1`` bytes are read, so a FIFO or ``/dev/zero`` is bounded too)."""
+    from cableref.base.errors import ConfigError
+
+    p = Path(path)
+    try:
+        with p.open("rb") as f:
+            data = f.read(max_bytes + 1)
+    except FileNotFoundError as exc:
+        raise ConfigError(f"{p}: {what} not found") from exc
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read {what} ({exc.strerror or exc})") from exc
+    if len(data) > max_bytes:
+        raise ConfigError(f"{p}: {what} larger than {max_bytes // 1_000_000} MB: not a {what}")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{p}: {what} is not UTF-8 text ({exc.reason} at byte {exc.start})"
+        ) from exc
+
+
+def loads_toml(text: str, where: str) -> dict[str, Any]:
+    """``tomllib.loads`` with every failure as one ``ConfigError`` naming ``where``: a syntax
+    error, and a nesting too deep for the parser (``RecursionError`` in tomllib)."""
+    import tomllib
+
+    from cableref.base.errors import ConfigError
+
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{where}: invalid TOML: nested too deep") from None

@@ -574,6 +574,13 @@ class MjpegSource(SourceBase):
                 raise CameraError(
                     f"no complete frame for {3.0 * self._timeout:g} s although data arrives"
                 )
+        if not got and parser.boundary is None and not ctype.lower().startswith("multipart/"):
+            # Not a camera at all (a web page, a JSON API): reconnecting cannot fix that.
+            got_type = ctype.split(";")[0].strip() or "no Content-Type"
+            raise _Fatal(
+                f"camera {self._display_url}: got {got_type}, not an MJPEG stream "
+                "(multipart/x-mixed-replace)"
+            )
         raise CameraError("the camera closed the stream")
 
     def _consume_single(self, resp: httpx.Response, t0: float) -> bool:

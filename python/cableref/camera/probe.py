@@ -20,7 +20,7 @@ from typing import Any
 
 import cv2
 
-from cableref.base.errors import CameraError
+from cableref.base.errors import CameraError, InputError
 from cableref.camera.base import EndOfStream, Frame, FrameSource
 
 
@@ -37,7 +37,9 @@ def probe(
     bytes when it has them and the file ends in .jpg/.jpeg, else encoded by OpenCV).
     """
     if not (seconds > 0.0 and seconds <= 3600.0):
-        raise CameraError(f"--seconds: expected 0 < seconds <= 3600, got {seconds!r}")
+        raise InputError(f"--seconds: expected 0 < seconds <= 3600, got {seconds!r}")
+    if not (frame_timeout > 0.0 and frame_timeout <= 600.0):
+        raise InputError(f"--timeout: expected 0 < timeout <= 600, got {frame_timeout!r}")
     t_open = time.monotonic()
     frames: list[Frame] = []
     latencies: list[float] = []

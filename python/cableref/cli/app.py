@@ -10,6 +10,7 @@ from __future__ import annotations
 import sys
 
 import typer
+from rich.markup import escape
 
 from cableref.base.errors import CablerefError
 from cableref.cli import camera, procedure, report, robot, sim, vision
@@ -46,5 +47,7 @@ def main() -> None:
     try:
         app()  # standalone: usage errors, --help and Ctrl-C are handled by typer
     except CablerefError as exc:
-        console.print(f"[red]error:[/red] {exc}", markup=True, highlight=False)
+        # escape: a message quotes user text ("expected [[fx, 0, cx], ...]", a target name),
+        # which rich would otherwise read as markup and eat.
+        console.print(f"[red]error:[/red] {escape(str(exc))}", markup=True, highlight=False)
         sys.exit(2)

@@ -7,6 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
+from cableref.base.errors import InputError
 from cableref.cli._common import print_json
 
 camera_app = typer.Typer(
@@ -47,6 +48,8 @@ def probe_cmd(
     from cableref.camera import open_source
     from cableref.camera.probe import probe
 
+    if not 0.0 < timeout <= 600.0:
+        raise InputError(f"--timeout: must be in (0, 600] s, got {timeout:g}")
     with open_source(url, timeout=timeout) as source:
         result = probe(source, seconds=seconds, snapshot=snapshot, frame_timeout=timeout)
     if json_out:

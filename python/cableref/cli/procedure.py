@@ -9,6 +9,7 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from cableref.base.errors import InputError
@@ -71,60 +72,100 @@ def target_record(
     window_s: Annotated[
         float | None, typer.Option(help="Measurement window (s); default: the cell's.")
     ] = None,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Replace a stored target of this name (the old one is kept as a dated backup, "
+            "NAME.json.DATE.bak).",
+        ),
+    ] = False,
     fast: FastOpt = True,
     json_out: JsonOpt = False,
 ) -> None:
     """Run a full measurement phase at the current pose and store it as target NAME."""
-    from cableref.app.cell import load_cell
+    from cableref.app.cell import PROCEDURE_BOUNDS, load_cell
     from cableref.app.runtime import open_cell
+    from cableref.base.errors import StorageError
     from cableref.procedure.run import record_target
     from cableref.procedure.targets import check_name
 
     check_name(name)
+    hi = PROCEDURE_BOUNDS["window_s"][1]
+    if window_s is not None and not 0.0 < window_s <= hi:
+        raise InputError(f"--window-s: must be in (0, {hi:g}], got {window_s:g}")
     cfg = load_cell(cell)
-    with open_cell(cfg, fast=fast) as rt:
-        w = cfg.procedure.window_s if window_s is None else window_s
-        console.print(f"recording target {name!r} ({w} s window)...")
-        t = record_target(
-            name,
-            rt.source,
-            rt.sensor,
-            rt.clock,
-            rt.controller,
-            proc=cfg.procedure,
-            mounting=cfg.mounting,
-            cell=str(cfg.path),
-            window_s=window_s,
-        )
-    path = _store(cfg).save(t)
+    # Claimed before measuring: an existing target without --force, or a second record of the
+    # same name at once, is refused now rather than after a whole window.
+    with _store(cfg).recording(name, force=force) as rec:
+        with open_cell(cfg, fast=fast) as rt:
+            w = cfg.procedure.window_s if window_s is None else window_s
+            console.print(f"recording target {escape(repr(name))} ({w} s window)...")
+            t = record_target(
+                name,
+                rt.source,
+                rt.sensor,
+                rt.clock,
+                rt.controller,
+                proc=cfg.procedure,
+                mounting=cfg.mounting,
+                cell=str(cfg.path),
+                window_s=window_s,
+            )
+        try:
+            path = rec.save(t)
+        except StorageError:
+            print_json(t.to_dict())  # the measurement itself, whatever happens to the files
+            raise
     if json_out:
-        print_json({"name": name, "path": str(path), **t.to_dict()})
+        print_json(
+            {
+                "name": name,
+                "path": str(path),
+                "backup": None if rec.backed_up is None else str(rec.backed_up),
+                **t.to_dict(),
+            }
+        )
     else:
+        kept = "" if rec.backed_up is None else f" (the old one kept as {rec.backed_up})"
         console.print(
-            f"stored {path}: c = {[round(v * 1000, 3) for v in t.c_m]} mm, "
-            f"{t.n_frames} frames, spread {[round(v, 4) for v in t.spread['std_mm']]} mm"
+            f"stored {path}{kept}: c = {[round(v * 1000, 3) for v in t.c_m]} mm, "
+            f"{t.n_frames} frames, spread {[round(v, 4) for v in t.spread['std_mm']]} mm",
+            markup=False,
+            highlight=False,
         )
 
 
 @target_app.command("list")
 def target_list(cell: CellOpt, json_out: JsonOpt = False) -> None:
-    """List the stored targets of a cell."""
+    """List the stored targets of a cell (a corrupt one as corrupt, with the reason)."""
     from cableref.app.cell import load_cell
 
     cfg = load_cell(cell)
     store = _store(cfg)
-    names = store.names()
+    scanned = store.scan()
     if json_out:
-        print_json({"dir": str(store.dir), "targets": names})
+        print_json(
+            {
+                "dir": str(store.dir),
+                "targets": [n for n, _ in scanned],
+                "corrupt": {n: str(t) for n, t in scanned if isinstance(t, Exception)},
+            }
+        )
         return
-    table = Table(title=f"targets in {store.dir}")
+    table = Table(title=escape(f"targets in {store.dir}"))
     for col in ("name", "recorded", "frames", "c [mm]"):
         table.add_column(col)
-    for n in names:
-        t = store.load(n)
-        table.add_row(
-            n, t.recorded_at, str(t.n_frames), ", ".join(f"{v * 1000:.2f}" for v in t.c_m)
-        )
+    for n, t in scanned:
+        if isinstance(t, Exception):
+            table.add_row(escape(n), "[red]corrupt[/red]", "", escape(str(t)))
+        else:
+            table.add_row(
+                escape(n),
+                escape(t.recorded_at),
+                str(t.n_frames),
+                ", ".join(f"{v * 1000:.2f}" for v in t.c_m),
+            )
     Console().print(table)
 
 
@@ -145,10 +186,13 @@ def target_show(
 
     e = [math.degrees(v) for v in euler_from_matrix(t.R)]
     Console().print(
-        f"[bold]{t.name}[/bold] recorded {t.recorded_at} ({t.mounting}, {t.pattern})\n"
-        f"  c*      = [{', '.join(f'{v * 1000:.3f}' for v in t.c_m)}] mm\n"
-        f"  R_gp*   = Euler [{', '.join(f'{v:.4f}' for v in e)}] deg\n"
-        f"  spread  = {t.spread}\n  frames  = {t.n_frames}\n  command = {t.commanded_pose}"
+        f"[bold]{escape(t.name)}[/bold] recorded {escape(t.recorded_at)} ({t.mounting}, "
+        f"{escape(t.pattern)})\n"
+        + escape(
+            f"  c*      = [{', '.join(f'{v * 1000:.3f}' for v in t.c_m)}] mm\n"
+            f"  R_gp*   = Euler [{', '.join(f'{v:.4f}' for v in e)}] deg\n"
+            f"  spread  = {t.spread}\n  frames  = {t.n_frames}\n  command = {t.commanded_pose}"
+        )
     )
 
 
@@ -160,13 +204,20 @@ def target_delete(
 ) -> None:
     """Delete a stored target."""
     from cableref.app.cell import load_cell
+    from cableref.base.errors import CablerefError
 
     store = _store(load_cell(cell))
-    store.load(name)  # exists and readable, or a clear error
-    if not yes and not typer.confirm(f"delete target {name!r}?"):
+    what = ""
+    try:
+        store.load(name)  # exists, or a clear error; a corrupt one can be deleted all the same
+    except CablerefError as exc:
+        if not store.path(name).exists():
+            raise
+        what = f" (corrupt: {exc})"
+    if not yes and not typer.confirm(f"delete target {name!r}{what}?"):
         raise typer.Exit(1)
     store.delete(name)
-    console.print(f"deleted {name}")
+    console.print(f"deleted {name}", markup=False, highlight=False)
 
 
 EstimateRogOpt = Annotated[
@@ -240,18 +291,22 @@ def reference_cmd(
         )
     res = run.result
     assert res is not None  # reference_cell returns only once the procedure has ended
-    report = run.report["report_html"]  # convergence.png, summary.json, report.html
+    # convergence.png, summary.json, report.html; absent when they could not be written (the
+    # log is the record that matters: a converged run still succeeds, with a warning).
+    report = run.report.get("report_html")
+    if run.report_error is not None:
+        console.print(f"warning: {run.report_error}", markup=False, highlight=False)
     summary = {
         **res.to_dict(),
         "run_dir": str(run_dir),
         "target": name,
         **({"rog_estimate": run.rog_estimate.to_dict()} if run.rog_estimate else {}),
-        "report": str(report),
+        "report": None if report is None else str(report),
     }
     if json_out:
         print_json(summary)
     elif not quiet:
-        console.print(f"run directory: {run_dir}  report: {report}", highlight=False)
+        console.print(f"run directory: {run_dir}  report: {report}", markup=False, highlight=False)
     if not res.converged:
         raise typer.Exit(3)
 
@@ -270,6 +325,10 @@ def home_cmd(
     reference_cmd("home", cell, fast, out, quiet, json_out, estimate_rog, strategy, quick_measure)
 
 
+#: Upper bound of ``demo --repeat``: a benchmark of many seeds, not an endless loop.
+MAX_REPEAT = 1000
+
+
 def _floats(text: str | None, what: str) -> list[float] | None:
     if text is None:
         return None
@@ -282,8 +341,13 @@ def _demo(scenario: str, **kw: Any) -> None:
     json_out = kw.pop("json_out")
     repeat = kw.pop("repeat")
     quiet = kw.pop("quiet")
-    if repeat < 1:
-        raise InputError(f"--repeat: must be >= 1, got {repeat}")
+    if not 1 <= repeat <= MAX_REPEAT:
+        raise InputError(f"--repeat: must be in 1..{MAX_REPEAT}, got {repeat}")
+    # The seeds of all runs, seed .. seed + repeat - 1, are the cell's [sim] seed's range.
+    if not 0 <= kw["seed"] <= 2**32 - repeat:
+        raise InputError(
+            f"--seed: must be in 0..{2**32 - repeat} (with --repeat {repeat}), got {kw['seed']}"
+        )
     for key, what in (
         ("drift_mm", "--drift-mm"),
         ("drift_deg", "--drift-deg"),
@@ -315,6 +379,8 @@ def _demo(scenario: str, **kw: Any) -> None:
             print_json(s)
         else:
             _print_eq16([s])
+        if s.get("report_error"):
+            console.print(f"warning: {s['report_error']}", markup=False, highlight=False)
         if not s["converged"]:
             raise typer.Exit(3)
         return
@@ -331,7 +397,10 @@ def _print_eq16(summaries: list[dict[str, Any]]) -> None:
     out = Console()
     out.print(eq16_rich_table(summaries))
     if len(summaries) == 1:
-        out.print(f"run directory: {summaries[0]['run_dir']}  report: {summaries[0].get('report')}")
+        out.print(
+            f"run directory: {summaries[0]['run_dir']}  report: {summaries[0].get('report')}",
+            markup=False,
+        )
 
 
 def _demo_command(scenario: str) -> Any:

@@ -11,6 +11,13 @@ import typer
 from cableref.base.errors import InputError
 from cableref.cli._common import print_json
 
+#: The camera port of ``sim serve --cell``: fixed, so that the ``camera.source`` URL of a cell
+#: file written against it stays valid across restarts (a free port changed at every start).
+DEFAULT_CAMERA_PORT = 8181
+
+#: ``--seconds`` at most a week: a bound, not a limit anyone meets (without it: until Ctrl-C).
+MAX_SERVE_S = 7 * 86_400.0
+
 sim_app = typer.Typer(
     help="Simulated cell: the simulated PLC on the pyads test server (ADS on loopback).",
     no_args_is_help=True,
@@ -39,8 +46,13 @@ def serve_cmd(
         ),
     ] = False,
     camera_port: Annotated[
-        int, typer.Option("--camera-port", help="With --cell: HTTP port of the camera (0: free).")
-    ] = 0,
+        int,
+        typer.Option(
+            "--camera-port",
+            help="With --cell: HTTP port of the camera; the default stays the same across "
+            "restarts, so a cell file's camera URL stays valid (0: any free port).",
+        ),
+    ] = DEFAULT_CAMERA_PORT,
     seconds: Annotated[
         float | None, typer.Option(help="Stop after this many seconds (default: until Ctrl-C).")
     ] = None,
@@ -62,7 +74,7 @@ def serve_cmd(
         ip_address = "127.0.0.1"
         mode = "pose"                  # or "cables"
         \[camera]
-        source = "http://127.0.0.1:PORT/stream.mjpg"   # as printed
+        source = "http://127.0.0.1:8181/stream.mjpg"   # as printed
 
     and run `cableref target record` against it; restart this command with
     --perturbed and run `cableref reference`. With --json the address is
@@ -72,8 +84,10 @@ def serve_cmd(
     from cableref.plc.simplc import RecordingPlant, SimulatedPlc
     from cableref.robot import Robot
 
-    if seconds is not None and not seconds >= 0:
-        raise InputError(f"--seconds: must be >= 0, got {seconds}")
+    if seconds is not None and not 0 <= seconds <= MAX_SERVE_S:
+        raise InputError(f"--seconds: must be in [0, {MAX_SERVE_S:g}], got {seconds:g}")
+    if not 0 <= camera_port <= 65535:
+        raise InputError(f"--camera-port: must be in 0..65535, got {camera_port}")
     if cell_file is not None:
         if robot_file is not None:
             raise InputError("--robot: not with --cell (the cell file names its robot)")

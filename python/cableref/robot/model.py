@@ -12,6 +12,7 @@ from numpy.typing import ArrayLike
 from cableref import _core
 from cableref.base.arrays import F64, as_f64, check_shape, pose6
 from cableref.base.errors import ConfigError, InputError
+from cableref.base.files import MAX_INPUT_BYTES, read_input_text
 
 
 @dataclass(frozen=True)
@@ -47,19 +48,18 @@ class Robot:
     def from_toml(cls, path: str | Path) -> Robot:
         """Load and validate a robot file; errors name the file and the field."""
         p = Path(path)
+        text = read_input_text(p, "robot file")
         try:
-            text = p.read_text(encoding="utf-8")
-        except FileNotFoundError as exc:
-            raise ConfigError(f"{p}: robot file not found") from exc
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"{p}: cannot read robot file ({exc})") from exc
-        try:
-            return cls(_core.Robot.from_toml_str(text))
+            return cls.from_toml_str(text)
         except ConfigError as exc:
             raise ConfigError(f"{p}: {exc}") from None
 
     @classmethod
     def from_toml_str(cls, text: str) -> Robot:
+        """Parse and validate robot-file text (docs/DESIGN.md); ``ConfigError`` naming the field."""
+        if len(text) > MAX_INPUT_BYTES:
+            # The size limit of every input file, before any parsing (memory; see base.files).
+            raise ConfigError(f"robot file: larger than {MAX_INPUT_BYTES // 1_000_000} MB")
         return cls(_core.Robot.from_toml_str(text))
 
     @classmethod

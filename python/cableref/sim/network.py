@@ -149,7 +149,14 @@ class NetworkCell:
             return self
         self.plc.start()
         try:
-            self.camera_server.start()
+            try:
+                self.camera_server.start()
+            except OSError as exc:
+                port = self.camera_server.port  # the one asked for (not bound)
+                raise InputError(
+                    f"--camera-port: cannot serve the camera on port {port} ({exc.strerror}; "
+                    "another `sim serve`?): give another port, or 0 for a free one"
+                ) from None
             self._wait_first_frame()
         except BaseException:
             self.camera_server.stop()

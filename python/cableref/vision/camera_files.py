@@ -29,6 +29,7 @@ is given a constructor, so one validating code path serves both.
 from __future__ import annotations
 
 import gzip
+import io
 import math
 import re
 from pathlib import Path
@@ -38,7 +39,7 @@ import numpy as np
 import yaml
 
 from cableref.base.errors import ConfigError
-from cableref.base.files import atomic_write_text
+from cableref.base.files import MAX_INPUT_BYTES, atomic_write_text
 from cableref.vision.camera_model import Camera
 
 ROS = "ROS camera_info YAML"
@@ -81,14 +82,19 @@ def read_camera_file(path: str | Path) -> Camera:
     if not p.is_file():
         raise ConfigError(f"{p}: not a file")
     try:
-        raw = p.read_bytes()
+        with p.open("rb") as f:
+            raw = f.read(MAX_INPUT_BYTES + 1)
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read the camera file ({exc.strerror})") from None
     if raw[:2] == b"\x1f\x8b":  # OpenCV's FileStorage reads and writes ".yml.gz" and the like
         try:
-            raw = gzip.decompress(raw)
+            # Bounded: a small gzip file can inflate to gigabytes.
+            with gzip.GzipFile(fileobj=io.BytesIO(raw)) as g:
+                raw = g.read(MAX_INPUT_BYTES + 1)
         except (OSError, EOFError) as exc:
             raise ConfigError(f"{p}: a broken gzip file ({exc})") from None
+    if len(raw) > MAX_INPUT_BYTES:
+        raise ConfigError(f"{p}: larger than {MAX_INPUT_BYTES // 1_000_000} MB: not a camera file")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
@@ -111,6 +117,8 @@ def _parse_yaml(p: Path, text: str) -> Any:
     body = _OPENCV_DIRECTIVE.sub("", text, count=1)
     try:
         return yaml.load(body, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+    except RecursionError:
+        raise ConfigError(f"{p}: not valid YAML: nested too deep") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""

@@ -17,7 +17,6 @@ XML, JSON) such as the ``left_intrinsics.yml`` of OpenCV's calibration sample
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cableref.base.errors import ConfigError, VisionError
-from cableref.base.files import atomic_write_text
+from cableref.base.files import atomic_write_text, loads_toml, read_input_text
 
 
 def _matrix(value: ArrayLike, what: str, shape: tuple[int, int]) -> NDArray[np.float64]:
@@ -129,10 +128,7 @@ class Camera:
 
     @classmethod
     def _from_toml(cls, p: Path) -> Camera:
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"{p}: not a valid TOML camera file: {exc}") from None
+        data = loads_toml(read_input_text(p, "camera file"), f"{p}: not a valid camera file")
         for key in ("camera_matrix", "image_size"):
             if key not in data:
                 raise ConfigError(f"{p}: missing key {key!r}")

@@ -174,9 +174,9 @@ impl Robot {
 
     /// Parse and validate a robot file (TOML text).
     pub fn from_toml_str(text: &str) -> Result<Robot> {
-        let table: Table = text.parse().map_err(|e: toml::de::Error| {
-            Error::Config(format!("robot file: invalid TOML: {e}"))
-        })?;
+        let table: Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| Error::Config(toml_error(text, &e)))?;
         reject_unknown("", &table, &["name", "platform", "cables", "workspace"])?;
         let name = match table.get("name") {
             None => "robot".to_string(),
@@ -217,6 +217,7 @@ impl Robot {
                 cable_spec(&f, t)
             })
             .collect::<Result<Vec<_>>>()?;
+        refuse_duplicate_anchors(&specs)?;
         let workspace = match table.get("workspace") {
             None => None,
             Some(Value::Table(t)) => {
@@ -245,6 +246,42 @@ impl Robot {
         };
         [c.x, c.y, c.z, 0.0, 0.0, 0.0]
     }
+}
+
+/// One line (the parser's own message draws the line with a caret below it): every input error
+/// is one line on the command line.
+fn toml_error(text: &str, e: &toml::de::Error) -> String {
+    let msg = e.message().trim().replace('\n', " ");
+    match e.span() {
+        Some(span) => {
+            let before = &text.as_bytes()[..span.start.min(text.len())];
+            let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+            let col = before.iter().rev().take_while(|&&b| b != b'\n').count() + 1;
+            format!("robot file: invalid TOML at line {line}, column {col}: {msg}")
+        }
+        None => format!("robot file: invalid TOML: {msg}"),
+    }
+}
+
+/// Two cables of a robot file on one base point are a copy-paste slip, not a design: refused.
+/// (Checked for files only: `Robot::new` keeps accepting synthetic robots, such as the test
+/// robots of six cables on one pulley.)
+fn refuse_duplicate_anchors(specs: &[CableSpec]) -> Result<()> {
+    // 1 um: far below any real anchor spacing, far above the rounding of typed coordinates.
+    const TOL: f64 = 1e-6;
+    for (j, b) in specs.iter().enumerate() {
+        for (i, a) in specs[..j].iter().enumerate() {
+            let d = (Vector3::from(a.base) - Vector3::from(b.base)).norm();
+            if d < TOL {
+                return Err(Error::Config(format!(
+                    "cables[{j}].base: the same anchor as cables[{i}].base ({:?}); \
+                     each cable needs its own base point",
+                    b.base
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn reject_unknown(path: &str, t: &Table, allowed: &[&str]) -> Result<()> {
@@ -315,10 +352,16 @@ fn cable_spec(f: &str, t: &Table) -> Result<CableSpec> {
             "length_limits",
         ],
     )?;
-    let pulley_radius = match t.get("pulley_radius") {
-        None => 0.0,
-        Some(v) => number(&format!("{f}.pulley_radius"), v)?,
-    };
+    // Required, never defaulted: a forgotten radius would silently mean a point anchor, an error
+    // of r_p * beta in the cable length (86 mm on one IPAnema 3 cable). 0 says "point anchor".
+    let pulley_radius = number(
+        &format!("{f}.pulley_radius"),
+        t.get("pulley_radius").ok_or_else(|| {
+            Error::Config(format!(
+                "{f}.pulley_radius: missing (the pulley radius in m; 0 for a point anchor)"
+            ))
+        })?,
+    )?;
     // A point anchor needs no pulley frame; a pulley does (its swivel axis and zero direction).
     let axis_ref = |key: &str, default: [f64; 3]| -> Result<[f64; 3]> {
         match t.get(key) {
@@ -340,4 +383,62 @@ fn cable_spec(f: &str, t: &Table) -> Result<CableSpec> {
             required(f, t, "length_limits")?,
         )?,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ipanema_text() -> String {
+        std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../examples/robots/ipanema3.toml"
+        ))
+        .unwrap()
+    }
+
+    fn config_message(r: Result<Robot>) -> String {
+        match r {
+            Err(Error::Config(m)) => m,
+            other => panic!("expected a config error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn toml_errors_are_one_line() {
+        let deep = format!("a = {}{}", "[".repeat(10_000), "]".repeat(10_000));
+        for text in ["name = 'x'\n[[cables]\n", "a = ", deep.as_str()] {
+            let m = config_message(Robot::from_toml_str(text));
+            assert!(m.starts_with("robot file: invalid TOML"), "{m}");
+            assert!(!m.contains('\n'), "{m}");
+        }
+    }
+
+    #[test]
+    fn pulley_radius_is_required() {
+        let text = ipanema_text().replacen("pulley_radius = 0.10", "", 1);
+        let m = config_message(Robot::from_toml_str(&text));
+        assert!(m.starts_with("cables[0].pulley_radius: missing"), "{m}");
+    }
+
+    #[test]
+    fn duplicate_anchors_are_refused() {
+        let text = ipanema_text();
+        let first = text
+            .lines()
+            .find(|l| l.trim_start().starts_with("base ="))
+            .unwrap()
+            .to_string();
+        let second = text
+            .lines()
+            .filter(|l| l.trim_start().starts_with("base ="))
+            .nth(1)
+            .unwrap()
+            .to_string();
+        let m = config_message(Robot::from_toml_str(&text.replacen(&second, &first, 1)));
+        assert!(
+            m.starts_with("cables[1].base: the same anchor as cables[0].base"),
+            "{m}"
+        );
+    }
 }

@@ -64,6 +64,13 @@ fn pulley_coords(i: usize, c: &Cable, p: &Vector3<f64>) -> Result<(Vector3<f64>,
     let e = rho - r_p;
     let d2 = e * e + v.z * v.z;
     let lf2 = d2 - r_p * r_p;
+    // A finite pose far enough out (|x| ~ 1e154 m) overflows d^2: refused here, or the lengths
+    // come out inf or NaN and poison everything downstream (JSON output, the PLC's set-points).
+    if !d2.is_finite() {
+        return Err(Error::Kinematics(format!(
+            "cable {i}: platform point out of range (distance to the anchor overflows)"
+        )));
+    }
     if lf2 <= 0.0 || d2 <= 0.0 {
         return Err(Error::Kinematics(format!(
             "cable {i}: platform point at or inside the pulley (distance {:.6} m <= radius {r_p} m)",
@@ -366,6 +373,12 @@ pub(crate) mod tests {
         let r = ipanema();
         let e = r.ik(&[0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0]).unwrap_err();
         assert!(e.to_string().contains("pose[1]"));
+        // Finite but far out: an error, never inf or NaN lengths.
+        for x in [1e300, -1e200, 1e155] {
+            let pose = [x, 0.0, 1.0, 0.0, 0.0, 0.0];
+            assert!(matches!(r.ik(&pose), Err(Error::Kinematics(m)) if m.contains("out of range")));
+            assert!(matches!(r.ik_details(&pose), Err(Error::Kinematics(_))));
+        }
     }
 
     #[test]
