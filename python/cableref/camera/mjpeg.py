@@ -460,14 +460,18 @@ class MjpegSource(SourceBase):
                 return f"last error: {self._last_error}"
             return "connected, but no frame" if self._connected else "not connected yet"
 
-    def _set_error(self, text: str) -> None:
+    def _set_error(self, text: str, *, fatal: bool = False) -> None:
         text = self._scrub(text)
         with self._lock:
             repeated = text == self._last_error
             self._last_error = text
-        # the first occurrence of an error is a warning; the same error on every retry is not
+        # the first occurrence of an error is a warning; the same error on every retry is not;
+        # a fatal one is raised to the reader as the error itself: once is enough
         log.log(
-            logging.DEBUG if repeated else logging.WARNING, "camera %s: %s", self._display_url, text
+            logging.DEBUG if repeated or fatal else logging.WARNING,
+            "camera %s: %s",
+            self._display_url,
+            text,
         )
 
     def _shutdown_socket(self) -> None:
@@ -488,7 +492,7 @@ class MjpegSource(SourceBase):
                 try:
                     got_frame = self._stream_once(client)
                 except _Fatal as exc:
-                    self._set_error(str(exc))
+                    self._set_error(str(exc), fatal=True)
                     self._slot.fail(CameraError(self._scrub(str(exc))))
                     return
                 except CameraError as exc:

@@ -49,5 +49,8 @@ def main() -> None:
     except CablerefError as exc:
         # escape: a message quotes user text ("expected [[fx, 0, cx], ...]", a target name),
         # which rich would otherwise read as markup and eat.
-        console.print(f"[red]error:[/red] {escape(str(exc))}", markup=True, highlight=False)
+        # soft_wrap: one line however long the message and narrow the terminal.
+        console.print(
+            f"[red]error:[/red] {escape(str(exc))}", markup=True, highlight=False, soft_wrap=True
+        )
         sys.exit(2)
