@@ -190,6 +190,11 @@ class MultipartParser:
             end = j
             while end > 0 and buf[end - 1] in b"\r\n":
                 end -= 1
+            if end > self._max:  # arrived in one chunk, so not caught below: dropped all the same
+                self.dropped += 1
+                del buf[:j]
+                self._state = self._SEEK
+                return True
             body = _copy(buf, end)
             del buf[:j]
             self._state = self._SEEK

@@ -43,6 +43,16 @@ SB_FLAGS = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.0001)
 
 
+#: The most corners or squares along one side of a board: printed boards have tens; a count of
+#: 100000 would allocate its object points (100000 x 100000 x 3 floats) before failing.
+MAX_BOARD_SIDE = 200
+
+
+def _check_size(spec: str, a: int, b: int) -> None:
+    if a > MAX_BOARD_SIDE or b > MAX_BOARD_SIDE:
+        raise VisionError(f"pattern {spec!r}: at most {MAX_BOARD_SIDE} along a side, got {a}x{b}")
+
+
 @dataclass(frozen=True)
 class Corners:
     """Corners found in one image: ``image_points (N, 2)`` px, ``object_points (N, 3)`` m."""
@@ -103,6 +113,7 @@ class Pattern:
             cols, rows = _parse_int_pair(parts[1], "corner count", spec)
             if cols < 2 or rows < 2:
                 raise VisionError(f"pattern {spec!r}: need at least 2x2 inner corners")
+            _check_size(spec, cols, rows)
             if (cols + rows) % 2 == 0:
                 raise VisionError(
                     f"pattern {spec!r}: a {cols}x{rows} chessboard looks the same after a half "
@@ -120,6 +131,7 @@ class Pattern:
             sx, sy = _parse_int_pair(parts[1], "square count", spec)
             if sx < 3 or sy < 3:
                 raise VisionError(f"pattern {spec!r}: need at least 3x3 squares")
+            _check_size(spec, sx, sy)
             square = _parse_mm(parts[2], "square size", spec) / 1000.0
             marker = _parse_mm(parts[3], "marker size", spec) / 1000.0
             if marker >= square:
