@@ -59,10 +59,11 @@ class LiveSettings:
     def check(self) -> None:
         # Upper bounds too: far beyond a real calibration (ROS takes ~40 views), near enough
         # that no value holds a person or the memory of the views for ever.
-        if self.max_views is not None and not 3 <= self.max_views <= MAX_VIEWS:
-            raise VisionError(f"--views: must be in 3..{MAX_VIEWS}, got {self.max_views}")
-        if not 3 <= self.min_views <= MAX_VIEWS:
-            raise VisionError(f"--min-views: must be in 3..{MAX_VIEWS}, got {self.min_views}")
+        for flag, n in (("--views", self.max_views), ("--min-views", self.min_views)):
+            if n is not None and n < 3:
+                raise VisionError(f"{flag}: need at least 3 views, got {n}")
+            if n is not None and n > MAX_VIEWS:
+                raise VisionError(f"{flag}: at most {MAX_VIEWS} views, got {n}")
         if not 1 <= self.still_frames <= 1000:
             raise VisionError(f"--still-frames: must be in 1..1000, got {self.still_frames}")
         if not self.still_px > 0:
