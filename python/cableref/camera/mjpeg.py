@@ -190,6 +190,11 @@ class MultipartParser:
             end = j
             while end > 0 and buf[end - 1] in b"\r\n":
                 end -= 1
+            if end > self._max:  # arrived in one chunk, so not caught below: dropped all the same
+                self.dropped += 1
+                del buf[:j]
+                self._state = self._SEEK
+                return True
             body = _copy(buf, end)
             del buf[:j]
             self._state = self._SEEK
@@ -460,14 +465,18 @@ class MjpegSource(SourceBase):
                 return f"last error: {self._last_error}"
             return "connected, but no frame" if self._connected else "not connected yet"
 
-    def _set_error(self, text: str) -> None:
+    def _set_error(self, text: str, *, fatal: bool = False) -> None:
         text = self._scrub(text)
         with self._lock:
             repeated = text == self._last_error
             self._last_error = text
-        # the first occurrence of an error is a warning; the same error on every retry is not
+        # the first occurrence of an error is a warning; the same error on every retry is not;
+        # a fatal one is raised to the reader as the error itself: once is enough
         log.log(
-            logging.DEBUG if repeated else logging.WARNING, "camera %s: %s", self._display_url, text
+            logging.DEBUG if repeated or fatal else logging.WARNING,
+            "camera %s: %s",
+            self._display_url,
+            text,
         )
 
     def _shutdown_socket(self) -> None:
@@ -488,7 +497,7 @@ class MjpegSource(SourceBase):
                 try:
                     got_frame = self._stream_once(client)
                 except _Fatal as exc:
-                    self._set_error(str(exc))
+                    self._set_error(str(exc), fatal=True)
                     self._slot.fail(CameraError(self._scrub(str(exc))))
                     return
                 except CameraError as exc:
@@ -574,6 +583,13 @@ class MjpegSource(SourceBase):
                 raise CameraError(
                     f"no complete frame for {3.0 * self._timeout:g} s although data arrives"
                 )
+        if not got and parser.boundary is None and not ctype.lower().startswith("multipart/"):
+            # Not a camera at all (a web page, a JSON API): reconnecting cannot fix that.
+            got_type = ctype.split(";")[0].strip() or "no Content-Type"
+            raise _Fatal(
+                f"camera {self._display_url}: got {got_type}, not an MJPEG stream "
+                "(multipart/x-mixed-replace)"
+            )
         raise CameraError("the camera closed the stream")
 
     def _consume_single(self, resp: httpx.Response, t0: float) -> bool:
