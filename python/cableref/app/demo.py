@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 
 from cableref.app.cell import default_cell, load_cell
 from cableref.app.runtime import CellRuntime, default_perturbation, perturb
-from cableref.app.workflow import referencing_run
+from cableref.app.workflow import RunWatcher, referencing_run
 from cableref.base.clock import RealClock, VirtualClock
 from cableref.base.errors import InputError
 from cableref.camera.base import FrameSource
@@ -59,6 +59,7 @@ def run_demo(
     estimate_rog: bool = False,
     quick_measure: bool = False,
     camera_preset: str | None = None,
+    watcher: RunWatcher | None = None,
 ) -> dict[str, Any]:
     """Run one demo; returns the JSON object the CLI prints.
 
@@ -76,6 +77,9 @@ def run_demo(
     ``network``: serve the simulated cell over ADS and MJPEG on loopback
     (:mod:`cableref.sim.network`) and run the same procedure through an ``AdsController``
     (``ads_mode`` ``"pose"`` or ``"cables"``) and an ``MjpegSource``, on the wall clock.
+
+    ``watcher`` (the live view of :mod:`cableref.ui`): attached once the cell is perturbed, before
+    the procedure; its stop request ends the run with status ``halted``.
     """
     if scenario not in SCENARIOS:
         raise InputError(f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
@@ -148,6 +152,8 @@ def run_demo(
 
         # The configured R_og is off the truth by [sim] rog_error_deg.
         rt = CellRuntime(cfg, controller, camera, clock, sensor, sim=cell, R_og=cell.R_og_given)
+        if watcher is not None:
+            rt = watcher.attach(rt, target, log)
 
         # 2b. Optionally, R_og from probe moves instead of the configured (laser tracker) one.
         rog_estimate: dict[str, float] = {}
@@ -164,7 +170,9 @@ def run_demo(
 
         # 3. The procedure.
         t_run = clock.now()
-        res = run.reference(rt, target, progress=progress)
+        res = run.reference(
+            rt, target, progress=progress, stop=watcher.stop if watcher is not None else None
+        )
         after = error_entry(cell.true_pose, truth)
         summary = {
             "scenario": scenario,

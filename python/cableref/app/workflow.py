@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 from cableref.app.runtime import CellRuntime
 from cableref.base.arrays import F64
@@ -21,8 +22,21 @@ from cableref.base.clock import Clock
 from cableref.procedure.log import Event, RunLog
 from cableref.procedure.rog import RogEstimate, estimate_rog
 from cableref.procedure.run import Progress, ReferenceResult, run_reference
+from cableref.procedure.stop import StopRequest
 from cableref.procedure.targets import Target
 from cableref.reports import write_report
+
+
+class RunWatcher(Protocol):
+    """Something that watches a run beside the loop and may ask it to stop (the live view of
+    :mod:`cableref.ui`). ``attach`` sees the runtime, the target and the run's log before the
+    procedure starts and returns the runtime the procedure is to use (the same cell, with its
+    camera and pose sensor shared with the watcher); ``stop`` is passed to the loop."""
+
+    @property
+    def stop(self) -> StopRequest: ...
+
+    def attach(self, rt: CellRuntime, target: Target, log: RunLog) -> CellRuntime: ...
 
 
 @dataclass
@@ -63,9 +77,10 @@ class ReferencingRun:
         *,
         R_og: F64 | None = None,
         progress: Progress | None = None,
+        stop: StopRequest | None = None,
     ) -> ReferenceResult:
         """Run the procedure to ``target`` with ``R_og`` (default: the estimate when there is one,
-        else the runtime's)."""
+        else the runtime's); ``stop`` ends it with status ``halted`` once requested."""
         cfg = rt.config
         if R_og is None:
             R_og = self.rog_estimate.R_og if self.rog_estimate is not None else rt.R_og
@@ -81,6 +96,7 @@ class ReferencingRun:
             mounting=cfg.mounting,
             log=self.log,
             progress=progress,
+            stop=stop,
         )
         return self.result
 
@@ -117,17 +133,22 @@ def reference_cell(
     progress: Progress | None = None,
     on_estimate: Callable[[RogEstimate], None] | None = None,
     report: bool = True,
+    watcher: RunWatcher | None = None,
 ) -> ReferencingRun:
     """Reference ``runtime``'s cell to ``target`` in ``run_dir``: optionally estimate ``R_og``
     first (``on_estimate`` sees it before the procedure starts), then run the procedure, then
-    write the report."""
+    write the report. ``watcher`` (the live view) is attached before anything moves."""
     with referencing_run(run_dir, runtime.clock, report=report) as run:
+        stop = None
+        if watcher is not None:
+            runtime = watcher.attach(runtime, target, run.log)
+            stop = watcher.stop
         if estimate:
             est = run.estimate_rog(runtime)
             if on_estimate is not None:
                 on_estimate(est)
-        run.reference(runtime, target, progress=progress)
+        run.reference(runtime, target, progress=progress, stop=stop)
     return run
 
 
-__all__ = ["ReferencingRun", "reference_cell", "referencing_run"]
+__all__ = ["ReferencingRun", "RunWatcher", "reference_cell", "referencing_run"]

@@ -14,6 +14,7 @@ import typer
 from cableref.base.errors import CablerefError
 from cableref.cli import camera, procedure, report, robot, sim, vision
 from cableref.cli._common import console
+from cableref.cli.ui import view_cmd
 
 app = typer.Typer(
     name="cableref",
@@ -39,6 +40,7 @@ app.add_typer(procedure.demo_app, name="demo")
 app.command("reference")(procedure.reference_cmd)
 app.command("home")(procedure.home_cmd)
 app.command("report")(report.report)
+app.command("view")(view_cmd)
 
 
 def main() -> None:

@@ -13,6 +13,7 @@ from rich.table import Table
 
 from cableref.base.errors import InputError
 from cableref.cli._common import parse_floats, print_json
+from cableref.cli.ui import EXIT_HALTED, UiHostOpt, UiOpt, UiPortOpt, live_view
 
 console = Console(stderr=True)
 target_app = typer.Typer(help="Record, list, show and delete stored targets.", no_args_is_help=True)
@@ -206,8 +207,13 @@ def reference_cmd(
     estimate_rog: EstimateRogOpt = False,
     strategy: StrategyOpt = None,
     quick_measure: QuickOpt = False,
+    ui: UiOpt = False,
+    ui_host: UiHostOpt = None,
+    ui_port: UiPortOpt = 0,
 ) -> None:
-    """Reference the platform to a stored target (the paper's look-and-move procedure)."""
+    """Reference the platform to a stored target (the paper's look-and-move procedure).
+
+    Exit code 0 when converged, 3 when stopped otherwise, 4 when halted from the live view."""
     from cableref.app.cell import load_cell
     from cableref.app.runtime import open_cell
     from cableref.app.workflow import reference_cell
@@ -229,7 +235,10 @@ def reference_cmd(
                 highlight=False,
             )
 
-    with open_cell(cfg, fast=fast, perturbed=True) as rt:
+    with (
+        live_view(ui, ui_host, ui_port, f"cableref reference {name}") as view,
+        open_cell(cfg, fast=fast, perturbed=True) as rt,
+    ):
         run = reference_cell(
             rt,
             target,
@@ -237,6 +246,7 @@ def reference_cmd(
             estimate=estimate_rog,
             progress=_progress(quiet or json_out),
             on_estimate=said,
+            watcher=view,
         )
     res = run.result
     assert res is not None  # reference_cell returns only once the procedure has ended
@@ -252,6 +262,8 @@ def reference_cmd(
         print_json(summary)
     elif not quiet:
         console.print(f"run directory: {run_dir}  report: {report}", highlight=False)
+    if res.status == "halted":
+        raise typer.Exit(EXIT_HALTED)
     if not res.converged:
         raise typer.Exit(3)
 
@@ -265,9 +277,25 @@ def home_cmd(
     estimate_rog: EstimateRogOpt = False,
     strategy: StrategyOpt = None,
     quick_measure: QuickOpt = False,
+    ui: UiOpt = False,
+    ui_host: UiHostOpt = None,
+    ui_port: UiPortOpt = 0,
 ) -> None:
-    """Homing: reference to the target named 'home'."""
-    reference_cmd("home", cell, fast, out, quiet, json_out, estimate_rog, strategy, quick_measure)
+    """Homing: reference to the target named 'home' (exit codes as for reference)."""
+    reference_cmd(
+        "home",
+        cell,
+        fast,
+        out,
+        quiet,
+        json_out,
+        estimate_rog,
+        strategy,
+        quick_measure,
+        ui,
+        ui_host,
+        ui_port,
+    )
 
 
 def _floats(text: str | None, what: str) -> list[float] | None:
@@ -292,17 +320,22 @@ def _demo(scenario: str, **kw: Any) -> None:
         kw[key] = _floats(kw[key], what)
     seed0 = kw.pop("seed")
     out = kw.pop("out")
+    ui, ui_host, ui_port = kw.pop("ui"), kw.pop("ui_host"), kw.pop("ui_port")
+    if repeat > 1 and (ui or ui_host is not None):
+        raise InputError("--ui: one run at a time (leave out --repeat)")
     summaries = []
     for k in range(repeat):
         seed = seed0 + k
         run_out = out if (out is None or repeat == 1) else out / f"seed{seed}"
-        s = run_demo(
-            scenario,
-            seed=seed,
-            out=run_out,
-            progress=_progress(quiet or json_out or repeat > 1),
-            **kw,
-        )
+        with live_view(ui, ui_host, ui_port, f"cableref demo {scenario}, seed {seed}") as view:
+            s = run_demo(
+                scenario,
+                seed=seed,
+                out=run_out,
+                progress=_progress(quiet or json_out or repeat > 1),
+                watcher=view,
+                **kw,
+            )
         summaries.append(s)
         if repeat > 1 and not json_out:
             console.print(
@@ -315,6 +348,8 @@ def _demo(scenario: str, **kw: Any) -> None:
             print_json(s)
         else:
             _print_eq16([s])
+        if s["status"] == "halted":
+            raise typer.Exit(EXIT_HALTED)
         if not s["converged"]:
             raise typer.Exit(3)
         return
@@ -379,6 +414,9 @@ def _demo_command(scenario: str) -> Any:
                 "camera: 640 x 480, JPEG, noise, blur, vibration after moves).",
             ),
         ] = None,
+        ui: UiOpt = False,
+        ui_host: UiHostOpt = None,
+        ui_port: UiPortOpt = 0,
     ) -> None:
         _demo(
             scenario,
@@ -398,12 +436,15 @@ def _demo_command(scenario: str) -> Any:
             estimate_rog=estimate_rog,
             quick_measure=quick_measure,
             camera_preset=camera_preset,
+            ui=ui,
+            ui_host=ui_host,
+            ui_port=ui_port,
         )
 
     cmd.__doc__ = {
         "homing": "Homing demo: camera on the ground; the home drifts like the paper's eps_b.",
         "facade": "Facade demo: camera on the platform; arrive ~10 mm and 1 deg off a bracket.",
-    }[scenario]
+    }[scenario] + f" Exit code 3 when not converged, {EXIT_HALTED} when halted from the live view."
     return cmd
 
 

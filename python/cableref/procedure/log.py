@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from enum import StrEnum
 from pathlib import Path
 from types import TracebackType
@@ -148,6 +148,9 @@ class RunLog:
         self._clock = clock
         self._fsync = fsync
         self.records: list[dict[str, Any]] = []
+        #: Called with every record once it is written (the live view reads the run this way);
+        #: a listener must return at once and must not raise (it runs in the writer's thread).
+        self.listeners: list[Callable[[dict[str, Any]], None]] = []
 
     def write(self, event: Event | str, **fields: Any) -> dict[str, Any]:
         """Append one record; an InputError (nothing written) for an unknown event or a missing
@@ -163,6 +166,8 @@ class RunLog:
         if self._fsync:
             os.fsync(self._f.fileno())
         self.records.append(rec)
+        for listener in list(self.listeners):
+            listener(rec)
         return rec
 
     def close(self) -> None:

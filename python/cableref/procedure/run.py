@@ -34,6 +34,7 @@ from cableref.procedure.correction import (
 )
 from cableref.procedure.log import Event, RunLog
 from cableref.procedure.measure import Measurement, measure_window
+from cableref.procedure.stop import StopRequest
 from cableref.procedure.targets import Target
 from cableref.robot.rotation import PoseError, euler_from_matrix, matrix_from_euler, pose_error
 from cableref.robot.trajectory import MotionLimits, Trajectory
@@ -43,7 +44,8 @@ Progress = Callable[[dict[str, Any]], None]
 
 #: How a run ended: converged, or one of the safety stops (the supervisor's, the timeout, a lost
 #: pattern, a correction refused by the limits), or ended by an exception: a lost link or device
-#: (``link_lost``), Ctrl-C or SIGTERM (``interrupted``), anything else (``error``).
+#: (``link_lost``), Ctrl-C or SIGTERM (``interrupted``), anything else (``error``); ``halted``: a
+#: :class:`~cableref.procedure.stop.StopRequest` (the live view's HALT button).
 RunStatus = Literal[
     "converged",
     "max_iterations",
@@ -55,6 +57,7 @@ RunStatus = Literal[
     "link_lost",
     "interrupted",
     "error",
+    "halted",
 ]
 
 
@@ -141,13 +144,17 @@ def run_reference(
     mounting: Mounting,
     log: RunLog,
     progress: Progress | None = None,
+    stop: StopRequest | None = None,
 ) -> ReferenceResult:
     """Bring the measured relative pose back to ``target`` (the paper's procedure, or the
     strategy of ``proc``).
 
     Every way the run ends writes the log's ``end`` record: the stops the supervisor decides, and
     any exception inside the loop (a lost link, a camera failure, Ctrl-C), which first halts the
-    controller and then propagates."""
+    controller and then propagates.
+
+    ``stop``: checked before every step and during the settle waits; once requested, the loop
+    halts the controller and ends with status ``halted``."""
     if target.mounting != mounting:
         raise InputError(
             f"target {target.name!r} was recorded with mounting {target.mounting!r}, "
@@ -155,7 +162,7 @@ def run_reference(
         )
     R = np.asarray(R_og, dtype=np.float64)
     return _Referencing(
-        target, controller, source, sensor, clock, proc, limits, R, mounting, log, progress
+        target, controller, source, sensor, clock, proc, limits, R, mounting, log, progress, stop
     ).run()
 
 
@@ -184,6 +191,7 @@ class _Referencing:
     mounting: Mounting
     log: RunLog
     progress: Progress | None
+    stop: StopRequest | None = None
     moves: int = 0
     history: list[dict[str, Any]] = field(default_factory=list)
     err: PoseError | None = None
@@ -238,6 +246,8 @@ class _Referencing:
     def _iteration(self) -> ReferenceResult | None:
         """One measure-decide-move cycle; the result when the run ends here."""
         proc, controller = self.proc, self.controller
+        if self._stop_requested():
+            return self._halted()
         if self.clock.now() - self.t0 > proc.timeout_s:
             return self._stop("timeout", f"not converged within timeout_s = {proc.timeout_s} s")
         try:
@@ -269,6 +279,8 @@ class _Referencing:
             self.log.write(Event.DIVERGED, message=msg)
             _return_to(controller, self.start, self.limits, proc, self.clock, self.log)
             return self._finish("diverged", msg + "; returned to the start pose")
+        if self._stop_requested():
+            return self._halted()
         new_cmd = apply_step(controller.commanded_pose(), step)
         try:
             traj = plan_move(controller, new_cmd, limits=self.limits, min_duration=proc.min_move_s)
@@ -315,6 +327,8 @@ class _Referencing:
         self.moves += 1
         if proc.settle_mode == "timestamps":
             self.fresh_after = clock.now() + proc.vibration_settle_s
+        elif self.stop is not None:
+            self.stop.sleep(clock, proc.settle_s)
         else:
             clock.sleep(proc.settle_s)
         self.log.write(
@@ -324,6 +338,13 @@ class _Referencing:
             duration_s=traj.duration,
             settled_at=clock.now(),
         )
+
+    def _stop_requested(self) -> bool:
+        return self.stop is not None and self.stop.requested
+
+    def _halted(self) -> ReferenceResult:
+        assert self.stop is not None
+        return self._stop("halted", f"halted: {self.stop.reason}")
 
     def _stop(self, status: RunStatus, message: str) -> ReferenceResult:
         """A safety stop: halt the controller, then end the run."""

@@ -1,0 +1,474 @@
+"""The live view of a run: its state, built from the run log's records in a thread of its own,
+and the annotated camera image.
+
+The loop is never slowed by the view: the run log hands every record to :meth:`LiveView.feed`,
+which only puts it on a queue; the camera and the pose sensor the loop uses are wrapped so that
+the view keeps a reference to the newest frame and detection (no copy, no work). One worker
+thread of the view applies the records to the state and, at a bounded rate and only while a
+browser watches, draws and encodes the annotated image. The web server (:mod:`cableref.ui.server`)
+runs in another thread and hands each client the newest state and image: a slow or closed browser
+skips versions and frames, it never holds anything up.
+
+Without a run (``cableref view``), the worker reads the camera itself and measures each frame
+against the target, so the operator can jog the platform into the neighbourhood of the target
+before starting.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import queue
+import threading
+import time
+from collections.abc import Callable
+from types import TracebackType
+from typing import Any, Self
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from cableref.app.runtime import CellRuntime
+from cableref.base.clock import Clock
+from cableref.base.domain import Mounting
+from cableref.camera.base import Frame, FrameSource, encode_jpeg
+from cableref.procedure.controller import Controller
+from cableref.procedure.correction import Step
+from cableref.procedure.log import RunLog
+from cableref.procedure.stop import StopRequest
+from cableref.procedure.targets import Target
+from cableref.robot.rotation import euler_from_matrix, pose_error
+from cableref.ui.overlay import (
+    Overlay,
+    axes_points,
+    draw,
+    ghost_points,
+    project,
+    target_pose_in_camera,
+)
+from cableref.vision import PoseMeasurement, PoseSensor
+from cableref.vision.filters import procedure_pose
+
+#: The largest width of the image sent to the browser (px); larger frames are scaled down.
+MAX_WIDTH = 960
+
+
+class WatchedSource:
+    """A frame source that hands every frame the loop takes to ``on_frame`` too (a reference,
+    no copy); everything else is the wrapped source's."""
+
+    def __init__(self, inner: FrameSource, on_frame: Callable[[Frame], None]) -> None:
+        self.inner = inner
+        self._on_frame = on_frame
+
+    def latest(self, timeout: float = 5.0) -> Frame:
+        frame = self.inner.latest(timeout)
+        self._on_frame(frame)
+        return frame
+
+    def stats(self) -> dict[str, Any]:
+        return self.inner.stats()
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+class WatchedSensor(PoseSensor):
+    """The same pose sensor, handing every measurement to ``on_measure`` too."""
+
+    def __init__(
+        self, inner: PoseSensor, on_measure: Callable[[PoseMeasurement | None], None]
+    ) -> None:
+        super().__init__(
+            inner.camera,
+            inner.pattern,
+            method=inner.method,
+            detector=inner.detector,
+            subpix_window=inner.subpix_window,
+            roi_tracking=inner.roi_tracking,
+        )
+        self._on_measure = on_measure
+
+    def measure(self, image: object) -> PoseMeasurement | None:
+        m = super().measure(image)
+        self._on_measure(m)
+        return m
+
+
+def _round(values: Any, nd: int = 4) -> list[float]:
+    return [round(float(v), nd) for v in values]
+
+
+class LiveView:
+    """The state of one run (or of a camera watched without a run) for the web page.
+
+    ``attach(runtime, target, log)`` (the :class:`~cableref.app.workflow.RunWatcher` protocol)
+    wires it to a run; ``watch(...)`` to a camera without a run. :meth:`halt` is what the HALT
+    button does: request the loop's stop and halt the controller at once.
+    """
+
+    def __init__(self, *, title: str = "cableref", fps: float = 8.0) -> None:
+        self.title = title
+        self.fps = float(fps)
+        self._stop = StopRequest()
+        self._lock = threading.Lock()
+        self._events: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
+        self._closed = threading.Event()
+        self._worker: threading.Thread | None = None
+        self.controller: Controller | None = None
+        self.clock: Clock | None = None
+        self.camera: Any = None
+        self.pattern: Any = None
+        self.mounting: Mounting = "camera_fixed"
+        self.target: Target | None = None
+        self.R_og: NDArray[np.float64] | None = None
+        self._own_source: FrameSource | None = None  # watch(): the worker reads the camera
+        self._own_sensor: PoseSensor | None = None
+        self._ghost: NDArray[np.float64] | None = None
+        self._ghost_axes: NDArray[np.float64] | None = None
+        self._frame: Frame | None = None
+        self._detection: PoseMeasurement | None = None
+        self._jpeg = b""
+        self._jpeg_seq = 0
+        self._drawn_frame_seq = -1
+        self._viewers = 0  # open image streams
+        self._state: dict[str, Any] = {
+            "title": title,
+            "mode": "idle",
+            "state": "waiting",
+            "status": None,
+            "message": "",
+            "iteration": None,
+            "moves": 0,
+            "last_correction": "",
+            "error": None,
+            "thresholds": None,
+            "target": None,
+            "rows": [],
+            "phases": [],
+            "t_now": 0.0,
+            "halt_requested": False,
+            "pattern_found": None,
+        }
+        self._version = 0
+        self._t0: float | None = None
+        self._move_ends: float | None = None
+        self.halts = 0  # how often halt() reached the controller (for tests and the log)
+
+    # ---- wiring --------------------------------------------------------------------------
+
+    @property
+    def stop(self) -> StopRequest:
+        return self._stop
+
+    def attach(self, rt: CellRuntime, target: Target, log: RunLog) -> CellRuntime:
+        """Watch the run of ``rt`` (a ``CellRuntime``) to ``target``: its log's records, and
+        the frames and detections of the loop. Returns the runtime for the procedure."""
+        self._setup(rt, target)
+        with self._lock:
+            self._state["mode"] = "run"
+            self._touch()
+        log.listeners.append(self.feed)
+        return dataclasses.replace(
+            rt,
+            source=WatchedSource(rt.source, self._on_frame),
+            sensor=WatchedSensor(rt.sensor, self._on_measure),
+        )
+
+    def watch(self, rt: CellRuntime, target: Target | None) -> None:
+        """Watch ``rt``'s camera without a run: the view reads and measures the frames itself."""
+        self._setup(rt, target)
+        self._own_source = rt.source
+        self._own_sensor = rt.sensor
+        with self._lock:
+            self._state["mode"] = "view"
+            self._state["state"] = "viewing"
+            self._touch()
+
+    def _setup(self, rt: CellRuntime, target: Target | None) -> None:
+        cfg = rt.config
+        self.controller = rt.controller
+        self.clock = rt.clock
+        self.camera = rt.sensor.camera
+        self.pattern = rt.sensor.pattern
+        self.mounting = cfg.mounting
+        self.R_og = np.asarray(rt.R_og, dtype=np.float64)
+        self.target = target
+        proc = cfg.procedure
+        with self._lock:
+            self._state["thresholds"] = {
+                "mm": float(proc.threshold_position_mm),
+                "deg": float(proc.threshold_angle_deg),
+            }
+            if target is not None:
+                self._ghost = ghost_points(self.camera, self.pattern, target, self.mounting)
+                self._ghost_axes = axes_points(
+                    self.camera, self.pattern, target_pose_in_camera(target, self.mounting)
+                )
+                self._state["target"] = {
+                    "name": target.name,
+                    "c_mm": _round(target.c * 1000.0, 3),
+                    "euler_deg": _round(np.degrees(euler_from_matrix(target.R)), 4),
+                }
+            self._touch()
+
+    def start(self) -> None:
+        """Start the worker thread (idempotent)."""
+        if self._worker is None:
+            self._worker = threading.Thread(target=self._work, name="cableref-ui", daemon=True)
+            self._worker.start()
+
+    def close(self) -> None:
+        self._closed.set()
+        if self._worker is not None:
+            self._worker.join(timeout=5.0)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed.is_set()
+
+    # ---- what the loop's thread calls: no work, only references ---------------------------
+
+    def feed(self, rec: dict[str, Any]) -> None:
+        """A run log record (a RunLog listener): queued for the worker."""
+        self._events.put(rec)
+
+    def _on_frame(self, frame: Frame) -> None:
+        self._frame = frame
+
+    def _on_measure(self, m: PoseMeasurement | None) -> None:
+        self._detection = m
+
+    # ---- what the web server calls ----------------------------------------------------------
+
+    def snapshot(self) -> tuple[int, dict[str, Any]]:
+        """The state's version and a copy of it (JSON-able)."""
+        with self._lock:
+            return self._version, dict(self._state)
+
+    def version(self) -> int:
+        with self._lock:
+            return self._version
+
+    def jpeg(self) -> tuple[int, bytes]:
+        with self._lock:
+            return self._jpeg_seq, self._jpeg
+
+    def viewer(self, delta: int) -> None:
+        with self._lock:
+            self._viewers += delta
+
+    def halt(self, reason: str = "HALT from the live view") -> dict[str, Any]:
+        """Halt the controller at once and ask the loop to end with status ``halted``."""
+        first = self._stop.request(reason)
+        error = None
+        if self.controller is not None:
+            try:
+                self.controller.halt()
+                self.halts += 1
+            except Exception as exc:  # noqa: BLE001 - reported to the page, the stop stays
+                error = f"{type(exc).__name__}: {exc}"
+        with self._lock:
+            self._state["halt_requested"] = True
+            if self._state["status"] is None and self._state["mode"] == "run":
+                self._state["state"] = "halting"
+            elif self._state["mode"] != "run":
+                self._state["state"] = "halted"
+                self._state["message"] = reason
+            self._touch()
+        return {"halted": True, "first": first, "error": error}
+
+    # ---- the worker ---------------------------------------------------------------------------
+
+    def _touch(self) -> None:
+        """Mark the state changed (call with the lock held)."""
+        self._version += 1
+
+    def _work(self) -> None:
+        period = 1.0 / self.fps if self.fps > 0 else 0.25
+        next_draw = 0.0
+        while not self._closed.is_set():
+            try:
+                rec = self._events.get(timeout=min(period, 0.1))
+                self._apply(rec)
+                while True:  # everything queued, before drawing
+                    self._apply(self._events.get_nowait())
+            except queue.Empty:
+                pass
+            except Exception:  # noqa: BLE001 - the view must not die on one odd record
+                pass
+            self._tick()
+            now = time.monotonic()
+            if now >= next_draw:
+                next_draw = now + period
+                try:
+                    self._draw()
+                except Exception:  # noqa: BLE001 - a frame lost, the view goes on
+                    pass
+
+    def _rel(self, rec: dict[str, Any]) -> float:
+        t = float(rec.get("t", 0.0))
+        if self._t0 is None:
+            self._t0 = t
+        return t - self._t0
+
+    def _apply(self, rec: dict[str, Any]) -> None:
+        ev = rec.get("event")
+        with self._lock:
+            st = self._state
+            if ev == "start":
+                self._t0 = float(rec.get("t", 0.0))
+                st["state"] = "measuring"
+                st["iteration"] = 0
+            elif ev == "measure":
+                it = int(rec["iteration"])
+                step = rec.get("step") or {}
+                try:
+                    describe = Step.from_dict(step).describe()
+                except Exception:  # noqa: BLE001
+                    describe = str(step.get("kind", ""))
+                err = self._error_entry(rec["dc_o_mm"], rec["euler_et_deg"])
+                st["error"] = err
+                st["iteration"] = it
+                st["state"] = "deciding"
+                st["rows"] = [
+                    *st["rows"],
+                    {
+                        "iteration": it,
+                        "t_s": round(self._rel({"t": rec.get("t_end", rec.get("t", 0.0))}), 3),
+                        "dc_o_mm": _round(rec["dc_o_mm"]),
+                        "euler_et_deg": _round(rec["euler_et_deg"], 5),
+                        "n_frames": int(rec.get("n_frames", 0)),
+                        "p": err["p"],
+                        "a": err["a"],
+                        "correction": describe,
+                    },
+                ]
+            elif ev == "command":
+                t = self._rel(rec)
+                dur = float(rec.get("duration_s", 0.0))
+                st["state"] = "moving"
+                st["phases"] = [*st["phases"], [round(t, 3), round(t + dur, 3)]]
+                self._move_ends = float(rec.get("t", 0.0)) + dur
+                try:
+                    st["last_correction"] = Step.from_dict(rec.get("step") or {}).describe()
+                except Exception:  # noqa: BLE001
+                    st["last_correction"] = ""
+            elif ev == "moved":
+                st["moves"] = int(rec["iteration"])
+                st["state"] = "measuring"
+                self._move_ends = None
+            elif ev == "diverged":
+                st["state"] = "returning"
+                st["message"] = str(rec.get("message", ""))
+            elif ev == "end":
+                status = str(rec["status"])
+                st["status"] = status
+                st["state"] = "converged" if status == "converged" else "stopped"
+                st["message"] = str(rec.get("message", ""))
+                st["moves"] = int(rec.get("iterations", st["moves"]))
+                self._move_ends = None
+            else:
+                return
+            if "t" in rec:
+                st["t_now"] = round(self._rel(rec), 3)
+            self._touch()
+
+    def _error_entry(self, dc_o_mm: Any, euler_et_deg: Any) -> dict[str, Any]:
+        thr = self._state["thresholds"] or {"mm": 1.0, "deg": 1.0}
+        p = max(abs(float(v)) for v in dc_o_mm) / thr["mm"]
+        a = max(abs(float(v)) for v in euler_et_deg) / thr["deg"]
+        return {
+            "dc_o_mm": _round(dc_o_mm),
+            "euler_et_deg": _round(euler_et_deg, 5),
+            "p": round(p, 3),
+            "a": round(a, 3),
+        }
+
+    def _tick(self) -> None:
+        """Moving turns into settling once the move's time is over (on the run's clock)."""
+        if self._move_ends is None or self.clock is None:
+            return
+        if self.clock.now() >= self._move_ends:
+            with self._lock:
+                if self._state["state"] == "moving":
+                    self._state["state"] = "settling"
+                    self._touch()
+            self._move_ends = None
+
+    def _draw(self) -> None:
+        with self._lock:
+            viewers = self._viewers
+        if viewers <= 0 and self._jpeg_seq > 0:
+            return
+        if self._own_source is not None:
+            self._read_own()
+        frame = self._frame
+        if frame is None or frame.seq == self._drawn_frame_seq:
+            return
+        det = self._detection
+        ov = Overlay(
+            detected=det.image_points if det is not None else None,
+            axes=axes_points(self.camera, self.pattern, det.T_cw) if det is not None else None,
+            ghost=self._ghost,
+            ghost_axes=self._ghost_axes,
+            grid=(self.pattern.cols, self.pattern.rows) if self.pattern is not None else None,
+        )
+        img = draw(frame.image, ov)
+        h, w = img.shape[:2]
+        if w > MAX_WIDTH:
+            size = (MAX_WIDTH, round(h * MAX_WIDTH / w))
+            img = np.asarray(cv2.resize(img, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
+        jpeg = encode_jpeg(np.ascontiguousarray(img), quality=80)
+        with self._lock:
+            self._jpeg = jpeg
+            self._jpeg_seq += 1
+            self._drawn_frame_seq = frame.seq
+            found = det is not None
+            if self._state["pattern_found"] != found:
+                self._state["pattern_found"] = found
+                self._touch()
+
+    def _read_own(self) -> None:
+        """watch(): take the newest frame and measure it against the target."""
+        assert self._own_source is not None and self._own_sensor is not None
+        try:
+            frame = self._own_source.latest(timeout=0.5)
+        except Exception as exc:  # noqa: BLE001 - shown on the page, the view goes on
+            with self._lock:
+                self._state["message"] = f"camera: {exc}"
+                self._touch()
+            return
+        self._frame = frame
+        try:
+            m = self._own_sensor.measure(frame.gray)
+        except Exception:  # noqa: BLE001
+            m = None
+        self._detection = m
+        if m is None or self.target is None or self.R_og is None:
+            return
+        c, R_gp = procedure_pose(m.T_cw, self.mounting)
+        err = pose_error(self.R_og, R_gp, self.target.R, c, self.target.c)
+        dc = [v * 1000.0 for v in err.dc_o]
+        e = [math.degrees(v) for v in err.euler_et]
+        with self._lock:
+            self._state["error"] = self._error_entry(dc, e)
+            self._touch()
+
+
+__all__ = ["LiveView", "WatchedSensor", "WatchedSource", "project"]

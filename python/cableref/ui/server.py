@@ -1,0 +1,292 @@
+"""The live view's web page: a Starlette app served by uvicorn in a thread of its own.
+
+Endpoints (all of them behind the token when there is one):
+
+- ``/``: the page; ``/static/live.js`` and ``/static/live.css``: its script and style, served by
+  the package (no CDN: cells are often offline);
+- ``/events``: the state as server-sent events, one JSON object per change (a slow client gets
+  the newest state, never a queue of old ones);
+- ``/api/state``: the state once, as JSON;
+- ``/stream.mjpg``: the annotated camera image, ``multipart/x-mixed-replace``; ``/snapshot.jpg``;
+- ``/api/halt`` (POST only): the HALT button; it needs the header ``X-Cableref-Halt: 1`` too (a
+  custom header that no cross-site form can send).
+
+Security: the server binds ``127.0.0.1`` unless told otherwise. On any other address a random
+token is made, printed in the page's URL, and every request must carry it (``?token=``, the header
+``X-Cableref-Token`` or ``Authorization: Bearer``); without it the answer is 401 and nothing
+changes. The page has no command that moves the robot.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hmac
+import json
+import secrets
+import socket
+import threading
+import time
+from collections.abc import AsyncIterator
+from importlib import resources
+from types import TracebackType
+from typing import Any, Self
+from urllib.parse import parse_qs
+
+from starlette.applications import Starlette
+from starlette.requests import Request
+from starlette.responses import JSONResponse, PlainTextResponse, Response, StreamingResponse
+from starlette.routing import Route
+from starlette.types import ASGIApp, Receive, Scope, Send
+
+from cableref.base.errors import CablerefError
+from cableref.ui.live import LiveView
+
+DEFAULT_HOST = "127.0.0.1"
+_POLL_S = 0.05  # how often a stream looks for a newer state or frame
+_HEARTBEAT_S = 5.0
+_BOUNDARY = "cablerefframe"
+
+
+class LiveViewError(CablerefError):
+    """The live view could not start (the address or port cannot be bound)."""
+
+
+def _static(name: str) -> bytes:
+    return resources.files("cableref.ui").joinpath("static", name).read_bytes()
+
+
+class TokenGuard:
+    """ASGI middleware: 401 for every request without the token (when there is one)."""
+
+    def __init__(self, app: ASGIApp, token: str | None) -> None:
+        self.app = app
+        self.token = token
+
+    def _carries(self, scope: Scope) -> bool:
+        assert self.token is not None
+        given: list[str] = []
+        query = parse_qs(scope.get("query_string", b"").decode("latin-1"))
+        given += query.get("token", [])
+        for key, value in scope.get("headers", []):
+            k = key.decode("latin-1").lower()
+            v = value.decode("latin-1")
+            if k == "x-cableref-token":
+                given.append(v)
+            elif k == "authorization" and v.lower().startswith("bearer "):
+                given.append(v[7:].strip())
+        want = self.token.encode()
+        return any(hmac.compare_digest(g.encode(), want) for g in given)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and self.token is not None and not self._carries(scope):
+            resp = PlainTextResponse(
+                "401 Unauthorized: this live view needs its token (the ?token=... of the URL "
+                "it printed when it started)\n",
+                status_code=401,
+                headers={"WWW-Authenticate": 'Bearer realm="cableref live view"'},
+            )
+            await resp(scope, receive, send)
+            return
+        await self.app(scope, receive, send)
+
+
+def create_app(view: LiveView, token: str | None = None) -> ASGIApp:
+    """The ASGI app of ``view``; with ``token``, every request must carry it."""
+    page = _static("index.html")
+    script = _static("live.js")
+    style = _static("live.css")
+    no_cache = {"Cache-Control": "no-store"}
+
+    async def index(request: Request) -> Response:
+        return Response(page, media_type="text/html; charset=utf-8", headers=no_cache)
+
+    async def js(request: Request) -> Response:
+        return Response(script, media_type="text/javascript; charset=utf-8", headers=no_cache)
+
+    async def css(request: Request) -> Response:
+        return Response(style, media_type="text/css; charset=utf-8", headers=no_cache)
+
+    async def state(request: Request) -> Response:
+        version, st = view.snapshot()
+        return JSONResponse({**st, "version": version}, headers=no_cache)
+
+    async def events(request: Request) -> Response:
+        async def gen() -> AsyncIterator[str]:
+            sent = -1
+            last = time.monotonic()
+            while not view.closed:
+                version = view.version()
+                if version != sent:
+                    version, st = view.snapshot()
+                    sent = version
+                    last = time.monotonic()
+                    yield f"data: {json.dumps({**st, 'version': version})}\n\n"
+                elif time.monotonic() - last > _HEARTBEAT_S:
+                    last = time.monotonic()
+                    yield ": alive\n\n"
+                if await request.is_disconnected():
+                    return
+                await asyncio.sleep(_POLL_S)
+            # the last state, once the view closes (the run's end)
+            version, st = view.snapshot()
+            if version != sent:
+                yield f"data: {json.dumps({**st, 'version': version})}\n\n"
+
+        return StreamingResponse(
+            gen(),
+            media_type="text/event-stream",
+            headers={**no_cache, "X-Accel-Buffering": "no"},
+        )
+
+    async def stream(request: Request) -> Response:
+        async def gen() -> AsyncIterator[bytes]:
+            view.viewer(+1)
+            try:
+                sent = 0
+                while not view.closed:
+                    seq, jpeg = view.jpeg()
+                    if seq != sent and jpeg:
+                        sent = seq
+                        yield (
+                            (
+                                f"--{_BOUNDARY}\r\nContent-Type: image/jpeg\r\n"
+                                f"Content-Length: {len(jpeg)}\r\nX-Frame-Seq: {seq}\r\n\r\n"
+                            ).encode()
+                            + jpeg
+                            + b"\r\n"
+                        )
+                    await asyncio.sleep(_POLL_S)
+            finally:
+                view.viewer(-1)
+
+        return StreamingResponse(
+            gen(),
+            media_type=f"multipart/x-mixed-replace; boundary={_BOUNDARY}",
+            headers=no_cache,
+        )
+
+    async def snapshot(request: Request) -> Response:
+        view.viewer(+1)
+        try:
+            for _ in range(40):  # a first frame may still be on its way
+                seq, jpeg = view.jpeg()
+                if jpeg:
+                    return Response(jpeg, media_type="image/jpeg", headers=no_cache)
+                await asyncio.sleep(_POLL_S)
+        finally:
+            view.viewer(-1)
+        return PlainTextResponse("no frame yet\n", status_code=503)
+
+    async def halt(request: Request) -> Response:
+        if request.headers.get("x-cableref-halt") != "1":
+            return PlainTextResponse(
+                "HALT needs the header X-Cableref-Halt: 1 (the page's button sends it)\n",
+                status_code=400,
+            )
+        result = await asyncio.to_thread(view.halt, "HALT from the live view")
+        return JSONResponse(result, headers=no_cache)
+
+    app = Starlette(
+        routes=[
+            Route("/", index),
+            Route("/static/live.js", js),
+            Route("/static/live.css", css),
+            Route("/api/state", state),
+            Route("/events", events),
+            Route("/stream.mjpg", stream),
+            Route("/snapshot.jpg", snapshot),
+            Route("/api/halt", halt, methods=["POST"]),
+        ]
+    )
+    return TokenGuard(app, token)
+
+
+class LiveServer:
+    """Serve ``view`` with uvicorn in a daemon thread; ``url`` is what to open (with the token).
+
+    ``host`` ``127.0.0.1`` (the default) needs no token; any other address gets a random one
+    (or ``token``). ``port`` 0 picks a free port. ``close()`` lets the open pages receive the
+    last state (at most ``linger_s``), then stops the server.
+    """
+
+    def __init__(
+        self,
+        view: LiveView,
+        host: str = DEFAULT_HOST,
+        port: int = 0,
+        *,
+        token: str | None = None,
+        linger_s: float = 1.5,
+    ) -> None:
+        self.view = view
+        self.host = host
+        self.token = token if token is not None else (None if host == DEFAULT_HOST else _token())
+        self.linger_s = linger_s
+        self._requested_port = int(port)
+        self.port = 0
+        self._server: Any = None
+        self._thread: threading.Thread | None = None
+
+    def start(self, timeout_s: float = 15.0) -> str:
+        import uvicorn
+
+        config = uvicorn.Config(
+            create_app(self.view, self.token),
+            host=self.host,
+            port=self._requested_port,
+            log_level="warning",
+            access_log=False,
+            lifespan="off",
+            timeout_graceful_shutdown=2,
+        )
+        server = uvicorn.Server(config)
+        self._server = server
+        self.view.start()
+        self._thread = threading.Thread(target=server.run, name="cableref-ui-http", daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + timeout_s
+        while not server.started:
+            if not self._thread.is_alive() or time.monotonic() > deadline:
+                self.view.close()
+                raise LiveViewError(
+                    f"--ui-host/--ui-port: the live view cannot listen on "
+                    f"{self.host}:{self._requested_port} (address in use or not on this machine)"
+                )
+            time.sleep(0.02)
+        self.port = int(server.servers[0].sockets[0].getsockname()[1])
+        return self.url
+
+    @property
+    def url(self) -> str:
+        host = self.host
+        if host in ("0.0.0.0", "::", ""):
+            host = socket.gethostname()
+        elif ":" in host:
+            host = f"[{host}]"
+        return f"http://{host}:{self.port}/" + (f"?token={self.token}" if self.token else "")
+
+    def close(self) -> None:
+        time.sleep(min(self.linger_s, 0.5))  # the last state reaches the open pages
+        self.view.close()
+        if self._server is not None:
+            self._server.should_exit = True
+        if self._thread is not None:
+            self._thread.join(timeout=self.linger_s + 3.0)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def _token() -> str:
+    return secrets.token_urlsafe(18)
+
+
+__all__ = ["DEFAULT_HOST", "LiveServer", "LiveViewError", "TokenGuard", "create_app"]

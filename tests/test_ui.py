@@ -1,0 +1,126 @@
+"""The live view without a browser: the target's ghost, the stop request, the token."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+from _procedure_common import FACADE, HOMING, drifted, fast_cfg, record
+from cableref.app.runtime import open_cell
+from cableref.app.workflow import referencing_run
+from cableref.procedure.log import Event, read_log
+from cableref.procedure.stop import StopRequest
+from cableref.ui import LiveServer, LiveView, ghost_points
+
+
+@pytest.mark.parametrize("cell", [HOMING, FACADE], ids=["camera_fixed", "camera_on_platform"])
+def test_the_ghost_lies_on_the_detected_corners_at_the_target(cell: Path) -> None:
+    cfg = fast_cfg(cell)
+    rt = open_cell(cfg, fast=True)  # the true platform at the target pose of [sim]
+    target = record(rt)
+    m = rt.sensor.measure(rt.source.latest().gray)
+    assert m is not None
+    np.testing.assert_array_equal(m.object_points, rt.sensor.pattern.object_points)
+    ghost = ghost_points(rt.sensor.camera, rt.sensor.pattern, target, cfg.mounting)
+    assert ghost.shape == m.image_points.shape
+    # one frame against a window's average: the camera's noise, well below a pixel
+    assert np.max(np.linalg.norm(ghost - m.image_points, axis=1)) < 0.2
+
+    # off the target, the ghost is off the corners: where the platform must go
+    rt2, target2 = drifted(cfg)
+    m2 = rt2.sensor.measure(rt2.source.latest().gray)
+    assert m2 is not None
+    ghost2 = ghost_points(rt2.sensor.camera, rt2.sensor.pattern, target2, cfg.mounting)
+    assert np.median(np.linalg.norm(ghost2 - m2.image_points, axis=1)) > 2.0
+
+
+def test_a_stop_request_ends_the_run_halted_with_its_end_record(tmp_path: Path) -> None:
+    rt, target = drifted(fast_cfg(tmp=tmp_path))
+    stop = StopRequest()
+    halts: list[int] = []
+    inner_halt = rt.controller.halt
+
+    def counting_halt() -> None:
+        halts.append(1)
+        inner_halt()
+
+    rt.controller.halt = counting_halt  # type: ignore[method-assign]
+
+    def progress(d: dict[str, Any]) -> None:
+        if d["event"] == "measure" and d["iteration"] == 1:
+            stop.request("pressed in a test")
+
+    with referencing_run(tmp_path / "run", rt.clock, report=False) as run:
+        res = run.reference(rt, target, progress=progress, stop=stop)
+    assert res.status == "halted" and not res.converged
+    assert res.iterations == 1 and "pressed in a test" in res.message
+    assert halts  # the loop halted the controller itself too
+    end = [r for r in read_log(tmp_path / "run" / "log.jsonl") if r["event"] == Event.END]
+    assert len(end) == 1 and end[0]["status"] == "halted"
+    # no move after the request: the last command is the first correction
+    commands = [r for r in read_log(tmp_path / "run" / "log.jsonl") if r["event"] == "command"]
+    assert len(commands) == 1
+
+
+class CountingController:
+    def __init__(self) -> None:
+        self.halts = 0
+
+    def halt(self) -> None:
+        self.halts += 1
+
+
+def test_loopback_by_default_needs_no_token() -> None:
+    view = LiveView()
+    with LiveServer(view, port=0, linger_s=0.0) as srv:
+        srv.start()
+        assert srv.token is None and srv.url.startswith("http://127.0.0.1:")
+        r = httpx.get(srv.url + "api/state", timeout=10.0)
+        assert r.status_code == 200 and r.json()["state"] == "waiting"
+        page = httpx.get(srv.url, timeout=10.0)
+        assert page.status_code == 200 and "HALT" in page.text
+        js = httpx.get(srv.url + "static/live.js", timeout=10.0)
+        assert js.status_code == 200 and "EventSource" in js.text
+
+
+def test_another_address_needs_the_token_and_refuses_without_it() -> None:
+    view = LiveView()
+    ctl = CountingController()
+    view.controller = ctl  # type: ignore[assignment]
+    with LiveServer(view, host="0.0.0.0", port=0, linger_s=0.0) as srv:
+        srv.start()
+        assert srv.token is not None and len(srv.token) >= 16
+        assert f"?token={srv.token}" in srv.url
+        base = f"http://127.0.0.1:{srv.port}/"
+        halt_headers = {"X-Cableref-Halt": "1"}
+        for path in ("", "api/state", "events", "stream.mjpg", "snapshot.jpg", "static/live.js"):
+            r = httpx.get(base + path, timeout=10.0)
+            assert r.status_code == 401, path
+        wrong = httpx.get(base + "api/state?token=not-the-token", timeout=10.0)
+        assert wrong.status_code == 401
+        r = httpx.post(base + "api/halt", headers=halt_headers, timeout=10.0)
+        assert r.status_code == 401
+        r = httpx.post(base + "api/halt?token=nope", headers=halt_headers, timeout=10.0)
+        assert r.status_code == 401
+        assert ctl.halts == 0 and not view.stop.requested  # nothing changed
+        assert httpx.get(base + "api/state", timeout=10.0).status_code == 401
+
+        ok = httpx.get(base + f"api/state?token={srv.token}", timeout=10.0)
+        assert ok.status_code == 200 and not ok.json()["halt_requested"]
+        bearer = httpx.get(
+            base + "api/state", headers={"Authorization": f"Bearer {srv.token}"}, timeout=10.0
+        )
+        assert bearer.status_code == 200
+        # HALT is a POST with the token (a GET is no HALT)
+        assert httpx.get(base + f"api/halt?token={srv.token}", timeout=10.0).status_code == 405
+        r = httpx.post(
+            base + "api/halt",
+            headers={**halt_headers, "X-Cableref-Token": srv.token},
+            timeout=10.0,
+        )
+        assert r.status_code == 200 and r.json()["halted"]
+        assert ctl.halts == 1 and view.stop.requested
