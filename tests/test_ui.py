@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -9,7 +16,7 @@ import httpx
 import numpy as np
 import pytest
 
-from _procedure_common import FACADE, HOMING, drifted, fast_cfg, record
+from _procedure_common import FACADE, HOMING, ROOT, drifted, fast_cfg, record
 from cableref.app.runtime import open_cell
 from cableref.app.workflow import referencing_run
 from cableref.procedure.log import Event, read_log
@@ -124,3 +131,75 @@ def test_another_address_needs_the_token_and_refuses_without_it() -> None:
         )
         assert r.status_code == 200 and r.json()["halted"]
         assert ctl.halts == 1 and view.stop.requested
+
+
+def _cli(*args: str, cwd: Path) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "cableref", *args],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        # Ctrl-C reaches the child even when this test runs from a non-interactive shell
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+
+
+def _url(proc: subprocess.Popen[str], timeout_s: float = 120.0) -> str:
+    """The live view's URL, from the command's stderr (a bounded wait)."""
+    found: queue.Queue[str] = queue.Queue()
+
+    def read() -> None:
+        assert proc.stderr is not None
+        for line in iter(proc.stderr.readline, ""):
+            m = re.search(r"live view: (http://\S+)", line)
+            if m:
+                found.put(m.group(1))
+
+    threading.Thread(target=read, daemon=True).start()
+    try:
+        return found.get(timeout=timeout_s)
+    except queue.Empty:
+        proc.kill()
+        pytest.fail("no live view URL printed")
+
+
+def test_view_and_home_with_the_live_view_through_the_cli(tmp_path: Path) -> None:
+    cell = tmp_path / "cell.toml"
+    text = HOMING.read_text().replace('"../robots/', f'"{ROOT}/examples/robots/')
+    cell.write_text(text.replace("window_s = 2.5", "window_s = 1.0"))
+    rec = subprocess.run(
+        [sys.executable, "-m", "cableref", "target", "record", "home", "--cell", str(cell)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert rec.returncode == 0, rec.stderr
+
+    # cableref view: the camera, the ghost of home and the error against it, no run
+    view = _cli("view", "--cell", str(cell), "--seconds", "60", cwd=tmp_path)
+    try:
+        url = _url(view)
+        assert url.startswith("http://127.0.0.1:")
+        deadline = time.monotonic() + 60
+        st: dict[str, Any] = {}
+        while time.monotonic() < deadline:
+            st = httpx.get(url + "api/state", timeout=10.0).json()
+            if st["error"] is not None:
+                break
+            time.sleep(0.2)
+        assert st["mode"] == "view" and st["state"] == "viewing"
+        assert st["target"]["name"] == "home" and st["error"] is not None
+        assert st["error"]["p"] > 1.0  # the cell is perturbed: far from home
+        snap = httpx.get(url + "snapshot.jpg", timeout=30.0)
+        assert snap.status_code == 200 and snap.content[:2] == b"\xff\xd8"
+    finally:
+        view.send_signal(signal.SIGINT)
+        view.wait(timeout=60)
+
+    # cableref home --ui: the same run as without it
+    home = _cli("home", "--cell", str(cell), "--ui", "--quiet", cwd=tmp_path)
+    url = _url(home)
+    assert url.startswith("http://127.0.0.1:")
+    assert home.wait(timeout=300) == 0
