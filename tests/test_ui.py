@@ -19,6 +19,8 @@ import pytest
 from _procedure_common import FACADE, HOMING, ROOT, drifted, fast_cfg, record
 from cableref.app.runtime import open_cell
 from cableref.app.workflow import referencing_run
+from cableref.base.errors import ProcedureError
+from cableref.procedure.controller import move_to
 from cableref.procedure.log import Event, read_log
 from cableref.procedure.stop import StopRequest
 from cableref.ui import LiveServer, LiveView, ghost_points
@@ -203,3 +205,37 @@ def test_view_and_home_with_the_live_view_through_the_cli(tmp_path: Path) -> Non
     url = _url(home)
     assert url.startswith("http://127.0.0.1:")
     assert home.wait(timeout=300) == 0
+
+
+def test_the_view_follows_the_log_and_nothing_moves_after_its_halt(tmp_path: Path) -> None:
+    rt, target = drifted(fast_cfg(tmp=tmp_path))
+    view = LiveView()
+    view.start()
+    try:
+        with referencing_run(tmp_path / "run", rt.clock, report=False) as run:
+            watched = view.attach(rt, target, run.log)
+            assert watched.controller is not rt.controller  # guarded
+            moves_before = rt.sim.controller.moves  # type: ignore[union-attr]
+
+            def progress(d: dict[str, Any]) -> None:
+                if d["event"] == "measure" and d["iteration"] == 2:
+                    view.halt("pressed in a test")
+
+            res = run.reference(watched, target, progress=progress, stop=view.stop)
+        assert res.status == "halted" and res.iterations == 2 and view.halts == 1
+        assert rt.sim.controller.moves == moves_before + 2  # type: ignore[union-attr]
+        with pytest.raises(ProcedureError, match="no move after HALT"):
+            move_to(watched.controller, watched.controller.commanded_pose() + 0.001)
+        assert rt.sim.controller.moves == moves_before + 2  # type: ignore[union-attr]
+
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and view.snapshot()[1]["status"] is None:
+            time.sleep(0.05)
+        st = view.snapshot()[1]
+        assert st["status"] == "halted" and st["state"] == "stopped"
+        assert [r["iteration"] for r in st["rows"]] == [0, 1, 2]
+        assert len(st["phases"]) == 2 and st["moves"] == 2
+        assert st["halt_requested"] and "pressed in a test" in st["message"]
+        assert st["error"]["p"] == st["rows"][-1]["p"]
+    finally:
+        view.close()
