@@ -39,6 +39,8 @@ from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
 def browser() -> Iterator[Any]:
     opts = webdriver.ChromeOptions()
     opts.binary_location = CHROMIUM
+    # the page holds an endless MJPEG image: do not wait for its "load"
+    opts.page_load_strategy = "eager"
     for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1400,1250"):
         opts.add_argument(arg)
     service = webdriver.ChromeService(executable_path=CHROMEDRIVER)
@@ -102,10 +104,24 @@ def test_the_page_follows_the_run_and_halt_ends_it(browser: Any, tmp_path: Path)
 
         browser.get(url)
         wait = WebDriverWait(browser, 180, poll_frequency=0.25)
-        wait.until(lambda d: d.find_element(By.ID, "conn").text.startswith("connected"))
+        try:
+            wait.until(lambda d: d.find_element(By.ID, "conn").text.startswith("connected"))
+        except Exception:
+            conn = browser.find_element(By.ID, "conn").text
+            pytest.fail(f"the page did not connect ({conn!r}); stderr:\n" + "".join(stderr))
+
         # the table fills and the plots follow it, iteration by iteration
-        wait.until(lambda d: len(d.find_elements(By.CSS_SELECTOR, "#iters tbody tr")) >= 2)
-        n_plot = int(browser.find_element(By.ID, "plot-pos").get_attribute("data-n"))
+        def rows(d: Any) -> int:
+            return len(d.find_elements(By.CSS_SELECTOR, "#iters tbody tr"))
+
+        def plotted(d: Any) -> int:
+            return int(d.find_element(By.ID, "plot-pos").get_attribute("data-n"))
+
+        wait.until(lambda d: rows(d) >= 1)
+        first = plotted(browser)
+        assert first >= 1
+        wait.until(lambda d: plotted(d) > first and rows(d) >= 2)
+        n_plot = plotted(browser)
         assert n_plot >= 2
         lines_pos = browser.find_elements(By.CSS_SELECTOR, "#plot-pos polyline")
         assert len(lines_pos) == 3

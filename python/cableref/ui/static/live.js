@@ -9,7 +9,6 @@
   const SVGNS = "http://www.w3.org/2000/svg";
   let last = null;
 
-  $("live").src = "stream.mjpg" + q;
 
   function fmt(v, nd) { return (v >= 0 ? "+" : "") + Number(v).toFixed(nd); }
 
@@ -133,7 +132,11 @@
 
   function connect() {
     const es = new EventSource("events" + q);
-    es.onopen = () => { $("conn").textContent = "connected"; };
+    es.onopen = () => {
+      $("conn").textContent = "connected";
+      // the endless image only once the page is up (it would hold the page's load event)
+      if (!$("live").src) $("live").src = "stream.mjpg" + q;
+    };
     es.onmessage = (ev) => {
       render(JSON.parse(ev.data));
       $("conn").textContent = "connected, state version " + last.version;
