@@ -15,6 +15,7 @@ from rich.markup import escape
 from cableref.base.errors import CablerefError
 from cableref.cli import camera, procedure, report, robot, sim, vision
 from cableref.cli._common import console
+from cableref.cli.ui import view_cmd
 
 app = typer.Typer(
     name="cableref",
@@ -40,6 +41,7 @@ app.add_typer(procedure.demo_app, name="demo")
 app.command("reference")(procedure.reference_cmd)
 app.command("home")(procedure.home_cmd)
 app.command("report")(report.report)
+app.command("view")(view_cmd)
 
 
 def main() -> None:
