@@ -34,9 +34,9 @@ class FailingMoves:
             raise self._exc
         self._inner.move_along(trajectory)  # type: ignore[attr-defined]
 
-    def halt(self) -> None:
+    def halt(self) -> str:
         self.halts += 1
-        self._inner.halt()  # type: ignore[attr-defined]
+        return self._inner.halt()  # type: ignore[attr-defined, no-any-return]
 
 
 @pytest.mark.parametrize(

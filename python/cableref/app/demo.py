@@ -27,7 +27,7 @@ from cableref.camera.base import FrameSource
 from cableref.procedure.controller import Controller
 from cableref.procedure.log import Event
 from cableref.procedure.rog import RogEstimate
-from cableref.procedure.run import Progress, record_target
+from cableref.procedure.run import Progress, halting_on_error, record_target
 from cableref.procedure.targets import TargetStore
 from cableref.robot.rotation import angle_between
 from cableref.sim.cell import SimCell, pose_difference
@@ -135,7 +135,8 @@ def run_demo(
 
         # 2. The perturbation (drawn from the seed, or as given).
         d_mm, d_deg = default_perturbation(cfg)
-        perturb(drift, controller, cfg.mounting, d_mm, d_deg, cfg.limits)
+        with halting_on_error(controller):
+            perturb(drift, controller, cfg.mounting, d_mm, d_deg, cfg.limits)
         clock.sleep(cfg.procedure.settle_s)
         before = error_entry(cell.true_pose, truth)
         log.write(

@@ -18,10 +18,10 @@ from numpy.typing import ArrayLike
 from cableref.app.cell import CellConfig
 from cableref.base.arrays import F64
 from cableref.base.clock import Clock, RealClock, VirtualClock
-from cableref.base.errors import ConfigError
+from cableref.base.errors import ConfigError, PlcError
 from cableref.camera import open_source
 from cableref.camera.base import FrameSource
-from cableref.plc import AdsController
+from cableref.plc import AdsController, PlcErrorId, State
 from cableref.procedure.controller import Controller, move_to
 from cableref.robot.rotation import euler_from_matrix, matrix_from_euler
 from cableref.robot.trajectory import MotionLimits
@@ -123,15 +123,49 @@ def open_cell(cfg: CellConfig, *, fast: bool = True, perturbed: bool = False) ->
             "camera.source: 'sim' needs controller = 'sim'; with controller = 'ads' give the "
             "camera's MJPEG URL (e.g. the one `cableref sim serve --cell` prints)"
         )
+    controller = connect_plc(cfg)
+    try:
+        refuse_plc_in_error(controller, cfg)
+        source = open_source(cfg.camera_source)
+    except BaseException:
+        controller.close()
+        raise
+    rt = CellRuntime(cfg, controller, source, RealClock(), sensor, R_og=cfg.R_og)
+    rt.closers.append(controller.close)
+    rt.closers.append(rt.source.close)
+    return rt
+
+
+def connect_plc(cfg: CellConfig) -> AdsController:
+    """The ADS bridge to the PLC of the cell's ``[ads]`` table (``controller = "ads"``)."""
+    if cfg.controller != "ads":
+        raise ConfigError(
+            f"controller: {cfg.controller!r} in {cfg.path}: the PLC commands need a cell with "
+            'controller = "ads" and an [ads] table'
+        )
     ads = dict(cfg.ads)
     allowed = {"ams_net_id", "ams_port", "ip_address", "mode", "timeout_s"}
     unknown = sorted(set(ads) - allowed)
     if unknown:
         raise ConfigError(f"ads.{unknown[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
-    controller = AdsController(cfg.robot, **ads)
-    rt = CellRuntime(
-        cfg, controller, open_source(cfg.camera_source), RealClock(), sensor, R_og=cfg.R_og
-    )
-    rt.closers.append(controller.close)
-    rt.closers.append(rt.source.close)
-    return rt
+    return AdsController(cfg.robot, **ads)
+
+
+def plc_error_text(error_id: int) -> str:
+    """A PLC error id by its name (``HEARTBEAT_LOST (2)``)."""
+    try:
+        return f"{PlcErrorId(error_id).name} ({error_id})"
+    except ValueError:
+        return f"unknown ({error_id})"
+
+
+def refuse_plc_in_error(controller: AdsController, cfg: CellConfig) -> None:
+    """A PLC left in ERROR (by a heartbeat loss, a rejected command) refuses every move until
+    it is reset: say so before anything is measured, with the command that resets it."""
+    st = controller.status()
+    if st.state == State.ERROR:
+        raise PlcError(
+            f"the PLC at {controller.address} is in ERROR ({plc_error_text(st.error_id)}, "
+            f"command seq {st.error_seq}): check the cell, then clear it with "
+            f"`cableref plc reset --cell {cfg.path}`"
+        )

@@ -18,9 +18,10 @@ from pathlib import Path
 from cableref.app.runtime import CellRuntime
 from cableref.base.arrays import F64
 from cableref.base.clock import Clock
+from cableref.base.signals import deferred_signals
 from cableref.procedure.log import Event, RunLog
 from cableref.procedure.rog import RogEstimate, estimate_rog
-from cableref.procedure.run import Progress, ReferenceResult, run_reference
+from cableref.procedure.run import Progress, ReferenceResult, halting_on_error, run_reference
 from cableref.procedure.targets import Target
 from cableref.reports import write_report
 
@@ -43,15 +44,16 @@ class ReferencingRun:
         """``R_og`` from probe moves (Kabsch) at the current pose, logged as ``rog_estimate``
         with the fields ``extra`` gives (the demo adds its error against the simulator's truth)."""
         cfg = rt.config
-        est = estimate_rog(
-            rt.controller,
-            rt.source,
-            rt.sensor,
-            rt.clock,
-            proc=cfg.procedure,
-            limits=cfg.limits,
-            mounting=cfg.mounting,
-        )
+        with halting_on_error(rt.controller):
+            est = estimate_rog(
+                rt.controller,
+                rt.source,
+                rt.sensor,
+                rt.clock,
+                proc=cfg.procedure,
+                limits=cfg.limits,
+                mounting=cfg.mounting,
+            )
         self.rog_estimate = est
         self.log.write(Event.ROG_ESTIMATE, **est.to_dict(), **(extra(est) if extra else {}))
         return est
@@ -100,8 +102,8 @@ def referencing_run(
             log.close()
             if report and log.records:
                 # The record of a run that failed still matters; a report that cannot be drawn
-                # must not hide why the run failed.
-                with contextlib.suppress(Exception):
+                # must not hide why the run failed, and a second Ctrl-C must not skip it.
+                with deferred_signals(), contextlib.suppress(Exception):
                     run.report = write_report(run_dir)
             raise
     if report:

@@ -25,3 +25,10 @@ SETTLE_MODES: tuple[SettleMode, ...] = get_args(SettleMode)
 #: Where the commands go: the simulated cell in process, or a TwinCAT PLC over ADS.
 ControllerKind = Literal["sim", "ads"]
 CONTROLLER_KINDS: tuple[ControllerKind, ...] = get_args(ControllerKind)
+
+#: How a controller's ``halt()`` went: the controller confirmed the stop ("acknowledged": on ADS,
+#: the PLC latched the HALT), the stop could not be confirmed in time ("timed_out": on ADS, the
+#: link was gone; the PLC then stops on its heartbeat watchdog), or nothing was moving
+#: ("not_needed").
+HaltResult = Literal["acknowledged", "timed_out", "not_needed"]
+HALT_RESULTS: tuple[HaltResult, ...] = get_args(HaltResult)

@@ -3,6 +3,9 @@
 Every command has ``--help``; ``--json`` prints exactly one JSON object on stdout. Errors that a
 user can cause (a ``CablerefError``) are printed as one clear line on stderr with exit code 2, never
 as a traceback.
+
+Exit codes: 0 done, 2 an input error or a link / device failure, 3 a run that did not converge,
+130 Ctrl-C (SIGINT) and 143 SIGTERM, both after the run's stop path (halt, end record, report).
 """
 
 from __future__ import annotations
@@ -12,7 +15,8 @@ import sys
 import typer
 
 from cableref.base.errors import CablerefError
-from cableref.cli import camera, procedure, report, robot, sim, vision
+from cableref.base.signals import Interrupted, stop_signals
+from cableref.cli import camera, plc, procedure, report, robot, sim, vision
 from cableref.cli._common import console
 
 app = typer.Typer(
@@ -34,6 +38,7 @@ app.command("calibrate")(vision.calibrate)
 app.command("pose")(vision.pose)
 app.add_typer(camera.camera_app, name="camera")
 app.add_typer(sim.sim_app, name="sim")
+app.add_typer(plc.plc_app, name="plc")
 app.add_typer(procedure.target_app, name="target")
 app.add_typer(procedure.demo_app, name="demo")
 app.command("reference")(procedure.reference_cmd)
@@ -42,9 +47,18 @@ app.command("report")(report.report)
 
 
 def main() -> None:
-    """Entry point: run the app, turning a CablerefError into one clear line and exit code 2."""
+    """Entry point: run the app, turning a CablerefError into one clear line and exit code 2,
+    and a stop signal into exit code 128 + its number once the stop path has run."""
+    # SIGINT and SIGTERM raise Interrupted wherever the main thread is, so that a run's stop
+    # path (halt, end record, report) runs for both; click would turn a KeyboardInterrupt into
+    # "Aborted!" and exit code 1 instead.
+    stop_signals()
     try:
-        app()  # standalone: usage errors, --help and Ctrl-C are handled by typer
+        app()  # standalone: usage errors and --help are handled by typer
     except CablerefError as exc:
-        console.print(f"[red]error:[/red] {exc}", markup=True, highlight=False)
+        # soft_wrap: one line however long, as a script reading stderr expects
+        console.print(f"[red]error:[/red] {exc}", markup=True, highlight=False, soft_wrap=True)
         sys.exit(2)
+    except Interrupted as exc:
+        console.print(f"[yellow]{exc}[/yellow]", highlight=False, soft_wrap=True)
+        sys.exit(exc.exit_code)

@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from cableref.base.errors import InputError
+from cableref.base.signals import Interrupted
 from cableref.cli._common import print_json
 
 sim_app = typer.Typer(
@@ -103,7 +104,7 @@ def serve_cmd(
         try:
             while seconds is None or time.monotonic() - t0 < seconds:
                 time.sleep(min(0.1, seconds or 0.1))
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, Interrupted):
             pass
         info["cycles"] = plc.cycles
         info["set_points"] = plant.count
@@ -123,7 +124,7 @@ def _wait(seconds: float | None) -> float:
     try:
         while seconds is None or time.monotonic() - t0 < seconds:
             time.sleep(min(0.1, seconds or 0.1))
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Interrupted):
         pass
     return round(time.monotonic() - t0, 3)
 

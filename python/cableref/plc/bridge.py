@@ -32,7 +32,9 @@ from pyads.pyads_ex import ADSError
 from pyads.structs import SAdsSumRequest, SAdsSymbolEntry
 
 from cableref.base.arrays import F64
+from cableref.base.domain import HaltResult
 from cableref.base.errors import InputError, PlcError
+from cableref.plc.adslib_output import CAPTURE
 from cableref.plc.interface import (
     ADSERR_CLIENT_SYNCTIMEOUT,
     CYCLE_S,
@@ -116,10 +118,16 @@ class AdsController:
     AdsLib's per-request timeout; ``heartbeat_period_s``: PC heartbeat period (the PLC halts after
     ``HEARTBEAT_TIMEOUT_MS`` of silence); ``plc_watchdog_s``: the bridge reports a PLC whose
     heartbeat stands still this long; ``reconnect_window_s``: how long the reconnect recipe tries
-    before giving up; ``pose_tolerance``: how far (m, rad) a trajectory's start may be from the
-    commanded pose; ``local_ams_net_id``: on Linux, the AMS net id of this PC
+    before giving up, counted from the first failure of an outage (shared by the heartbeat thread
+    and the caller: a dead PLC is reported once this window has passed, and every later request
+    fails at once with the same error); ``pose_tolerance``: how far (m, rad) a trajectory's
+    start may be from the commanded pose; ``local_ams_net_id``: on Linux, the AMS net id of this PC
     (``pyads.set_local_address``; it must match the route entered on the PLC, see
     ``plc/README.md``).
+
+    While it is open, AdsLib's own output on file descriptor 2 is captured and logged at debug
+    level (:mod:`cableref.plc.adslib_output`): an ADS failure reaches the user as the one
+    :class:`AdsPlcError` the bridge raises.
     """
 
     def __init__(
@@ -185,9 +193,22 @@ class AdsController:
         self._hb_thread: threading.Thread | None = None
         self._hb_value = 0
         self._last_status: CableRefStatus | None = None
-        if local_ams_net_id is not None:
-            pyads.set_local_address(local_ams_net_id)
-        self.open()
+        # the outage in progress: when its first request failed, and once the reconnect window
+        # has passed, the error every request raises from then on
+        self._lost_at: float | None = None
+        self._dead: tuple[str, int] | None = None
+        # a move was sent and not yet seen to end: halt() has something to stop
+        self._moving = False
+        self._captured = False
+        CAPTURE.acquire()
+        self._captured = True
+        try:
+            if local_ams_net_id is not None:
+                pyads.set_local_address(local_ams_net_id)
+            self.open()
+        except BaseException:
+            self._release_capture()
+            raise
 
     # --- protocol properties
     @property
@@ -245,13 +266,19 @@ class AdsController:
             self._hb_thread.join(timeout=2.0)
             self._hb_thread = None
         with ADS_LOCK:
-            if self._conn is not None:
+            if self._conn is not None and self._dead is None:
                 for h in self._handles.values():
                     try:
                         self._conn.release_handle(h)
                     except _LINK_ERRORS:
                         pass
             self._drop()
+        self._release_capture()
+
+    def _release_capture(self) -> None:
+        if self._captured:
+            self._captured = False
+            CAPTURE.release()
 
     def __enter__(self) -> AdsController:
         return self
@@ -318,9 +345,22 @@ class AdsController:
         cmd = CableRefCommand.from_buffer_copy(data, 8 + n_st)
         return st, cmd
 
+    def _dead_error(self, action: str) -> AdsPlcError:
+        assert self._dead is not None
+        detail, code = self._dead
+        return AdsPlcError(action, detail, code)
+
     def _reconnect(self, action: str, cause: BaseException) -> None:
-        """The recipe: close, open, re-acquire handles; fail for good if the PLC restarted."""
-        deadline = time.monotonic() + self.reconnect_window_s
+        """The recipe: close, open, re-acquire handles; fail for good if the PLC restarted.
+
+        The window is counted from the outage's first failure, whichever thread met it: the
+        heartbeat thread and the caller do not take a window each (that reported a dead PLC
+        after twice the window), and once it has passed the link is dead for this controller."""
+        if self._dead is not None:
+            raise self._dead_error(action) from cause
+        if self._lost_at is None:
+            self._lost_at = time.monotonic()
+        deadline = self._lost_at + self.reconnect_window_s
         last: BaseException = cause
         while True:
             self._drop()
@@ -329,15 +369,16 @@ class AdsController:
                 break
             except _LINK_ERRORS as exc:
                 last = exc
-            if time.monotonic() > deadline:
+            if time.monotonic() + 0.05 > deadline:
                 self._drop()
-                raise AdsPlcError(
-                    action,
+                self._dead = (
                     f"link to the PLC at {self.address} lost and not back within "
                     f"{self.reconnect_window_s:g} s ({last})",
                     _ads_code(last),
-                ) from last
+                )
+                raise self._dead_error(action) from last
             time.sleep(0.05)
+        self._lost_at = None
         self.reconnects += 1
         if st.boot_id != self._boot_id:
             self._fatal = AdsPlcError(
@@ -352,6 +393,8 @@ class AdsController:
         """One ADS request, with the reconnect recipe and one retry on a link failure."""
         if self._fatal is not None:
             raise self._fatal
+        if self._dead is not None:
+            raise self._dead_error(action)
         with ADS_LOCK:
             gen = self._generation
             try:
@@ -361,6 +404,8 @@ class AdsController:
             except _LINK_ERRORS as exc:
                 if self._generation == gen or self._conn is None:
                     self._reconnect(action, exc)
+                elif self._dead is not None:
+                    raise self._dead_error(action) from exc
             assert self._conn is not None
             try:
                 return fn(self._conn)
@@ -495,7 +540,10 @@ class AdsController:
     def is_idle(self) -> bool:
         if self._streamer is not None and self._streamer.is_alive():
             return False
-        return bool(self.status().state != State.BUSY)
+        idle = bool(self.status().state != State.BUSY)
+        if idle:
+            self._moving = False
+        return idle
 
     def move_along(self, trajectory: Trajectory) -> None:
         """Check ``trajectory`` and start it; returns once the PLC has accepted the move."""
@@ -518,7 +566,9 @@ class AdsController:
         st = self.status()
         if st.state == State.ERROR:
             raise AdsPlcError(
-                action, "the PLC is in ERROR: call reset() first", plc_error_id=st.error_id
+                action,
+                "the PLC is in ERROR: send RESET first (`cableref plc reset`, or reset())",
+                plc_error_id=st.error_id,
             )
         start = np.asarray(trajectory.start, dtype=np.float64)
         pose = self.commanded_pose()
@@ -531,6 +581,9 @@ class AdsController:
         trajectory.check(CYCLE_S)  # TrajectoryError before anything is sent
         self._halt_requested.clear()
         self._stream_error = None
+        # from the first write on, the PLC may be moving (a Ctrl-C while waiting for the
+        # acknowledgement leaves a move that the PLC latches afterwards)
+        self._moving = True
         if self.mode == "pose":
             end = [float(v) for v in trajectory.end]
 
@@ -631,6 +684,7 @@ class AdsController:
                     plc_error_id=st.error_id,
                 )
             if st.state != State.BUSY:
+                self._moving = False
                 return
             if time.monotonic() > deadline:
                 raise AdsPlcError(
@@ -641,18 +695,33 @@ class AdsController:
                 )
             time.sleep(0.002)
 
-    def halt(self) -> None:
-        """Stop streaming and send HALT (the PLC holds the last set-point)."""
+    def halt(self) -> HaltResult:
+        """Stop streaming and send HALT (the PLC holds the last set-point).
+
+        ``"acknowledged"`` once the PLC latched the HALT; ``"not_needed"`` when no move was
+        running (nothing is sent); ``"timed_out"`` when the HALT could not be delivered (the
+        link is gone, for good or for longer than the handshake's ``timeout_s``): the PLC then
+        stops by itself when the PC heartbeat stops. Never raises for a link failure: the halt
+        is part of every stop path, the failure that caused it is what gets reported."""
         self._halt_requested.set()
         if self._streamer is not None:
             self._streamer.join(timeout=self.timeout_s)
             self._streamer = None
         self._stream_error = None
+        if not self._moving:
+            return "not_needed"
+        if self._fatal is not None or self._dead is not None:
+            return "timed_out"
 
         def fill(c: CableRefCommand) -> None:
             c.command = Command.HALT
 
-        self._send(fill, "sending HALT")
+        try:
+            self._send(fill, "sending HALT")
+        except AdsPlcError:
+            return "timed_out"
+        self._moving = False
+        return "acknowledged"
 
     def reset(self) -> None:
         """Acknowledge a PLC error (RESET): ERROR -> IDLE."""
@@ -683,7 +752,7 @@ class AdsController:
         last_plc = -1
         last_change = time.monotonic()
         while not self._hb_stop.wait(self.heartbeat_period_s):
-            if self._fatal is not None:
+            if self._fatal is not None or self._dead is not None:
                 return
             try:
                 if not self._hb_paused.is_set():

@@ -7,7 +7,10 @@ and the ADS bridge of ``cableref.plc`` (TwinCAT over ADS). Both share these rule
   checked against the cable limits and the workspace before its first sample is sent;
 - ``commanded_pose()`` is the controller's commanded pose ``r_d,CNC`` / ``R_OP_d,CNC`` (the pose the
   nominal model believes it is at), which the correction law accumulates on (eqs. 12 and 14);
-- every wait has a timeout, and ``halt()`` stops motion at once.
+- every wait has a timeout, and ``halt()`` stops motion at once and says how it went
+  (:data:`~cableref.base.domain.HaltResult`): ``"acknowledged"`` (the controller confirmed the
+  stop), ``"timed_out"`` (it could not be confirmed in time: the link is gone) or
+  ``"not_needed"`` (nothing was moving). It never raises for a lost link.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from typing import Any, Protocol, runtime_checkable
 from numpy.typing import ArrayLike
 
 from cableref.base.arrays import F64, pose6
+from cableref.base.domain import HaltResult
 from cableref.robot import Robot
 from cableref.robot.trajectory import MotionLimits, Trajectory
 
@@ -42,8 +46,8 @@ class Controller(Protocol):
         """Block until the last move has finished; ``CablerefError`` subclass on timeout."""
         ...
 
-    def halt(self) -> None:
-        """Stop any motion now."""
+    def halt(self) -> HaltResult:
+        """Stop any motion now; how it went (never raises for a lost link)."""
         ...
 
     def is_idle(self) -> bool:

@@ -79,9 +79,10 @@ REQUIRED_FIELDS: Mapping[Event, frozenset[str]] = {
     Event.DIVERGED: frozenset({"message"}),
     Event.RETURNED: frozenset({"pose"}),
     Event.RETURN_REFUSED: frozenset({"message"}),
-    # ReferenceResult.to_dict()
+    # ReferenceResult.to_dict(); halt: how the controller's halt went (base.domain.HaltResult)
     Event.END: frozenset(
         {
+            "halt",
             "status",
             "converged",
             "iterations",

@@ -9,8 +9,9 @@ when the pattern is lost.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -20,8 +21,9 @@ from numpy.typing import ArrayLike
 from cableref import _core
 from cableref.base.arrays import F64
 from cableref.base.clock import Clock
-from cableref.base.domain import Mounting
+from cableref.base.domain import HALT_RESULTS, HaltResult, Mounting
 from cableref.base.errors import DeviceError, InputError, ProcedureError, TrajectoryError
+from cableref.base.signals import Interrupted, deferred_signals
 from cableref.camera.base import FrameSource
 from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.controller import Controller, plan_move
@@ -72,6 +74,8 @@ class ReferenceResult:
     history: list[dict[str, Any]] = field(default_factory=list)
     #: Strategy jacobian: the angle of the R_og error it learnt from the responses (deg).
     learned_rog_error_deg: float | None = None
+    #: How the controller's halt at the end went (``not_needed`` when the run ended at rest).
+    halt: HaltResult = "not_needed"
 
     @property
     def converged(self) -> bool:
@@ -87,6 +91,7 @@ class ReferenceResult:
             "final_commanded": self.final_commanded.tolist(),
             "elapsed_s": self.elapsed_s,
             "final_error": self.final_error,
+            "halt": self.halt,
             **(
                 {"learned_rog_error_deg": self.learned_rog_error_deg}
                 if self.learned_rog_error_deg is not None
@@ -158,9 +163,36 @@ def run_reference(
     ).run()
 
 
+def halt_result(value: object) -> HaltResult:
+    """A controller's ``halt()`` return as a :data:`HaltResult`; a controller written before
+    ``halt()`` reported anything (it returns None) stopped as far as it knows."""
+    if value is None:
+        return "acknowledged"
+    if value not in HALT_RESULTS:
+        raise ProcedureError(
+            f"controller.halt(): returned {value!r}, expected one of {', '.join(HALT_RESULTS)}"
+        )
+    return value
+
+
+@contextlib.contextmanager
+def halting_on_error(controller: Controller) -> Iterator[None]:
+    """Moves outside the loop (probe moves, a demo's perturbation) end like the loop's: an
+    exception halts the controller (shielded from a second Ctrl-C) before it propagates."""
+    try:
+        yield
+    except BaseException as exc:
+        with deferred_signals():
+            try:
+                controller.halt()
+            except Exception as halt_exc:  # noqa: BLE001 - exc is what matters
+                exc.add_note(f"halting the controller failed too: {halt_exc}")
+        raise
+
+
 def _status_of(exc: BaseException) -> RunStatus:
     """The status of a run that ``exc`` ended, by the exception's class (no message is read)."""
-    if isinstance(exc, KeyboardInterrupt | SystemExit):
+    if isinstance(exc, Interrupted | KeyboardInterrupt | SystemExit):
         return "interrupted"
     if isinstance(exc, DeviceError):
         return "link_lost"
@@ -205,6 +237,8 @@ class _Referencing:
         self.err: PoseError | None = None
         self.fresh_after: float | None = None
         self.ended = False
+        # The commanded pose as last confirmed: the end record's when the link is gone.
+        self.last_commanded = self.start.copy()
 
     def run(self) -> ReferenceResult:
         self.log.write(
@@ -226,15 +260,18 @@ class _Referencing:
 
     def _halt_after(self, exc: BaseException) -> None:
         """Halt the controller and write the end record for a run that ``exc`` ended; neither
-        may hide ``exc``."""
-        try:
-            self.controller.halt()
-        except Exception as halt_exc:  # noqa: BLE001 - the halt is attempted; exc is what matters
-            exc.add_note(f"halting the controller failed too: {halt_exc}")
-        try:
-            self._finish(_status_of(exc), f"{type(exc).__name__}: {exc}")
-        except Exception as log_exc:  # noqa: BLE001
-            exc.add_note(f"writing the end record failed too: {log_exc}")
+        may hide ``exc``, and a second Ctrl-C or SIGTERM meanwhile is deferred, not raised, so
+        that it cannot skip the halt."""
+        with deferred_signals():
+            halt: HaltResult = "timed_out"
+            try:
+                halt = halt_result(self.controller.halt())
+            except Exception as halt_exc:  # noqa: BLE001 - the halt is attempted; exc matters
+                exc.add_note(f"halting the controller failed too: {halt_exc}")
+            try:
+                self._finish(_status_of(exc), f"{type(exc).__name__}: {exc}", halt=halt)
+            except Exception as log_exc:  # noqa: BLE001
+                exc.add_note(f"writing the end record failed too: {log_exc}")
 
     def _iteration(self) -> ReferenceResult | None:
         """One measure-decide-move cycle; the result when the run ends here."""
@@ -313,6 +350,7 @@ class _Referencing:
         t_move = clock.now()
         self.controller.move_along(traj)
         self.controller.wait_idle(traj.duration + proc.frame_timeout_s)
+        self.last_commanded = np.asarray(traj.end, dtype=np.float64).copy()
         self.moves += 1
         if proc.settle_mode == "timestamps":
             self.fresh_after = clock.now() + proc.vibration_settle_s
@@ -328,21 +366,30 @@ class _Referencing:
 
     def _stop(self, status: RunStatus, message: str) -> ReferenceResult:
         """A safety stop: halt the controller, then end the run."""
-        self.controller.halt()
-        return self._finish(status, message)
+        return self._finish(status, message, halt=halt_result(self.controller.halt()))
 
-    def _finish(self, status: RunStatus, message: str) -> ReferenceResult:
+    def _final_commanded(self) -> F64:
+        try:
+            return self.controller.commanded_pose()
+        except DeviceError:
+            # A lost link must not cost the end record: the last pose the controller confirmed.
+            return self.last_commanded.copy()
+
+    def _finish(
+        self, status: RunStatus, message: str, *, halt: HaltResult = "not_needed"
+    ) -> ReferenceResult:
         self.ended = True
         res = ReferenceResult(
             status=status,
             iterations=self.moves,
             message=message,
             start_pose=self.start,
-            final_commanded=self.controller.commanded_pose(),
+            final_commanded=self._final_commanded(),
             elapsed_s=self.clock.now() - self.t0,
             final_error=error_dict(self.err) if self.err is not None else {},
             history=self.history,
             learned_rog_error_deg=self.strategy.rog_error_deg,
+            halt=halt,
         )
         self.log.write(Event.END, **res.to_dict())
         if self.progress:

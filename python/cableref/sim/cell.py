@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike
 
 from cableref.base.arrays import F64, pose6
 from cableref.base.clock import Clock, sleep_until
+from cableref.base.domain import HaltResult
 from cableref.base.errors import CameraError, ProcedureError
 from cableref.camera.base import Frame
 from cableref.robot import Robot
@@ -209,9 +210,13 @@ class SimController:
             raise ProcedureError(f"controller: move not finished within {timeout_s} s")
         sleep_until(self.clock, self._busy_until)
 
-    def halt(self) -> None:
+    def halt(self) -> HaltResult:
+        """Stop now: in process the stop is immediate, so a running move's halt is
+        acknowledged at once; at rest nothing needed stopping."""
+        moving = not self.is_idle()
         self._busy_until = self.clock.now()
         self.halted = True
+        return "acknowledged" if moving else "not_needed"
 
     def is_idle(self) -> bool:
         return self.clock.now() >= self._busy_until - 1e-12
