@@ -1,9 +1,20 @@
-"""Every way a referencing run ends halts the controller and writes the log's end record: here
-the exceptions from inside the loop (a lost PLC link, Ctrl-C, a bug), on the simulated cell."""
+"""Every way a referencing run ends halts the controller and writes the log's end record (with how
+the halt went) and the report: the exceptions from inside the loop (a lost PLC link, Ctrl-C, a
+bug) in process, then Ctrl-C, SIGTERM, a second Ctrl-C, a killed PLC and an unreachable one
+through the real command line, on the simulated cell and over ADS; the PLC's state from the
+command line (`cableref plc status / reset`)."""
 
 from __future__ import annotations
 
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -12,6 +23,7 @@ from cableref.app.workflow import referencing_run
 from cableref.base.errors import PlcError
 from cableref.procedure.log import Event, read_log
 from cableref.robot.trajectory import Trajectory
+from test_network import short_cell
 
 
 class FailingMoves:
@@ -63,3 +75,322 @@ def test_an_exception_in_the_loop_halts_and_writes_the_end_record(
     assert type(exc).__name__ in end[0]["message"]
     # and the report of the failed run was still written
     assert (tmp_path / "run" / "report.html").exists()
+
+
+# --- the stop path through the real command line, in a subprocess ------------------------------
+#
+# Each run is a child process of the real CLI (`python -c "from cableref.cli import main; main()"`)
+# started with SIGINT restored (a child of a non-interactive parent has it ignored, and Python
+# then installs no handler). Signals are sent once the run has started moving, seen in its log.
+# The ADS runs use the simulated cell behind `sim serve --cell` (port 48898: run serially).
+
+CLI = "from cableref.cli import main; main()"
+
+
+def _restore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def cli(args: list[str], cwd: Path, **kw: Any) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-c", CLI, *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=cwd,
+        preexec_fn=_restore_sigint,
+        **kw,
+    )
+
+
+def cli_run(
+    args: list[str], cwd: Path, timeout_s: float = 120.0
+) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-c", CLI, *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=timeout_s,
+        check=False,
+    )
+
+
+def wait_for(predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"not within {timeout_s} s: {what}")
+        time.sleep(0.01)
+
+
+def records(run_dir: Path, event: str) -> list[dict[str, Any]]:
+    log = run_dir / "log.jsonl"
+    if not log.exists():
+        return []
+    return [r for r in read_log(log) if r["event"] == event]
+
+
+def moving(run_dir: Path) -> bool:
+    """The run has sent a move (its first ``command`` record is in the log)."""
+    return bool(records(run_dir, Event.COMMAND))
+
+
+def finish(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> tuple[int, str, str]:
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate(timeout=10.0)
+        raise AssertionError(f"the CLI did not exit within {timeout_s} s; stderr: {err}") from None
+    return proc.returncode, out, err
+
+
+def expected_halts(run_dir: Path) -> tuple[str, ...]:
+    """What the end record may say about the halt. A move whose end the record was written
+    before (its ``command`` record's time plus its duration) was running at the halt: the halt
+    stopped it. After a ``moved`` record the platform was at rest. In between (the settle after
+    the move), either."""
+    commands = records(run_dir, Event.COMMAND)
+    end = records(run_dir, Event.END)[0]
+    if not commands or len(records(run_dir, Event.MOVED)) >= len(commands):
+        return ("not_needed",)
+    last = commands[-1]
+    if end["t"] < last["t"] + last["duration_s"]:
+        return ("acknowledged",)
+    return ("acknowledged", "not_needed")
+
+
+def check_stopped_run(
+    run_dir: Path, status: str, halts: tuple[str, ...] | None = None
+) -> dict[str, Any]:
+    end = records(run_dir, Event.END)
+    assert len(end) == 1, f"end records: {end}"
+    assert end[0]["status"] == status, end[0]
+    assert end[0]["halt"] in (halts or expected_halts(run_dir)), end[0]
+    assert (run_dir / "report.html").exists() and (run_dir / "summary.json").exists()
+    return end[0]
+
+
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_cli_signal_on_the_simulated_cell_halts_and_writes_the_record(
+    tmp_path: Path, signum: int, code: int
+) -> None:
+    cell = short_cell(tmp_path, "homing")
+    run_dir = tmp_path / "run"
+    proc = cli(
+        ["demo", "homing", "--real-time", "--cell", str(cell), "--out", str(run_dir)], tmp_path
+    )
+    try:
+        wait_for(lambda: moving(run_dir) or proc.poll() is not None, 120.0, "a move")
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signum)
+    finally:
+        rc, _out, err = finish(proc)
+    assert rc == code, err
+    check_stopped_run(run_dir, "interrupted")
+    assert "Traceback" not in err and "Aborted" not in err
+
+
+# --- over ADS: `sim serve --cell` in one process, the CLI in another -----------------------------
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def ads_cell(tmp_path: Path, camera_port: int, mode: str = "pose") -> Path:
+    """The short homing cell as seen by a client of `sim serve --cell`: controller ads."""
+    text = short_cell(tmp_path, "homing").read_text(encoding="utf-8")
+    text = text.replace('controller = "sim"', 'controller = "ads"')
+    text = text.replace('source = "sim"', f'source = "http://127.0.0.1:{camera_port}/stream.mjpg"')
+    text += (
+        '\n[ads]\nams_net_id = "127.0.0.1.1.1"\nams_port = 851\nip_address = "127.0.0.1"\n'
+        f'mode = "{mode}"\n'
+    )
+    p = tmp_path / f"ads-{mode}.toml"
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def wait_port_free(timeout_s: float = 60.0) -> None:
+    """Port 48898 is fixed (AdsLib): wait for another test's server to go."""
+
+    def free() -> bool:
+        with socket.socket() as s:
+            return s.connect_ex(("127.0.0.1", 48898)) != 0
+
+    wait_for(free, timeout_s, "ADS port 48898 free")
+
+
+class Served:
+    """`sim serve --cell CELL --perturbed` in a subprocess, until stopped."""
+
+    def __init__(self, tmp_path: Path, cell: Path, camera_port: int) -> None:
+        wait_port_free()
+        self.proc = cli(
+            [
+                "sim",
+                "serve",
+                "--cell",
+                str(cell),
+                "--perturbed",
+                "--camera-port",
+                str(camera_port),
+                "--seconds",
+                "300",
+                "--json",
+            ],
+            tmp_path,
+        )
+        assert self.proc.stdout is not None
+        line = self.proc.stdout.readline()  # printed once ADS and the camera serve
+        assert line, self.proc.communicate(timeout=10)[1]
+        self.info = json.loads(line)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.communicate(timeout=20.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.communicate(timeout=10.0)
+
+
+def plc_status(cell: Path, cwd: Path) -> dict[str, Any]:
+    res = cli_run(["plc", "status", "--cell", str(cell), "--json"], cwd)
+    assert res.returncode == 0, res.stderr
+    return dict(json.loads(res.stdout))
+
+
+@pytest.fixture
+def recorded(tmp_path: Path) -> Path:
+    """A short homing cell with its home target recorded on the simulated cell (the same
+    scene `sim serve --cell` shows before the perturbation)."""
+    cell = short_cell(tmp_path, "homing")
+    res = cli_run(["target", "record", "home", "--cell", str(cell)], tmp_path)
+    assert res.returncode == 0, res.stderr
+    return cell
+
+
+@pytest.mark.parametrize(
+    ("mode", "signals", "code"),
+    [
+        ("pose", (signal.SIGINT,), 130),
+        ("cables", (signal.SIGTERM,), 143),
+        ("pose", (signal.SIGINT, signal.SIGINT), 130),  # the second one while it halts
+    ],
+)
+def test_cli_signal_over_ads_sends_halt_and_writes_the_record(
+    tmp_path: Path, recorded: Path, mode: str, signals: tuple[int, ...], code: int
+) -> None:
+    port = free_port()
+    cell = ads_cell(tmp_path, port, mode)
+    served = Served(tmp_path, recorded, port)
+    try:
+        before = plc_status(cell, tmp_path)
+        run_dir = tmp_path / "run"
+        proc = cli(["home", "--cell", str(cell), "--out", str(run_dir)], tmp_path)
+        try:
+            wait_for(lambda: moving(run_dir) or proc.poll() is not None, 120.0, "a move")
+            assert proc.poll() is None, proc.communicate()
+            for s in signals:
+                proc.send_signal(s)
+                time.sleep(0.02)
+        finally:
+            rc, _out, err = finish(proc)
+        assert rc == code, err
+        end = check_stopped_run(run_dir, "interrupted")
+        assert "Traceback" not in err and "Socket()" not in err
+        # the PLC got the HALT: it holds (IDLE), not stopped by its heartbeat watchdog (ERROR,
+        # HEARTBEAT_LOST), also once the watchdog's time has passed
+        time.sleep(0.6)
+        after = plc_status(cell, tmp_path)
+        assert after["state"] in ("IDLE", "DONE") and after["error_id"] == 0, after
+        if mode == "pose":  # one command per move, and the HALT
+            n_cmd = len(records(run_dir, Event.COMMAND))
+            halts = 1 if end["halt"] == "acknowledged" else 0
+            assert after["seq_ack"] == before["seq_ack"] + n_cmd + halts
+        if end["halt"] == "acknowledged":
+            assert after["state"] == "IDLE"
+    finally:
+        served.stop()
+
+
+def test_cli_plc_killed_mid_move_is_link_lost_in_one_line(tmp_path: Path, recorded: Path) -> None:
+    port = free_port()
+    cell = ads_cell(tmp_path, port, "pose")
+    served = Served(tmp_path, recorded, port)
+    try:
+        run_dir = tmp_path / "run"
+        proc = cli(["home", "--cell", str(cell), "--out", str(run_dir), "--quiet"], tmp_path)
+        try:
+            wait_for(lambda: moving(run_dir) or proc.poll() is not None, 120.0, "a move")
+            assert proc.poll() is None, proc.communicate()
+            served.proc.send_signal(signal.SIGKILL)
+            t_kill = time.monotonic()
+            rc, _out, err = finish(proc)
+            # measured, not asserted (the reconnect window is 3 s): see the report of issue 18
+            print(f"SIGKILL of the PLC to the client's exit: {time.monotonic() - t_kill:.2f} s")
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        assert rc == 2, err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: "), err
+        assert "127.0.0.1" in lines[0]
+        check_stopped_run(run_dir, "link_lost", ("timed_out",))
+    finally:
+        served.stop()
+
+
+@pytest.mark.parametrize("command", [["plc", "status"], ["target", "record", "home"]])
+def test_cli_unreachable_plc_is_one_line(tmp_path: Path, command: list[str]) -> None:
+    wait_port_free()
+    cell = ads_cell(tmp_path, free_port())
+    res = cli_run([*command, "--cell", str(cell)], tmp_path)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith("error: connecting to the PLC at 127.0.0.1"), lines
+
+
+def test_cli_plc_in_error_is_refused_before_measuring_then_reset(tmp_path: Path) -> None:
+    from cableref.app.cell import load_cell
+    from cableref.plc import AdsController, PlcErrorId, SimulatedPlc
+    from cableref.plc.interface import CableRefCommand, Command
+
+    cell = ads_cell(tmp_path, free_port())
+    cfg = load_cell(cell)
+    wait_port_free()
+    with SimulatedPlc(cfg.robot) as plc:
+        with AdsController(cfg.robot, **plc.address) as ctrl:
+
+            def gap(c: CableRefCommand) -> None:  # a chunk without a move: CHUNK_GAP
+                c.command = Command.MOVE_CABLES
+                c.total_count = 100
+                c.chunk_start = 60
+                c.chunk_count = 10
+
+            with pytest.raises(PlcError, match="CHUNK_GAP"):
+                ctrl._send(gap, "a bad chunk")
+        st = plc_status(cell, tmp_path)
+        assert st["state"] == "ERROR" and st["error_id"] == PlcErrorId.CHUNK_GAP
+        said = cli_run(["plc", "status", "--cell", str(cell)], tmp_path)
+        assert f"cableref plc reset --cell {cell}" in said.stderr
+        # a run refuses before measuring, naming the command
+        run_dir = tmp_path / "run"
+        res = cli_run(["target", "record", "home", "--cell", str(cell)], tmp_path)
+        assert res.returncode == 2
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and "is in ERROR (CHUNK_GAP" in lines[0], res.stderr
+        assert f"`cableref plc reset --cell {cell}`" in lines[0]
+        assert "recording" not in res.stderr and not run_dir.exists()
+        reset = cli_run(["plc", "reset", "--cell", str(cell), "--json"], tmp_path)
+        assert reset.returncode == 0, reset.stderr
+        out = json.loads(reset.stdout)
+        assert out["before"]["state"] == "ERROR" and out["state"] == "IDLE"
+        assert plc.status().state == 0 and plc.latched[-1].command == Command.RESET

@@ -118,6 +118,10 @@ def run_demo(
             stack.callback(camera.close)
             drift = net.drift  # under the plant's lock (the PLC cycle runs in a thread)
             log.write(Event.NETWORK, **net.info(), ads_mode=ads_mode)
+        elif not clock.virtual:
+            # The first frame renders the pattern's texture (seconds on a loaded machine): on the
+            # wall clock it would eat the first measurement window (serve_cell waits likewise).
+            camera.latest(timeout=60.0)
         clock.sleep(cfg.procedure.settle_s)
         target = record_target(
             "home" if scenario == "homing" else "bracket",

@@ -193,6 +193,9 @@ class SimController:
         trajectory.check(0.001)  # every 1 ms sample within the limits, before anything moves
         t0 = self.clock.now()
         T = trajectory.duration
+        # running from here on, as a PLC's move once latched: a halt during the samples below
+        # (a Ctrl-C) stops a move that has begun
+        self._busy_until = t0 + T
         n = max(1, math.ceil(T / self.history_dt))
         for k in range(1, n + 1):
             t = min(k * self.history_dt, T)
