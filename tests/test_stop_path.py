@@ -297,25 +297,34 @@ def test_cli_signal_over_ads_sends_halt_and_writes_the_record(
         try:
             wait_for(lambda: moving(run_dir) or proc.poll() is not None, 120.0, "a move")
             assert proc.poll() is None, proc.communicate()
+            # the command record is written before the move is sent: give the sending a moment
+            # (not needed for correctness, only so that the halt usually has a move to stop)
+            time.sleep(0.15)
             for s in signals:
                 proc.send_signal(s)
                 time.sleep(0.02)
         finally:
             rc, _out, err = finish(proc)
         assert rc == code, err
-        end = check_stopped_run(run_dir, "interrupted")
+        # which of the two it must be is decided below from the PLC's own count
+        end = check_stopped_run(run_dir, "interrupted", ("acknowledged", "not_needed"))
         assert "Traceback" not in err and "Socket()" not in err
-        # the PLC got the HALT: it holds (IDLE), not stopped by its heartbeat watchdog (ERROR,
-        # HEARTBEAT_LOST), also once the watchdog's time has passed
+        # the PLC holds: IDLE after a HALT, DONE after a finished move, never stopped by its
+        # heartbeat watchdog (ERROR, HEARTBEAT_LOST), also once the watchdog's time has passed
         time.sleep(0.6)
         after = plc_status(cell, tmp_path)
         assert after["state"] in ("IDLE", "DONE") and after["error_id"] == 0, after
-        if mode == "pose":  # one command per move, and the HALT
-            n_cmd = len(records(run_dir, Event.COMMAND))
-            halts = 1 if end["halt"] == "acknowledged" else 0
-            assert after["seq_ack"] == before["seq_ack"] + n_cmd + halts
         if end["halt"] == "acknowledged":
             assert after["state"] == "IDLE"
+        if mode == "pose":  # the PLC latched one command per move sent, and the HALT
+            commands = records(run_dir, Event.COMMAND)
+            halted = 1 if end["halt"] == "acknowledged" else 0
+            sent = after["seq_ack"] - before["seq_ack"] - halted
+            assert sent in (len(commands), len(commands) - 1)  # the last one may not have gone
+            last = commands[-1]
+            if sent == len(commands) and end["t"] < last["t"] + last["duration_s"]:
+                assert end["halt"] == "acknowledged"  # it was running when the run stopped
+        print(f"{mode}: halt {end['halt']}, PLC {after['state']}")
     finally:
         served.stop()
 
@@ -330,19 +339,26 @@ def test_cli_plc_killed_mid_move_is_link_lost_in_one_line(tmp_path: Path, record
         try:
             wait_for(lambda: moving(run_dir) or proc.poll() is not None, 120.0, "a move")
             assert proc.poll() is None, proc.communicate()
+            time.sleep(0.15)  # the move is sent after its command record (see above)
             served.proc.send_signal(signal.SIGKILL)
             t_kill = time.monotonic()
             rc, _out, err = finish(proc)
             # measured, not asserted (the reconnect window is 3 s): see the report of issue 18
-            print(f"SIGKILL of the PLC to the client's exit: {time.monotonic() - t_kill:.2f} s")
+            t_exit = time.monotonic() - t_kill
+            t_end = records(run_dir, Event.END)[0]["t"] - t_kill  # the same monotonic clock
+            print(f"SIGKILL of the PLC: end record after {t_end:.2f} s, exit after {t_exit:.2f} s")
         finally:
             if proc.poll() is None:
                 proc.kill()
         assert rc == 2, err
-        lines = err.strip().splitlines()
+        # The camera died with the process too and says so once per kind of error (its own
+        # warnings); of the PLC, one line: no AdsLib output, no traceback.
+        lines = [ln for ln in err.strip().splitlines() if not ln.startswith("camera http://")]
         assert len(lines) == 1 and lines[0].startswith("error: "), err
-        assert "127.0.0.1" in lines[0]
-        check_stopped_run(run_dir, "link_lost", ("timed_out",))
+        assert "link to the PLC at 127.0.0.1" in lines[0] and "lost" in lines[0]
+        # timed_out: the HALT could not go (not_needed: the PLC died before the move went out)
+        end = check_stopped_run(run_dir, "link_lost", ("timed_out", "not_needed"))
+        print(f"halt: {end['halt']}")
     finally:
         served.stop()
 
