@@ -7,6 +7,7 @@ command line (`cableref plc status / reset`)."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -410,3 +411,68 @@ def test_cli_plc_in_error_is_refused_before_measuring_then_reset(tmp_path: Path)
         out = json.loads(reset.stdout)
         assert out["before"]["state"] == "ERROR" and out["state"] == "IDLE"
         assert plc.status().state == 0 and plc.latched[-1].command == Command.RESET
+
+
+# --- the pieces, in process ---------------------------------------------------------------------
+
+
+class SignalledHalt(FailingMoves):
+    """The first move raises ``Interrupted`` (a Ctrl-C); the halt gets a second Ctrl-C."""
+
+    def halt(self) -> str:
+        os.kill(os.getpid(), signal.SIGINT)  # delivered at once: the handler runs before return
+        time.sleep(0.01)
+        return super().halt()
+
+
+def test_a_second_ctrl_c_during_the_halt_does_not_skip_it(tmp_path: Path) -> None:
+    from cableref.base import signals
+
+    saved = {s: signal.getsignal(s) for s in signals.STOP_SIGNALS}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        signals.stop_signals()
+        rt, target = drifted(fast_cfg(tmp=tmp_path))
+        n_deferred = len(signals.deferred)
+        failing = SignalledHalt(rt.controller, signals.Interrupted(signal.SIGINT), after=1)
+        rt.controller = failing  # type: ignore[assignment]
+        with (
+            pytest.raises(signals.Interrupted) as info,
+            referencing_run(tmp_path / "run", rt.clock) as run,
+        ):
+            run.reference(rt, target)
+        assert info.value.exit_code == 130
+        assert failing.halts == 1
+        assert signals.deferred[n_deferred:] == [signal.SIGINT]  # noted, not raised
+        end = records(tmp_path / "run", Event.END)
+        assert len(end) == 1 and end[0]["status"] == "interrupted"
+        assert (tmp_path / "run" / "report.html").exists()
+        # the shield is down again: the CLI's handler is back
+        assert signal.getsignal(signal.SIGINT) is signals._raise_interrupted
+    finally:
+        for s, h in saved.items():
+            signal.signal(s, h)
+
+
+def test_adslib_lines_on_fd_2_are_captured_and_the_rest_forwarded(
+    capfd: pytest.CaptureFixture[str],
+) -> None:
+    from cableref.plc.adslib_output import CAPTURE
+
+    n = CAPTURE.adslib_lines
+    CAPTURE.acquire()
+    try:
+        # what AdsLib writes from C, and what the program writes itself, both on fd 2
+        os.write(2, b"2026-01-01T00:00:00+0000 Warning: Socket(): connect failed\n")
+        os.write(2, b"iter  1  a progress line\n")
+        sys.stderr.write("a warning of the program\n")
+        sys.stderr.flush()
+        wait_for(lambda: CAPTURE.adslib_lines > n, 5.0, "the AdsLib line read")
+    finally:
+        CAPTURE.release()
+    assert not CAPTURE.active
+    err = capfd.readouterr().err
+    assert "Socket()" not in err
+    assert "iter  1  a progress line\n" in err and "a warning of the program\n" in err
+    os.write(2, b"after the capture\n")  # fd 2 is the original again
+    assert "after the capture" in capfd.readouterr().err
