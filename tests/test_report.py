@@ -134,6 +134,7 @@ def make_run(run_dir: Path, *, demo: bool = True, end: bool = True) -> Path:
                 final_commanded=[0.0] * 6,
                 elapsed_s=clock.t - t0,
                 final_error={"euler_et_deg": _ITERS[-1][0], "dc_o_mm": _ITERS[-1][1]},
+                halt="not_needed",
             )
         if demo and end:
             log.write(
@@ -233,6 +234,7 @@ def test_report_of_a_run_without_measurements(tmp_path: Path) -> None:
             final_commanded=[0.0] * 6,
             elapsed_s=1.0,
             final_error={},  # no measurement: no error (as run.py logs it)
+            halt="not_needed",
         )
     files = write_report(tmp_path)
     _check_png(files["convergence_png"])
