@@ -21,7 +21,7 @@ import pytest
 
 from _procedure_common import drifted, fast_cfg
 from cableref.app.workflow import referencing_run
-from cableref.base.errors import PlcError
+from cableref.base.errors import CameraError, PlcError
 from cableref.procedure.log import Event, read_log
 from cableref.robot.trajectory import Trajectory
 from test_network import short_cell
@@ -56,6 +56,7 @@ class FailingMoves:
     ("exc", "status"),
     [
         (PlcError("writing a command: the PLC went away"), "link_lost"),
+        (CameraError("camera http://cam/stream.mjpg: the camera closed the stream"), "link_lost"),
         (KeyboardInterrupt(), "interrupted"),
         (RuntimeError("a bug"), "error"),
     ],
@@ -74,6 +75,7 @@ def test_an_exception_in_the_loop_halts_and_writes_the_end_record(
     assert len(end) == 1 and end[0]["status"] == status
     assert end[0]["iterations"] == 1  # the first move ran, the second failed
     assert type(exc).__name__ in end[0]["message"]
+    assert end[0]["halt"] == "not_needed"  # the failing move never started
     # and the report of the failed run was still written
     assert (tmp_path / "run" / "report.html").exists()
 
@@ -148,16 +150,18 @@ def finish(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> tuple[int, s
 
 
 def expected_halts(run_dir: Path) -> tuple[str, ...]:
-    """What the end record may say about the halt. A move whose end the record was written
-    before (its ``command`` record's time plus its duration) was running at the halt: the halt
-    stopped it. After a ``moved`` record the platform was at rest. In between (the settle after
-    the move), either."""
+    """What the end record may say about the halt. A move that the end record was written
+    during (after its ``command`` record, before that time plus its duration) was running at the
+    halt: the halt stopped it. After a ``moved`` record the platform was at rest. Otherwise (the
+    settle after the move, or the moment before it began), either."""
     commands = records(run_dir, Event.COMMAND)
     end = records(run_dir, Event.END)[0]
     if not commands or len(records(run_dir, Event.MOVED)) >= len(commands):
         return ("not_needed",)
     last = commands[-1]
-    if end["t"] < last["t"] + last["duration_s"]:
+    # the record is written just before the move is handed over: a stop within a few
+    # milliseconds of it may come before the move began
+    if last["t"] + 0.1 < end["t"] < last["t"] + last["duration_s"]:
         return ("acknowledged",)
     return ("acknowledged", "not_needed")
 
@@ -185,6 +189,7 @@ def test_cli_signal_on_the_simulated_cell_halts_and_writes_the_record(
     try:
         wait_for(lambda: moving(run_dir) or proc.poll() is not None, 120.0, "a move")
         assert proc.poll() is None, proc.communicate()
+        time.sleep(0.15)  # into the move (0.33 s) its command record announced
         proc.send_signal(signum)
     finally:
         rc, _out, err = finish(proc)
@@ -476,3 +481,45 @@ def test_adslib_lines_on_fd_2_are_captured_and_the_rest_forwarded(
     assert "iter  1  a progress line\n" in err and "a warning of the program\n" in err
     os.write(2, b"after the capture\n")  # fd 2 is the original again
     assert "after the capture" in capfd.readouterr().err
+
+
+def test_ads_halt_says_how_it_went(tmp_path: Path) -> None:
+    import numpy as np
+
+    import cableref as cr
+    from cableref.app.cell import load_cell
+    from cableref.plc import AdsController, SimulatedPlc
+    from cableref.plc.interface import Command
+
+    robot = load_cell(short_cell(tmp_path, "homing")).robot
+    wait_port_free()
+    plc = SimulatedPlc(robot).start()
+    try:
+        ctrl = AdsController(robot, **plc.address, mode="pose", reconnect_window_s=1.0)
+        with ctrl:
+            assert ctrl.halt() == "not_needed"  # at rest: nothing sent
+            assert [c.command for c in plc.latched] == []
+            start = ctrl.commanded_pose()
+            far = start + np.array([0.05, 0, 0, 0, 0, 0])
+            ctrl.move_along(cr.Trajectory(robot, start, far, duration=2.0))
+            assert ctrl.halt() == "acknowledged"
+            assert plc.latched[-1].command == Command.HALT and ctrl.is_idle()
+            here = ctrl.commanded_pose()
+            ctrl.move_along(cr.Trajectory(robot, here, start, duration=2.0))
+            plc.stop()  # the PLC is gone mid-move
+            t0 = time.monotonic()
+            with pytest.raises(PlcError, match="lost and not back within 1 s"):
+                ctrl.wait_idle(10.0)
+            t_lost = time.monotonic() - t0
+            # the halt does not wait another window, and the link stays dead: every request
+            # fails at once with the same error (measured below, not asserted)
+            t0 = time.monotonic()
+            assert ctrl.halt() == "timed_out"
+            with pytest.raises(PlcError, match="reading the PLC status: link to the PLC"):
+                ctrl.status()
+            print(
+                f"link loss reported after {t_lost:.2f} s; halt and status after it took "
+                f"{time.monotonic() - t0:.3f} s"
+            )
+    finally:
+        plc.stop()
