@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from cableref.app.runtime import CellRuntime
 from cableref.base.arrays import F64
 from cableref.base.clock import Clock
-from cableref.base.domain import Mounting
+from cableref.base.domain import HaltResult, Mounting
 from cableref.base.errors import ProcedureError
 from cableref.camera.base import Frame, FrameSource, encode_jpeg
 from cableref.procedure.controller import Controller
@@ -115,8 +115,8 @@ class GuardedController:
     def wait_idle(self, timeout_s: float) -> None:
         self.inner.wait_idle(timeout_s)
 
-    def halt(self) -> None:
-        self.inner.halt()
+    def halt(self) -> HaltResult:
+        return self.inner.halt()
 
     def is_idle(self) -> bool:
         return self.inner.is_idle()
