@@ -13,7 +13,8 @@ from blark.parse import parse as blark_parse
 from cableref.plc import project
 from cableref.plc.stexec import ItfT, _var_blocks, load_sources, type_name
 
-PLCPROJ = project.repo_project()
+ROOT = Path(__file__).resolve().parents[1]
+PLCPROJ = ROOT / "plc" / "CableRef" / "CableRef.plcproj"
 PLC = PLCPROJ.parent.parent
 MSB = "{http://schemas.microsoft.com/developer/msbuild/2003}"
 
@@ -87,9 +88,19 @@ def test_st_views_agree_with_the_twincat_files() -> None:
 
 def test_the_package_carries_the_same_project() -> None:
     # An installed wheel runs the simulated PLC from its own copy: it must be plc/CableRef's.
-    want = project.expected_copies(PLCPROJ)
+    copy = project.checkout_copy(PLCPROJ)
+    want = project.expected_copies(PLCPROJ, copy)
     assert want, "plc/CableRef is empty"
     stale = [str(p) for p, data in want.items() if not p.exists() or p.read_bytes() != data]
     assert not stale, f"run python -m cableref.plc.project --write-views: {stale}"
-    extra = {p for p in project.PACKAGED.rglob("*") if p.is_file()} - set(want)
+    extra = {p for p in copy.rglob("*") if p.is_file()} - set(want)
     assert not extra, f"files in the package's copy that plc/CableRef lacks: {sorted(extra)}"
+
+
+def test_the_installed_package_has_its_project() -> None:
+    # What the simulated PLC runs, wherever the package is installed (a wheel, or editable).
+    plcproj = project.default_project()
+    assert plcproj.is_file()
+    assert (plcproj.parent / "POUs" / "FB_CableRefBridge.TcPOU").read_bytes() == (
+        PLCPROJ.parent / "POUs" / "FB_CableRefBridge.TcPOU"
+    ).read_bytes()

@@ -31,6 +31,7 @@ if not (os.path.exists(CHROMIUM) and os.path.exists(CHROMEDRIVER)):
         allow_module_level=True,
     )
 webdriver = pytest.importorskip("selenium.webdriver", reason="the browser test needs selenium")
+from selenium.common.exceptions import StaleElementReferenceException  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
 from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
 
@@ -103,7 +104,14 @@ def test_the_page_follows_the_run_and_halt_ends_it(browser: Any, tmp_path: Path)
         assert url.startswith("http://127.0.0.1:")
 
         browser.get(url)
-        wait = WebDriverWait(browser, 180, poll_frequency=0.25)
+        # The page redraws the plots and the table by replacing elements: an element found a
+        # moment ago can be gone, so the waits ignore stale references and reads go through JS.
+        wait = WebDriverWait(
+            browser,
+            180,
+            poll_frequency=0.25,
+            ignored_exceptions=(StaleElementReferenceException,),
+        )
         try:
             wait.until(lambda d: d.find_element(By.ID, "conn").text.startswith("connected"))
         except Exception:
@@ -115,7 +123,18 @@ def test_the_page_follows_the_run_and_halt_ends_it(browser: Any, tmp_path: Path)
             return len(d.find_elements(By.CSS_SELECTOR, "#iters tbody tr"))
 
         def plotted(d: Any) -> int:
-            return int(d.find_element(By.ID, "plot-pos").get_attribute("data-n"))
+            return int(
+                d.execute_script("return document.getElementById('plot-pos').dataset.n || 0")
+            )
+
+        def polylines(d: Any, plot: str) -> list[str]:
+            return list(
+                d.execute_script(
+                    "return [...document.querySelectorAll(arguments[0] + ' polyline')]"
+                    ".map(p => p.getAttribute('points') || '')",
+                    f"#{plot}",
+                )
+            )
 
         wait.until(lambda d: rows(d) >= 1)
         first = plotted(browser)
@@ -123,11 +142,12 @@ def test_the_page_follows_the_run_and_halt_ends_it(browser: Any, tmp_path: Path)
         wait.until(lambda d: plotted(d) > first and rows(d) >= 2)
         n_plot = plotted(browser)
         assert n_plot >= 2
-        lines_pos = browser.find_elements(By.CSS_SELECTOR, "#plot-pos polyline")
+        lines_pos = polylines(browser, "plot-pos")
         assert len(lines_pos) == 3
-        assert len(lines_pos[0].get_attribute("points").split()) >= 2
-        assert browser.find_elements(By.CSS_SELECTOR, "#plot-ang polyline")
-        state = browser.find_element(By.ID, "state").text.lower()
+        assert len(lines_pos[0].split()) >= 2
+        assert polylines(browser, "plot-ang")
+        state = str(browser.execute_script("return document.getElementById('state').textContent"))
+        state = state.strip().lower()
         assert state in {"measuring", "deciding", "moving", "settling"}
         # the camera image came through the MJPEG endpoint
         wait.until(

@@ -31,7 +31,11 @@ _POU_END = {
 
 
 def repo_plc_dir() -> Path:
-    """``plc/`` of the source checkout this package runs from."""
+    """``plc/`` of the source checkout: the working directory's when it has one (the tool is run
+    from the checkout's root), else the one beside an editable install."""
+    here = Path.cwd() / "plc"
+    if (here / "CableRef").is_dir():
+        return here
     return Path(__file__).resolve().parents[3] / "plc"
 
 
@@ -51,10 +55,17 @@ def default_project() -> Path:
     return PACKAGED / "CableRef.plcproj"
 
 
-def expected_copies(repo: Path | None = None) -> dict[Path, bytes]:
-    """The bytes every file of the package's copy must have: those of ``plc/CableRef``."""
-    src = (repo or repo_project()).parent
-    return {PACKAGED / f.relative_to(src): f.read_bytes() for f in src.rglob("*") if f.is_file()}
+def checkout_copy(plcproj: Path) -> Path:
+    """Where a checkout keeps the package's copy of its project ``plcproj``."""
+    return plcproj.parent.parent.parent / "python" / "cableref" / "data" / "twincat" / "CableRef"
+
+
+def expected_copies(repo: Path | None = None, dest: Path | None = None) -> dict[Path, bytes]:
+    """The bytes every file of the package's copy (``dest``, default: the checkout's) must have:
+    those of ``plc/CableRef``."""
+    plcproj = repo or repo_project()
+    src, dest = plcproj.parent, dest or checkout_copy(plcproj)
+    return {dest / f.relative_to(src): f.read_bytes() for f in src.rglob("*") if f.is_file()}
 
 
 @dataclass(frozen=True)
