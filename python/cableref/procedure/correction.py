@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cableref import _core
 from cableref.base.arrays import F64, pose6
@@ -131,7 +132,7 @@ def geodesic_step(err: PoseError, params: CorrectionParams) -> Step:
     return Step.from_core(_core.geodesic_step(err, params.core()))
 
 
-def apply_step(commanded: Any, step: Step) -> F64:
+def apply_step(commanded: ArrayLike, step: Step) -> F64:
     """The next commanded pose: eq. 12 (rotation accumulated on the commanded orientation),
     eq. 14 (translation accumulated on the commanded position), or both for a twist."""
     return _core.apply_step(pose6(commanded, "commanded"), step.core())
@@ -145,14 +146,14 @@ class Strategy:
     """A correction strategy: ``decide(err)`` gives the next step; ``cancel()`` forgets a step
     that was not executed (refused before sending)."""
 
-    def __init__(self, name: str, params: CorrectionParams, lever_m: Any = (0.0, 0.0, 0.0)):
+    def __init__(self, name: str, params: CorrectionParams, lever_m: ArrayLike = (0.0, 0.0, 0.0)):
         if name not in _STRATEGY:
             raise InputError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {name!r}")
         self.name = name
         self.kind = _STRATEGY[name]
         self.params = params
         self._broyden = (
-            _core.Broyden([float(v) for v in lever_m], params.core())
+            _core.Broyden(np.asarray(lever_m, dtype=np.float64).tolist(), params.core())
             if self.kind == _core.Strategy.Jacobian
             else None
         )

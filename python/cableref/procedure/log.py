@@ -19,6 +19,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from cableref.base.clock import Clock
 from cableref.base.errors import InputError
 from cableref.base.jsonsafe import plain_json
 
@@ -142,7 +143,7 @@ def check_record(rec: Mapping[str, Any]) -> Event:
 class RunLog:
     """Append-only JSONL; ``write(event, **fields)`` adds ``{"event": ..., "t": ..., ...}``."""
 
-    def __init__(self, path: str | Path, clock: Any = None, fsync: bool = True) -> None:
+    def __init__(self, path: str | Path, clock: Clock | None = None, fsync: bool = True) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = self.path.open("a", encoding="utf-8")

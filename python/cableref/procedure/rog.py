@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cableref import _core
 from cableref.base.arrays import F64
@@ -99,7 +100,7 @@ class RogEstimate:
         }
 
 
-def kabsch(observed: Any, commanded: Any, weights: Any = None) -> F64:
+def kabsch(observed: ArrayLike, commanded: ArrayLike, weights: ArrayLike | None = None) -> F64:
     """The rotation ``R`` (det +1) minimising ``sum w |R observed_i - commanded_i|^2``.
 
     ``observed`` and ``commanded`` are ``(N, 3)``; they are used as given (centre them first for

@@ -6,26 +6,27 @@ functions run in the Rust core (nalgebra).
 
 from __future__ import annotations
 
-from typing import Any
+import numpy as np
+from numpy.typing import ArrayLike
 
 from cableref import _core
 from cableref.base.arrays import F64, as_f64, check_shape
 
 
-def _vec(x: Any, name: str, n: int) -> F64:
+def _vec(x: ArrayLike, name: str, n: int) -> F64:
     return check_shape(as_f64(x, name), name, (n,))
 
 
-def _mat(x: Any, name: str) -> F64:
+def _mat(x: ArrayLike, name: str) -> F64:
     return check_shape(as_f64(x, name), name, (3, 3))
 
 
-def matrix_from_euler(abc: Any) -> F64:
+def matrix_from_euler(abc: ArrayLike) -> F64:
     """``Rz(c) Ry(b) Rx(a)`` from ``[a, b, c]`` (rad)."""
     return _core.matrix_from_euler(_vec(abc, "abc", 3))
 
 
-def euler_from_matrix(R: Any) -> F64:
+def euler_from_matrix(R: ArrayLike) -> F64:
     """``[a, b, c]`` (rad, ``b`` in [-pi/2, pi/2]) of a rotation matrix."""
     return _core.euler_from_matrix(_mat(R, "R"))
 
@@ -35,29 +36,27 @@ def elementary(axis: int, angle: float) -> F64:
     return _core.elementary(int(axis), float(angle))
 
 
-def quaternion_from_matrix(R: Any) -> F64:
+def quaternion_from_matrix(R: ArrayLike) -> F64:
     """Unit quaternion ``[w, x, y, z]``."""
     return _core.quaternion_from_matrix(_mat(R, "R"))
 
 
-def matrix_from_quaternion(q: Any) -> F64:
+def matrix_from_quaternion(q: ArrayLike) -> F64:
     return _core.matrix_from_quaternion(_vec(q, "q", 4))
 
 
-def log(R: Any) -> F64:
+def log(R: ArrayLike) -> F64:
     """Rotation vector (axis times angle) of a rotation matrix."""
     return _core.log_rotation(_mat(R, "R"))
 
 
-def exp(v: Any) -> F64:
+def exp(v: ArrayLike) -> F64:
     """Rotation matrix of a rotation vector."""
     return _core.exp_rotation(_vec(v, "v", 3))
 
 
-def angle_between(R1: Any, R2: Any) -> float:
+def angle_between(R1: ArrayLike, R2: ArrayLike) -> float:
     """Geodesic angle (rad) between two rotations."""
-    import numpy as np
-
     return float(np.linalg.norm(log(_mat(R1, "R1") @ _mat(R2, "R2").T)))
 
 
@@ -66,7 +65,9 @@ def angle_between(R1: Any, R2: Any) -> float:
 PoseError = _core.PoseError
 
 
-def pose_error(R_og: Any, R_gp: Any, R_gp_star: Any, c: Any, c_star: Any) -> PoseError:
+def pose_error(
+    R_og: ArrayLike, R_gp: ArrayLike, R_gp_star: ArrayLike, c: ArrayLike, c_star: ArrayLike
+) -> PoseError:
     """The error of the measured ``(c, R_gp)`` against the stored ``(c*, R_gp*)``."""
     return _core.pose_error(
         _mat(R_og, "R_og"),
