@@ -104,6 +104,8 @@ PROCEDURE_BOUNDS: dict[str, tuple[float, float]] = {
     "min_move_s": (0.0, 600.0),
     "frame_timeout_s": (0.0, 600.0),
     "vibration_settle_s": (0.0, 600.0),
+    "max_total_correction_mm": (0.0, 10_000.0),
+    "max_total_correction_deg": (0.0, 180.0),
 }
 SIM_BOUNDS: dict[str, tuple[float, float]] = {
     "seed": (0, 2**32 - 1),  # numpy's seeds are >= 0; 32 bits are plenty

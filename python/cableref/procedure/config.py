@@ -39,6 +39,11 @@ class ProcedureConfig:
     #: Strategy jacobian: a rough guess of the lever arm from P to P' in H_P (m), a tape-measure
     #: figure; the sensitivity it starts from is corrected after every move anyway.
     lever_guess_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: The envelope: how far from the run's start pose the procedure may ever command the
+    #: platform, in position (mm) and in orientation (deg, the geodesic angle); a correction past
+    #: either is refused before sending and the run ends with status ``envelope``.
+    max_total_correction_mm: float = 50.0
+    max_total_correction_deg: float = 5.0
 
     @property
     def correction(self) -> CorrectionParams:

@@ -2,7 +2,8 @@
 
 Python orchestrates measurement, timing and I/O; the error algebra (eqs. 6 to 9) and the
 correction law (eqs. 10 to 15) run in the Rust core. Safety: every command is planned as a checked
-septic trajectory before anything is sent; corrections are saturated; the loop stops on
+septic trajectory before anything is sent; corrections are saturated, and their total is bounded
+by the envelope (``max_total_correction_mm`` / ``_deg`` from the start pose); the loop stops on
 divergence (and returns to where it started), on the iteration budget, on the overall timeout and
 when the pattern is lost.
 """
@@ -38,16 +39,23 @@ from cableref.procedure.log import Event, RunLog
 from cableref.procedure.measure import Measurement, measure_window
 from cableref.procedure.stop import StopRequest
 from cableref.procedure.targets import Target
-from cableref.robot.rotation import PoseError, euler_from_matrix, matrix_from_euler, pose_error
+from cableref.robot.rotation import (
+    PoseError,
+    angle_between,
+    euler_from_matrix,
+    matrix_from_euler,
+    pose_error,
+)
 from cableref.robot.trajectory import MotionLimits, Trajectory
 from cableref.vision import PoseSensor
 
 Progress = Callable[[dict[str, Any]], None]
 
 #: How a run ended: converged, or one of the safety stops (the supervisor's, the timeout, a lost
-#: pattern, a correction refused by the limits), or ended by an exception: a lost link or device
-#: (``link_lost``), Ctrl-C or SIGTERM (``interrupted``), anything else (``error``); ``halted``: a
-#: :class:`~cableref.procedure.stop.StopRequest` (the live view's HALT button).
+#: pattern, a correction refused by the limits or by the envelope), or ended by an exception: a
+#: lost link or device (``link_lost``), Ctrl-C or SIGTERM (``interrupted``), anything else
+#: (``error``); ``halted``: a :class:`~cableref.procedure.stop.StopRequest` (the live view's HALT
+#: button).
 RunStatus = Literal[
     "converged",
     "max_iterations",
@@ -56,6 +64,7 @@ RunStatus = Literal[
     "timeout",
     "pattern_lost",
     "limits",
+    "envelope",
     "link_lost",
     "interrupted",
     "error",
@@ -319,12 +328,36 @@ class _Referencing:
         if self._stop_requested():
             return self._halted()
         new_cmd = apply_step(controller.commanded_pose(), step)
+        outside = self._outside_envelope(new_cmd)
+        if outside is not None:
+            self.strategy.cancel()
+            return self._stop("envelope", f"correction refused before sending: {outside}")
         try:
             traj = plan_move(controller, new_cmd, limits=self.limits, min_duration=proc.min_move_s)
         except TrajectoryError as exc:
             self.strategy.cancel()
             return self._stop("limits", f"correction refused before sending: {exc}")
         self._move(traj, step)
+        return None
+
+    def _outside_envelope(self, pose: F64) -> str | None:
+        """Which bound of the envelope (``max_total_correction_mm`` / ``_deg``) ``pose`` is past,
+        with its distance from the start pose and the limit; None when it is inside both."""
+        proc = self.proc
+        d_mm = float(np.linalg.norm(np.asarray(pose[:3]) - self.start[:3])) * 1000.0
+        if d_mm > proc.max_total_correction_mm:
+            return (
+                f"{d_mm:.3f} mm from the start pose, past "
+                f"max_total_correction_mm = {proc.max_total_correction_mm:g}"
+            )
+        d_deg = math.degrees(
+            angle_between(matrix_from_euler(pose[3:]), matrix_from_euler(self.start[3:]))
+        )
+        if d_deg > proc.max_total_correction_deg:
+            return (
+                f"{d_deg:.4f} deg from the start pose, past "
+                f"max_total_correction_deg = {proc.max_total_correction_deg:g}"
+            )
         return None
 
     def _record(self, m: Measurement, err: PoseError, step: Step) -> None:
