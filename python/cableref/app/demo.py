@@ -27,7 +27,7 @@ from cableref.camera.base import FrameSource
 from cableref.procedure.controller import Controller
 from cableref.procedure.log import Event
 from cableref.procedure.rog import RogEstimate
-from cableref.procedure.run import Progress, halting_on_error, record_target
+from cableref.procedure.run import Confirm, Progress, halting_on_error, record_target
 from cableref.procedure.targets import TargetStore
 from cableref.robot.rotation import angle_between
 from cableref.sim.cell import SimCell, pose_difference
@@ -60,6 +60,8 @@ def run_demo(
     quick_measure: bool = False,
     camera_preset: str | None = None,
     watcher: RunWatcher | None = None,
+    dry_run: bool = False,
+    confirm: Confirm | None = None,
 ) -> dict[str, Any]:
     """Run one demo; returns the JSON object the CLI prints.
 
@@ -80,9 +82,15 @@ def run_demo(
 
     ``watcher`` (the live view of :mod:`cableref.ui`): attached once the cell is perturbed, before
     the procedure; its stop request ends the run with status ``halted``.
+
+    ``dry_run``: the procedure plans and checks its first correction and sends nothing (status
+    ``dry_run``; the summary's ``planned``); ``confirm``: asked before every move of the
+    procedure, False ends it with status ``declined``.
     """
     if scenario not in SCENARIOS:
         raise InputError(f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
+    if dry_run and estimate_rog:
+        raise InputError("--dry-run: sends nothing, and --estimate-rog moves the platform")
     cfg = load_cell(
         cell_file if cell_file is not None else default_cell(scenario), camera_preset=camera_preset
     )
@@ -176,7 +184,12 @@ def run_demo(
         # 3. The procedure.
         t_run = clock.now()
         res = run.reference(
-            rt, target, progress=progress, stop=watcher.stop if watcher is not None else None
+            rt,
+            target,
+            progress=progress,
+            stop=watcher.stop if watcher is not None else None,
+            dry_run=dry_run,
+            confirm=confirm,
         )
         after = error_entry(cell.true_pose, truth)
         summary = {
@@ -193,6 +206,9 @@ def run_demo(
             "error_after": after,
             "rog_error_deg": list(sim.rog_error_deg),
             "message": res.message,
+            "dry_run": res.dry_run,
+            "moves_sent": res.iterations,
+            **({"planned": res.planned} if res.planned is not None else {}),
             **rog_estimate,
             **(
                 {"learned_rog_error_deg": res.learned_rog_error_deg}

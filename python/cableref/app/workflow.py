@@ -22,7 +22,13 @@ from cableref.base.clock import Clock
 from cableref.base.signals import deferred_signals
 from cableref.procedure.log import Event, RunLog
 from cableref.procedure.rog import RogEstimate, estimate_rog
-from cableref.procedure.run import Progress, ReferenceResult, halting_on_error, run_reference
+from cableref.procedure.run import (
+    Confirm,
+    Progress,
+    ReferenceResult,
+    halting_on_error,
+    run_reference,
+)
 from cableref.procedure.stop import StopRequest
 from cableref.procedure.targets import Target
 from cableref.reports import write_report
@@ -82,9 +88,12 @@ class ReferencingRun:
         R_og: F64 | None = None,
         progress: Progress | None = None,
         stop: StopRequest | None = None,
+        dry_run: bool = False,
+        confirm: Confirm | None = None,
     ) -> ReferenceResult:
         """Run the procedure to ``target`` with ``R_og`` (default: the estimate when there is one,
-        else the runtime's); ``stop`` ends it with status ``halted`` once requested."""
+        else the runtime's); ``stop`` ends it with status ``halted`` once requested; ``dry_run``
+        and ``confirm`` as for :func:`~cableref.procedure.run.run_reference`."""
         cfg = rt.config
         if R_og is None:
             R_og = self.rog_estimate.R_og if self.rog_estimate is not None else rt.R_og
@@ -101,6 +110,8 @@ class ReferencingRun:
             log=self.log,
             progress=progress,
             stop=stop,
+            dry_run=dry_run,
+            confirm=confirm,
         )
         return self.result
 
@@ -143,6 +154,8 @@ def reference_cell(
     on_estimate: Callable[[RogEstimate], None] | None = None,
     report: bool = True,
     watcher: RunWatcher | None = None,
+    dry_run: bool = False,
+    confirm: Confirm | None = None,
 ) -> ReferencingRun:
     """Reference ``runtime``'s cell to ``target`` in ``run_dir``: optionally estimate ``R_og``
     first (``on_estimate`` sees it before the procedure starts), then run the procedure, then
@@ -156,7 +169,9 @@ def reference_cell(
             est = run.estimate_rog(runtime)
             if on_estimate is not None:
                 on_estimate(est)
-        run.reference(runtime, target, progress=progress, stop=stop)
+        run.reference(
+            runtime, target, progress=progress, stop=stop, dry_run=dry_run, confirm=confirm
+        )
     return run
 
 

@@ -246,6 +246,54 @@ QuickOpt = Annotated[
 ]
 
 
+DryRunOpt = Annotated[
+    bool,
+    typer.Option(
+        "--dry-run",
+        help="Measure, compute and check the first correction and its trajectory, print and log "
+        "them, and send nothing (exit code 0; the JSON says dry_run, moves_sent 0, planned).",
+    ),
+]
+ConfirmOpt = Annotated[
+    bool,
+    typer.Option(
+        "--confirm",
+        help="Ask before every move of the procedure, showing the correction; a no ends the run "
+        "with status declined (exit code 3).",
+    ),
+]
+
+
+def _confirm(enabled: bool) -> Any:
+    """The ``--confirm`` question (on stderr: stdout stays the JSON), or None."""
+    if not enabled:
+        return None
+
+    def ask(step: Any, traj: Any) -> bool:
+        return typer.confirm(
+            f"send {step.describe()} ({traj.duration:.2f} s move)?", default=False, err=True
+        )
+
+    return ask
+
+
+def _print_planned(planned: dict[str, Any] | None) -> None:
+    if planned is None:
+        return
+    end = ", ".join(f"{v:+.6f}" for v in planned["end"])
+    console.print(
+        f"dry run, nothing sent: would send {planned['describe']} "
+        f"({planned['duration_s']:.2f} s move to [{end}])",
+        markup=False,
+        highlight=False,
+    )
+
+
+def _check_dry_run(dry_run: bool, estimate_rog: bool) -> None:
+    if dry_run and estimate_rog:
+        raise InputError("--dry-run: sends nothing, and --estimate-rog moves the platform")
+
+
 def reference_cmd(
     name: Annotated[str, typer.Argument(help="The stored target to bring the platform back to.")],
     cell: CellOpt,
@@ -261,10 +309,14 @@ def reference_cmd(
     ui: UiOpt = False,
     ui_host: UiHostOpt = None,
     ui_port: UiPortOpt = 0,
+    dry_run: DryRunOpt = False,
+    confirm: ConfirmOpt = False,
 ) -> None:
     """Reference the platform to a stored target (the paper's look-and-move procedure).
 
-    Exit code 0 when converged, 3 when stopped otherwise, 4 when halted from the live view."""
+    Exit code 0 when converged (or a dry run), 3 when stopped otherwise (declined too), 4 when
+    halted from the live view."""
+    _check_dry_run(dry_run, estimate_rog)
     from cableref.app.cell import load_cell
     from cableref.app.runtime import open_cell
     from cableref.app.workflow import reference_cell
@@ -298,6 +350,8 @@ def reference_cmd(
             progress=_progress(quiet or json_out),
             on_estimate=said,
             watcher=view,
+            dry_run=dry_run,
+            confirm=_confirm(confirm),
         )
     res = run.result
     assert res is not None  # reference_cell returns only once the procedure has ended
@@ -316,10 +370,11 @@ def reference_cmd(
     if json_out:
         print_json(summary)
     elif not quiet:
+        _print_planned(res.planned)
         console.print(f"run directory: {run_dir}  report: {report}", markup=False, highlight=False)
     if res.status == "halted":
         raise typer.Exit(EXIT_HALTED)
-    if not res.converged:
+    if not res.converged and res.status != "dry_run":
         raise typer.Exit(3)
 
 
@@ -335,6 +390,8 @@ def home_cmd(
     ui: UiOpt = False,
     ui_host: UiHostOpt = None,
     ui_port: UiPortOpt = 0,
+    dry_run: DryRunOpt = False,
+    confirm: ConfirmOpt = False,
 ) -> None:
     """Homing: reference to the target named 'home' (exit codes as for reference)."""
     reference_cmd(
@@ -350,6 +407,8 @@ def home_cmd(
         ui,
         ui_host,
         ui_port,
+        dry_run,
+        confirm,
     )
 
 
@@ -387,6 +446,8 @@ def _demo(scenario: str, **kw: Any) -> None:
     ui, ui_host, ui_port = kw.pop("ui"), kw.pop("ui_host"), kw.pop("ui_port")
     if repeat > 1 and (ui or ui_host is not None):
         raise InputError("--ui: one run at a time (leave out --repeat)")
+    _check_dry_run(kw["dry_run"], kw["estimate_rog"])
+    kw["confirm"] = _confirm(kw["confirm"])
     summaries = []
     for k in range(repeat):
         seed = seed0 + k
@@ -411,12 +472,13 @@ def _demo(scenario: str, **kw: Any) -> None:
         if json_out:
             print_json(s)
         else:
+            _print_planned(s.get("planned"))
             _print_eq16([s])
         if s.get("report_error"):
             console.print(f"warning: {s['report_error']}", markup=False, highlight=False)
         if s["status"] == "halted":
             raise typer.Exit(EXIT_HALTED)
-        if not s["converged"]:
+        if not s["converged"] and s["status"] != "dry_run":
             raise typer.Exit(3)
         return
     if json_out:
@@ -486,6 +548,8 @@ def _demo_command(scenario: str) -> Any:
         ui: UiOpt = False,
         ui_host: UiHostOpt = None,
         ui_port: UiPortOpt = 0,
+        dry_run: DryRunOpt = False,
+        confirm: ConfirmOpt = False,
     ) -> None:
         _demo(
             scenario,
@@ -508,6 +572,8 @@ def _demo_command(scenario: str) -> Any:
             ui=ui,
             ui_host=ui_host,
             ui_port=ui_port,
+            dry_run=dry_run,
+            confirm=confirm,
         )
 
     cmd.__doc__ = {

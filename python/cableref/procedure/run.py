@@ -50,12 +50,16 @@ from cableref.robot.trajectory import MotionLimits, Trajectory
 from cableref.vision import PoseSensor
 
 Progress = Callable[[dict[str, Any]], None]
+#: Asked before every move with the correction and its checked trajectory: True sends it, False
+#: ends the run with status ``declined`` (``--confirm``).
+Confirm = Callable[[Step, Trajectory], bool]
 
 #: How a run ended: converged, or one of the safety stops (the supervisor's, the timeout, a lost
 #: pattern, a correction refused by the limits or by the envelope), or ended by an exception: a
 #: lost link or device (``link_lost``), Ctrl-C or SIGTERM (``interrupted``), anything else
 #: (``error``); ``halted``: a :class:`~cableref.procedure.stop.StopRequest` (the live view's HALT
-#: button).
+#: button); ``dry_run``: the first correction planned and checked, nothing sent; ``declined``: a
+#: move refused when asked (``confirm``).
 RunStatus = Literal[
     "converged",
     "max_iterations",
@@ -69,6 +73,8 @@ RunStatus = Literal[
     "interrupted",
     "error",
     "halted",
+    "dry_run",
+    "declined",
 ]
 
 
@@ -88,6 +94,9 @@ class ReferenceResult:
     learned_rog_error_deg: float | None = None
     #: How the controller's halt at the end went (``not_needed`` when the run ended at rest).
     halt: HaltResult = "not_needed"
+    #: A dry run: nothing was sent; ``planned`` is the correction it would have sent first.
+    dry_run: bool = False
+    planned: dict[str, Any] | None = None
 
     @property
     def converged(self) -> bool:
@@ -104,6 +113,9 @@ class ReferenceResult:
             "elapsed_s": self.elapsed_s,
             "final_error": self.final_error,
             "halt": self.halt,
+            "dry_run": self.dry_run,
+            "moves_sent": self.iterations,
+            **({"planned": self.planned} if self.planned is not None else {}),
             **(
                 {"learned_rog_error_deg": self.learned_rog_error_deg}
                 if self.learned_rog_error_deg is not None
@@ -159,6 +171,8 @@ def run_reference(
     log: RunLog,
     progress: Progress | None = None,
     stop: StopRequest | None = None,
+    dry_run: bool = False,
+    confirm: Confirm | None = None,
 ) -> ReferenceResult:
     """Bring the measured relative pose back to ``target`` (the paper's procedure, or the
     strategy of ``proc``).
@@ -168,7 +182,11 @@ def run_reference(
     controller and then propagates.
 
     ``stop``: checked before every step and during the settle waits; once requested, the loop
-    halts the controller and ends with status ``halted``."""
+    halts the controller and ends with status ``halted``.
+
+    ``dry_run``: measure, compute and check the first correction and its trajectory (the limits,
+    the envelope), log it as a ``command`` record and end with status ``dry_run``; nothing is
+    sent. ``confirm``: asked before every move; False ends the run with status ``declined``."""
     if target.mounting != mounting:
         raise InputError(
             f"target {target.name!r} was recorded with mounting {target.mounting!r}, "
@@ -176,7 +194,20 @@ def run_reference(
         )
     R = np.asarray(R_og, dtype=np.float64)
     return _Referencing(
-        target, controller, source, sensor, clock, proc, limits, R, mounting, log, progress, stop
+        target,
+        controller,
+        source,
+        sensor,
+        clock,
+        proc,
+        limits,
+        R,
+        mounting,
+        log,
+        progress,
+        stop,
+        dry_run=dry_run,
+        confirm=confirm,
     ).run()
 
 
@@ -233,6 +264,8 @@ class _Referencing:
     log: RunLog
     progress: Progress | None
     stop: StopRequest | None = None
+    dry_run: bool = False
+    confirm: Confirm | None = None
     moves: int = 0
     history: list[dict[str, Any]] = field(default_factory=list)
     err: PoseError | None = None
@@ -337,8 +370,32 @@ class _Referencing:
         except TrajectoryError as exc:
             self.strategy.cancel()
             return self._stop("limits", f"correction refused before sending: {exc}")
+        if self.dry_run:
+            return self._dry_run(traj, step)
+        if self.confirm is not None and not self.confirm(step, traj):
+            self.strategy.cancel()
+            # Nothing is moving (the last move was waited for): no halt needed.
+            return self._finish("declined", f"declined before sending: {step.describe()}")
         self._move(traj, step)
         return None
+
+    def _dry_run(self, traj: Trajectory, step: Step) -> ReferenceResult:
+        """The first correction, planned and checked, logged and reported; nothing is sent."""
+        self.strategy.cancel()
+        planned = {
+            "iteration": self.moves,
+            "start": np.asarray(traj.start, np.float64).tolist(),
+            "end": np.asarray(traj.end, np.float64).tolist(),
+            "duration_s": traj.duration,
+            "step": step.to_dict(),
+            "describe": step.describe(),
+        }
+        self.log.write(Event.COMMAND, **planned, dry_run=True)
+        return self._finish(
+            "dry_run",
+            f"dry run: would send {step.describe()} ({traj.duration:.2f} s move); nothing sent",
+            planned=planned,
+        )
 
     def _outside_envelope(self, pose: F64) -> str | None:
         """Which bound of the envelope (``max_total_correction_mm`` / ``_deg``) ``pose`` is past,
@@ -429,7 +486,12 @@ class _Referencing:
             return self.last_commanded.copy()
 
     def _finish(
-        self, status: RunStatus, message: str, *, halt: HaltResult = "not_needed"
+        self,
+        status: RunStatus,
+        message: str,
+        *,
+        halt: HaltResult = "not_needed",
+        planned: dict[str, Any] | None = None,
     ) -> ReferenceResult:
         self.ended = True
         res = ReferenceResult(
@@ -443,6 +505,8 @@ class _Referencing:
             history=self.history,
             learned_rog_error_deg=self.strategy.rog_error_deg,
             halt=halt,
+            dry_run=self.dry_run,
+            planned=planned,
         )
         self.log.write(Event.END, **res.to_dict())
         if self.progress:

@@ -1,0 +1,77 @@
+"""``--dry-run`` and ``--confirm`` through the real command line on the simulated cell: a dry run
+plans and checks the first correction, logs it and sends nothing; a "no" when asked ends the run
+cleanly with status ``declined``."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from _procedure_common import drifted, fast_cfg
+from cableref.app.workflow import referencing_run
+from cableref.procedure.log import Event, read_log
+
+
+def _cli(*args: str, cwd: Path, stdin: str = "") -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "cableref", *args],
+        capture_output=True,
+        text=True,
+        input=stdin,
+        timeout=180,
+        cwd=cwd,
+    )
+
+
+def test_demo_dry_run_plans_the_first_correction_and_sends_nothing(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    p = _cli("demo", "homing", "--dry-run", "--json", "--out", str(run), cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["status"] == "dry_run" and out["dry_run"] is True and out["moves_sent"] == 0
+    planned = out["planned"]
+    assert planned["step"]["kind"] in ("rotate", "translate", "twist")
+    assert planned["duration_s"] > 0 and len(planned["end"]) == 6
+    assert planned["end"] != planned["start"]
+    records = read_log(run / "log.jsonl")
+    events = [r["event"] for r in records]
+    assert Event.MOVED not in events
+    commands = [r for r in records if r["event"] == Event.COMMAND]
+    assert len(commands) == 1 and commands[0]["dry_run"] is True
+    assert commands[0]["end"] == planned["end"]
+    end = [r for r in records if r["event"] == Event.END]
+    assert len(end) == 1 and end[0]["status"] == "dry_run" and end[0]["moves_sent"] == 0
+
+
+def test_dry_run_refuses_the_probe_moves(tmp_path: Path) -> None:
+    p = _cli("demo", "homing", "--dry-run", "--estimate-rog", "--json", cwd=tmp_path)
+    assert p.returncode != 0
+    assert "--dry-run" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_confirm_no_ends_the_run_declined(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    p = _cli("demo", "homing", "--confirm", "--json", "--out", str(run), cwd=tmp_path, stdin="n\n")
+    assert p.returncode == 3, p.stderr
+    out = json.loads(p.stdout)  # the question went to stderr
+    assert out["status"] == "declined" and out["moves_sent"] == 0
+    assert "send " in p.stderr and "?" in p.stderr
+    events = [r["event"] for r in read_log(run / "log.jsonl")]
+    assert Event.COMMAND not in events and Event.MOVED not in events
+
+
+def test_confirm_asks_before_every_move(tmp_path: Path) -> None:
+    rt, target = drifted(fast_cfg(tmp=tmp_path))
+    asked: list[str] = []
+
+    def yes_twice(step: object, traj: object) -> bool:
+        asked.append(step.describe())  # type: ignore[attr-defined]
+        return len(asked) <= 2
+
+    with referencing_run(tmp_path / "run", rt.clock, report=False) as run:
+        res = run.reference(rt, target, confirm=yes_twice)
+    assert res.status == "declined" and res.iterations == 2 and len(asked) == 3
+    assert asked[2] in res.message
+    assert res.halt == "not_needed"
