@@ -75,3 +75,24 @@ def test_confirm_asks_before_every_move(tmp_path: Path) -> None:
     assert res.status == "declined" and res.iterations == 2 and len(asked) == 3
     assert asked[2] in res.message
     assert res.halt == "not_needed"
+
+
+def test_home_dry_run_through_the_cli(tmp_path: Path) -> None:
+    from _procedure_common import HOMING, ROOT
+
+    cell = tmp_path / "cell.toml"
+    cell.write_text(
+        HOMING.read_text()
+        .replace('"../robots/', f'"{ROOT}/examples/robots/')
+        .replace("window_s = 2.5", "window_s = 1.0")
+    )
+    rec = _cli("target", "record", "home", "--cell", str(cell), "--json", cwd=tmp_path)
+    assert rec.returncode == 0, rec.stderr
+    run = tmp_path / "run"
+    p = _cli("home", "--cell", str(cell), "--dry-run", "--json", "--out", str(run), cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["status"] == "dry_run" and out["dry_run"] is True and out["moves_sent"] == 0
+    assert "planned" in out
+    events = [r["event"] for r in read_log(run / "log.jsonl")]
+    assert Event.MOVED not in events and events.count(Event.COMMAND) == 1
