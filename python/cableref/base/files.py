@@ -9,6 +9,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from cableref.base.errors import ConfigError
+
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Temporary file in the same folder, flush, fsync, ``os.replace``, fsync of the folder."""
@@ -46,8 +48,6 @@ def read_input_text(path: str | Path, what: str, *, max_bytes: int = MAX_INPUT_B
     """The text of an input file, refused with one ``ConfigError`` when it is missing,
     unreadable, not UTF-8 or larger than ``max_bytes`` (checked before reading it whole: at most
     ``max_bytes + 1`` bytes are read, so a FIFO or ``/dev/zero`` is bounded too)."""
-    from cableref.base.errors import ConfigError
-
     p = Path(path)
     try:
         with p.open("rb") as f:
@@ -70,8 +70,6 @@ def loads_toml(text: str, where: str) -> dict[str, Any]:
     """``tomllib.loads`` with every failure as one ``ConfigError`` naming ``where``: a syntax
     error, and a nesting too deep for the parser (``RecursionError`` in tomllib)."""
     import tomllib
-
-    from cableref.base.errors import ConfigError
 
     try:
         return tomllib.loads(text)

@@ -37,6 +37,7 @@ from blark import transform as tf
 from blark.parse import parse as blark_parse
 
 from cableref.base.errors import ConfigError, PlcError
+from cableref.plc.project import default_project
 
 # --- the type model ---------------------------------------------------------------------------
 _INT_TYPES: dict[str, tuple[int, bool, Any]] = {
@@ -1165,7 +1166,6 @@ __all__ = [
 ]
 
 if __name__ == "__main__":  # print the generated Python of the shipped bridge FB
-    from cableref.plc.project import default_project
 
     class _Null:
         def __getattr__(self, name: str) -> Any:

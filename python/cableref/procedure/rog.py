@@ -41,6 +41,7 @@ from cableref.camera.base import FrameSource
 from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.controller import Controller, move_to
 from cableref.procedure.measure import Measurement
+from cableref.procedure.run import measure
 from cableref.robot.rotation import angle_between, euler_from_matrix, exp, log, matrix_from_euler
 from cableref.robot.trajectory import MotionLimits
 from cableref.vision import PoseSensor
@@ -167,8 +168,6 @@ def _measure(
     proc: ProcedureConfig,
     mounting: Mounting,
 ) -> Measurement:
-    from cableref.procedure.run import measure
-
     clock.sleep(proc.settle_s)
     return measure(source, sensor, clock, proc, mounting)
 
