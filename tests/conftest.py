@@ -13,3 +13,22 @@ def ipanema():  # type: ignore[no-untyped-def]
     import cableref as cr
 
     return cr.Robot.from_toml(IPANEMA)
+
+
+def pytest_report_header() -> str | None:
+    # The ADS tests share port 48898, which Linux may hand out as an ephemeral port: a client
+    # reconnecting to a stopped server can then connect to itself and hold the port for a
+    # minute. .ci/run reserves it; say so when a run here has it unreserved.
+    path = Path("/proc/sys/net/ipv4/ip_local_reserved_ports")
+    try:
+        text = path.read_text(encoding="ascii")
+    except OSError:
+        return None
+    for part in text.strip().split(","):
+        lo, _, hi = part.partition("-")
+        if lo.isdigit() and int(lo) <= 48898 <= int(hi or lo):
+            return "ADS port 48898: reserved"
+    return (
+        "ADS port 48898: not reserved (a rare self-connect can hold it; as root: "
+        "sysctl -w net.ipv4.ip_local_reserved_ports=48898)"
+    )

@@ -102,3 +102,62 @@ def test_wrong_interface_version_is_refused_naming_both(robot: cr.Robot) -> None
         msg = str(info.value)
         assert f"interface version {old}" in msg and f"version {INTERFACE_VERSION}" in msg
         assert plc.latched == []  # nothing was written
+
+
+def test_a_taken_port_is_a_clean_error_after_the_bind_window(robot: cr.Robot) -> None:
+    import socket
+
+    with socket.socket() as s:  # someone else listens on the ADS port
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(("127.0.0.1", 48898))
+        s.listen(1)
+        plc = SimulatedPlc(robot, _plant(robot), bind_timeout_s=0.3)
+        t0 = time.monotonic()
+        with pytest.raises(cr.PlcError, match=r"cannot listen on 127\.0\.0\.1:48898"):
+            plc.start()
+        waited = time.monotonic() - t0
+        assert 0.3 <= waited < 2.0  # it retried for its window, then gave up
+
+
+def test_a_new_boot_waits_for_a_port_freed_a_moment_later(robot: cr.Robot) -> None:
+    import socket
+    import threading
+
+    s = socket.socket()
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    s.bind(("127.0.0.1", 48898))
+    s.listen(1)
+    timer = threading.Timer(0.3, s.close)  # the old server lets go of the port shortly
+    timer.start()
+    try:
+        with SimulatedPlc(robot, _plant(robot), bind_timeout_s=2.0) as plc:
+            ctrl = AdsController(robot, **plc.address, timeout_s=1.0)
+            try:
+                assert ctrl.status().state == State.IDLE
+            finally:
+                ctrl.close()
+    finally:
+        timer.join()
+        s.close()
+
+
+def test_a_client_connected_to_itself_on_the_port_is_named(robot: cr.Robot) -> None:
+    import socket
+    import struct
+
+    # What a reconnect loop can do by chance: bound to 48898 and connected to 48898 (Linux
+    # hands out ephemeral ports in 32768-60999). Here it is made on purpose.
+    s = socket.socket()  # no SO_REUSEADDR, as a client's socket
+    s.bind(("127.0.0.1", 48898))
+    s.connect(("127.0.0.1", 48898))
+    try:
+        assert s.getpeername() == s.getsockname()
+        with pytest.raises(cr.PlcError, match="connected to itself") as info:
+            SimulatedPlc(robot, _plant(robot), bind_timeout_s=0.2).start()
+        assert "ip_local_reserved_ports=48898" in str(info.value)
+    finally:
+        # a reset, not a close: no TIME_WAIT left to hold the port for the next test
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        s.close()
+    with SimulatedPlc(robot, _plant(robot)) as plc:
+        assert plc.status().state == State.IDLE

@@ -225,8 +225,14 @@ def wait_port_free(timeout_s: float = 60.0) -> None:
     """Port 48898 is fixed (AdsLib): wait for another test's server to go."""
 
     def free() -> bool:
+        # a bind probe: a connect probe to a port nobody listens on can connect to itself
         with socket.socket() as s:
-            return s.connect_ex(("127.0.0.1", 48898)) != 0
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind(("127.0.0.1", 48898))
+            except OSError:
+                return False
+            return True
 
     wait_for(free, timeout_s, "ADS port 48898 free")
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import collections
 import ctypes
+import errno
 import functools
 import math
 import random
@@ -221,6 +222,27 @@ def _sources(plcproj: Path) -> Sources:
     return load_sources(plcproj)
 
 
+_TCP_STATES = {"01": "ESTABLISHED", "06": "TIME_WAIT", "08": "CLOSE_WAIT"}
+
+
+def _self_connection_state(port: int) -> str | None:
+    """The TCP state of a socket connected to itself on ``port``, if one exists (Linux).
+
+    Port 48898 lies in Linux's ephemeral range (32768-60999): a client that connects to it on
+    loopback while no server listens can be handed 48898 as its own port and connect to itself
+    (TCP simultaneous open). That socket, and its TIME_WAIT after it closes, keep the port
+    from being bound for up to a minute."""
+    try:
+        text = Path("/proc/net/tcp").read_text(encoding="ascii")
+    except OSError:
+        return None
+    for line in text.splitlines()[1:]:
+        fields = line.split()
+        if len(fields) > 3 and fields[1] == fields[2] and fields[1].endswith(f":{port:04X}"):
+            return _TCP_STATES.get(fields[3], f"state {fields[3]}")
+    return None
+
+
 class SimulatedPlc:
     """A simulated TwinCAT PLC on the pyads test server, driving ``plant``.
 
@@ -242,6 +264,7 @@ class SimulatedPlc:
         max_batch: int = 200,
         interface_version: int = INTERFACE_VERSION,
         project: Path | None = None,
+        bind_timeout_s: float = 2.0,
     ) -> None:
         if robot.n_cables > MAX_CABLES:
             raise InputError(
@@ -259,6 +282,7 @@ class SimulatedPlc:
         self.speed = float(speed)
         self.heartbeat_timeout_s = float(heartbeat_timeout_s)
         self.max_batch = int(max_batch)
+        self.bind_timeout_s = float(bind_timeout_s)
         self.boot_id = random.randrange(1, 2**32)
         self.dropped_cycles = 0
         self.fault: StRuntimeError | None = None
@@ -349,15 +373,33 @@ class SimulatedPlc:
         self.stop()
 
     def _start_server(self) -> None:
-        try:
-            server = AdsTestServer(
-                handler=self._handler, ip_address=self.ip_address, port=self.port, logging=False
-            )
-        except OSError as exc:
-            raise PlcError(
-                f"simulated PLC: cannot listen on {self.ip_address}:{self.port} ({exc}); "
-                f"is another ADS server running? (ADS error {PLC_REPORTED})"
-            ) from exc
+        # A server closed a moment ago can hold the port until its accept thread leaves
+        # select() (the kernel keeps the listening socket while a thread polls it): a new
+        # boot on the same port retries for a bounded window, like a PLC waiting for its
+        # network, before it reports the port as taken.
+        deadline = time.monotonic() + self.bind_timeout_s
+        while True:
+            try:
+                server = AdsTestServer(
+                    handler=self._handler, ip_address=self.ip_address, port=self.port, logging=False
+                )
+                break
+            except OSError as exc:
+                if exc.errno != errno.EADDRINUSE or time.monotonic() >= deadline:
+                    held = _self_connection_state(self.port)
+                    why = (
+                        f"a loopback client connected to itself on port {self.port} (TCP "
+                        f"{held}: the port stays taken for up to 60 s); keep the kernel from "
+                        "handing it out as an ephemeral port: sysctl -w "
+                        f"net.ipv4.ip_local_reserved_ports={self.port}"
+                        if held
+                        else "is another ADS server running?"
+                    )
+                    raise PlcError(
+                        f"simulated PLC: cannot listen on {self.ip_address}:{self.port} ({exc}); "
+                        f"{why} (ADS error {PLC_REPORTED})"
+                    ) from exc
+                time.sleep(0.05)
         server.request_history = collections.deque(maxlen=64)
         server.server.listen(5)  # listen before the thread runs: no refused first connect
         server.start()
@@ -378,12 +420,19 @@ class SimulatedPlc:
         self._start_server()
 
     def wait_port_free(self, timeout_s: float = 2.0) -> None:
-        """Block until nothing listens on the port any more (for tests that restart)."""
+        """Block until the port can be bound again (for tests that restart).
+
+        A bind probe, not a connect: a connect to a loopback port in the ephemeral range with
+        nothing listening can connect the socket to itself and hold the port it probes."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             with socket.socket() as s:
-                if s.connect_ex((self.ip_address, self.port)) != 0:
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                try:
+                    s.bind((self.ip_address, self.port))
                     return
+                except OSError:
+                    pass
             time.sleep(0.01)
 
     # --- inspection
