@@ -219,6 +219,42 @@ def test_ik_bad_inputs(ipanema: cr.Robot, value: object, match: str) -> None:
         ipanema.ik(value)
 
 
+@pytest.mark.parametrize(
+    "value",
+    [
+        np.array([0, 0, 1, 0, 0, np.nan]),  # float64 but not finite
+        np.array([[0, 0, 1, 0, 0, 0], [0, 0, 1, 0, 0, np.inf]]),  # (N, 6), one not finite
+        np.array([[0, 0, 1, 0, np.nan, 0]] * 2).T[:, 0],  # a strided view, not finite
+    ],
+)
+def test_ik_arrays_that_miss_the_fast_path_get_the_checked_errors(
+    ipanema: cr.Robot, value: np.ndarray
+) -> None:
+    with pytest.raises(ValueError, match=r"poses\[[0-9, ]+\] is not finite"):
+        ipanema.ik(value)
+
+
+def test_ik_fast_path_agrees_with_the_converted_inputs(ipanema: cr.Robot) -> None:
+    poses = random_poses(20)
+    want = np.stack([ipanema._core.ik(p) for p in poses])
+    np.testing.assert_array_equal(ipanema.ik(poses), want)  # (N, 6) float64
+    np.testing.assert_array_equal(ipanema.ik(poses[3]), want[3])
+    np.testing.assert_array_equal(ipanema.ik(poses[3].tolist()), want[3])  # a list
+    np.testing.assert_array_equal(
+        ipanema.ik(poses.astype(np.float32)),
+        ipanema.ik(poses.astype(np.float32).astype(np.float64)),
+    )
+    strided = np.asfortranarray(poses)[:, :]  # not C-contiguous: converted, same answer
+    np.testing.assert_array_equal(ipanema.ik(strided), want)
+    col = np.zeros((6, 3))
+    col[:, 1] = poses[5]
+    np.testing.assert_array_equal(ipanema.ik(col[:, 1]), want[5])  # a strided view
+    ro = poses[7].copy()
+    ro.setflags(write=False)
+    np.testing.assert_array_equal(ipanema.ik(ro), want[7])
+    assert ipanema.ik(poses[3]).flags.writeable  # the caller owns the result
+
+
 def test_ik_unreachable_pose_names_cable(ipanema: cr.Robot) -> None:
     # Cable 0's platform point right at its pulley's anchor.
     b0 = ipanema.platform[0]

@@ -149,6 +149,11 @@ class Robot:
     # --- kinematics -----------------------------------------------------------------------------
     def ik(self, poses: ArrayLike) -> F64:
         """Cable lengths of a pose ``(6,)`` -> ``(m,)`` or of poses ``(N, 6)`` -> ``(N, m)``."""
+        # A float64 array of finite values goes straight to the core (about a third of a
+        # microsecond for one pose); anything else is converted and checked here first.
+        out = self._core.ik_fast(poses)
+        if out is not None:
+            return out
         x = check_shape(as_f64(poses, "poses"), "poses", (6,), (None, 6))
         if x.ndim == 1:
             return self._core.ik(x)

@@ -8,7 +8,7 @@ use cableref_core as core;
 use core::geometry::CableSpec;
 use nalgebra::{Matrix3, Vector3};
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 
 mod correction;
@@ -260,6 +260,45 @@ impl PyRobot {
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let x = pose_of("pose", &pose)?;
         Ok(self.inner.ik(&x).map_err(to_py)?.into_pyarray(py))
+    }
+
+    /// The fast path of `Robot.ik`: lengths of a pose `(6,)` or poses `(N, 6)` given as a
+    /// C-contiguous float64 array of finite values, else None (the Python wrapper then
+    /// converts and checks, and names what is wrong). One call costs a type check, a read
+    /// borrow and one allocation: no NumPy call on the way.
+    fn ik_fast<'py>(
+        &self,
+        py: Python<'py>,
+        poses: &Bound<'py, PyAny>,
+    ) -> PyResult<Option<Bound<'py, PyAny>>> {
+        if let Ok(a) = poses.cast::<PyArray1<f64>>() {
+            let Ok(a) = a.try_readonly() else {
+                return Ok(None);
+            };
+            let Ok(s) = a.as_slice() else {
+                return Ok(None);
+            };
+            let Ok(x) = <[f64; 6]>::try_from(s) else {
+                return Ok(None);
+            };
+            if !x.iter().all(|v| v.is_finite()) {
+                return Ok(None);
+            }
+            let mut out = vec![0.0; self.inner.n_cables()];
+            self.inner.ik_into(&x, &mut out).map_err(to_py)?;
+            return Ok(Some(PyArray1::from_slice(py, &out).into_any()));
+        }
+        if let Ok(a) = poses.cast::<PyArray2<f64>>() {
+            let Ok(a) = a.try_readonly() else {
+                return Ok(None);
+            };
+            let v = a.as_array();
+            if v.ncols() != 6 || !v.iter().all(|x| x.is_finite()) {
+                return Ok(None);
+            }
+            return Ok(Some(self.ik_batch(py, a)?.into_any()));
+        }
+        Ok(None)
     }
 
     /// Lengths of N poses `(N, 6)` -> `(N, m)`, with the GIL released.
