@@ -17,6 +17,7 @@ from cableref.base.errors import CablerefError
 from cableref.procedure.log import Event, RunLog, read_log
 from cableref.reports import (
     PAPER_EQ16,
+    TIME_PHASES,
     eq16_rich_table,
     eq16_stats,
     format_eq16,
@@ -87,6 +88,8 @@ def make_run(run_dir: Path, *, demo: bool = True, end: bool = True) -> Path:
         t0 = clock.t
         log.write(Event.START, target="home", commanded=[0.0] * 6, strategy="paper", params=PARAMS)
         for i, (e, p, step) in enumerate(_ITERS):
+            tc = clock.t
+            clock.t += 0.25  # waiting for fresh frames
             ts = clock.t
             clock.t += 2.5
             log.write(
@@ -99,6 +102,7 @@ def make_run(run_dir: Path, *, demo: bool = True, end: bool = True) -> Path:
                 std_mm=[0.001, 0.0013, 0.0058],
                 std_deg=[0.004, 0.0026, 0.0006],
                 n_frames=75 - i,
+                t_called=tc,
                 t_start=ts,
                 t_end=clock.t,
                 step=step,
@@ -115,11 +119,14 @@ def make_run(run_dir: Path, *, demo: bool = True, end: bool = True) -> Path:
                 step=step,
             )
             t_move = clock.t
-            clock.t += 0.3 + 0.1 * i + 2.0
+            clock.t += 0.3 + 0.1 * i + 0.05  # the move, then the controller reports idle
+            t_moved = clock.t
+            clock.t += 2.0
             log.write(
                 Event.MOVED,
                 iteration=i + 1,
                 t_move=t_move,
+                t_moved=t_moved,
                 duration_s=0.3 + 0.1 * i,
                 settled_at=clock.t,
             )
@@ -183,13 +190,27 @@ def test_report_of_a_demo_run(tmp_path: Path) -> None:
     assert [r["iteration"] for r in rows] == [0, 1, 2, 3]
     for r, (e, p, step) in zip(rows, _ITERS, strict=True):
         assert r["euler_et_deg"] == e and r["dc_o_mm"] == p and r["step"] == step
-    assert rows[0]["t_s"] == pytest.approx(2.5)
+    assert rows[0]["t_s"] == pytest.approx(2.75)
     assert rows[1]["move"]["duration_s"] == pytest.approx(0.4)
     assert rows[3]["move"] is None
     assert rows[0]["n_frames"] == 75
+    # where the time went: by iteration, then the run's totals
+    t1 = rows[1]["time_s"]
+    assert t1["wait_s"] == pytest.approx(0.25) and t1["window_s"] == pytest.approx(2.5)
+    assert t1["compute_s"] == pytest.approx(0.0) and t1["move_s"] == pytest.approx(0.45)
+    assert t1["settle_s"] == pytest.approx(2.0)
+    assert rows[3]["time_s"]["move_s"] is None and rows[3]["time_s"]["settle_s"] is None
+    tot = s["time_s"]
+    assert tot["wait_s"] == pytest.approx(1.0) and tot["window_s"] == pytest.approx(10.0)
+    assert tot["move_s"] == pytest.approx(0.35 + 0.45 + 0.55)
+    assert tot["settle_s"] == pytest.approx(6.0)
+    assert tot["other_s"] == pytest.approx(0.0, abs=1e-9)
+    assert tot["elapsed_s"] == pytest.approx(sum(tot[k] for k in TIME_PHASES))
 
     page = files["report_html"].read_text()
     assert page.startswith("<!DOCTYPE html>")
+    assert "Where the time went" in page and "measurement window" in page
+    assert "title='move: 0.450 s'" in page  # iteration 1's bar
     assert "data:image/png;base64," in page and "<img" in page
     for v in ("-4.883", "+0.3924", "+0.023", "-0.0023"):  # eq. (16) table, before and after
         assert v in page
@@ -357,5 +378,16 @@ def test_demo_writes_its_report(tmp_path: Path) -> None:
     assert js["summary"]["iterations"] == s["iterations"]
     assert js["ground_truth"]["error_after"] == s["error_after"]
     assert len(js["per_iteration"]) == s["iterations"] + (1 if s["converged"] else 0)
+    # every iteration's time by phase, from the log of a real run
+    for row in js["per_iteration"]:
+        t = row["time_s"]
+        assert t["window_s"] > 0 and t["wait_s"] >= 0
+        if row["move"] is not None:
+            assert t["move_s"] == pytest.approx(row["move"]["duration_s"], rel=0.05, abs=0.01)
+            assert t["settle_s"] >= 0 and t["compute_s"] >= 0
+    tot = js["time_s"]
+    windows = [r["time_s"]["window_s"] for r in js["per_iteration"]]
+    assert tot["window_s"] == pytest.approx(sum(windows))
+    assert 0 <= tot["other_s"] < tot["elapsed_s"]
     page = report.read_text()
     assert f"{s['error_after']['position_mm'][2]:+.3f}" in page

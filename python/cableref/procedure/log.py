@@ -68,6 +68,7 @@ REQUIRED_FIELDS: Mapping[Event, frozenset[str]] = {
             "std_mm",
             "std_deg",
             "n_frames",
+            "t_called",
             "t_start",
             "t_end",
             "step",
@@ -76,7 +77,8 @@ REQUIRED_FIELDS: Mapping[Event, frozenset[str]] = {
     ),
     Event.COMMAND: frozenset({"iteration", "start", "end", "duration_s", "step"}),
     # iteration: the number of moves done, i.e. the measurement's iteration + 1
-    Event.MOVED: frozenset({"iteration", "t_move", "duration_s", "settled_at"}),
+    # t_move: the move sent; t_moved: the controller idle again; settled_at: the settle's end
+    Event.MOVED: frozenset({"iteration", "t_move", "t_moved", "duration_s", "settled_at"}),
     Event.DIVERGED: frozenset({"message"}),
     Event.RETURNED: frozenset({"pose"}),
     Event.RETURN_REFUSED: frozenset({"message"}),

@@ -21,18 +21,23 @@ from cableref.vision import PoseEstimate, PoseSensor, aggregate
 
 @dataclass(frozen=True)
 class Measurement:
-    """One measurement phase: ``c`` (m) and ``R_gp`` with their spread and frame counts."""
+    """One measurement phase: ``c`` (m) and ``R_gp`` with their spread and frame counts.
+
+    ``t_called``: when the phase began, before any wait for fresh frames; ``t_start``: the
+    window's first frame; ``t_end``: its last (the procedure's clock)."""
 
     c: F64
     R_gp: F64
     estimate: PoseEstimate
     t_start: float
     t_end: float
+    t_called: float
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "c_m": self.c.tolist(),
             "R_gp": self.R_gp.tolist(),
+            "t_called": self.t_called,
             "t_start": self.t_start,
             "t_end": self.t_end,
             **{k: v for k, v in self.estimate.to_dict().items() if k != "T_cw"},
@@ -67,7 +72,7 @@ def measure_window(
     """
     if not (math.isfinite(window_s) and window_s > 0):
         raise InputError(f"window_s: must be > 0, got {window_s}")
-    t0 = clock.now()
+    t_called = t0 = clock.now()
     if fresh_after is not None:
         while True:
             frame = _next(source, frame_timeout_s)
@@ -100,7 +105,12 @@ def measure_window(
         raise ProcedureError(f"pattern lost: {exc}") from exc
     c, R = est.procedure_pose(mounting)
     return Measurement(
-        c=np.asarray(c), R_gp=np.asarray(R), estimate=est, t_start=t0, t_end=clock.now()
+        c=np.asarray(c),
+        R_gp=np.asarray(R),
+        estimate=est,
+        t_start=t0,
+        t_end=clock.now(),
+        t_called=t_called,
     )
 
 

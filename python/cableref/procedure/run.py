@@ -426,6 +426,7 @@ class _Referencing:
             "std_mm": m.estimate.std_mm.tolist(),
             "std_deg": m.estimate.std_deg.tolist(),
             "n_frames": m.estimate.n_frames,
+            "t_called": m.t_called,
             "t_start": m.t_start,
             "t_end": m.t_end,
             "step": step.to_dict(),
@@ -451,6 +452,7 @@ class _Referencing:
         t_move = clock.now()
         self.controller.move_along(traj)
         self.controller.wait_idle(traj.duration + proc.frame_timeout_s)
+        t_moved = clock.now()
         self.last_commanded = np.asarray(traj.end, dtype=np.float64).copy()
         self.moves += 1
         if proc.settle_mode == "timestamps":
@@ -463,6 +465,7 @@ class _Referencing:
             Event.MOVED,
             iteration=self.moves,
             t_move=t_move,
+            t_moved=t_moved,
             duration_s=traj.duration,
             settled_at=clock.now(),
         )

@@ -9,7 +9,15 @@ events): their reports have no eq. (16) section. Units: mm and degrees, as the p
 """
 
 from cableref.reports.eq16 import PAPER_EQ16, eq16_rich_table, eq16_stats, format_eq16
-from cableref.reports.run import LOG_NAME, RunData, describe_step, iteration_rows, load_run
+from cableref.reports.run import (
+    LOG_NAME,
+    TIME_PHASES,
+    RunData,
+    describe_step,
+    iteration_rows,
+    load_run,
+    time_totals,
+)
 from cableref.reports.summary import (
     HTML_NAME,
     PNG_NAME,
@@ -24,6 +32,7 @@ __all__ = [
     "PAPER_EQ16",
     "PNG_NAME",
     "SUMMARY_NAME",
+    "TIME_PHASES",
     "RunData",
     "build_summary",
     "describe_step",
@@ -32,5 +41,6 @@ __all__ = [
     "format_eq16",
     "iteration_rows",
     "load_run",
+    "time_totals",
     "write_report",
 ]

@@ -168,6 +168,48 @@ def describe_step(step: Mapping[str, Any] | None) -> str:
     return kind + (" (" + ", ".join(extras) + ")" if extras else "")
 
 
+#: The phases of an iteration, in the order they happen (the keys of a row's ``time_s``).
+TIME_PHASES: tuple[str, ...] = ("wait_s", "window_s", "compute_s", "move_s", "settle_s")
+
+
+def _span(a: Any, b: Any) -> float | None:
+    """``b - a`` in seconds when both are logged numbers, else None (an older or torn log)."""
+    if isinstance(a, int | float) and isinstance(b, int | float):
+        return max(float(b) - float(a), 0.0)
+    return None
+
+
+def _time_of(m: Mapping[str, Any], moved: Mapping[str, Any] | None) -> dict[str, float | None]:
+    """Where one iteration's time went: waiting for fresh frames (settle by capture stamps or
+    stillness), the measurement window, the computation up to the next move command (pose error,
+    strategy, planning and checking the move), the move until the controller is idle again, and
+    a fixed settle after it."""
+    t_move = moved.get("t_move") if moved else None
+    return {
+        "wait_s": _span(m.get("t_called"), m.get("t_start")),
+        "window_s": _span(m.get("t_start"), m.get("t_end")),
+        "compute_s": _span(m.get("t_end"), t_move),
+        "move_s": _span(t_move, moved.get("t_moved")) if moved else None,
+        "settle_s": _span(moved.get("t_moved"), moved.get("settled_at")) if moved else None,
+    }
+
+
+def time_totals(run: RunData, rows: list[dict[str, Any]]) -> dict[str, float | None]:
+    """The run's time by phase (the sums of the rows' ``time_s``), the procedure's elapsed time
+    and what no phase accounts for (start-up, the end, an R_og probe...)."""
+    totals: dict[str, float | None] = {}
+    for k in TIME_PHASES:
+        vals = [r["time_s"][k] for r in rows if r["time_s"].get(k) is not None]
+        totals[k] = float(sum(vals)) if vals else None
+    elapsed = (run.end or {}).get("elapsed_s")
+    totals["elapsed_s"] = float(elapsed) if isinstance(elapsed, int | float) else None
+    known = sum(v for k, v in totals.items() if k in TIME_PHASES and v is not None)
+    totals["other_s"] = (
+        max(totals["elapsed_s"] - known, 0.0) if totals["elapsed_s"] is not None else None
+    )
+    return totals
+
+
 def iteration_rows(run: RunData) -> list[dict[str, Any]]:
     """The per-iteration table: one row per measurement, with the motion that followed it."""
     t0 = run.t0
@@ -198,21 +240,25 @@ def iteration_rows(run: RunData) -> list[dict[str, Any]]:
             row["move"] = {
                 "duration_s": moved.get("duration_s"),
                 "t_move": moved.get("t_move"),
+                "t_moved": moved.get("t_moved"),
                 "settled_at": moved.get("settled_at"),
             }
         elif cmd is not None:  # commanded, but the log has no "moved" (a crash mid-move)
             row["move"] = {"duration_s": cmd.get("duration_s"), "t_move": cmd.get("t")}
         else:
             row["move"] = None
+        row["time_s"] = _time_of(m, moved)
         rows.append(row)
     return rows
 
 
 __all__ = [
     "LOG_NAME",
+    "TIME_PHASES",
     "RunData",
     "describe_step",
     "iteration_rows",
     "load_run",
     "motion_phases",
+    "time_totals",
 ]

@@ -13,7 +13,7 @@ from cableref.base.files import atomic_write_bytes
 from cableref.base.jsonsafe import plain_json
 from cableref.reports.html import render_html
 from cableref.reports.plot import render_convergence_png
-from cableref.reports.run import RunData, iteration_rows, load_run
+from cableref.reports.run import RunData, iteration_rows, load_run, time_totals
 
 PNG_NAME = "convergence.png"
 SUMMARY_NAME = "summary.json"
@@ -24,6 +24,7 @@ def build_summary(run: RunData, files: Mapping[str, Path] | None = None) -> dict
     """The content of ``summary.json``."""
     end = run.end or {}
     s = run.summary or {}
+    rows = iteration_rows(run)
     # NaN (a vector missing from the log) is null in summary.json: JSON has no NaN
     out: dict[str, Any] = plain_json(
         {
@@ -41,7 +42,9 @@ def build_summary(run: RunData, files: Mapping[str, Path] | None = None) -> dict
             "end": run.end,
             "ground_truth": run.ground_truth,
             "incidents": run.incidents,
-            "per_iteration": iteration_rows(run),
+            "per_iteration": rows,
+            # where the procedure's time went, by phase (the rows' time_s summed)
+            "time_s": time_totals(run, rows),
             "files": {k: str(p) for k, p in (files or {}).items()},
         },
         nonfinite_to_none=True,
