@@ -81,8 +81,9 @@ def main() -> None:
             best.append(statistics.median(ts))
         return min(best) * 1000.0
 
-    sensor = PoseSensor(cam, pat)
-    tracking = PoseSensor(cam, pat, roi_tracking=True)
+    sensor = PoseSensor(cam, pat, tracking=False)
+    tracking = PoseSensor(cam, pat, roi_tracking=True, tracking=False)
+    tracked = PoseSensor(cam, pat)  # the default: corners tracked between frames
     for buf in jpegs[:3]:  # warm up
         plain(buf)
         ours(sensor, buf)
@@ -90,6 +91,17 @@ def main() -> None:
     t_plain = timed(plain)
     t_ours = timed(lambda b: ours(sensor, b))
     t_roi = timed(lambda b: ours(tracking, b))
+    t_tracked = timed(lambda b: ours(tracked, b))
+    # accuracy: the tracked poses against a full detection of the same frames
+    full, trk = PoseSensor(cam, pat, tracking=False), PoseSensor(cam, pat)
+    d_mm, d_deg = [], []
+    for buf in jpegs:
+        g = cv2.imdecode(np.frombuffer(buf, np.uint8), cv2.IMREAD_GRAYSCALE)
+        a, b = full.measure(g), trk.measure(g)
+        assert a is not None and b is not None
+        d_mm.append(1000.0 * float(np.linalg.norm(a.T_cw[:3, 3] - b.T_cw[:3, 3])))
+        r = a.T_cw[:3, :3].T @ b.T_cw[:3, :3]
+        d_deg.append(float(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1)))))
     out = {
         "frame": "1280x720 JPEG q90, chessboard 9x6 at 0.5 m",
         "frames": args.frames,
@@ -100,6 +112,11 @@ def main() -> None:
         "ratio": round(t_ours / t_plain, 3),
         "cableref_roi_tracking_ms": round(t_roi, 3),
         "roi_ratio": round(t_roi / t_plain, 3),
+        "cableref_tracked_ms": round(t_tracked, 3),
+        "tracked_ratio": round(t_tracked / t_plain, 3),
+        "tracked_frames": f"{trk.tracked_frames}/{args.frames}",
+        "tracked_vs_full_max_mm": round(max(d_mm), 5),
+        "tracked_vs_full_max_deg": round(max(d_deg), 5),
         "opencv": cv2.__version__,
         "threads": cv2.getNumThreads(),
         "machine": platform.machine(),

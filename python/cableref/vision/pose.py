@@ -12,7 +12,8 @@ from numpy.typing import NDArray
 from cableref.base.errors import VisionError
 from cableref.vision._image import as_gray
 from cableref.vision.camera_model import Camera
-from cableref.vision.pattern import Corners, Detector, Pattern
+from cableref.vision.pattern import Corners, Detector, Pattern, auto_subpix_window
+from cableref.vision.tracking import Track, max_rms_px, start_track, track_corners
 
 PnPMethod = Literal["iterative", "ippe"]
 
@@ -79,13 +80,30 @@ class PoseMeasurement:
 
 
 def solve_pose(
-    camera: Camera, corners: Corners, method: PnPMethod = "iterative"
+    camera: Camera,
+    corners: Corners,
+    method: PnPMethod = "iterative",
+    guess: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
 ) -> PoseMeasurement:
-    """PnP on detected corners: ITERATIVE (LM), or IPPE refined by solvePnPRefineLM."""
+    """PnP on detected corners: ITERATIVE (LM), or IPPE refined by solvePnPRefineLM.
+
+    ``guess``: ``(rvec, tvec)`` near the answer (the previous frame's), where ITERATIVE starts
+    its Levenberg-Marquardt instead of from a homography: the same minimum, fewer steps."""
     obj = corners.object_points
     img = corners.image_points
     k, d = camera.camera_matrix, camera.dist_coeffs
-    if method == "iterative":
+    if method == "iterative" and guess is not None:
+        ok, rvec, tvec = cv2.solvePnP(
+            obj,
+            img,
+            k,
+            d,
+            guess[0].copy(),
+            guess[1].copy(),
+            useExtrinsicGuess=True,
+            flags=cv2.SOLVEPNP_ITERATIVE,
+        )
+    elif method == "iterative":
         ok, rvec, tvec = cv2.solvePnP(obj, img, k, d, flags=cv2.SOLVEPNP_ITERATIVE)
     elif method == "ippe":
         ok, rvec, tvec = cv2.solvePnP(obj, img, k, d, flags=cv2.SOLVEPNP_IPPE)
@@ -130,8 +148,11 @@ class PoseSensor:
 
     ``method``: ``"iterative"`` (solvePnP ITERATIVE, default) or ``"ippe"`` (IPPE then
     solvePnPRefineLM). ``detector`` and ``subpix_window`` are passed to :meth:`Pattern.detect`.
-    ``roi_tracking`` searches first in a region around the last corners (falls back to the whole
-    image), which makes the classic detector faster on a still pattern.
+    ``tracking`` (default on): a chessboard seen in the previous frame is found again by refining
+    that frame's corners in place (:mod:`cableref.vision.tracking`), without a full detection;
+    a frame that fails any of its checks (fast motion, occlusion, the board leaving the image, a
+    worse reprojection) is detected afresh. ``roi_tracking`` makes the full detection search
+    first in a region around the last corners (falls back to the whole image).
     """
 
     def __init__(
@@ -143,6 +164,7 @@ class PoseSensor:
         detector: Detector | None = None,
         subpix_window: int | None = None,
         roi_tracking: bool = False,
+        tracking: bool = True,
     ) -> None:
         if method not in ("iterative", "ippe"):
             raise VisionError(f"PnP method {method!r} is not 'iterative' or 'ippe'")
@@ -153,6 +175,11 @@ class PoseSensor:
         self.subpix_window = subpix_window
         self.roi_tracking = roi_tracking
         self._last_roi: tuple[int, int, int, int] | None = None
+        self.tracking = tracking
+        self._track: Track | None = None
+        #: frames measured by tracking and by a full detection (for benchmarks and tests)
+        self.tracked_frames = 0
+        self.full_detections = 0
 
     def detect(self, image: object) -> Corners | None:
         gray = as_gray(image)
@@ -186,7 +213,41 @@ class PoseSensor:
 
     def measure(self, image: object) -> PoseMeasurement | None:
         """The pattern's pose in one image, or None when the pattern is not found."""
-        corners = self.detect(image)
+        gray = as_gray(image)
+        self.camera.check_image(gray)
+        if self._track is not None:
+            m = self._measure_tracked(gray)
+            if m is not None:
+                return m
+            self._track = None
+        self.full_detections += 1
+        corners = self.detect(gray)
         if corners is None:
             return None
-        return solve_pose(self.camera, corners, self.method)
+        m = solve_pose(self.camera, corners, self.method)
+        if self.tracking:
+            window = 0
+            if self.pattern.kind == "chessboard":
+                grid = corners.image_points.reshape(self.pattern.rows, self.pattern.cols, 2)
+                window = self.subpix_window or auto_subpix_window(grid)
+            self._track = start_track(
+                gray, self.pattern, corners, m.rvec, m.tvec, window, m.reprojection_rms_px
+            )
+        return m
+
+    def reset_tracking(self) -> None:
+        """Forget the last frame: the next one is detected afresh."""
+        self._track = None
+
+    def _measure_tracked(self, gray: NDArray[np.uint8]) -> PoseMeasurement | None:
+        track = self._track
+        assert track is not None
+        corners = track_corners(gray, self.pattern, track)
+        if corners is None:
+            return None
+        m = solve_pose(self.camera, corners, self.method, guess=(track.rvec, track.tvec))
+        if m.reprojection_rms_px > max_rms_px(track):
+            return None
+        track.corners, track.rvec, track.tvec = corners, m.rvec, m.tvec
+        self.tracked_frames += 1
+        return m

@@ -1,0 +1,219 @@
+"""Chessboard tracking between consecutive frames: the last frame's corners, refined in place.
+
+A full detection (``findChessboardCorners``) costs most of a frame's time. When the previous
+frame's corners are known and the board moved little, ``cornerSubPix`` started at those corners
+finds the new ones directly. The result is used only when it passes every check below; otherwise
+the caller falls back to a full detection, so tracking can cost a frame's accuracy never.
+
+The checks, each against a failure seen in practice:
+
+- every corner, with its refinement window, inside the image (a board leaving the image);
+- no corner moved more than a fraction of the corner spacing (a fast motion: cornerSubPix
+  would lock onto a neighbouring corner and shift the whole grid by a square);
+- every refined point is a chessboard corner, point-symmetric about itself (a motion larger
+  than the refinement window: cornerSubPix stays where it started, on an edge or a flat patch,
+  and the stale grid would pass every other check);
+- the squares' colours, sampled through the plane's homography, still alternate as the board
+  frame says (a grid shifted by one square along a row or column reverses them), with a contrast
+  near the full detection's (an occluder over the board);
+- the ring of squares just outside the inner corners, side by side, still alternates (a grid
+  shifted by one square diagonally keeps the inner colours, but puts one outer ring on the
+  board's white margin);
+- the PnP reprojection error stays near the full detection's (corners pulled off the board).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from cableref.vision.pattern import SUBPIX_CRITERIA, Corners, Pattern
+
+#: Largest corner motion accepted between two frames, as a fraction of the corner spacing.
+MAX_MOTION_FRACTION = 0.3
+#: The squares' contrast (white minus black) must keep this fraction of the full detection's.
+MIN_CONTRAST_FRACTION = 0.5
+#: Each outer ring side's contrast must keep this fraction of the full detection's.
+MIN_RING_FRACTION = 0.25
+#: Largest :func:`asymmetry` of a tracked corner (true corners: about 0.001 on rendered views,
+#: 0.01 with heavy noise; 2 px off a corner: 0.3 or more).
+MAX_ASYMMETRY = 0.15
+
+
+@dataclass
+class Track:
+    """What a tracked frame starts from: the last corners, the pose and the references."""
+
+    corners: Corners
+    rvec: NDArray[np.float64]
+    tvec: NDArray[np.float64]
+    window: int
+    spacing_px: float
+    contrast: float
+    ring: NDArray[np.float64]  # per side (4,)
+    rms_px: float
+    asymmetry: float  # the full detection's largest, per corner
+
+
+def _sample(gray: NDArray[np.uint8], pts: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Mean of 5 pixels around each point; None when a point is outside the image."""
+    h, w = gray.shape
+    x = np.rint(pts[:, 0]).astype(np.int64)
+    y = np.rint(pts[:, 1]).astype(np.int64)
+    if x.min() < 1 or y.min() < 1 or x.max() > w - 2 or y.max() > h - 2:
+        return None
+    g = gray.astype(np.float64)
+    return (g[y, x] + g[y, x - 1] + g[y, x + 1] + g[y - 1, x] + g[y + 1, x]) / 5.0
+
+
+def asymmetry(gray: NDArray[np.uint8], pts: NDArray[np.float64], half: int) -> NDArray[np.float64]:
+    """How far each point is from a chessboard corner, 0 (a perfect one) to about 1 or more.
+
+    An X-corner looks the same turned by half a turn about itself (opposite squares have the
+    same colour, locally under any perspective); an edge turns into its negative and a flat patch
+    into noise. The measure: the energy of ``patch - rot180(patch)`` over twice the patch's
+    variance, on ``(2 half + 1)``-pixel patches centred on the (sub-pixel) points."""
+    k = 2 * half + 1
+    offs = np.arange(-half, half + 1, dtype=np.float32)
+    gx, gy = np.meshgrid(offs, offs)
+    p = pts.astype(np.float32)
+    mx = (p[:, 0, None, None] + gx[None]).reshape(-1, k)
+    my = (p[:, 1, None, None] + gy[None]).reshape(-1, k)
+    patches = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    a = np.asarray(patches, np.float32).reshape(len(pts), k, k)
+    num = np.sum((a - a[:, ::-1, ::-1]) ** 2, axis=(1, 2))
+    den = 2.0 * np.sum((a - a.mean(axis=(1, 2), keepdims=True)) ** 2, axis=(1, 2)) + 1e-6
+    return np.asarray(num / den, np.float64)
+
+
+def square_contrast(
+    gray: NDArray[np.uint8], pattern: Pattern, image_points: NDArray[np.float64]
+) -> tuple[float, NDArray[np.float64]] | None:
+    """``(contrast, ring)``: white minus black over the inner squares, and the same for the
+    squares just outside the inner corners, per side (-x, +x, -y, +y of the board frame); None
+    when a square lies outside the image.
+
+    The square with centre ``((i - 1/2) s, (j - 1/2) s)`` is black when ``i + j`` is even
+    (the board frame of :mod:`cableref.vision.pattern`)."""
+    s = pattern.square
+    obj = pattern.object_points[:, :2] / s
+    H, _ = cv2.findHomography(obj, image_points, 0)
+    if H is None:
+        return None
+    cols, rows = pattern.cols, pattern.rows
+    jj, ii = np.mgrid[0 : rows + 1, 0 : cols + 1]
+    centres = np.stack([ii - 0.5, jj - 0.5], axis=-1).reshape(-1, 2)
+    img = np.asarray(
+        cv2.perspectiveTransform(centres.reshape(-1, 1, 2).astype(np.float64), H), np.float64
+    ).reshape(-1, 2)
+    vals = _sample(gray, img)
+    if vals is None:
+        return None
+    v = vals.reshape(rows + 1, cols + 1)
+    black = ((ii + jj) % 2 == 0).reshape(rows + 1, cols + 1)
+
+    def score(mask: NDArray[np.bool_]) -> float:
+        b, w = v[mask & black], v[mask & ~black]
+        return float(np.mean(w) - np.mean(b)) if len(b) and len(w) else 0.0
+
+    inner = np.zeros_like(black)
+    inner[1:-1, 1:-1] = True
+    sides = [np.zeros_like(black) for _ in range(4)]
+    sides[0][1:-1, 0] = True  # x = -s/2: left of the first column
+    sides[1][1:-1, -1] = True
+    sides[2][0, 1:-1] = True
+    sides[3][-1, 1:-1] = True
+    return score(inner), np.array([score(m) for m in sides])
+
+
+def start_track(
+    gray: NDArray[np.uint8],
+    pattern: Pattern,
+    corners: Corners,
+    rvec: NDArray[np.float64],
+    tvec: NDArray[np.float64],
+    window: int,
+    rms_px: float,
+) -> Track | None:
+    """A track from a full detection, or None when the pattern cannot be tracked (ChArUco,
+    or its outer squares are not all in view)."""
+    if pattern.kind != "chessboard":
+        return None
+    c = square_contrast(gray, pattern, corners.image_points)
+    if c is None or c[0] <= 0 or np.any(c[1] <= 0):
+        return None
+    grid = corners.image_points.reshape(pattern.rows, pattern.cols, 2)
+    asym = float(np.max(asymmetry(gray, corners.image_points, window)))
+    if asym > MAX_ASYMMETRY:
+        return None  # a blurred or noisy view: no reference to track against
+    dx = np.linalg.norm(np.diff(grid, axis=1), axis=2)
+    dy = np.linalg.norm(np.diff(grid, axis=0), axis=2)
+    return Track(
+        corners=corners,
+        rvec=rvec,
+        tvec=tvec,
+        window=window,
+        spacing_px=float(min(dx.min(), dy.min())),
+        contrast=c[0],
+        ring=c[1],
+        rms_px=rms_px,
+        asymmetry=asym,
+    )
+
+
+def track_corners(gray: NDArray[np.uint8], pattern: Pattern, track: Track) -> Corners | None:
+    """The corners in ``gray`` refined from the track's, or None when a check fails (the caller
+    then detects the board afresh)."""
+    pred = track.corners.image_points
+    h, w = gray.shape
+    m = track.window + 2
+    if pred[:, 0].min() < m or pred[:, 1].min() < m:
+        return None
+    if pred[:, 0].max() > w - 1 - m or pred[:, 1].max() > h - 1 - m:
+        return None
+    refined = cv2.cornerSubPix(
+        gray,
+        pred.astype(np.float32).reshape(-1, 1, 2),
+        (track.window, track.window),
+        (-1, -1),
+        SUBPIX_CRITERIA,
+    ).reshape(-1, 2)
+    pts = refined.astype(np.float64)
+    if not np.all(np.isfinite(pts)):
+        return None
+    motion = float(np.max(np.linalg.norm(pts - pred, axis=1)))
+    if motion > MAX_MOTION_FRACTION * track.spacing_px:
+        return None
+    if np.max(asymmetry(gray, pts, track.window)) > max(MAX_ASYMMETRY, 3.0 * track.asymmetry):
+        return None
+    c = square_contrast(gray, pattern, pts)
+    if c is None:
+        return None
+    contrast, ring = c
+    if contrast < MIN_CONTRAST_FRACTION * track.contrast:
+        return None
+    if np.any(ring < MIN_RING_FRACTION * track.ring):
+        return None
+    return Corners(pts, track.corners.object_points, track.corners.ids)
+
+
+def max_rms_px(track: Track) -> float:
+    """The reprojection error a tracked frame may have: near the full detection's."""
+    return max(3.0 * track.rms_px, track.rms_px + 0.3)
+
+
+__all__ = [
+    "MAX_MOTION_FRACTION",
+    "MIN_CONTRAST_FRACTION",
+    "MAX_ASYMMETRY",
+    "MIN_RING_FRACTION",
+    "Track",
+    "asymmetry",
+    "max_rms_px",
+    "square_contrast",
+    "start_track",
+    "track_corners",
+]
