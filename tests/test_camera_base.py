@@ -52,6 +52,43 @@ def test_frame_rejects_bad_images() -> None:
     assert issubclass(CameraError, CablerefError) and not issubclass(CameraError, ValueError)
 
 
+def test_a_gray_decoded_frame_decodes_its_colour_image_on_demand() -> None:
+    import cv2
+
+    from cableref.camera.base import decode_gray_image
+
+    rng = np.random.default_rng(0)
+    bgr = rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    jpeg = encode_jpeg(bgr)
+    gray = decode_gray_image(jpeg, "test")
+    f = Frame.from_jpeg_gray(gray, jpeg, 4, 1.0, captured=0.5)
+    assert f.gray is gray and f.width == 64 and f.height == 48
+    assert f._bgr == []  # nothing decoded in colour yet
+    want = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    assert np.array_equal(f.image, want) and f.image is f.image  # decoded once, then cached
+    assert f.captured == 0.5 and f.jpeg == jpeg and f.seq == 4
+    with pytest.raises(AttributeError, match="immutable"):
+        f.seq = 5  # type: ignore[misc]
+    with pytest.raises(CameraError, match="truncated JPEG"):
+        decode_gray_image(jpeg[: len(jpeg) // 2], "part")
+    with pytest.raises(CameraError, match="from_jpeg_gray"):
+        Frame.from_jpeg_gray(bgr, jpeg, 1, 0.0)
+
+
+def test_mjpeg_frames_are_gray_decoded_and_equal_to_a_full_decode() -> None:
+    import cv2
+
+    from cableref.camera.server import MjpegServer
+
+    with MjpegServer(lambda seq: jpeg_of(seq), fps=50) as srv, MjpegSource(srv.url) as src:
+        f = src.latest(5.0)
+        assert f._bgr == [] and f.jpeg is not None  # the reader decoded the luma only
+        want = cv2.imdecode(np.frombuffer(f.jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)
+        assert np.array_equal(f.gray, want)
+        assert np.array_equal(f.image, cv2.imdecode(np.frombuffer(f.jpeg, np.uint8), 1))
+        assert read_seq(f.image) >= 1
+
+
 def test_frame_from_gray_keeps_gray() -> None:
     gray = np.arange(12, dtype=np.uint8).reshape(3, 4)
     f = Frame.from_gray(gray, 5, 2.0)

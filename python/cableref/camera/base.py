@@ -22,7 +22,6 @@ import re
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any, Protocol, Self, runtime_checkable
 
@@ -40,13 +39,13 @@ class EndOfStream(CameraError):
     """A finite source (a recorded session) has no more frames."""
 
 
-@dataclass(frozen=True, eq=False, repr=False)
 class Frame:
-    """One decoded camera image.
+    """One decoded camera image (immutable).
 
     Attributes:
         image: the decoded image, always **BGR**, ``uint8``, shape ``(H, W, 3)`` (OpenCV's order).
-            Use :attr:`gray` for a grayscale view (computed once, then cached).
+            Use :attr:`gray` for a grayscale view (computed once, then cached). A frame made by
+            :meth:`from_jpeg_gray` decodes its BGR image only when it is first asked for.
         seq: sequence number, strictly increasing over the frames one source produced (gaps mean
             frames that arrived but were superseded before anyone asked for them).
         received: when the frame was complete, on the source's clock (``time.monotonic()`` for the
@@ -57,24 +56,56 @@ class Frame:
             (MJPEG ``X-Timestamp`` part header, Unix seconds), else ``None``.
     """
 
-    image: ImageArray
+    __slots__ = ("_bgr", "_gray", "captured", "jpeg", "received", "seq")
+
     seq: int
     received: float
-    jpeg: bytes | None = None
-    captured: float | None = None
-    _gray: list[ImageArray] = field(default_factory=list, init=False, compare=False)
+    jpeg: bytes | None
+    captured: float | None
+    _bgr: list[ImageArray]  # one entry once decoded (a list: the frame is immutable)
+    _gray: list[ImageArray]
 
-    def __post_init__(self) -> None:
-        img = self.image
-        if not isinstance(img, np.ndarray):
-            raise CameraError(f"Frame.image: expected a numpy array, got {type(img).__name__}")
-        if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+    def __init__(
+        self,
+        image: ImageArray,
+        seq: int,
+        received: float,
+        jpeg: bytes | None = None,
+        captured: float | None = None,
+    ) -> None:
+        if not isinstance(image, np.ndarray):
+            raise CameraError(f"Frame.image: expected a numpy array, got {type(image).__name__}")
+        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
             raise CameraError(
                 f"Frame.image: expected a BGR uint8 array of shape (H, W, 3), got dtype "
-                f"{img.dtype} shape {img.shape} (use Frame.from_gray for grayscale images)"
+                f"{image.dtype} shape {image.shape} (use Frame.from_gray for grayscale images)"
             )
-        if img.shape[0] == 0 or img.shape[1] == 0:
-            raise CameraError(f"Frame.image: empty image of shape {img.shape}")
+        if image.shape[0] == 0 or image.shape[1] == 0:
+            raise CameraError(f"Frame.image: empty image of shape {image.shape}")
+        self._init(seq, received, jpeg, captured, bgr=[image], gray=[])
+
+    def _init(
+        self,
+        seq: int,
+        received: float,
+        jpeg: bytes | None,
+        captured: float | None,
+        *,
+        bgr: list[ImageArray],
+        gray: list[ImageArray],
+    ) -> None:
+        for name, value in (
+            ("seq", seq),
+            ("received", received),
+            ("jpeg", jpeg),
+            ("captured", captured),
+            ("_bgr", bgr),
+            ("_gray", gray),
+        ):
+            object.__setattr__(self, name, value)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        raise AttributeError(f"Frame is immutable: cannot set {name!r}")
 
     @classmethod
     def from_gray(
@@ -86,29 +117,56 @@ class Frame:
         captured: float | None = None,
     ) -> Frame:
         """Build a frame from a grayscale ``(H, W)`` uint8 image (the gray view is kept as is)."""
-        if not isinstance(gray, np.ndarray) or gray.dtype != np.uint8 or gray.ndim != 2:
-            shape = getattr(gray, "shape", None)
-            raise CameraError(f"Frame.from_gray: expected a uint8 (H, W) array, got shape {shape}")
+        _check_gray(gray, "Frame.from_gray")
         bgr: ImageArray = np.asarray(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
         frame = cls(bgr, seq, received, jpeg, captured)
         frame._gray.append(gray)
         return frame
 
+    @classmethod
+    def from_jpeg_gray(
+        cls,
+        gray: ImageArray,
+        jpeg: bytes,
+        seq: int,
+        received: float,
+        captured: float | None = None,
+    ) -> Frame:
+        """A frame decoded in grayscale only (what the pose sensor needs: about half the work of
+        a colour decode); its BGR :attr:`image` is decoded from ``jpeg`` on first use."""
+        _check_gray(gray, "Frame.from_jpeg_gray")
+        frame = cls.__new__(cls)
+        frame._init(seq, received, jpeg, captured, bgr=[], gray=[gray])
+        return frame
+
+    @property
+    def image(self) -> ImageArray:
+        """The image as BGR ``(H, W, 3)`` uint8 (decoded on first use for a gray-decoded frame)."""
+        if not self._bgr:
+            gray = self._gray[0]
+            img = None
+            if self.jpeg is not None:
+                img = cv2.imdecode(np.frombuffer(self.jpeg, np.uint8), cv2.IMREAD_COLOR)
+            if img is None or img.shape[:2] != gray.shape:
+                img = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+            self._bgr.append(np.ascontiguousarray(img, dtype=np.uint8))
+        return self._bgr[0]
+
     @property
     def gray(self) -> ImageArray:
         """The image as grayscale ``(H, W)`` uint8 (converted on first use, then cached)."""
         if not self._gray:
-            gray = cv2.cvtColor(self.image, cv2.COLOR_BGR2GRAY)
+            gray = cv2.cvtColor(self._bgr[0], cv2.COLOR_BGR2GRAY)
             self._gray.append(np.asarray(gray, dtype=np.uint8))
         return self._gray[0]
 
     @property
     def width(self) -> int:
-        return int(self.image.shape[1])
+        return int((self._gray or self._bgr)[0].shape[1])
 
     @property
     def height(self) -> int:
-        return int(self.image.shape[0])
+        return int((self._gray or self._bgr)[0].shape[0])
 
     def __repr__(self) -> str:
         jpeg = "None" if self.jpeg is None else f"<{len(self.jpeg)} bytes>"
@@ -116,6 +174,14 @@ class Frame:
             f"Frame(seq={self.seq}, size={self.width}x{self.height}, "
             f"received={self.received:.6f}, jpeg={jpeg}, captured={self.captured})"
         )
+
+
+def _check_gray(gray: object, what: str) -> None:
+    if not isinstance(gray, np.ndarray) or gray.dtype != np.uint8 or gray.ndim != 2:
+        shape = getattr(gray, "shape", None)
+        raise CameraError(f"{what}: expected a uint8 (H, W) array, got shape {shape}")
+    if gray.shape[0] == 0 or gray.shape[1] == 0:
+        raise CameraError(f"{what}: empty image of shape {gray.shape}")
 
 
 @runtime_checkable
@@ -198,14 +264,29 @@ def decode_image(data: bytes, what: str = "image") -> ImageArray:
     A JPEG must end with its end-of-image marker: a truncated JPEG is rejected rather than
     returned half grey (libjpeg would otherwise fill the missing rows).
     """
-    if len(data) < 4:
-        raise CameraError(f"{what}: {len(data)} bytes is not an image")
-    if data[:2] == b"\xff\xd8" and not data.rstrip(b"\r\n\x00 ").endswith(b"\xff\xd9"):
-        raise CameraError(f"{what}: truncated JPEG (no end-of-image marker)")
+    _check_complete(data, what)
     img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
     if img is None or img.ndim != 3 or img.shape[2] != 3:
         raise CameraError(f"{what}: not a decodable image ({len(data)} bytes)")
     return np.ascontiguousarray(img, dtype=np.uint8)
+
+
+def decode_gray_image(data: bytes, what: str = "image") -> ImageArray:
+    """Decode JPEG/PNG/... bytes to a grayscale ``(H, W)`` uint8 image (for a JPEG, libjpeg
+    decodes the luma only), raising CameraError naming ``what``; the same checks as
+    :func:`decode_image`."""
+    _check_complete(data, what)
+    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+    if img is None or img.ndim != 2 or img.size == 0:
+        raise CameraError(f"{what}: not a decodable image ({len(data)} bytes)")
+    return np.ascontiguousarray(img, dtype=np.uint8)
+
+
+def _check_complete(data: bytes, what: str) -> None:
+    if len(data) < 4:
+        raise CameraError(f"{what}: {len(data)} bytes is not an image")
+    if data[:2] == b"\xff\xd8" and not data.rstrip(b"\r\n\x00 ").endswith(b"\xff\xd9"):
+        raise CameraError(f"{what}: truncated JPEG (no end-of-image marker)")
 
 
 def encode_jpeg(image: ImageArray, quality: int = 90) -> bytes:
@@ -240,13 +321,24 @@ class NewestFrameSlot:
         self._closed = False
 
     def publish(
-        self, image: ImageArray, jpeg: bytes | None = None, captured: float | None = None
+        self,
+        image: ImageArray,
+        jpeg: bytes | None = None,
+        captured: float | None = None,
+        *,
+        gray_only: bool = False,
     ) -> Frame:
-        """Store a new frame (stamped with ``time.monotonic()``) and wake waiting consumers."""
+        """Store a new frame (stamped with ``time.monotonic()``) and wake waiting consumers.
+
+        ``gray_only``: ``image`` is the grayscale decode of ``jpeg``; the frame decodes its BGR
+        image only if someone asks for it (:meth:`Frame.from_jpeg_gray`)."""
         with self._cond:
             self._seq += 1
             now = time.monotonic()
-            frame = Frame(image, self._seq, now, jpeg, captured)
+            if gray_only and jpeg is not None:
+                frame = Frame.from_jpeg_gray(image, jpeg, self._seq, now, captured)
+            else:
+                frame = Frame(image, self._seq, now, jpeg, captured)
             if self._frame is not None and self._frame.seq > self._returned_seq:
                 self._superseded += 1
             self._frame = frame

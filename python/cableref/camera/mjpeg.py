@@ -36,7 +36,7 @@ from cableref.camera.base import (
     _SECRET_QUERY_KEYS,
     NewestFrameSlot,
     SourceBase,
-    decode_image,
+    decode_gray_image,
     redact_url,
 )
 from cableref.camera.base import Frame as Frame
@@ -607,7 +607,8 @@ class MjpegSource(SourceBase):
 
     def _publish(self, body: bytes, headers: Mapping[str, str], t0: float) -> bool:
         try:
-            image = decode_image(body, "MJPEG part")
+            # the luma only: what the pose sensor reads (the BGR image waits until asked for)
+            image = decode_gray_image(body, "MJPEG part")
         except CameraError:
             with self._lock:
                 self._dropped += 1
@@ -619,7 +620,7 @@ class MjpegSource(SourceBase):
                 captured = float(stamp)
             except ValueError:
                 captured = None
-        self._slot.publish(image, body, captured)
+        self._slot.publish(image, body, captured, gray_only=True)
         if self._first_frame_s is None:
             with self._lock:
                 self._first_frame_s = time.monotonic() - t0
