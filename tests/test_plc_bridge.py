@@ -243,5 +243,5 @@ def test_unreachable_plc_fails_in_time(robot: cr.Robot) -> None:
 def test_structure_sizes_on_the_server(pose_ctrl: AdsController) -> None:
     st, cmd = pose_ctrl.snapshot()  # one sum read
     assert st.boot_id != 0 and st.n_cables == 8
-    assert ctypes.sizeof(cmd) == 3924
+    assert ctypes.sizeof(cmd) == 3956
     assert cmd.head == cmd.tail == st.seq_ack

@@ -20,7 +20,7 @@ from cableref.plc.stexec import ArrayT, EnumT, Sources, StructT, load_sources, t
 #: INTERFACE_VERSION -> fingerprint of every interface declaration. A change of a declaration
 #: without a new version fails here: bump GVL_CableRefParams.INTERFACE_VERSION and the mirror's,
 #: and add the new fingerprint (printed by the failure).
-FINGERPRINTS = {2: "c077ef29fd017051"}
+FINGERPRINTS = {2: "c077ef29fd017051", 3: "4f1b58760978545c"}
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +49,11 @@ def _ctype_of(field_type: object) -> tuple[type, int]:
 
 @pytest.mark.parametrize(
     ("st_name", "py"),
-    [("ST_CableRefCommand", itf.CableRefCommand), ("ST_CableRefStatus", itf.CableRefStatus)],
+    [
+        ("ST_CableRefCommand", itf.CableRefCommand),
+        ("ST_CableRefStatus", itf.CableRefStatus),
+        ("ST_CableRefHeartbeat", itf.CableRefHeartbeat),
+    ],
 )
 def test_structs_agree_field_by_field(
     src: Sources, st_name: str, py: type[ctypes.Structure]
@@ -70,19 +74,20 @@ def test_structs_agree_field_by_field(
     assert ctypes.sizeof(st.ctype) == ctypes.sizeof(py)
 
 
-@pytest.mark.parametrize("py", [itf.CableRefCommand, itf.CableRefStatus])
+@pytest.mark.parametrize("py", [itf.CableRefCommand, itf.CableRefStatus, itf.CableRefHeartbeat])
 def test_every_member_naturally_aligned(py: type[ctypes.Structure]) -> None:
     """pack_mode 1 with each member at a multiple of its own size: the layout is the same under
     any pack mode and on ARM controllers (an unaligned LREAL faults or is slow there)."""
     for name, ptype in py._fields_:
         elem, _ = _ctype_of(ptype)
         assert getattr(py, name).offset % ctypes.sizeof(elem) == 0, name
-    assert itf.CableRefCommand.setpoints.offset == 80
+    assert itf.CableRefCommand.setpoints.offset == 112
 
 
 def test_sizes_fit_one_request() -> None:
-    assert ctypes.sizeof(itf.CableRefCommand) == 3924
-    assert ctypes.sizeof(itf.CableRefStatus) == 296
+    assert ctypes.sizeof(itf.CableRefCommand) == 3956
+    assert ctypes.sizeof(itf.CableRefStatus) == 344
+    assert ctypes.sizeof(itf.CableRefHeartbeat) == 8
     for sym, t in itf.PC_WRITTEN.items():
         assert ctypes.sizeof(t) <= itf.MAX_WRITE_BYTES, sym
     assert itf.samples_per_chunk(8) == 60 and itf.samples_per_chunk(12) == 40
@@ -113,13 +118,14 @@ def test_constants_and_symbols_agree(src: Sources) -> None:
         "PREFILL_SAMPLES",
         "HEARTBEAT_TIMEOUT_MS",
         "TORN_TIMEOUT_MS",
+        "OWNER_TIMEOUT_MS",
     ):
         assert consts[key] == getattr(itf, key), key
     decl = {n: type_name(t) for n, t, _ in src.gvl_vars["GVL_CableRef"]}
     assert decl == {
         "stCommand": "ST_CableRefCommand",
         "stStatus": "ST_CableRefStatus",
-        "nPcHeartbeat": "UDINT",
+        "stPcHeartbeat": "ST_CableRefHeartbeat",
         "nInterfaceVersion": "UDINT",
     }
     assert {f"{itf.GVL}.{k}" for k in decl} == set(itf.SYMBOLS)
@@ -128,6 +134,8 @@ def test_constants_and_symbols_agree(src: Sources) -> None:
     assert isinstance(cmd, StructT) and isinstance(status, StructT)
     assert _elementary(dict(cmd.fields)["setpoints"])[1] == itf.CHUNK_VALUES
     assert _elementary(dict(status.fields)["lengths_act"])[1] == itf.MAX_CABLES
+    assert _elementary(dict(cmd.fields)["client_name"])[1] == itf.CLIENT_NAME_BYTES
+    assert _elementary(dict(status.fields)["owner_name"])[1] == itf.CLIENT_NAME_BYTES
 
 
 def fingerprint(src: Sources) -> str:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import cableref as cr
-from cableref.plc import AdsController, RecordingPlant, SimulatedPlc, State
+from cableref.plc import AdsController, Command, RecordingPlant, SimulatedPlc, State
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +41,7 @@ def test_router_restart_mid_stream_resumes(robot: cr.Robot) -> None:
             got = plant.take_history()
             assert np.array_equal(got, expected)  # none lost, none twice
             assert len(plc.moves_started) == 1
-            starts = [c.chunk_start for c in plc.latched]
+            starts = [c.chunk_start for c in plc.latched if c.command == Command.MOVE_CABLES]
             assert starts == sorted(set(starts))  # every chunk latched exactly once
             assert ctrl.status().state == State.DONE
         finally:

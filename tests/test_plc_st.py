@@ -1,6 +1,7 @@
 """The shipped Structured Text of FB_CableRefBridge, run cycle by cycle in the simulated PLC
-without ADS (no port): the boundaries of the torn-write, heartbeat, ring, sequence, limits and
-underrun checks; single-token mutations of the FB, each killed by one of these scenarios; and the
+without ADS (no port): the boundaries of the torn-write, heartbeat, ring, sequence, limits,
+underrun and owner checks (a second client refused, the claim freed by RELEASE or the owner's
+silence); single-token mutations of the FB, each killed by one of these scenarios; and the
 translator's start-up error for a construct it cannot run."""
 
 from __future__ import annotations
@@ -18,8 +19,10 @@ from cableref.plc.interface import (
     SYM_COMMAND,
     SYM_PC_HEARTBEAT,
     CableRefCommand,
+    CableRefHeartbeat,
     CableRefStatus,
     Command,
+    client_name,
 )
 from cableref.plc.project import default_project
 from cableref.plc.stexec import StTranslationError
@@ -33,24 +36,30 @@ class Bench:
     def __init__(self, robot: cr.Robot, project: Path | None = None) -> None:
         self.robot = robot
         self.plant = RecordingPlant(robot.ik(np.zeros(6)), keep_history=True)
-        self.plc = SimulatedPlc(robot, self.plant, heartbeat_timeout_s=0.2, project=project)
+        self.plc = SimulatedPlc(
+            robot, self.plant, heartbeat_timeout_s=0.2, owner_timeout_s=0.5, project=project
+        )
         self.beat = 0
+        self.client = 1  # the client whose commands and heartbeat the bench writes
 
     @property
     def st(self) -> CableRefStatus:
         return self.plc.status()
 
     def run(self, n: int, beat: bool = True) -> None:
-        """``n`` cycles; with ``beat`` the PC heartbeat changes every cycle."""
+        """``n`` cycles; with ``beat`` the PC heartbeat of ``client`` changes every cycle."""
         for _ in range(n):
             if beat:
                 self.beat += 1
-                self.plc.write(SYM_PC_HEARTBEAT, self.beat.to_bytes(4, "little"))
+                self.plc.write(SYM_PC_HEARTBEAT, bytes(CableRefHeartbeat(self.client, self.beat)))
             self.plc.step(1)
 
     def command(self, fill: Callable[[CableRefCommand], None], seq: int | None = None) -> bytes:
         cmd = CableRefCommand()
         cmd.n_cables = self.robot.n_cables
+        cmd.client_id = self.client
+        name = f"client {self.client}".encode()
+        cmd.client_name[: len(name)] = list(name)
         fill(cmd)
         cmd.head = cmd.tail = self.st.seq_ack + 1 if seq is None else seq
         return bytes(cmd)
@@ -130,7 +139,7 @@ def underrun_after_exactly_the_samples_received(b: Bench) -> None:
 def ring_accepts_up_to_its_capacity_then_overflows(b: Bench) -> None:
     lengths = _lengths(b.robot, 5000)
     sent = 0
-    while b.st.state != State.ERROR:
+    while b.st.state != State.ERROR and sent + 60 <= lengths.shape[0]:
         free = 2048 - (b.st.ring_write - b.st.ring_read)
         b.chunk(lengths, sent, 60)
         if b.st.state == State.ERROR:
@@ -164,6 +173,81 @@ def limits_are_inclusive_and_enforced(b: Bench) -> None:
     assert b.st.state == State.ERROR and b.st.error_id == PlcErrorId.LIMITS
 
 
+def _cmd(command: Command) -> Callable[[CableRefCommand], None]:
+    def fill(c: CableRefCommand) -> None:
+        c.command = command
+
+    return fill
+
+
+def _move_pose(dx: float, duration: float = 1.0) -> Callable[[CableRefCommand], None]:
+    def fill(c: CableRefCommand) -> None:
+        c.command = Command.MOVE_POSE
+        c.target_pose[:] = [dx, 0, 0, 0, 0, 0]
+        c.duration = duration
+
+    return fill
+
+
+def second_client_refused_and_the_owners_move_goes_on(b: Bench) -> None:
+    b.send(_cmd(Command.CLAIM))
+    assert b.st.owner_id == 1 and client_name(b.st.owner_name) == "client 1"
+    assert b.st.ack_client == 1 and b.st.ack_result == PlcErrorId.NONE
+    b.send(_move_pose(0.02, 0.5))
+    assert b.st.state == State.BUSY
+    before = b.st
+    b.client = 2  # a second client: every command refused, whatever it says
+    for command in (Command.CLAIM, Command.HALT, Command.RESET, Command.RELEASE):
+        b.send(_cmd(command))
+        st = b.st
+        assert st.seq_ack == before.seq_ack + 1 and st.ack_client == 2, command
+        assert st.ack_result == PlcErrorId.NOT_OWNER, command
+        assert st.state == State.BUSY and st.error_id == PlcErrorId.NONE, command
+        assert st.owner_id == 1 and st.move_seq == before.move_seq, command
+        before = st
+    b.send(_move_pose(0.05))
+    assert b.st.ack_result == PlcErrorId.NOT_OWNER and b.st.move_seq == before.move_seq
+    b.client = 1
+    b.run(600)  # the owner's move runs to its end
+    assert b.st.state == State.DONE and abs(b.st.pose[0] - 0.02) < 1e-9
+
+
+def only_the_owners_heartbeat_keeps_its_move(b: Bench) -> None:
+    b.send(_move_pose(0.02))  # the first command claims a free PLC
+    assert b.st.owner_id == 1 and b.st.state == State.BUSY
+    b.client = 2
+    b.run(200)  # client 2 beats, the owner is silent: 200 cycles are allowed
+    assert b.st.state == State.BUSY and b.st.owner_age == 200
+    b.run(1)
+    assert b.st.state == State.ERROR and b.st.error_id == PlcErrorId.HEARTBEAT_LOST
+
+
+def claim_freed_after_exactly_the_owner_timeout(b: Bench) -> None:
+    b.send(_cmd(Command.CLAIM))
+    b.client = 2
+    b.run(499)  # OWNER_TIMEOUT_MS = 500 cycles of the owner's silence keep the claim
+    b.send(_cmd(Command.CLAIM))  # the 500th
+    assert b.st.ack_result == PlcErrorId.NOT_OWNER and b.st.owner_id == 1
+    b.run(1)
+    assert b.st.owner_id == 0 and client_name(b.st.owner_name) == "" and b.st.owner_age == 0
+    b.send(_cmd(Command.CLAIM))
+    assert b.st.ack_result == PlcErrorId.NONE and b.st.owner_id == 2
+    assert client_name(b.st.owner_name) == "client 2"
+
+
+def release_halts_and_frees_the_claim(b: Bench) -> None:
+    b.send(_cmd(Command.CLAIM))
+    b.send(_move_pose(0.05))
+    b.run(100)
+    assert b.st.state == State.BUSY
+    b.send(_cmd(Command.RELEASE))
+    assert b.st.ack_result == PlcErrorId.NONE and b.st.owner_id == 0
+    assert b.st.state == State.IDLE and b.st.pose_valid  # halted: nobody would watch it
+    b.client = 2
+    b.send(_move_pose(0.0, 0.3))  # a free PLC: the next client's first command claims it
+    assert b.st.owner_id == 2 and b.st.state == State.BUSY
+
+
 SCENARIOS = [
     torn_write_reported_after_exactly_20_cycles,
     heartbeat_halts_after_exactly_the_timeout,
@@ -172,6 +256,10 @@ SCENARIOS = [
     ring_accepts_up_to_its_capacity_then_overflows,
     bad_sequence_refused,
     limits_are_inclusive_and_enforced,
+    second_client_refused_and_the_owners_move_goes_on,
+    only_the_owners_heartbeat_keeps_its_move,
+    claim_freed_after_exactly_the_owner_timeout,
+    release_halts_and_frees_the_claim,
 ]
 
 
@@ -212,6 +300,26 @@ MUTATIONS = [
         "underrun check",
         "ring_read >= GVL_CableRef.stStatus.ring_write THEN",
         "ring_read > GVL_CableRef.stStatus.ring_write THEN",
+    ),
+    (
+        "owner check",
+        "AND GVL_CableRef.stCommand.client_id <> GVL_CableRef.stStatus.owner_id) THEN",
+        "AND GVL_CableRef.stCommand.client_id = GVL_CableRef.stStatus.owner_id) THEN",
+    ),
+    (
+        "owner's heartbeat only",
+        "AND nLastPcClient = GVL_CableRef.stStatus.owner_id",
+        "AND nLastPcClient <> GVL_CableRef.stStatus.owner_id",
+    ),
+    (
+        "owner timeout bound",
+        "nBeatAge > GVL_CableRefParams.OWNER_TIMEOUT_MS",
+        "nBeatAge >= GVL_CableRefParams.OWNER_TIMEOUT_MS",
+    ),
+    (
+        "refusal leaves the state",
+        "IF eErr <> E_CableRefError.NOT_OWNER THEN",
+        "IF eErr <> E_CableRefError.NONE THEN",
     ),
     (
         "prefill bound",

@@ -326,12 +326,13 @@ def test_cli_signal_over_ads_sends_halt_and_writes_the_record(
         time.sleep(0.6)
         after = plc_status(cell, tmp_path)
         assert after["state"] in ("IDLE", "DONE") and after["error_id"] == 0, after
+        assert after["owner"] is None, after  # the run released its claim on the way out
         if end["halt"] == "acknowledged":
             assert after["state"] == "IDLE"
-        if mode == "pose":  # the PLC latched one command per move sent, and the HALT
-            commands = records(run_dir, Event.COMMAND)
+        if mode == "pose":  # the PLC latched one command per move sent, the HALT, the CLAIM
+            commands = records(run_dir, Event.COMMAND)  # at connect and the RELEASE at close
             halted = 1 if end["halt"] == "acknowledged" else 0
-            sent = after["seq_ack"] - before["seq_ack"] - halted
+            sent = after["seq_ack"] - before["seq_ack"] - halted - 2
             assert sent in (len(commands), len(commands) - 1)  # the last one may not have gone
             last = commands[-1]
             if sent == len(commands) and end["t"] < last["t"] + last["duration_s"]:
@@ -421,7 +422,12 @@ def test_cli_plc_in_error_is_refused_before_measuring_then_reset(tmp_path: Path)
         assert reset.returncode == 0, reset.stderr
         out = json.loads(reset.stdout)
         assert out["before"]["state"] == "ERROR" and out["state"] == "IDLE"
-        assert plc.status().state == 0 and plc.latched[-1].command == Command.RESET
+        assert plc.status().state == 0
+        assert [c.command for c in plc.latched[-3:]] == [
+            Command.CLAIM,
+            Command.RESET,
+            Command.RELEASE,
+        ]
 
 
 # --- the pieces, in process ---------------------------------------------------------------------
@@ -504,7 +510,7 @@ def test_ads_halt_says_how_it_went(tmp_path: Path) -> None:
         ctrl = AdsController(robot, **plc.address, mode="pose", reconnect_window_s=1.0)
         with ctrl:
             assert ctrl.halt() == "not_needed"  # at rest: nothing sent
-            assert [c.command for c in plc.latched] == []
+            assert [c.command for c in plc.latched] == [Command.CLAIM]  # at connect
             start = ctrl.commanded_pose()
             far = start + np.array([0.05, 0, 0, 0, 0, 0])
             ctrl.move_along(cr.Trajectory(robot, start, far, duration=2.0))

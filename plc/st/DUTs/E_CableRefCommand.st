@@ -9,6 +9,8 @@ TYPE E_CableRefCommand :
     MOVE_POSE   := 1,   // septic move to target_pose in duration; the CNC interpolates, runs IK
     MOVE_CABLES := 2,   // one chunk of streamed set-points; chunk_start = 0 starts a new move
     HALT        := 3,   // stop now, hold the last set-point -> IDLE
-    RESET       := 4    // acknowledge an error: ERROR -> IDLE
+    RESET       := 4,   // acknowledge an error: ERROR -> IDLE
+    CLAIM       := 5,   // take the claim (owner_id := client_id) while no other live client holds it
+    RELEASE     := 6    // give the claim up (halts a running move first)
 ) UINT;
 END_TYPE

@@ -18,6 +18,7 @@ TYPE E_CableRefError :
     BAD_POSE        := 10,  // MOVE_POSE target unreachable or duration <= 0
     BUSY            := 11,  // a new move while one runs
     NOT_READY       := 12,  // a move while in ERROR, or MOVE_POSE with an unknown pose
-    HALTED          := 13   // reserved: the move was stopped by HALT
+    HALTED          := 13,  // reserved: the move was stopped by HALT
+    NOT_OWNER       := 14   // a command of a client other than the live owner: refused, nothing changes
 ) UDINT;
 END_TYPE

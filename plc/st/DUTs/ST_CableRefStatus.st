@@ -21,6 +21,11 @@ STRUCT
     n_cables       : UINT;                     // cables of the PLC's robot
     pose_valid     : BOOL;                     // pose is the commanded pose
     reserved       : BYTE;
+    owner_id       : UDINT;                    // the client that holds the claim, 0: none (only its commands are obeyed)
+    owner_age      : UDINT;                    // cycles since the owner's last sign of life (heartbeat, command)
+    ack_client     : UDINT;                    // client_id of the command seq_ack acknowledges
+    ack_result     : E_CableRefError;          // its result: NONE, NOT_OWNER (refused, nothing changed) or an error
+    owner_name     : ARRAY[0..31] OF BYTE;     // the owner's client_name, NUL-padded
     move_time      : LREAL;                    // s since the move started
     pose           : ARRAY[0..5] OF LREAL;     // r_d,CNC and R_OP_d,CNC as [x, y, z, a, b, c]
     lengths_cmd    : ARRAY[0..11] OF LREAL;    // last commanded cable set-points, m

@@ -5,7 +5,7 @@
 VAR_GLOBAL
     stCommand    : ST_CableRefCommand;  // written by the PC, one request per command
     stStatus     : ST_CableRefStatus;   // written by the PLC every cycle, read by the PC
-    nPcHeartbeat : UDINT;               // written by the PC every 50 ms (any change counts)
+    stPcHeartbeat : ST_CableRefHeartbeat; // written by the PC every 50 ms (the owner's counts)
     // read by the PC at connect: two layouts of the same size must not talk to each other
     nInterfaceVersion : UDINT := GVL_CableRefParams.INTERFACE_VERSION;
 END_VAR

@@ -4,7 +4,10 @@
 // - latches GVL_CableRef.stCommand only when head = tail and head <> seq_ack;
 //   head <> tail for TORN_TIMEOUT_MS cycles is reported as TORN_COMMAND (never latched);
 // - MOVE_CABLES chunks are copied into aRing; one set-point is consumed per cycle;
-// - halts (holds the last set-point) and goes to ERROR when the PC heartbeat stops during a move.
+// - halts (holds the last set-point) and goes to ERROR when the PC heartbeat stops during a move;
+// - obeys one client, the owner (stStatus.owner_id): the first command of a client claims a free
+//   PLC; another client's commands are acknowledged as refused (ack_result NOT_OWNER) and change
+//   nothing; the claim is freed by RELEASE or after OWNER_TIMEOUT_MS without the owner's heartbeat.
 // The simulated PLC (cableref.plc.simplc) runs this very source, translated to Python at start-up.
 FUNCTION_BLOCK FB_CableRefBridge
 VAR_INPUT
@@ -25,7 +28,9 @@ VAR
     aRing          : ARRAY[0..2047, 0..11] OF LREAL;  // RING_SAMPLES x MAX_CABLES
     aPoseEnd       : ARRAY[0..5] OF LREAL;
     nLastPcBeat    : UDINT;
-    nBeatAge       : UDINT;                         // cycles since the PC heartbeat changed
+    nLastPcClient  : UDINT;                         // the client of the last heartbeat seen
+    bBeat          : BOOL;                          // the owner's heartbeat changed this cycle
+    nBeatAge       : UDINT;                         // cycles since the owner's last sign of life
     nTornAge       : UDINT;
     nTornReported  : UDINT;
     bStarted       : BOOL;
@@ -55,16 +60,31 @@ END_IF
 GVL_CableRef.stStatus.heartbeat := GVL_CableRef.stStatus.heartbeat + 1;
 GVL_CableRef.stStatus.boot_id := nBootId;
 GVL_CableRef.stStatus.n_cables := nCables;
-IF GVL_CableRef.nPcHeartbeat <> nLastPcBeat THEN
-    nLastPcBeat := GVL_CableRef.nPcHeartbeat;
+// only the owner's heartbeat counts: another client's keeps neither a move nor the claim alive
+bBeat := FALSE;
+IF GVL_CableRef.stPcHeartbeat.count <> nLastPcBeat
+   OR GVL_CableRef.stPcHeartbeat.client_id <> nLastPcClient THEN
+    nLastPcBeat := GVL_CableRef.stPcHeartbeat.count;
+    nLastPcClient := GVL_CableRef.stPcHeartbeat.client_id;
+    bBeat := GVL_CableRef.stStatus.owner_id <> 0 AND nLastPcClient = GVL_CableRef.stStatus.owner_id;
+END_IF
+IF bBeat THEN
     nBeatAge := 0;
-ELSE
+ELSIF nBeatAge < 16#FFFFFFFF THEN
     nBeatAge := nBeatAge + 1;
 END_IF
 GVL_CableRef.stStatus.pc_heartbeat := nLastPcBeat;
 IF GVL_CableRef.stStatus.state = E_CableRefState.BUSY
    AND nBeatAge > GVL_CableRefParams.HEARTBEAT_TIMEOUT_MS THEN
     M_Fail(eError := E_CableRefError.HEARTBEAT_LOST, nSeq := GVL_CableRef.stStatus.move_seq);
+END_IF
+IF GVL_CableRef.stStatus.owner_id <> 0 AND nBeatAge > GVL_CableRefParams.OWNER_TIMEOUT_MS THEN
+    M_Release();                                    // the owner is gone: the PLC is free again
+END_IF
+IF GVL_CableRef.stStatus.owner_id <> 0 THEN
+    GVL_CableRef.stStatus.owner_age := nBeatAge;
+ELSE
+    GVL_CableRef.stStatus.owner_age := 0;
 END_IF
 
 // --- the mailbox: latch only a complete (head = tail), new (head <> seq_ack) command
@@ -78,11 +98,15 @@ IF nHead <> GVL_CableRef.stCommand.tail THEN
 ELSE
     nTornAge := 0;
     IF nHead <> GVL_CableRef.stStatus.seq_ack THEN
-        nBeatAge := 0;                              // a command is a sign of life too
         eErr := M_Latch();
         GVL_CableRef.stStatus.seq_ack := nHead;
-        IF eErr <> E_CableRefError.NONE THEN
-            M_Fail(eError := eErr, nSeq := nHead);
+        GVL_CableRef.stStatus.ack_client := GVL_CableRef.stCommand.client_id;
+        GVL_CableRef.stStatus.ack_result := eErr;
+        IF eErr <> E_CableRefError.NOT_OWNER THEN   // refused: the owner's state is untouched
+            nBeatAge := 0;                          // the owner's command is a sign of life too
+            IF eErr <> E_CableRefError.NONE THEN
+                M_Fail(eError := eErr, nSeq := nHead);
+            END_IF
         END_IF
     END_IF
 END_IF
@@ -158,10 +182,27 @@ VAR
     nSamples : UDINT;
     eCnc     : E_CableRefError;
 END_VAR
+// the owner first: a command of another client changes nothing, whatever it says
+IF GVL_CableRef.stCommand.client_id = 0
+   OR (GVL_CableRef.stStatus.owner_id <> 0
+       AND GVL_CableRef.stCommand.client_id <> GVL_CableRef.stStatus.owner_id) THEN
+    M_Latch := E_CableRefError.NOT_OWNER; RETURN;
+END_IF
+IF GVL_CableRef.stStatus.owner_id = 0 THEN          // a free PLC: the first command claims it
+    GVL_CableRef.stStatus.owner_id := GVL_CableRef.stCommand.client_id;
+    GVL_CableRef.stStatus.owner_name := GVL_CableRef.stCommand.client_name;
+END_IF
 IF GVL_CableRef.stCommand.head <> GVL_CableRef.stStatus.seq_ack + 1 THEN
     M_Latch := E_CableRefError.BAD_SEQUENCE; RETURN;
 END_IF
 CASE GVL_CableRef.stCommand.command OF
+E_CableRefCommand.CLAIM:
+    GVL_CableRef.stStatus.owner_name := GVL_CableRef.stCommand.client_name;
+    M_Latch := E_CableRefError.NONE; RETURN;
+E_CableRefCommand.RELEASE:
+    M_Stop();                                       // nobody would watch the move any more
+    M_Release();
+    M_Latch := E_CableRefError.NONE; RETURN;
 E_CableRefCommand.RESET:
     IF GVL_CableRef.stStatus.state = E_CableRefState.ERROR THEN
         GVL_CableRef.stStatus.state := E_CableRefState.IDLE;
@@ -246,6 +287,16 @@ FOR i := 0 TO nCount - 1 DO
 END_FOR
 GVL_CableRef.stStatus.ring_write := GVL_CableRef.stStatus.ring_write + nCount;
 M_Latch := E_CableRefError.NONE;
+END_METHOD
+
+METHOD PRIVATE M_Release
+VAR
+    n : UINT;
+END_VAR
+GVL_CableRef.stStatus.owner_id := 0;
+FOR n := 0 TO 31 DO
+    GVL_CableRef.stStatus.owner_name[n] := 0;
+END_FOR
 END_METHOD
 
 METHOD PRIVATE M_Begin

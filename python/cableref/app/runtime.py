@@ -136,8 +136,11 @@ def open_cell(cfg: CellConfig, *, fast: bool = True, perturbed: bool = False) ->
     return rt
 
 
-def connect_plc(cfg: CellConfig) -> AdsController:
-    """The ADS bridge to the PLC of the cell's ``[ads]`` table (``controller = "ads"``)."""
+def connect_plc(cfg: CellConfig, *, claim: bool = True) -> AdsController:
+    """The ADS bridge to the PLC of the cell's ``[ads]`` table (``controller = "ads"``).
+
+    It claims the PLC (a PLC that another live client holds refuses it, naming that client);
+    ``claim=False`` opens an observer that only reads the status (``cableref plc status``)."""
     if cfg.controller != "ads":
         raise ConfigError(
             f"controller: {cfg.controller!r} in {cfg.path}: the PLC commands need a cell with "
@@ -148,7 +151,7 @@ def connect_plc(cfg: CellConfig) -> AdsController:
     unknown = sorted(set(ads) - set(ADS_KEYS))
     if unknown:
         raise ConfigError(f"ads.{unknown[0]}: unknown key (allowed: {', '.join(sorted(ADS_KEYS))})")
-    return AdsController(cfg.robot, **ads)
+    return AdsController(cfg.robot, **ads, claim=claim)
 
 
 def plc_error_text(error_id: int) -> str:

@@ -27,8 +27,10 @@ JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on 
 def _status_dict(controller: Any) -> dict[str, Any]:
     from cableref.app.runtime import plc_error_text
     from cableref.plc import Command, State
+    from cableref.plc.interface import client_name
 
     st = controller.status()
+    owner = (client_name(st.owner_name) or "unnamed") if st.owner_id else None
     return {
         "address": controller.address,
         "state": State(st.state).name,
@@ -47,6 +49,9 @@ def _status_dict(controller: Any) -> dict[str, Any]:
         "pose": [float(v) for v in st.pose],
         "ring_read": int(st.ring_read),
         "total_count": int(st.total_count),
+        "owner": owner,
+        "owner_id": int(st.owner_id),
+        "owner_age_ms": int(st.owner_age),
     }
 
 
@@ -55,6 +60,10 @@ def _say(d: dict[str, Any], cell: Path) -> None:
     if d["error"]:
         line += f", error {d['error']} at command seq {d['error_seq']}"
     line += f"; last command seq {d['seq_ack']}, boot id {d['boot_id']}"
+    if d["owner"] is not None:
+        line += f"; claimed by {d['owner']!r} (client id {d['owner_id']:#010x})"
+    else:
+        line += "; not claimed"
     console.print(line, markup=False, highlight=False, soft_wrap=True)
     if d["state"] == "ERROR":
         console.print(
@@ -67,12 +76,13 @@ def _say(d: dict[str, Any], cell: Path) -> None:
 
 @plc_app.command("status")
 def status_cmd(cell: CellOpt, json_out: JsonOpt = False) -> None:
-    """Show the PLC's state (IDLE, BUSY, DONE, ERROR), its error and its last command."""
+    """Show the PLC's state (IDLE, BUSY, DONE, ERROR), its error, its last command and the client
+    that holds it. Only reads: it works while another client drives the PLC."""
     from cableref.app.cell import load_cell
     from cableref.app.runtime import connect_plc
 
     cfg = load_cell(cell)
-    with connect_plc(cfg) as controller:
+    with connect_plc(cfg, claim=False) as controller:
         d = _status_dict(controller)
     if json_out:
         print_json(d)

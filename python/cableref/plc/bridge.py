@@ -9,6 +9,13 @@ acknowledged its sequence number, and the PLC latches each sequence number once,
 never sends a move twice nor loses one; a changed ``boot_id`` (the PLC restarted) ends the move
 with a :class:`PlcError` instead.
 
+One PLC obeys one client: every command carries the controller's ``client_id`` (random per
+controller) and name, the controller claims the PLC when it connects (CLAIM) and releases it when
+it closes (RELEASE), and the PLC refuses every command of another client while the owner's
+heartbeat lives. A controller that finds the PLC claimed by another live client is refused before
+it writes anything, naming the owner; a reconnect keeps the claim (the PLC frees it only after
+``OWNER_TIMEOUT_MS`` of silence, longer than the reconnect window).
+
 Modes: ``"pose"`` sends MOVE_POSE (target pose and duration; the PLC interpolates and runs its
 IK, as the IPAnema 3 CNC does); ``"cables"`` samples the septic trajectory at 1 ms (Rust core)
 and streams the set-points in chunks of one request each, paced by the PLC's ring read index.
@@ -18,6 +25,9 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
+import random
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -38,9 +48,11 @@ from cableref.plc.adslib_output import CAPTURE
 from cableref.plc.interface import (
     ADSERR_CLIENT_SYNCTIMEOUT,
     ADSERR_DEVICE_SYMBOLNOTFOUND,
+    CLIENT_NAME_BYTES,
     CYCLE_S,
     INTERFACE_VERSION,
     MAX_CABLES,
+    OWNER_TIMEOUT_MS,
     PLC_REPORTED,
     RING_SAMPLES,
     SYM_COMMAND,
@@ -48,10 +60,12 @@ from cableref.plc.interface import (
     SYM_PC_HEARTBEAT,
     SYM_STATUS,
     CableRefCommand,
+    CableRefHeartbeat,
     CableRefStatus,
     Command,
     PlcErrorId,
     State,
+    client_name,
     samples_per_chunk,
 )
 from cableref.robot import Robot
@@ -98,9 +112,35 @@ def _error_name(error_id: int) -> str:
         return f"unknown ({error_id})"
 
 
+def default_client_name() -> str:
+    """``host pid N``: who holds a PLC, as another client's refusal names it."""
+    suffix = f" pid {os.getpid()}"
+    host = socket.gethostname().encode("ascii", "replace").decode("ascii") or "?"
+    return host[: max(CLIENT_NAME_BYTES - len(suffix), 1)] + suffix
+
+
+def owner_text(st: CableRefStatus) -> str:
+    """The owner a status names: ``'host pid 4711' (client id 0x1a2b3c4d, heard 12 ms ago)``."""
+    name = client_name(st.owner_name) or "unnamed"
+    return f"{name!r} (client id {st.owner_id:#010x}, heard {st.owner_age} ms ago)"
+
+
 def _ads_code(exc: BaseException) -> int:
     code = getattr(exc, "err_code", None)
     return int(code) if isinstance(code, int) else PLC_REPORTED
+
+
+class _Overtaken(Exception):
+    """The PLC acknowledged our sequence number for another client's command."""
+
+    def __init__(self, st: CableRefStatus) -> None:
+        super().__init__("overtaken")
+        self.st = st
+
+
+#: How often a command is sent again under a new number after another client's refused command
+#: took its number (each time the PLC changed nothing).
+_OVERTAKEN_RETRIES = 3
 
 
 @dataclass
@@ -126,7 +166,10 @@ class AdsController:
     fails at once with the same error); ``pose_tolerance``: how far (m, rad) a trajectory's
     start may be from the commanded pose; ``local_ams_net_id``: on Linux, the AMS net id of this PC
     (``pyads.set_local_address``; it must match the route entered on the PLC, see
-    ``plc/README.md``).
+    ``plc/README.md``). ``claim``: take the PLC's claim at ``open()`` (the default: the controller
+    commands); ``False`` opens an observer that reads the status and sends nothing (``cableref plc
+    status``). ``client_name``: how other clients' refusals name this one (default ``host pid N``,
+    ASCII, at most 32 bytes).
 
     While it is open, AdsLib's own output on file descriptor 2 is captured and logged at debug
     level (:mod:`cableref.plc.adslib_output`): an ADS failure reaches the user as the one
@@ -148,6 +191,8 @@ class AdsController:
         reconnect_window_s: float = 3.0,
         pose_tolerance: float = 1e-6,
         local_ams_net_id: str | None = None,
+        claim: bool = True,
+        client_name: str | None = None,
     ) -> None:
         if mode not in ("pose", "cables"):
             raise InputError(f"mode: expected 'pose' or 'cables', got {mode!r}")
@@ -162,8 +207,21 @@ class AdsController:
         ):
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"{name}: must be > 0, got {v}")
+        name = default_client_name() if client_name is None else str(client_name)
+        raw_name = name.encode("ascii", "replace")
+        if not raw_name or len(raw_name) > CLIENT_NAME_BYTES:
+            raise InputError(
+                f"client_name: 1 to {CLIENT_NAME_BYTES} ASCII characters, got {client_name!r}"
+            )
         self._robot = robot
         self.mode = mode
+        #: This controller on the PLC: every command and heartbeat carries it (never 0).
+        self.client_id = random.randrange(1, 2**32)
+        self.client_name = name
+        self._client_name_raw = raw_name
+        self.claim = bool(claim)
+        # the PLC acknowledged our CLAIM and we have not released it
+        self._owner = False
         self.ams_net_id = ams_net_id
         self.ams_port = int(ams_port)
         self.ip_address = ip_address or ".".join(ams_net_id.split(".")[:4])
@@ -240,6 +298,9 @@ class AdsController:
                 except _LINK_ERRORS as exc:
                     last = exc
                     self._drop()
+                except BaseException:
+                    self._drop()  # refused (version, sizes): close the connection now
+                    raise
                 if time.monotonic() + 0.05 > deadline:
                     raise AdsPlcError(
                         f"connecting to the PLC at {self.address}",
@@ -255,16 +316,54 @@ class AdsController:
             )
         self._boot_id = st.boot_id
         self._last_status = st
+        if self.claim:
+            try:
+                self._take_claim(st)
+            except BaseException:
+                self.close()
+                raise
         self._hb_stop.clear()
         self._hb_thread = threading.Thread(target=self._heartbeat_loop, daemon=True)
         self._hb_thread.start()
 
+    def _refusal(self, action: str, st: CableRefStatus) -> AdsPlcError:
+        return AdsPlcError(
+            action,
+            f"the PLC is driven by another client, {owner_text(st)}; this one is refused until "
+            "that client closes, or its heartbeat has been silent for the PLC's "
+            f"OWNER_TIMEOUT_MS ({OWNER_TIMEOUT_MS / 1000:g} s)",
+            plc_error_id=PlcErrorId.NOT_OWNER,
+        )
+
+    def _take_claim(self, st: CableRefStatus) -> None:
+        """CLAIM, unless the status already names another live owner (then nothing is
+        written: the owner's mailbox is never overwritten)."""
+
+        def fill(c: CableRefCommand) -> None:
+            c.command = Command.CLAIM
+
+        self._send(fill, f"connecting to the PLC at {self.address}", st)
+        self._owner = True
+
     def close(self) -> None:
-        """Stop the heartbeat (the PLC halts a running move after its timeout) and disconnect."""
-        self._hb_stop.set()
+        """Release the claim (RELEASE: the PLC halts a running move), stop the heartbeat and
+        disconnect. Without a link the release is skipped: the PLC halts a move after its
+        heartbeat timeout and frees the claim after ``OWNER_TIMEOUT_MS``."""
         self._halt_requested.set()
         if self._streamer is not None:
             self._streamer.join(timeout=self.timeout_s)
+        if self._owner:
+            self._owner = False
+            if self._fatal is None and self._dead is None and self._conn is not None:
+
+                def fill(c: CableRefCommand) -> None:
+                    c.command = Command.RELEASE
+
+                try:
+                    self._send(fill, "releasing the PLC")
+                except AdsPlcError:
+                    pass  # the PLC frees the claim itself once the heartbeat is silent
+        self._hb_stop.set()
         if self._hb_thread is not None:
             self._hb_thread.join(timeout=2.0)
             self._hb_thread = None
@@ -413,6 +512,15 @@ class AdsController:
                 "AdsController",
             )
             raise self._fatal
+        if self._owner and st.owner_id not in (0, self.client_id):
+            self._owner = False
+            self._fatal = AdsPlcError(
+                action,
+                f"while the link was down the PLC at {self.address} was claimed by another "
+                f"client, {owner_text(st)}: nothing more is sent",
+                plc_error_id=PlcErrorId.NOT_OWNER,
+            )
+            raise self._fatal
 
     def _io(self, action: str, fn: Callable[[pyads.Connection], T]) -> T:
         """One ADS request, with the reconnect recipe and one retry on a link failure."""
@@ -494,17 +602,49 @@ class AdsController:
 
         ``prev``: a status read after the previous command's acknowledgement (saves a read).
         """
+        if not self.claim:
+            raise AdsPlcError(
+                action, "this AdsController only observes the PLC (claim=False): it sends nothing"
+            )
         with self._cmd_lock:
             if prev is None:
                 prev = self.status()
-            seq = (prev.seq_ack + 1) & 0xFFFFFFFF or 1
-            cmd = self._cmd
-            ctypes.memset(ctypes.addressof(cmd), 0, ctypes.sizeof(cmd))
-            fill(cmd)
-            cmd.n_cables = self._m
-            cmd.head = cmd.tail = seq
-            known = (prev.error_id, prev.error_seq) if prev.state == State.ERROR else None
-            return self._write_and_ack(cmd, seq, action, known)
+            for _ in range(_OVERTAKEN_RETRIES + 1):
+                if prev.owner_id not in (0, self.client_id):
+                    # another live client holds the PLC: writing the mailbox could overwrite
+                    # its command before the PLC latched it; the PLC would refuse ours anyway
+                    raise self._refusal(action, prev)
+                seq = (prev.seq_ack + 1) & 0xFFFFFFFF or 1
+                cmd = self._cmd
+                ctypes.memset(ctypes.addressof(cmd), 0, ctypes.sizeof(cmd))
+                fill(cmd)
+                cmd.n_cables = self._m
+                cmd.client_id = self.client_id
+                cmd.client_name[: len(self._client_name_raw)] = list(self._client_name_raw)
+                cmd.head = cmd.tail = seq
+                known = (prev.error_id, prev.error_seq) if prev.state == State.ERROR else None
+                try:
+                    return self._write_and_ack(cmd, seq, action, known)
+                except _Overtaken as o:
+                    st = o.st
+                    if st.owner_id not in (0, self.client_id):
+                        raise self._refusal(action, st) from None
+                    if st.ack_result != PlcErrorId.NOT_OWNER:
+                        raise AdsPlcError(
+                            action,
+                            f"the PLC latched command seq {seq} of another client (id "
+                            f"{st.ack_client:#010x}) instead of ours",
+                            plc_error_id=st.ack_result,
+                        ) from None
+                    # a command of another client took our number and was refused: the PLC
+                    # changed nothing and never latched ours; send it again, numbered anew
+                    prev = st
+            raise AdsPlcError(
+                action,
+                f"another client's refused commands took our sequence number "
+                f"{_OVERTAKEN_RETRIES + 1} times in a row (last client id {prev.ack_client:#010x})",
+                plc_error_id=PlcErrorId.NOT_OWNER,
+            )
 
     def _write_and_ack(
         self,
@@ -525,6 +665,10 @@ class AdsController:
         while True:
             st = self.status()
             if st.seq_ack == seq:
+                if st.ack_client != self.client_id:
+                    raise _Overtaken(st)
+                if st.ack_result == PlcErrorId.NOT_OWNER:
+                    raise self._refusal(action, st)
                 if st.state == State.ERROR and st.error_seq == seq:
                     raise AdsPlcError(
                         action, f"the PLC rejected command seq {seq}", plc_error_id=st.error_id
@@ -766,11 +910,12 @@ class AdsController:
             self._hb_paused.clear()
 
     def _write_heartbeat(self, conn: pyads.Connection) -> None:
+        beat = CableRefHeartbeat(self.client_id, self._hb_value)
         conn.write(
             ads_const.ADSIGRP_SYM_VALBYHND,
             self._handles[SYM_PC_HEARTBEAT],
-            self._hb_value,
-            pyads.PLCTYPE_UDINT,
+            beat,
+            CableRefHeartbeat,
         )
 
     def _heartbeat_loop(self) -> None:
@@ -780,7 +925,7 @@ class AdsController:
             if self._fatal is not None or self._dead is not None:
                 return
             try:
-                if not self._hb_paused.is_set():
+                if self.claim and not self._hb_paused.is_set():
                     self._hb_value = (self._hb_value + 1) & 0xFFFFFFFF
                     self._io("writing the PC heartbeat", self._write_heartbeat)
                 st = self.status()
@@ -806,4 +951,11 @@ class AdsController:
                 )
 
 
-__all__ = ["ADS_LOCK", "AdsController", "AdsPlcError", "PlcWatchdogError"]
+__all__ = [
+    "ADS_LOCK",
+    "AdsController",
+    "AdsPlcError",
+    "PlcWatchdogError",
+    "default_client_name",
+    "owner_text",
+]

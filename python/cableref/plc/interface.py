@@ -20,7 +20,7 @@ from enum import IntEnum
 MAX_CABLES = 12
 #: ``GVL_CableRefParams.INTERFACE_VERSION``: bumped with every change of a declaration; the bridge
 #: refuses a PLC whose ``GVL_CableRef.nInterfaceVersion`` differs.
-INTERFACE_VERSION = 2
+INTERFACE_VERSION = 3
 #: LREAL set-point values per command chunk: ``CHUNK_VALUES // n_cables`` samples per chunk
 #: (60 samples with 8 cables, 40 with 12). Sample k, cable i sits at ``k * n_cables + i``.
 CHUNK_VALUES = 480
@@ -34,12 +34,17 @@ CYCLE_S = 0.001
 HEARTBEAT_TIMEOUT_MS = 200
 #: A mailbox with head != tail for this long is reported as TORN_COMMAND.
 TORN_TIMEOUT_MS = 20
+#: The PLC frees a client's claim once its heartbeat has been silent this long (longer than the
+#: bridge's default reconnect window, 3 s: an owner that reconnects in its window keeps it).
+OWNER_TIMEOUT_MS = 5000
+#: Bytes of ``client_name`` / ``owner_name`` (ASCII, NUL-padded).
+CLIENT_NAME_BYTES = 32
 
 #: Symbol names (TwinCAT: ``<GVL>.<variable>``).
 GVL = "GVL_CableRef"
 SYM_COMMAND = f"{GVL}.stCommand"
 SYM_STATUS = f"{GVL}.stStatus"
-SYM_PC_HEARTBEAT = f"{GVL}.nPcHeartbeat"
+SYM_PC_HEARTBEAT = f"{GVL}.stPcHeartbeat"
 SYM_INTERFACE_VERSION = f"{GVL}.nInterfaceVersion"
 SYMBOLS = (SYM_COMMAND, SYM_STATUS, SYM_PC_HEARTBEAT, SYM_INTERFACE_VERSION)
 
@@ -60,6 +65,8 @@ class Command(IntEnum):
     MOVE_CABLES = 2  # one chunk of streamed set-points (chunk_start = 0 starts a new move)
     HALT = 3  # stop now, hold the last set-point
     RESET = 4  # leave ERROR (acknowledge the error) -> IDLE
+    CLAIM = 5  # take the claim: owner_id := client_id, while no other live client holds it
+    RELEASE = 6  # give the claim up (halts a running move first)
 
 
 class State(IntEnum):
@@ -88,10 +95,11 @@ class PlcErrorId(IntEnum):
     BUSY = 11  # a new move while one is running
     NOT_READY = 12  # a move while in ERROR (send RESET first) or with an unknown pose
     HALTED = 13  # the move was stopped by HALT
+    NOT_OWNER = 14  # a command of a client other than the live owner: refused, nothing changed
 
 
 class CableRefCommand(ctypes.LittleEndianStructure):
-    """``ST_CableRefCommand``: the command mailbox the PC writes in one request (3924 bytes)."""
+    """``ST_CableRefCommand``: the command mailbox the PC writes in one request (3956 bytes)."""
 
     _pack_ = 1
     _fields_ = [
@@ -103,7 +111,8 @@ class CableRefCommand(ctypes.LittleEndianStructure):
         ("total_count", ctypes.c_uint32),  # samples of the whole MOVE_CABLES move
         ("chunk_start", ctypes.c_uint32),  # index of the chunk's first sample in the move
         ("chunk_count", ctypes.c_uint32),  # samples in this chunk
-        ("reserved", ctypes.c_uint32),  # 0: puts setpoints at offset 80 (8-byte aligned)
+        ("client_id", ctypes.c_uint32),  # the sending client (!= 0): the PLC obeys its owner only
+        ("client_name", ctypes.c_uint8 * CLIENT_NAME_BYTES),  # ASCII, NUL-padded; setpoints at 112
         ("setpoints", ctypes.c_double * CHUNK_VALUES),  # lengths, m, sample-major
         ("tail", ctypes.c_uint32),  # the same sequence number, written last
     ]
@@ -129,11 +138,32 @@ class CableRefStatus(ctypes.LittleEndianStructure):
         ("n_cables", ctypes.c_uint16),  # cables of the PLC's robot
         ("pose_valid", ctypes.c_uint8),  # BOOL: pose below is the commanded pose
         ("reserved", ctypes.c_uint8),
+        ("owner_id", ctypes.c_uint32),  # the client holding the claim, 0: none
+        ("owner_age", ctypes.c_uint32),  # cycles since the owner's last heartbeat or command
+        ("ack_client", ctypes.c_uint32),  # client_id of the command seq_ack acknowledges
+        ("ack_result", ctypes.c_uint32),  # PlcErrorId: NONE, NOT_OWNER (refused) or an error
+        ("owner_name", ctypes.c_uint8 * CLIENT_NAME_BYTES),  # the owner's client_name
         ("move_time", ctypes.c_double),  # s since the move started
         ("pose", ctypes.c_double * 6),  # commanded pose r_d,CNC and R_OP_d,CNC: [x,y,z,a,b,c]
         ("lengths_cmd", ctypes.c_double * MAX_CABLES),  # last commanded set-points, m
         ("lengths_act", ctypes.c_double * MAX_CABLES),  # actual cable lengths (drives), m
     ]
+
+
+class CableRefHeartbeat(ctypes.LittleEndianStructure):
+    """``ST_CableRefHeartbeat``: the PC heartbeat (one request every 50 ms); only the owner's
+    counts on the PLC."""
+
+    _pack_ = 1
+    _fields_ = [
+        ("client_id", ctypes.c_uint32),  # the writing client
+        ("count", ctypes.c_uint32),  # changes at every write
+    ]
+
+
+def client_name(raw: ctypes.Array[ctypes.c_uint8]) -> str:
+    """A ``client_name`` / ``owner_name`` as text (up to the first NUL)."""
+    return bytes(raw).split(b"\0", 1)[0].decode("ascii", "replace")
 
 
 #: ST elementary types and their ctypes / sizes (for the ST-vs-Python agreement test).
@@ -152,7 +182,7 @@ ST_TYPES: dict[str, type] = {
 }
 
 #: The PC-written structures and their symbol; each must fit one 4 KB request.
-PC_WRITTEN = {SYM_COMMAND: CableRefCommand, SYM_PC_HEARTBEAT: ctypes.c_uint32}
+PC_WRITTEN = {SYM_COMMAND: CableRefCommand, SYM_PC_HEARTBEAT: CableRefHeartbeat}
 #: Room in one ADS write request for data (4096 - AMS/TCP header 38 - write header 12).
 MAX_WRITE_BYTES = 4096 - 38 - 12
 
@@ -168,10 +198,12 @@ def samples_per_chunk(n_cables: int) -> int:
 
 __all__ = [
     "CHUNK_VALUES",
+    "CLIENT_NAME_BYTES",
     "CYCLE_S",
     "HEARTBEAT_TIMEOUT_MS",
     "INTERFACE_VERSION",
     "MAX_CABLES",
+    "OWNER_TIMEOUT_MS",
     "PREFILL_SAMPLES",
     "RING_SAMPLES",
     "SYMBOLS",
@@ -181,9 +213,11 @@ __all__ = [
     "SYM_STATUS",
     "TORN_TIMEOUT_MS",
     "CableRefCommand",
+    "CableRefHeartbeat",
     "CableRefStatus",
     "Command",
     "PlcErrorId",
     "State",
+    "client_name",
     "samples_per_chunk",
 ]

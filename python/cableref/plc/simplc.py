@@ -13,7 +13,8 @@ write) is answered with its ADS error code instead of killing the server's conne
 The thread plays MAIN: it runs cycles of 1 ms in virtual time: it sleeps, then runs every cycle
 that is due in one batch (at ``speed`` times real time; a batch is capped, the excess is dropped
 and counted in :attr:`SimulatedPlc.dropped_cycles`). The FB counts its heartbeat timeout in
-cycles: ``heartbeat_timeout_s`` sets ``HEARTBEAT_TIMEOUT_MS`` to that wall time at ``speed``.
+cycles: ``heartbeat_timeout_s`` sets ``HEARTBEAT_TIMEOUT_MS`` to that wall time at ``speed``,
+``owner_timeout_s`` likewise ``OWNER_TIMEOUT_MS`` (the owner silence that frees its claim).
 """
 
 from __future__ import annotations
@@ -49,14 +50,15 @@ from cableref.plc.interface import (
     HEARTBEAT_TIMEOUT_MS,
     INTERFACE_VERSION,
     MAX_CABLES,
+    OWNER_TIMEOUT_MS,
     PLC_REPORTED,
     SYM_COMMAND,
     SYM_INTERFACE_VERSION,
     SYM_PC_HEARTBEAT,
     SYM_STATUS,
+    CableRefHeartbeat,
     CableRefStatus,
     PlcErrorId,
-    State,
 )
 from cableref.plc.project import default_project
 from cableref.plc.stexec import Sources, StRuntimeError, build, load_sources
@@ -159,7 +161,8 @@ class LatchedCommand:
     command: int
     chunk_start: int
     chunk_count: int
-    error_id: int
+    error_id: int  # the command's result (ack_result): NONE, NOT_OWNER or the error it raised
+    client_id: int = 0
 
 
 class TrajectoryCnc:
@@ -261,6 +264,7 @@ class SimulatedPlc:
         initial_pose: ArrayLike | None = None,
         speed: float = 1.0,
         heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_MS / 1000.0,
+        owner_timeout_s: float = OWNER_TIMEOUT_MS / 1000.0,
         max_batch: int = 200,
         interface_version: int = INTERFACE_VERSION,
         project: Path | None = None,
@@ -281,6 +285,7 @@ class SimulatedPlc:
         self.ams_port = ams_port
         self.speed = float(speed)
         self.heartbeat_timeout_s = float(heartbeat_timeout_s)
+        self.owner_timeout_s = float(owner_timeout_s)
         self.max_batch = int(max_batch)
         self.bind_timeout_s = float(bind_timeout_s)
         self.boot_id = random.randrange(1, 2**32)
@@ -288,10 +293,13 @@ class SimulatedPlc:
         self.fault: StRuntimeError | None = None
         self.cnc = TrajectoryCnc(robot, pose)
         # The PLC logic is the shipped FB, translated once; the heartbeat timeout (a count of
-        # cycles on the PLC) is heartbeat_timeout_s of wall time at this speed.
+        # cycles on the PLC) is heartbeat_timeout_s of wall time at this speed; so is the owner's.
         constants = {
             "GVL_CableRefParams.HEARTBEAT_TIMEOUT_MS": max(
                 round(self.heartbeat_timeout_s * self.speed / CYCLE_S), 1
+            ),
+            "GVL_CableRefParams.OWNER_TIMEOUT_MS": max(
+                round(self.owner_timeout_s * self.speed / CYCLE_S), 1
             ),
             "GVL_CableRefParams.INTERFACE_VERSION": int(interface_version),
         }
@@ -318,7 +326,9 @@ class SimulatedPlc:
         sizes = {n: ctypes.sizeof(t) for n, t in type(self._gvl)._fields_}
         self._cmd_var = _make_variable(SYM_COMMAND, sizes["stCommand"], "ST_CableRefCommand")
         self._status_var = _make_variable(SYM_STATUS, sizes["stStatus"], "ST_CableRefStatus")
-        self._hb_var = _make_variable(SYM_PC_HEARTBEAT, 4, "UDINT")
+        self._hb_var = _make_variable(
+            SYM_PC_HEARTBEAT, ctypes.sizeof(CableRefHeartbeat), "ST_CableRefHeartbeat"
+        )
         self._version_var = _make_variable(SYM_INTERFACE_VERSION, 4, "UDINT")
         self._version_var.value = struct.pack("<I", self._gvl.nInterfaceVersion)
         for v in (self._cmd_var, self._status_var, self._hb_var, self._version_var):
@@ -491,7 +501,7 @@ class SimulatedPlc:
                 self._cmd_seen = raw
             hb = self._hb_var.value
             if hb is not self._hb_seen:
-                gvl.nPcHeartbeat = struct.unpack("<I", hb)[0]
+                ctypes.memmove(ctypes.addressof(gvl.stPcHeartbeat), hb, len(hb))
                 self._hb_seen = hb
             fbv.bOperatorHalt = self._halt_request
             self._halt_request = False
@@ -502,9 +512,15 @@ class SimulatedPlc:
                 self.plant.command_lengths(self._setpoints.copy())
             if st.seq_ack != seq:
                 cmd = gvl.stCommand
-                err = st.error_id if st.state == State.ERROR and st.error_seq == st.seq_ack else 0
                 self._latched.append(
-                    LatchedCommand(st.seq_ack, cmd.command, cmd.chunk_start, cmd.chunk_count, err)
+                    LatchedCommand(
+                        st.seq_ack,
+                        cmd.command,
+                        cmd.chunk_start,
+                        cmd.chunk_count,
+                        st.ack_result,
+                        cmd.client_id,
+                    )
                 )
             if st.move_seq != move:
                 self._moves.append((st.move_seq, st.active_command))

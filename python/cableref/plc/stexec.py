@@ -294,6 +294,9 @@ def _build_types(src: Sources, decls: list[tuple[str, Path, Any]]) -> None:
 
 def _int_literal(node: Any) -> int:
     text = str(node.value).replace("_", "")
+    radix = getattr(node, "base", None)  # blark keeps 16#FF as value "FF", base 16
+    if isinstance(radix, int) and radix != 10:
+        return int(text, radix)
     base = {"2#": 2, "8#": 8, "16#": 16}
     for prefix, b in base.items():
         if prefix in text:
