@@ -31,6 +31,7 @@ def _chunk(robot: cr.Robot, seq: int, start: int, total: int) -> bytes:
     c.head = c.tail = seq
     c.command = Command.MOVE_CABLES
     c.n_cables = robot.n_cables
+    c.client_id = 1  # the first command claims the PLC; the later ones are the owner's
     c.total_count, c.chunk_start, c.chunk_count = total, start, 60
     c.setpoints[:480] = np.tile(robot.ik(np.zeros(6)), 60).tolist()
     return bytes(c)
