@@ -387,6 +387,101 @@ def test_cli_unreachable_plc_is_one_line(tmp_path: Path, command: list[str]) -> 
     assert lines[0].startswith("error: connecting to the PLC at 127.0.0.1"), lines
 
 
+def _signal_in_a_move(
+    proc: subprocess.Popen[str], observer: Any, signum: int, margin: int = 150
+) -> bool:
+    """Send ``signum`` once the PLC (seen through ``observer``, an ``AdsController`` that only
+    reads) runs a move with at least ``margin`` set-points to go; True when it was sent so
+    (else it is sent when the process has exited or after the wait, and False)."""
+    from cableref.plc import State
+
+    def in_move() -> bool:
+        st = observer.status()
+        return bool(st.state == State.BUSY and st.total_count - st.ring_read >= margin)
+
+    moving = False
+
+    def seen() -> bool:
+        nonlocal moving
+        moving = in_move()
+        return moving or proc.poll() is not None
+
+    try:
+        wait_for(seen, 120.0, "a move on the PLC")
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signum)
+    return moving
+
+
+def test_cli_signal_during_the_rog_probe_moves_halts_and_writes_the_record(
+    tmp_path: Path, recorded: Path
+) -> None:
+    """`home --estimate-rog` over ADS, Ctrl-C during a probe move (before the loop): the PLC's
+    HALT, the end record (phase rog_estimate) and the report, exit 130."""
+    from cableref.app.cell import load_cell
+    from cableref.plc import AdsController
+
+    port = free_port()
+    cell = ads_cell(tmp_path, port, "pose")
+    served = Served(tmp_path, recorded, port)
+    try:
+        run_dir = tmp_path / "run"
+        robot = load_cell(cell).robot
+        with AdsController(robot, claim=False) as observer:
+            proc = cli(
+                ["home", "--cell", str(cell), "--estimate-rog", "--out", str(run_dir)], tmp_path
+            )
+            try:
+                assert _signal_in_a_move(proc, observer, signal.SIGINT), proc.communicate()
+            finally:
+                rc, _out, err = finish(proc)
+            assert rc == 130, err
+            assert "Traceback" not in err
+            end = check_stopped_run(run_dir, "interrupted", ("acknowledged",))
+            assert end["phase"] == "rog_estimate" and end["iterations"] == 0, end
+            assert not records(run_dir, Event.COMMAND)  # the loop never started
+            st = observer.status()
+            # halted in the probe move (IDLE, not DONE), not by the heartbeat watchdog; released
+            assert st.state == 0 and st.error_id == 0 and st.owner_id == 0
+            assert st.ring_read < st.total_count
+    finally:
+        served.stop()
+
+
+def test_cli_signal_during_the_demo_perturbation_halts_and_writes_the_record(
+    tmp_path: Path,
+) -> None:
+    """`demo facade --network`: SIGTERM while the perturbation moves the platform (before the
+    loop): the HALT, the end record (phase perturbation) and the report, exit 143."""
+    from cableref.app.cell import load_cell
+    from cableref.plc import AdsController
+
+    wait_port_free()
+    cell = short_cell(tmp_path, "facade")
+    run_dir = tmp_path / "run"
+    proc = cli(
+        ["demo", "facade", "--network", "--cell", str(cell), "--out", str(run_dir)], tmp_path
+    )
+    try:
+        # the demo's own simulated PLC serves once the network record is written
+        wait_for(
+            lambda: bool(records(run_dir, Event.NETWORK)) or proc.poll() is not None,
+            120.0,
+            "the demo's network",
+        )
+        assert proc.poll() is None, proc.communicate()
+        with AdsController(load_cell(cell).robot, claim=False) as observer:
+            assert _signal_in_a_move(proc, observer, signal.SIGTERM, margin=100)
+    finally:
+        rc, _out, err = finish(proc)
+    assert rc == 143, err
+    assert "Traceback" not in err
+    assert records(run_dir, Event.TARGET) and not records(run_dir, Event.PERTURBED)
+    end = check_stopped_run(run_dir, "interrupted", ("acknowledged",))
+    assert end["phase"] == "perturbation" and end["iterations"] == 0, end
+
+
 def test_cli_plc_in_error_is_refused_before_measuring_then_reset(tmp_path: Path) -> None:
     from cableref.app.cell import load_cell
     from cableref.plc import AdsController, PlcErrorId, SimulatedPlc

@@ -151,9 +151,9 @@ def run_demo(
 
         # 2. The perturbation (drawn from the seed, or as given).
         d_mm, d_deg = default_perturbation(cfg)
-        with halting_on_error(controller):
+        with halting_on_error(controller, log, clock=clock, phase="perturbation"):
             perturb(drift, controller, cfg.mounting, d_mm, d_deg, cfg.limits)
-        clock.sleep(cfg.procedure.settle_s)
+            clock.sleep(cfg.procedure.settle_s)
         before = error_entry(cell.true_pose, truth)
         log.write(
             Event.PERTURBED,

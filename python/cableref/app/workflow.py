@@ -66,7 +66,7 @@ class ReferencingRun:
         """``R_og`` from probe moves (Kabsch) at the current pose, logged as ``rog_estimate``
         with the fields ``extra`` gives (the demo adds its error against the simulator's truth)."""
         cfg = rt.config
-        with halting_on_error(rt.controller):
+        with halting_on_error(rt.controller, self.log, clock=rt.clock, phase="rog_estimate"):
             est = estimate_rog(
                 rt.controller,
                 rt.source,
@@ -75,6 +75,7 @@ class ReferencingRun:
                 proc=cfg.procedure,
                 limits=cfg.limits,
                 mounting=cfg.mounting,
+                log=self.log,
             )
         self.rog_estimate = est
         self.log.write(Event.ROG_ESTIMATE, **est.to_dict(), **(extra(est) if extra else {}))

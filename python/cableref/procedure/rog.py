@@ -40,8 +40,9 @@ from cableref.base.errors import CablerefError, InputError, ProcedureError
 from cableref.camera.base import FrameSource
 from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.controller import Controller, move_to
+from cableref.procedure.log import RunLog
 from cableref.procedure.measure import Measurement
-from cableref.procedure.run import measure
+from cableref.procedure.run import halting_on_error, measure
 from cableref.robot.rotation import angle_between, euler_from_matrix, exp, log, matrix_from_euler
 from cableref.robot.trajectory import MotionLimits
 from cableref.vision import PoseSensor
@@ -222,6 +223,7 @@ def estimate_rog(
     repeats: int = 1,
     rotate_probes: bool = False,
     step_deg: float = 0.5,
+    log: RunLog | None = None,
 ) -> RogEstimate:
     """Estimate ``R_og`` from probe moves about the current commanded pose.
 
@@ -231,6 +233,8 @@ def estimate_rog(
     The platform goes back to the start pose at the end, also when a probe fails. Raises
     ``CablerefError`` on bad input and ``ProcedureError`` when the probes do not fit a rotation
     (observed displacements off by more than a third of a step, or scaled by more than 20 %).
+    An exception during the probes (Ctrl-C, SIGTERM, a lost link) halts the controller; with
+    ``log`` the run's ``end`` record (phase ``rog_estimate``) says so and how the halt went.
     """
     if isinstance(step_m, bool) or not isinstance(step_m, int | float):
         raise InputError(f"step_m: must be a number, got {step_m!r}")
@@ -261,19 +265,19 @@ def estimate_rog(
             raise ProcedureError(f"R_og probe {what}: {exc}") from exc
 
     groups: list[_Group] = []
-    try:
-        for _ in range(repeats):
-            groups.append(_probe_repeat(go, start, step_m, step_rad, rotate_probes, measure))
-    except CablerefError:
+    # one halt for any exception, its outcome in the end record (a halt here and another one in
+    # the caller would record the second's "not_needed")
+    with halting_on_error(controller, log, clock=clock, phase="rog_estimate"):
         try:
-            go(start, "return to the start pose")
+            for _ in range(repeats):
+                groups.append(_probe_repeat(go, start, step_m, step_rad, rotate_probes, measure))
         except CablerefError:
-            controller.halt()
-        raise
-    except BaseException:
-        controller.halt()
-        raise
-    go(start, "return to the start pose")
+            try:
+                go(start, "return to the start pose")
+            except CablerefError:
+                controller.halt()
+            raise
+        go(start, "return to the start pose")
 
     R_og, A, B, n_params = _solve(groups, step_m, step_rad)
     E = B @ R_og.T - A  # residuals in H_O, in steps

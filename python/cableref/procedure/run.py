@@ -224,18 +224,65 @@ def halt_result(value: object) -> HaltResult:
 
 
 @contextlib.contextmanager
-def halting_on_error(controller: Controller) -> Iterator[None]:
+def halting_on_error(
+    controller: Controller,
+    log: RunLog | None = None,
+    *,
+    clock: Clock | None = None,
+    phase: str = "",
+) -> Iterator[None]:
     """Moves outside the loop (probe moves, a demo's perturbation) end like the loop's: an
-    exception halts the controller (shielded from a second Ctrl-C) before it propagates."""
+    exception halts the controller (shielded from a second Ctrl-C or SIGTERM) before it
+    propagates, and with ``log`` the run's ``end`` record says how (its status by the exception,
+    ``halt``, ``phase``: what the run was doing), unless the log has one already."""
+    start: F64 | None = None
+    t0 = 0.0
+    if log is not None:
+        start = np.asarray(controller.commanded_pose(), dtype=np.float64).copy()
+        t0 = clock.now() if clock is not None else 0.0
     try:
         yield
     except BaseException as exc:
         with deferred_signals():
+            halt: HaltResult = "timed_out"
             try:
-                controller.halt()
+                halt = halt_result(controller.halt())
             except Exception as halt_exc:  # noqa: BLE001 - exc is what matters
                 exc.add_note(f"halting the controller failed too: {halt_exc}")
+            if log is not None and start is not None:
+                try:
+                    _end_outside_the_loop(log, controller, clock, exc, halt, phase, start, t0)
+                except Exception as log_exc:  # noqa: BLE001
+                    exc.add_note(f"writing the end record failed too: {log_exc}")
         raise
+
+
+def _end_outside_the_loop(
+    log: RunLog,
+    controller: Controller,
+    clock: Clock | None,
+    exc: BaseException,
+    halt: HaltResult,
+    phase: str,
+    start: F64,
+    t0: float,
+) -> None:
+    if any(r.get("event") == Event.END for r in log.records):
+        return  # the loop (or an inner phase) wrote it
+    try:
+        final = np.asarray(controller.commanded_pose(), dtype=np.float64)
+    except DeviceError:
+        final = start  # a lost link must not cost the end record
+    res = ReferenceResult(
+        status=_status_of(exc),
+        iterations=0,
+        message=f"{phase + ': ' if phase else ''}{type(exc).__name__}: {exc}",
+        start_pose=start,
+        final_commanded=final,
+        elapsed_s=(clock.now() - t0) if clock is not None else 0.0,
+        halt=halt,
+    )
+    log.write(Event.END, **res.to_dict(), phase=phase)
 
 
 def _status_of(exc: BaseException) -> RunStatus:
