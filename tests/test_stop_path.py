@@ -12,6 +12,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -349,13 +350,23 @@ def test_cli_plc_killed_mid_move_is_link_lost_in_one_line(tmp_path: Path, record
     try:
         run_dir = tmp_path / "run"
         proc = cli(["home", "--cell", str(cell), "--out", str(run_dir), "--quiet"], tmp_path)
+        seen: list[tuple[float, str]] = []  # stderr lines as they come, with their time
+
+        def pump() -> None:
+            assert proc.stderr is not None
+            for ln in proc.stderr:
+                seen.append((time.monotonic(), ln))
+
+        reader = threading.Thread(target=pump, daemon=True)
+        reader.start()
         try:
             wait_for(lambda: moving(run_dir) or proc.poll() is not None, 120.0, "a move")
             assert proc.poll() is None, proc.communicate()
             time.sleep(0.15)  # the move is sent after its command record (see above)
             served.proc.send_signal(signal.SIGKILL)
             t_kill = time.monotonic()
-            rc, _out, err = finish(proc)
+            rc = proc.wait(timeout=60.0)
+            reader.join(timeout=10.0)
             # measured, not asserted (the reconnect window is 3 s): see the report of issue 18
             t_exit = time.monotonic() - t_kill
             t_end = records(run_dir, Event.END)[0]["t"] - t_kill  # the same monotonic clock
@@ -363,7 +374,14 @@ def test_cli_plc_killed_mid_move_is_link_lost_in_one_line(tmp_path: Path, record
         finally:
             if proc.poll() is None:
                 proc.kill()
+        err = "".join(ln for _, ln in seen)
         assert rc == 2, err
+        # the error line is said with the end record, not again once the report is written
+        # (a second or so later): it is the last line, and comes at the end record's time
+        t_line = [ts for ts, ln in seen if ln.startswith("error: ")]
+        assert len(t_line) == 1 and seen[-1][1].startswith("error: "), err
+        print(f"the error line {t_line[0] - t_kill - t_end:+.2f} s after the end record")
+        assert t_line[0] - t_kill - t_end < 0.5, err
         # The camera died with the process too and says so once per kind of error (its own
         # warnings); of the PLC, one line: no AdsLib output, no traceback.
         lines = [ln for ln in err.strip().splitlines() if not ln.startswith("camera http://")]

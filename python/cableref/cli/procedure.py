@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated, Any
@@ -12,7 +14,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from cableref.base.errors import InputError
+from cableref.base.errors import DeviceError, InputError
+from cableref.base.signals import Interrupted
 from cableref.cli._common import parse_floats, print_json
 from cableref.cli.ui import EXIT_HALTED, UiHostOpt, UiOpt, UiPortOpt, live_view
 
@@ -31,33 +34,88 @@ FastOpt = Annotated[
 ]
 
 
-def _progress(quiet: bool) -> Any:
-    """A progress callback printing one line per iteration (rich, on stderr)."""
-    if quiet:
-        return None
+#: End statuses of a run that an exception ended whose line the command line prints at exit.
+_SAID_ENDS = ("link_lost", "interrupted")
 
-    def cb(d: dict[str, Any]) -> None:
-        if d.get("event") == "measure":
-            e = ", ".join(f"{v:+.4f}" for v in d["euler_et_deg"])
-            p = ", ".join(f"{v:+.3f}" for v in d["dc_o_mm"])
+
+class _Progress:
+    """The progress callback: one line per iteration (rich, on stderr), and the run's end.
+
+    A run that a lost link or device or a stop signal ended is said once, when its end record is
+    written, in the very line the command line prints for that exception at exit (``error:
+    ...``); :func:`_said_once` then exits without printing it again. The report is written after
+    the end record (a second or two): the user's last line is the end, not the same error again
+    once the report is done. ``quiet``: no iteration lines and no end line, but that one (it is
+    the command's error line, which ``--quiet`` keeps)."""
+
+    def __init__(self, quiet: bool = False) -> None:
+        self.quiet = quiet
+        self.said_end = False
+
+    def __call__(self, d: dict[str, Any]) -> None:
+        _progress_line(d, self)
+
+
+def _exception_text(d: dict[str, Any]) -> str:
+    """The ended run's exception as the command line says it: the end record's message without
+    the phase and the exception's class it starts with (``rog_estimate: AdsPlcError: ...``)."""
+    msg = str(d["message"])
+    phase = d.get("phase")
+    if phase and msg.startswith(f"{phase}: "):
+        msg = msg[len(phase) + 2 :]
+    head, sep, rest = msg.partition(": ")
+    return rest if sep and head.isidentifier() else msg
+
+
+def _progress(quiet: bool) -> _Progress:
+    """A progress callback printing one line per iteration (none with ``quiet``)."""
+    return _Progress(quiet)
+
+
+@contextmanager
+def _said_once(progress: _Progress | None) -> Iterator[None]:
+    """A run whose end the progress already said (a lost link, a stop signal) exits with its
+    code and no second line."""
+    try:
+        yield
+    except DeviceError:
+        if progress is not None and progress.said_end:
+            raise typer.Exit(2) from None
+        raise
+    except Interrupted as exc:
+        if progress is not None and progress.said_end:
+            raise typer.Exit(exc.exit_code) from None
+        raise
+
+
+def _progress_line(d: dict[str, Any], state: _Progress) -> None:
+    if state.quiet and not (d.get("event") == "end" and d["status"] in _SAID_ENDS):
+        return
+    if d.get("event") == "measure":
+        e = ", ".join(f"{v:+.4f}" for v in d["euler_et_deg"])
+        p = ", ".join(f"{v:+.3f}" for v in d["dc_o_mm"])
+        console.print(
+            f"[bold]iter {d['iteration']:2d}[/bold]  E^T [{e}] deg  dc_O [{p}] mm  "
+            f"({d['n_frames']} frames) -> [cyan]{d['describe']}[/cyan]",
+            highlight=False,
+        )
+    elif d.get("event") == "end" and d["status"] in _SAID_ENDS:
+        state.said_end = True
+        text = escape(_exception_text(d))
+        line = f"[red]error:[/red] {text}" if d["status"] == "link_lost" else f"[yellow]{text}"
+        console.print(line, highlight=False, soft_wrap=True)
+    elif d.get("event") == "end":
+        colour = "green" if d["converged"] else "red"
+        text = escape(str(d["message"]))  # a message quotes user text: shown as it is
+        console.print(f"[{colour}]{d['status']}[/{colour}]: {text}", highlight=False)
+        learned = d.get("learned_rog_error_deg")
+        if learned is not None and learned > 1.0:
+            # The jacobian strategy copes, but the paper's would not: worth fixing the cell.
             console.print(
-                f"[bold]iter {d['iteration']:2d}[/bold]  E^T [{e}] deg  dc_O [{p}] mm  "
-                f"({d['n_frames']} frames) -> [cyan]{d['describe']}[/cyan]",
+                f"[yellow]the responses say the configured R_og is off by {learned:.1f} deg"
+                "[/yellow]: re-measure it, or estimate it with --estimate-rog",
                 highlight=False,
             )
-        elif d.get("event") == "end":
-            colour = "green" if d["converged"] else "red"
-            console.print(f"[{colour}]{d['status']}[/{colour}]: {d['message']}", highlight=False)
-            learned = d.get("learned_rog_error_deg")
-            if learned is not None and learned > 1.0:
-                # The jacobian strategy copes, but the paper's would not: worth fixing the cell.
-                console.print(
-                    f"[yellow]the responses say the configured R_og is off by {learned:.1f} deg"
-                    "[/yellow]: re-measure it, or estimate it with --estimate-rog",
-                    highlight=False,
-                )
-
-    return cb
 
 
 def _store(cfg: Any) -> Any:
@@ -338,7 +396,9 @@ def reference_cmd(
                 highlight=False,
             )
 
+    progress = _progress(quiet or json_out)
     with (
+        _said_once(progress),
         live_view(ui, ui_host, ui_port, f"cableref reference {name}") as view,
         open_cell(cfg, fast=fast, perturbed=True) as rt,
     ):
@@ -347,7 +407,7 @@ def reference_cmd(
             target,
             run_dir,
             estimate=estimate_rog,
-            progress=_progress(quiet or json_out),
+            progress=progress,
             on_estimate=said,
             watcher=view,
             dry_run=dry_run,
@@ -452,12 +512,16 @@ def _demo(scenario: str, **kw: Any) -> None:
     for k in range(repeat):
         seed = seed0 + k
         run_out = out if (out is None or repeat == 1) else out / f"seed{seed}"
-        with live_view(ui, ui_host, ui_port, f"cableref demo {scenario}, seed {seed}") as view:
+        progress = _progress(quiet or json_out or repeat > 1)
+        with (
+            _said_once(progress),
+            live_view(ui, ui_host, ui_port, f"cableref demo {scenario}, seed {seed}") as view,
+        ):
             s = run_demo(
                 scenario,
                 seed=seed,
                 out=run_out,
-                progress=_progress(quiet or json_out or repeat > 1),
+                progress=progress,
                 watcher=view,
                 **kw,
             )
