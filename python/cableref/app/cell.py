@@ -7,6 +7,7 @@ the key's name says otherwise (``threshold_angle_deg``, ``drift_mm``).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
@@ -24,7 +25,7 @@ from cableref.base.domain import (
     Mounting,
 )
 from cableref.base.errors import CablerefError, ConfigError
-from cableref.base.files import loads_toml, read_input_text
+from cableref.base.files import atomic_write_text, loads_toml, read_input_text
 from cableref.procedure.config import ProcedureConfig
 from cableref.robot import Robot
 from cableref.robot.rotation import matrix_from_euler
@@ -55,20 +56,35 @@ class CellConfig:
     ads: dict[str, Any]
     data_dir: Path
     sim: SimConfig = field(default_factory=SimConfig)
+    #: ``[camera] latency_ms``: how long the camera's image lags behind the platform, as
+    #: ``cableref camera latency`` measured it (None: not measured).
+    camera_latency_ms: float | None = None
 
     @property
     def R_og(self) -> F64:
         return matrix_from_euler([math.radians(v) for v in self.r_og_deg])
 
+    @property
+    def camera_latency_s(self) -> float | None:
+        """``[camera] latency_ms`` in seconds; None when the cell has none (settle_mode "still"
+        then assumes ``procedure.settle_s``)."""
+        return None if self.camera_latency_ms is None else self.camera_latency_ms / 1000.0
+
     def with_overrides(self, **kw: Any) -> CellConfig:
         return replace(self, **kw)
 
     def with_procedure(
-        self, *, strategy: str | None = None, quick_measure: bool = False
+        self,
+        *,
+        strategy: str | None = None,
+        quick_measure: bool = False,
+        settle: str | None = None,
     ) -> CellConfig:
         """The command line's procedure options over the file's: ``strategy`` (None keeps the
         file's); ``quick_measure``: stale frames skipped by their capture stamps instead of the
-        fixed settle, and windows ended once the standard error is a quarter of the thresholds."""
+        fixed settle (unless ``settle`` says otherwise), and windows ended once the standard
+        error is a quarter of the thresholds; ``settle``: the settle mode (``--settle``), None
+        keeps the file's (or quick_measure's)."""
         proc = self.procedure
         if strategy is not None:
             if strategy not in STRATEGIES:
@@ -76,8 +92,14 @@ class CellConfig:
                     f"--strategy: unknown strategy {strategy!r} (have: {', '.join(STRATEGIES)})"
                 )
             proc = replace(proc, strategy=strategy)
+        if settle is not None and settle not in SETTLE_MODES:
+            raise ConfigError(
+                f"--settle: unknown settle mode {settle!r} (have: {', '.join(SETTLE_MODES)})"
+            )
         if quick_measure:
             proc = replace(proc, settle_mode="timestamps", early_stop_fraction=0.25)
+        if settle is not None:
+            proc = replace(proc, settle_mode=settle)
         return replace(self, procedure=proc)
 
 
@@ -104,6 +126,8 @@ PROCEDURE_BOUNDS: dict[str, tuple[float, float]] = {
     "min_move_s": (0.0, 600.0),
     "frame_timeout_s": (0.0, 600.0),
     "vibration_settle_s": (0.0, 600.0),
+    "still_frames": (2, 1000),
+    "still_timeout_s": (0.0, 600.0),
     "max_total_correction_mm": (0.0, 10_000.0),
     "max_total_correction_deg": (0.0, 180.0),
 }
@@ -128,6 +152,8 @@ ADS_TIMEOUT_MAX_S = 600.0
 _AMS_NET_ID = re.compile(r"^\d{1,3}(\.\d{1,3}){5}$")
 #: The largest camera image side accepted (px): beyond any sensor, a bound on frame buffers.
 MAX_IMAGE_SIDE = 20_000
+#: The largest ``[camera] latency_ms`` accepted: a minute, far beyond any camera.
+MAX_LATENCY_MS = 60_000.0
 
 
 def _bounded(section: str, d: dict[str, Any], bounds: dict[str, tuple[float, float]]) -> None:
@@ -314,8 +340,17 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
     if not isinstance(cam, dict):
         raise ConfigError("camera: missing table [camera]")
     _reject_unknown(
-        "camera", cam, {"intrinsics", "image_size", "camera_matrix", "dist_coeffs", "source"}
+        "camera",
+        cam,
+        {"intrinsics", "image_size", "camera_matrix", "dist_coeffs", "source", "latency_ms"},
     )
+    latency_ms = None
+    if "latency_ms" in cam:
+        latency_ms = _number("camera.latency_ms", cam["latency_ms"], nonneg=True)
+        if latency_ms > MAX_LATENCY_MS:
+            raise ConfigError(
+                f"camera.latency_ms: must be in [0, {MAX_LATENCY_MS:g}], got {latency_ms:g}"
+            )
     if "intrinsics" in cam:
         camera = Camera.from_file(base / str(cam["intrinsics"]))
     else:
@@ -434,4 +469,69 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
         ads=ads,
         data_dir=ddir,
         sim=sim,
+        camera_latency_ms=latency_ms,
     )
+
+
+_TABLE_HEADER = re.compile(r"^\s*\[")
+_CAMERA_HEADER = re.compile(r"^\s*\[\s*camera\s*\]\s*(#.*)?$")
+_LATENCY_LINE = re.compile(r"^\s*latency_ms\s*=")
+
+
+def write_camera_latency(path: str | Path, latency_ms: float, comment: str = "") -> str:
+    """Set ``[camera] latency_ms`` in the cell file at ``path``, atomically, changing nothing else:
+    its line is replaced when there is one, else added after the last key of ``[camera]``; the
+    comments, the order and the other keys stay as they were (checked by parsing the new text:
+    the same tables and values apart from this one key). A symbolic link is followed, and the
+    file keeps its permissions. Returns the line written (``latency_ms = 1524.9  # comment``)."""
+    if not (math.isfinite(latency_ms) and 0.0 <= latency_ms <= MAX_LATENCY_MS):
+        raise ConfigError(
+            f"camera.latency_ms: must be in [0, {MAX_LATENCY_MS:g}], got {latency_ms}"
+        )
+    p = Path(path).resolve()
+    text = read_input_text(p, "cell file")
+    old = loads_toml(text, str(p))
+    nl = "\r\n" if "\r\n" in text else "\n"
+    lines = text.splitlines(keepends=True)
+    header = next((i for i, ln in enumerate(lines) if _CAMERA_HEADER.match(ln)), None)
+    if header is None:
+        raise ConfigError(
+            f"{p}: camera.latency_ms: the file has no [camera] table header to write it under "
+            f"(an inline table or dotted keys); add `latency_ms = {latency_ms:.1f}` by hand"
+        )
+    end = next(
+        (i for i in range(header + 1, len(lines)) if _TABLE_HEADER.match(lines[i])), len(lines)
+    )
+    line = f"latency_ms = {latency_ms:.1f}" + (f"  # {comment}" if comment else "")
+    existing = [i for i in range(header + 1, end) if _LATENCY_LINE.match(lines[i])]
+    if existing:
+        lines[existing[0]] = line + nl
+    else:
+        last = max(
+            (
+                i
+                for i in range(header, end)
+                if lines[i].strip() and not lines[i].lstrip().startswith("#")
+            ),
+            default=header,
+        )
+        if not lines[last].endswith(("\n", "\r")):
+            lines[last] += nl
+        lines.insert(last + 1, line + nl)
+    new_text = "".join(lines)
+    new = loads_toml(new_text, f"{p} (as it would be written)")
+    cam_old = {k: v for k, v in old.get("camera", {}).items() if k != "latency_ms"}
+    cam_new = dict(new.get("camera", {}))
+    written = cam_new.pop("latency_ms", None)
+    rest_old = {k: v for k, v in old.items() if k != "camera"}
+    rest_new = {k: v for k, v in new.items() if k != "camera"}
+    if written != round(latency_ms, 1) or cam_old != cam_new or rest_old != rest_new:
+        raise ConfigError(
+            f"{p}: camera.latency_ms: could not be written without changing the rest of the "
+            f"file; add `latency_ms = {latency_ms:.1f}` under [camera] by hand"
+        )
+    mode = p.stat().st_mode & 0o7777
+    atomic_write_text(p, new_text)
+    with contextlib.suppress(OSError):
+        os.chmod(p, mode)
+    return line

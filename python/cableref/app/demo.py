@@ -62,6 +62,8 @@ def run_demo(
     watcher: RunWatcher | None = None,
     dry_run: bool = False,
     confirm: Confirm | None = None,
+    settle: str | None = None,
+    capture_stamps: bool | None = None,
 ) -> dict[str, Any]:
     """Run one demo; returns the JSON object the CLI prints.
 
@@ -72,6 +74,9 @@ def run_demo(
 
     ``quick_measure``: skip stale frames by their capture stamps instead of a fixed settle, and
     end each measurement window once the standard error is a quarter of the thresholds.
+    ``settle``: the settle mode (``fixed``, ``timestamps``, ``still``) over the cell's and
+    quick_measure's. ``capture_stamps``: False makes the simulated camera withhold its capture
+    stamps (``[sim] capture_stamps = false``); None keeps the cell's.
 
     ``camera_preset``: ``"default"`` or ``"paper"`` instead of the cell's ``[sim] camera``
     (:mod:`cableref.sim.camera_presets`: the paper's wireless camera, with vibration).
@@ -103,7 +108,11 @@ def run_demo(
         sim = type(sim)(**{**sim.__dict__, "drift_mm": tuple(float(v) for v in drift_mm)})
     if drift_deg is not None:
         sim = type(sim)(**{**sim.__dict__, "drift_deg": tuple(float(v) for v in drift_deg)})
-    cfg = cfg.with_overrides(sim=sim).with_procedure(strategy=strategy, quick_measure=quick_measure)
+    if capture_stamps is not None:
+        sim = type(sim)(**{**sim.__dict__, "capture_stamps": bool(capture_stamps)})
+    cfg = cfg.with_overrides(sim=sim).with_procedure(
+        strategy=strategy, quick_measure=quick_measure, settle=settle
+    )
     clock = VirtualClock() if fast and not network else RealClock()
     cell = SimCell(cfg, clock)
 
@@ -202,6 +211,8 @@ def run_demo(
             "run_dir": str(run_dir),
             "seed": sim.seed,
             "camera_preset": sim.camera,
+            "settle_mode": cfg.procedure.settle_mode,
+            "capture_stamps": sim.capture_stamps,
             "error_before": before,
             "error_after": after,
             "rog_error_deg": list(sim.rog_error_deg),

@@ -112,6 +112,7 @@ class ReferencingRun:
             stop=stop,
             dry_run=dry_run,
             confirm=confirm,
+            camera_latency_s=cfg.camera_latency_s,
         )
         return self.result
 

@@ -18,8 +18,11 @@ StrategyName = Literal["paper", "geodesic", "jacobian"]
 STRATEGIES: tuple[StrategyName, ...] = get_args(StrategyName)
 
 #: How a measurement waits after a move: "fixed" waits ``settle_s`` (the paper); "timestamps"
-#: skips the frames captured before the move ended plus ``vibration_settle_s``.
-SettleMode = Literal["fixed", "timestamps"]
+#: skips the frames captured before the move ended plus ``vibration_settle_s`` (it needs the
+#: camera's capture stamps); "still" needs no stamps: it counts only the frames that arrive the
+#: camera's latency after the move ended, and starts once the measured pose has held still
+#: within the sensor's noise for ``still_frames`` frames in a row.
+SettleMode = Literal["fixed", "timestamps", "still"]
 SETTLE_MODES: tuple[SettleMode, ...] = get_args(SettleMode)
 
 #: Where the commands go: the simulated cell in process, or a TwinCAT PLC over ADS.

@@ -84,3 +84,92 @@ def probe_cmd(
     for name, value in rows:
         table.add_row(name, value)
     Console().print(table)
+
+
+@camera_app.command("latency")
+def latency_cmd(
+    cell: Annotated[Path, typer.Option("--cell", help="Cell config (TOML); written to.")],
+    probe_mm: Annotated[
+        float,
+        typer.Option(
+            "--probe-mm",
+            help="Size of the probe move (mm; saturated at procedure.saturation_position_mm).",
+        ),
+    ] = 2.0,
+    axis: Annotated[str, typer.Option("--axis", help="Axis of H_O to probe along: x, y or z.")] = (
+        "x"
+    ),
+    repeat: Annotated[
+        int, typer.Option("--repeat", help="Probe moves out and back, each timed.")
+    ] = 3,
+    probe_s: Annotated[
+        float, typer.Option("--probe-s", help="Least duration of each probe move (s).")
+    ] = 1.0,
+    write: Annotated[
+        bool,
+        typer.Option(
+            "--write/--no-write",
+            help="Store the median as [camera] latency_ms in the cell file (atomically, the rest "
+            "of the file unchanged).",
+        ),
+    ] = True,
+    fast: Annotated[
+        bool,
+        typer.Option(
+            "--fast/--real-time", help="Virtual clock (seconds) or wall clock (simulator)."
+        ),
+    ] = True,
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Measure how long the camera's image lags behind the platform, and store it in the cell.
+
+    Small probe moves of the cell's controller along an axis of H_O and back (each checked
+    against the limits before anything moves; the controller is halted on every error and on
+    Ctrl-C), timed in the image. Prints the latency (the median, with its spread over the moves)
+    and writes it as [camera] latency_ms, which settle_mode "still" (--settle still) waits
+    before it counts a frame.
+    """
+    from rich.console import Console
+
+    from cableref.app.cell import load_cell
+    from cableref.app.latency import cell_latency
+
+    err = Console(stderr=True)
+    cfg = load_cell(cell)
+
+    def said(line: str) -> None:
+        if not json_out:
+            err.print(line, markup=False, highlight=False, soft_wrap=True)
+
+    out = cell_latency(
+        cfg,
+        fast=fast,
+        probe_mm=probe_mm,
+        axis=axis,
+        repeats=repeat,
+        probe_s=probe_s,
+        write=write,
+        progress=said,
+    )
+    if json_out:
+        print_json(out)
+        return
+    sat = " (saturated)" if out["saturated"] else ""
+    Console().print(
+        f"camera latency {out['latency_ms']:.1f} ms, spread {out['spread_ms']:.1f} ms "
+        f"(min {out['min_ms']:.1f}, max {out['max_ms']:.1f}) over {len(out['samples_ms'])} probe "
+        f"moves of {out['probe_mm']:g} mm{sat} along {out['axis']} ({out['move_s']:.2f} s each)",
+        markup=False,
+        highlight=False,
+        soft_wrap=True,
+    )
+    w = out["written"]
+    if w is None:
+        Console().print("not written (--no-write)", markup=False, highlight=False, soft_wrap=True)
+    else:
+        Console().print(
+            f"wrote {w['key']} into {w['file']}: {w['line']}",
+            markup=False,
+            highlight=False,
+            soft_wrap=True,
+        )

@@ -246,6 +246,18 @@ QuickOpt = Annotated[
 ]
 
 
+SettleOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--settle",
+        help="How a measurement waits after a move: fixed (settle_s), timestamps (by the "
+        "camera's capture stamps) or still (no stamps needed: after the camera's latency, once "
+        "the pose holds still within the sensor's noise). Default: the cell's settle_mode, or "
+        "timestamps with --quick-measure.",
+    ),
+]
+
+
 DryRunOpt = Annotated[
     bool,
     typer.Option(
@@ -311,6 +323,7 @@ def reference_cmd(
     ui_port: UiPortOpt = 0,
     dry_run: DryRunOpt = False,
     confirm: ConfirmOpt = False,
+    settle: SettleOpt = None,
 ) -> None:
     """Reference the platform to a stored target (the paper's look-and-move procedure).
 
@@ -321,7 +334,9 @@ def reference_cmd(
     from cableref.app.runtime import open_cell
     from cableref.app.workflow import reference_cell
 
-    cfg = load_cell(cell).with_procedure(strategy=strategy, quick_measure=quick_measure)
+    cfg = load_cell(cell).with_procedure(
+        strategy=strategy, quick_measure=quick_measure, settle=settle
+    )
     target = _store(cfg).load(name)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%f")
     run_dir = out if out is not None else cfg.data_dir / "runs" / f"{stamp}-{name}"
@@ -392,6 +407,7 @@ def home_cmd(
     ui_port: UiPortOpt = 0,
     dry_run: DryRunOpt = False,
     confirm: ConfirmOpt = False,
+    settle: SettleOpt = None,
 ) -> None:
     """Homing: reference to the target named 'home' (exit codes as for reference)."""
     reference_cmd(
@@ -409,6 +425,7 @@ def home_cmd(
         ui_port,
         dry_run,
         confirm,
+        settle,
     )
 
 
@@ -550,6 +567,16 @@ def _demo_command(scenario: str) -> Any:
         ui_port: UiPortOpt = 0,
         dry_run: DryRunOpt = False,
         confirm: ConfirmOpt = False,
+        settle: SettleOpt = None,
+        no_capture_stamps: Annotated[
+            bool,
+            typer.Option(
+                "--no-capture-stamps",
+                help="The simulated camera withholds its capture stamps (as [sim] "
+                "capture_stamps = false): frames carry no capture time, as with most USB and IP "
+                "cameras.",
+            ),
+        ] = False,
     ) -> None:
         _demo(
             scenario,
@@ -574,6 +601,8 @@ def _demo_command(scenario: str) -> Any:
             ui_port=ui_port,
             dry_run=dry_run,
             confirm=confirm,
+            settle=settle,
+            capture_stamps=False if no_capture_stamps else None,
         )
 
     cmd.__doc__ = {

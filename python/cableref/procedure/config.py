@@ -32,8 +32,14 @@ class ProcedureConfig:
     frame_timeout_s: float = 5.0
     #: "fixed": wait settle_s after a move (the paper); "timestamps": skip the frames the camera
     #: captured before the move ended plus vibration_settle_s, and start measuring at once.
+    #: "still": count only the frames arriving the camera's latency (``[camera] latency_ms``;
+    #: ``settle_s`` when the cell has none) after the move ended, and start measuring once the
+    #: pose measured from them has held still within the sensor's noise for ``still_frames``
+    #: frames in a row; status ``not_still`` when it has not within ``still_timeout_s``.
     settle_mode: SettleMode = "fixed"
     vibration_settle_s: float = 0.3
+    still_frames: int = 4
+    still_timeout_s: float = 10.0
     #: End a window once every standard error is below this fraction of its threshold (0: off).
     early_stop_fraction: float = 0.0
     #: Strategy jacobian: a rough guess of the lever arm from P to P' in H_P (m), a tape-measure

@@ -36,7 +36,7 @@ from cableref.procedure.correction import (
     measurement_noise,
 )
 from cableref.procedure.log import Event, RunLog
-from cableref.procedure.measure import Measurement, measure_window
+from cableref.procedure.measure import Measurement, NotStill, StillSettle, measure_window
 from cableref.procedure.stop import StopRequest
 from cableref.procedure.targets import Target
 from cableref.robot.rotation import (
@@ -59,7 +59,8 @@ Confirm = Callable[[Step, Trajectory], bool]
 #: lost link or device (``link_lost``), Ctrl-C or SIGTERM (``interrupted``), anything else
 #: (``error``); ``halted``: a :class:`~cableref.procedure.stop.StopRequest` (the live view's HALT
 #: button); ``dry_run``: the first correction planned and checked, nothing sent; ``declined``: a
-#: move refused when asked (``confirm``).
+#: move refused when asked (``confirm``); ``not_still``: settle_mode "still" saw the pose hold
+#: still within the sensor's noise nowhere within ``still_timeout_s`` after a move.
 RunStatus = Literal[
     "converged",
     "max_iterations",
@@ -75,6 +76,7 @@ RunStatus = Literal[
     "halted",
     "dry_run",
     "declined",
+    "not_still",
 ]
 
 
@@ -138,7 +140,11 @@ def measure(
     proc: ProcedureConfig,
     mounting: Mounting,
     fresh_after: float | None = None,
+    still: StillSettle | None = None,
 ) -> Measurement:
+    """One measurement phase with the cell's procedure settings; settle_mode "timestamps"
+    refuses frames without capture stamps (``ConfigError``), and ``still`` (settle_mode
+    "still") starts the window once the pose holds still."""
     f = proc.early_stop_fraction
     return measure_window(
         source,
@@ -154,6 +160,8 @@ def measure(
         early_stop=(f * proc.threshold_position_mm, f * proc.threshold_angle_deg)
         if f > 0
         else None,
+        require_stamps=proc.settle_mode == "timestamps",
+        still=still,
     )
 
 
@@ -173,6 +181,7 @@ def run_reference(
     stop: StopRequest | None = None,
     dry_run: bool = False,
     confirm: Confirm | None = None,
+    camera_latency_s: float | None = None,
 ) -> ReferenceResult:
     """Bring the measured relative pose back to ``target`` (the paper's procedure, or the
     strategy of ``proc``).
@@ -186,7 +195,13 @@ def run_reference(
 
     ``dry_run``: measure, compute and check the first correction and its trajectory (the limits,
     the envelope), log it as a ``command`` record and end with status ``dry_run``; nothing is
-    sent. ``confirm``: asked before every move; False ends the run with status ``declined``."""
+    sent. ``confirm``: asked before every move; False ends the run with status ``declined``.
+
+    ``camera_latency_s`` (settle_mode "still"): how long the camera's image lags behind the
+    platform (``cableref camera latency``); None (not measured): ``proc.settle_s``, the time the
+    fixed settle trusts to be longer than the camera's delay. A settle_mode "timestamps" with a
+    camera whose frames carry no capture stamps is refused (``ConfigError``) at the first frame,
+    before anything moves."""
     if target.mounting != mounting:
         raise InputError(
             f"target {target.name!r} was recorded with mounting {target.mounting!r}, "
@@ -208,6 +223,7 @@ def run_reference(
         stop,
         dry_run=dry_run,
         confirm=confirm,
+        latency_s=proc.settle_s if camera_latency_s is None else float(camera_latency_s),
     ).run()
 
 
@@ -269,8 +285,14 @@ class _Referencing:
     moves: int = 0
     history: list[dict[str, Any]] = field(default_factory=list)
     err: PoseError | None = None
+    #: settle_mode "still": the camera's latency (s).
+    latency_s: float = 2.0
     #: settle_mode "timestamps": the capture time the next window's frames must be taken after.
     fresh_after: float | None = None
+    #: settle_mode "still": frames arriving before this time are not counted (move end + latency).
+    still_after: float | None = None
+    #: The per-frame spread (mm, deg; camera axes) of the last window.
+    noise: tuple[F64, F64] = field(default_factory=lambda: (np.zeros(3), np.zeros(3)))
     ended: bool = False
 
     def __post_init__(self) -> None:
@@ -330,9 +352,20 @@ class _Referencing:
         if self.clock.now() - self.t0 > proc.timeout_s:
             return self._stop("timeout", f"not converged within timeout_s = {proc.timeout_s} s")
         try:
-            m = measure(self.source, self.sensor, self.clock, proc, self.mounting, self.fresh_after)
+            m = measure(
+                self.source,
+                self.sensor,
+                self.clock,
+                proc,
+                self.mounting,
+                self.fresh_after,
+                still=self._still(),
+            )
+        except NotStill as exc:
+            return self._stop("not_still", str(exc))
         except ProcedureError as exc:
             return self._stop("pattern_lost", str(exc))
+        self.noise = (m.estimate.std_mm, m.estimate.std_deg)
         err = pose_error(self.R_og, m.R_gp, self.target.R, m.c, self.target.c)
         self.err = err
         step = self.strategy.decide(err, measurement_noise(m.estimate, self.mounting, self.params))
@@ -378,6 +411,28 @@ class _Referencing:
             return self._finish("declined", f"declined before sending: {step.describe()}")
         self._move(traj, step)
         return None
+
+    def _still(self) -> StillSettle | None:
+        """settle_mode "still" after a move: the settle of the next window, with the sensor's
+        noise as the target recorded it (per frame, 1 sigma), else as this run's last window
+        measured it."""
+        if self.still_after is None:
+            return None
+        spread = self.target.spread if isinstance(self.target.spread, dict) else {}
+        try:
+            mm = np.asarray(spread["std_mm"], np.float64).reshape(3)
+            deg = np.asarray(spread["std_deg"], np.float64).reshape(3)
+            if not (np.all(np.isfinite(mm)) and np.all(np.isfinite(deg))):
+                raise ValueError("not finite")
+        except (KeyError, TypeError, ValueError):
+            mm, deg = self.noise
+        return StillSettle(
+            after=self.still_after,
+            noise_mm=(float(mm[0]), float(mm[1]), float(mm[2])),
+            noise_deg=(float(deg[0]), float(deg[1]), float(deg[2])),
+            frames=self.proc.still_frames,
+            timeout_s=self.proc.still_timeout_s,
+        )
 
     def _dry_run(self, traj: Trajectory, step: Step) -> ReferenceResult:
         """The first correction, planned and checked, logged and reported; nothing is sent."""
@@ -430,6 +485,7 @@ class _Referencing:
             "t_end": m.t_end,
             "step": step.to_dict(),
             "commanded": self.controller.commanded_pose().tolist(),
+            **({"settle": m.settle.to_dict()} if m.settle is not None else {}),
         }
         self.history.append(rec)
         self.log.write(Event.MEASURE, **rec)
@@ -437,8 +493,9 @@ class _Referencing:
             self.progress({"event": "measure", **rec, "describe": step.describe()})
 
     def _move(self, traj: Trajectory, step: Step) -> None:
-        """Send the checked move, wait for it, then settle (a fixed time, or by the camera's
-        capture stamps: the next window skips the frames taken before the move ended)."""
+        """Send the checked move, wait for it, then settle (a fixed time; by the camera's
+        capture stamps: the next window skips the frames taken before the move ended; or still:
+        the camera's latency here, and the next window waits for the pose to hold still)."""
         proc, clock = self.proc, self.clock
         self.log.write(
             Event.COMMAND,
@@ -455,6 +512,12 @@ class _Referencing:
         self.moves += 1
         if proc.settle_mode == "timestamps":
             self.fresh_after = clock.now() + proc.vibration_settle_s
+        elif proc.settle_mode == "still":
+            self.still_after = clock.now() + self.latency_s
+            if self.stop is not None:
+                self.stop.sleep(clock, self.latency_s)
+            else:
+                clock.sleep(self.latency_s)
         elif self.stop is not None:
             self.stop.sleep(clock, proc.settle_s)
         else:

@@ -229,8 +229,10 @@ class SimCamera:
     """A :class:`~cableref.camera.FrameSource` rendering the pattern from the true pose.
 
     Frames come at ``fps`` on the cell's clock and show the scene ``delay_s`` earlier (the paper's
-    wireless delay). The noise-free image of one pose is rendered once and cached; each frame adds
-    its own noise and goes through JPEG, as a real camera's would.
+    wireless delay), stamped with their capture time unless ``[sim] capture_stamps = false``
+    (then ``Frame.captured`` is None, as with most USB and IP cameras). The noise-free image of
+    one pose is rendered once and cached; each frame adds its own noise and goes through JPEG, as
+    a real camera's would.
     """
 
     def __init__(self, cell: SimCell) -> None:
@@ -238,6 +240,7 @@ class SimCamera:
         cfg = cell.config.sim
         self.fps = cfg.fps
         self.delay = cfg.delay_s
+        self.stamps = cfg.capture_stamps
         self.noise = cfg.noise_std
         self.quality = cfg.jpeg_quality
         self.jitter_px = cfg.jitter_px
@@ -304,7 +307,8 @@ class SimCamera:
         dec = np.asarray(cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE), dtype=np.uint8)
         self._seq += 1
         self.frames += 1
-        return Frame.from_gray(dec, self._seq, t_f, jpeg, captured=t_f - self.delay)
+        captured = t_f - self.delay if self.stamps else None
+        return Frame.from_gray(dec, self._seq, t_f, jpeg, captured=captured)
 
     def _wobble(self, img: np.ndarray) -> np.ndarray:
         """The frame moved by a random sub-pixel shift and roll about the principal point."""
@@ -322,7 +326,12 @@ class SimCamera:
         )
 
     def stats(self) -> dict[str, Any]:
-        return {"fps": self.fps, "frames": self.frames, "delay_s": self.delay}
+        return {
+            "fps": self.fps,
+            "frames": self.frames,
+            "delay_s": self.delay,
+            "capture_stamps": self.stamps,
+        }
 
     def close(self) -> None:
         pass

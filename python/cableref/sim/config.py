@@ -33,6 +33,9 @@ class SimConfig:
     jpeg_quality: int = 85
     delay_s: float = 1.5
     fps: float = 30.0
+    #: Whether the camera stamps each frame with its capture time (``Frame.captured``); false:
+    #: frames carry none (None), as most USB and IP cameras' do.
+    capture_stamps: bool = True
     #: Camera preset (cableref.sim.camera_presets): "default" (the cell as written) or "paper"
     #: (the paper's wireless camera: 640 x 480, JPEG, noise, blur, wobble, vibration).
     camera: str = "default"
