@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from _procedure_common import drifted, fast_cfg
 from cableref.app.workflow import referencing_run
 from cableref.procedure.log import Event, read_log
@@ -96,3 +98,44 @@ def test_home_dry_run_through_the_cli(tmp_path: Path) -> None:
     assert "planned" in out
     events = [r["event"] for r in read_log(run / "log.jsonl")]
     assert Event.MOVED not in events and events.count(Event.COMMAND) == 1
+
+
+@pytest.mark.parametrize("command", [("reference", "home"), ("home",)], ids=["reference", "home"])
+def test_confirm_no_on_reference_and_home_sends_nothing(
+    tmp_path: Path, command: tuple[str, ...]
+) -> None:
+    from _procedure_common import HOMING, ROOT
+
+    cell = tmp_path / "cell.toml"
+    cell.write_text(
+        HOMING.read_text()
+        .replace('"../robots/', f'"{ROOT}/examples/robots/')
+        .replace("window_s = 2.5", "window_s = 1.0")
+    )
+    rec = _cli("target", "record", "home", "--cell", str(cell), "--json", cwd=tmp_path)
+    assert rec.returncode == 0, rec.stderr
+    run = tmp_path / "run"
+    p = _cli(
+        *command,
+        "--cell",
+        str(cell),
+        "--confirm",
+        "--json",
+        "--out",
+        str(run),
+        cwd=tmp_path,
+        stdin="n\n",
+    )
+    assert p.returncode == 3, p.stderr
+    out = json.loads(p.stdout)  # the question went to stderr
+    assert out["status"] == "declined" and out["moves_sent"] == 0 and out["iterations"] == 0
+    assert out["dry_run"] is False and out["halt"] == "not_needed"
+    assert out["final_commanded"] == out["start_pose"]  # the controller was sent nothing
+    assert "send " in p.stderr and "?" in p.stderr
+    records = read_log(run / "log.jsonl")
+    events = [r["event"] for r in records]
+    assert Event.COMMAND not in events and Event.MOVED not in events
+    assert events.count(Event.MEASURE) == 1
+    end = [r for r in records if r["event"] == Event.END]
+    assert len(end) == 1 and end[0]["status"] == "declined"
+    assert "declined before sending" in end[0]["message"]
