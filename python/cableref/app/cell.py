@@ -146,8 +146,9 @@ LIMITS_BOUNDS: dict[str, tuple[float, float]] = {
     "angular_acceleration_rad_s2": (1e-4, 100.0),
     "angular_jerk_rad_s3": (1e-4, 10_000.0),
 }
-#: ``[ads]``: the keys of :class:`cableref.plc.AdsController` a cell may set.
-ADS_KEYS = ("ams_net_id", "ams_port", "ip_address", "mode", "timeout_s")
+#: ``[ads]``: the keys of :class:`cableref.plc.AdsController` a cell may set
+#: (``local_ams_net_id``: on Linux, this PC's AMS net id, the one the PLC's route names).
+ADS_KEYS = ("ams_net_id", "ams_port", "ip_address", "mode", "timeout_s", "local_ams_net_id")
 ADS_TIMEOUT_MAX_S = 600.0
 _AMS_NET_ID = re.compile(r"^\d{1,3}(\.\d{1,3}){5}$")
 #: The largest camera image side accepted (px): beyond any sensor, a bound on frame buffers.
@@ -167,13 +168,12 @@ def _ads(d: Any) -> dict[str, Any]:
     if not isinstance(d, dict):
         raise ConfigError("ads: must be a table")
     _reject_unknown("ads", d, set(ADS_KEYS))
-    for k in ("ams_net_id", "ip_address", "mode"):
+    for k in ("ams_net_id", "ip_address", "mode", "local_ams_net_id"):
         if k in d and not isinstance(d[k], str):
             raise ConfigError(f"ads.{k}: must be a string, got {d[k]!r}")
-    if "ams_net_id" in d and not _AMS_NET_ID.match(d["ams_net_id"]):
-        raise ConfigError(
-            f"ads.ams_net_id: six numbers with dots (a.b.c.d.1.1), got {d['ams_net_id']!r}"
-        )
+    for k in ("ams_net_id", "local_ams_net_id"):
+        if k in d and not _AMS_NET_ID.match(d[k]):
+            raise ConfigError(f"ads.{k}: six numbers with dots (a.b.c.d.1.1), got {d[k]!r}")
     if "mode" in d and d["mode"] not in ("pose", "cables"):
         raise ConfigError(f"ads.mode: must be one of pose, cables, got {d['mode']!r}")
     if "ams_port" in d:
