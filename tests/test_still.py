@@ -12,6 +12,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+import httpx
 import pytest
 
 from cableref.app.cell import load_cell, write_camera_latency
@@ -202,3 +203,17 @@ def test_never_still_ends_with_a_clear_status_within_the_timeout(tmp_path: Path)
     ended = [r for r in read_log(run / "log.jsonl") if r["event"] == Event.END][0]
     assert ended["t"] <= moved[0]["settled_at"] + 3.0 + 0.1
     assert ended["halt"] == "not_needed"
+
+
+@pytest.mark.parametrize("stamps", [True, False], ids=["stamped", "withheld"])
+def test_mjpeg_server_withholds_the_stamps(stamps: bool) -> None:
+    # The simulated cell served over the network (`sim serve --cell`, `demo --network`) withholds
+    # them too with [sim] capture_stamps = false: its MJPEG parts carry no X-Timestamp.
+    from _camera_fakes import seq_image
+    from cableref.camera import MjpegServer, MjpegSource
+
+    with MjpegServer(seq_image, fps=30.0, stamps=stamps) as srv, MjpegSource(srv.url) as cam:
+        frame = cam.latest(timeout=5.0)
+        snap = httpx.get(srv.snapshot_url, timeout=5.0)
+    assert (frame.captured is not None) is stamps
+    assert ("x-timestamp" in snap.headers) is stamps

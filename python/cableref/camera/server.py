@@ -112,7 +112,8 @@ class _Handler(BaseHTTPRequestHandler):
             self.send_response(200)
             self.send_header("Content-Type", "image/jpeg")
             self.send_header("Content-Length", str(len(jpeg)))
-            self.send_header("X-Timestamp", f"{stamp:.6f}")
+            if owner._stamps:
+                self.send_header("X-Timestamp", f"{stamp:.6f}")
             self.send_header("Cache-Control", "no-cache")
             self.end_headers()
             self.wfile.write(jpeg)
@@ -137,12 +138,17 @@ class _Handler(BaseHTTPRequestHandler):
                 if got is None:
                     continue
                 seq, jpeg, stamp = got
+                stamped = b"X-Timestamp: " + f"{stamp:.6f}".encode() + b"\r\n"
                 head = (
                     b"--" + boundary + b"\r\n"
                     b"Content-Type: image/jpeg\r\n"
-                    b"Content-Length: " + str(len(jpeg)).encode() + b"\r\n"
-                    b"X-Timestamp: " + f"{stamp:.6f}".encode() + b"\r\n"
-                    b"X-Frame-Seq: " + str(seq).encode() + b"\r\n\r\n"
+                    b"Content-Length: "
+                    + str(len(jpeg)).encode()
+                    + b"\r\n"
+                    + (stamped if owner._stamps else b"")
+                    + b"X-Frame-Seq: "
+                    + str(seq).encode()
+                    + b"\r\n\r\n"
                 )
                 self.wfile.write(head + jpeg + b"\r\n")
                 self.wfile.flush()
@@ -168,6 +174,9 @@ class MjpegServer:
         quality: JPEG quality for frames that are not JPEG already.
         boundary: the multipart boundary token.
         delay: seconds each frame is held back before clients get it (simulated link latency).
+        stamps: send each frame's ``X-Timestamp``; False leaves it out (a camera that gives no
+            capture stamps, as most USB and IP cameras: the simulated camera with ``[sim]
+            capture_stamps = false``).
     """
 
     def __init__(
@@ -181,6 +190,7 @@ class MjpegServer:
         quality: int = 90,
         boundary: str = "cablerefframe",
         delay: float = 0.0,
+        stamps: bool = True,
     ) -> None:
         if fps is not None and not (0.0 < fps <= 1000.0):
             raise CameraError(f"fps: expected a rate in (0, 1000], got {fps!r}")
@@ -203,6 +213,7 @@ class MjpegServer:
         self._quality = int(quality)
         self.boundary = boundary
         self._delay = float(delay)
+        self._stamps = bool(stamps)
         self._published = _Published()
         self._stopping = threading.Event()
         self._httpd: _HttpServer | None = None

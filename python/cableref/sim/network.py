@@ -138,7 +138,11 @@ class NetworkCell:
             heartbeat_timeout_s=heartbeat_timeout_s,
         )
         self.camera_server = MjpegServer(
-            cell.camera, fps=None, host=camera_host or ip_address, port=camera_port
+            cell.camera,
+            fps=None,
+            host=camera_host or ip_address,
+            port=camera_port,
+            stamps=cell.config.sim.capture_stamps,
         )
         self.first_frame_timeout_s = float(first_frame_timeout_s)
         self._started = False
