@@ -109,7 +109,7 @@ def latency_cmd(
         bool,
         typer.Option(
             "--write/--no-write",
-            help="Store the median as [camera] latency_ms in the cell file (atomically, the rest "
+            help="Store the median as \\[camera] latency_ms in the cell file (atomically, the rest "
             "of the file unchanged).",
         ),
     ] = True,
@@ -121,12 +121,12 @@ def latency_cmd(
     ] = True,
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
-    """Measure how long the camera's image lags behind the platform, and store it in the cell.
+    r"""Measure how long the camera's image lags behind the platform, and store it in the cell.
 
     Small probe moves of the cell's controller along an axis of H_O and back (each checked
     against the limits before anything moves; the controller is halted on every error and on
     Ctrl-C), timed in the image. Prints the latency (the median, with its spread over the moves)
-    and writes it as [camera] latency_ms, which settle_mode "still" (--settle still) waits
+    and writes it as \[camera] latency_ms, which settle_mode "still" (--settle still) waits
     before it counts a frame.
     """
     from rich.console import Console

@@ -240,8 +240,9 @@ QuickOpt = Annotated[
     bool,
     typer.Option(
         "--quick-measure",
-        help="Skip stale frames by their capture stamps instead of the fixed settle, and end "
-        "each window once the standard error is a quarter of the thresholds.",
+        help="Skip stale frames by their capture stamps instead of the fixed settle (unless "
+        "--settle says otherwise), and end each window once the standard error is a quarter of "
+        "the thresholds.",
     ),
 ]
 
