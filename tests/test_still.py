@@ -217,3 +217,18 @@ def test_mjpeg_server_withholds_the_stamps(stamps: bool) -> None:
         snap = httpx.get(srv.snapshot_url, timeout=5.0)
     assert (frame.captured is not None) is stamps
     assert ("x-timestamp" in snap.headers) is stamps
+
+
+def test_camera_latency_refuses_a_probe_too_small_to_time(tmp_path: Path) -> None:
+    cell = _cell(tmp_path)
+    before = cell.read_text()
+    p = _cli(
+        "camera", "latency", "--cell", str(cell), "--probe-mm", "0.001", "--repeat", "1",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert p.returncode == 2, p.stderr
+    err = p.stderr.strip().splitlines()[-1]
+    assert "too small to time" in err and "--probe-mm" in err and "Traceback" not in p.stderr
+    assert cell.read_text() == before  # nothing written
+    far = _cli("camera", "latency", "--cell", str(cell), "--probe-mm", "0", cwd=tmp_path)
+    assert far.returncode == 2 and "--probe-mm: must be > 0" in far.stderr
