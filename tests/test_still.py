@@ -170,6 +170,18 @@ def test_write_camera_latency_replaces_its_line_and_keeps_the_rest(tmp_path: Pat
     assert after == before.replace("latency_ms = 100.0  # old", line)
     assert cell.stat().st_mode & 0o777 == 0o640
     assert tomllib.loads(after)["camera"]["latency_ms"] == 1234.6
+    # A multi-line array in [camera] is no table header.
+    multi = tmp_path / "multi.toml"
+    multi.write_text(
+        before.replace(
+            "camera_matrix = [[1100.0, 0.0, 640.0], [0.0, 1100.0, 360.0], [0.0, 0.0, 1.0]]",
+            "camera_matrix = [\n  [1100.0, 0.0, 640.0],\n  [0.0, 1100.0, 360.0],\n"
+            "  [0.0, 0.0, 1.0],\n]",
+        ).replace("latency_ms = 100.0  # old\n", "")
+    )
+    write_camera_latency(multi, 55.0)
+    assert load_cell(multi).camera_latency_ms == 55.0
+    assert load_cell(multi).camera.fx == 1100.0
     inline = tmp_path / "inline.toml"
     inline.write_text(before.replace("[camera]\n", "camera.source = 'sim'\n[camera_x]\n", 1))
     with pytest.raises(ConfigError, match=r"\[camera\] table header"):

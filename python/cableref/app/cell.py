@@ -473,7 +473,8 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
     )
 
 
-_TABLE_HEADER = re.compile(r"^\s*\[")
+#: A table header (``[name]``, ``[[name]]``), not a line of a multi-line array (``[1.0, 0.0],``).
+_TABLE_HEADER = re.compile(r"^\s*\[\[?\s*[A-Za-z_\"'][^,=]*\]\]?\s*(#.*)?$")
 _CAMERA_HEADER = re.compile(r"^\s*\[\s*camera\s*\]\s*(#.*)?$")
 _LATENCY_LINE = re.compile(r"^\s*latency_ms\s*=")
 
