@@ -170,6 +170,18 @@ def test_write_camera_latency_replaces_its_line_and_keeps_the_rest(tmp_path: Pat
     assert after == before.replace("latency_ms = 100.0  # old", line)
     assert cell.stat().st_mode & 0o777 == 0o640
     assert tomllib.loads(after)["camera"]["latency_ms"] == 1234.6
+    # A multi-line array in [camera] is no table header.
+    multi = tmp_path / "multi.toml"
+    multi.write_text(
+        before.replace(
+            "camera_matrix = [[1100.0, 0.0, 640.0], [0.0, 1100.0, 360.0], [0.0, 0.0, 1.0]]",
+            "camera_matrix = [\n  [1100.0, 0.0, 640.0],\n  [0.0, 1100.0, 360.0],\n"
+            "  [0.0, 0.0, 1.0],\n]",
+        ).replace("latency_ms = 100.0  # old\n", "")
+    )
+    write_camera_latency(multi, 55.0)
+    assert load_cell(multi).camera_latency_ms == 55.0
+    assert load_cell(multi).camera.fx == 1100.0
     inline = tmp_path / "inline.toml"
     inline.write_text(before.replace("[camera]\n", "camera.source = 'sim'\n[camera_x]\n", 1))
     with pytest.raises(ConfigError, match=r"\[camera\] table header"):
@@ -217,3 +229,18 @@ def test_mjpeg_server_withholds_the_stamps(stamps: bool) -> None:
         snap = httpx.get(srv.snapshot_url, timeout=5.0)
     assert (frame.captured is not None) is stamps
     assert ("x-timestamp" in snap.headers) is stamps
+
+
+def test_camera_latency_refuses_a_probe_too_small_to_time(tmp_path: Path) -> None:
+    cell = _cell(tmp_path)
+    before = cell.read_text()
+    p = _cli(
+        "camera", "latency", "--cell", str(cell), "--probe-mm", "0.001", "--repeat", "1",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert p.returncode == 2, p.stderr
+    err = p.stderr.strip().splitlines()[-1]
+    assert "too small to time" in err and "--probe-mm" in err and "Traceback" not in p.stderr
+    assert cell.read_text() == before  # nothing written
+    far = _cli("camera", "latency", "--cell", str(cell), "--probe-mm", "0", cwd=tmp_path)
+    assert far.returncode == 2 and "--probe-mm: must be > 0" in far.stderr
