@@ -24,6 +24,7 @@ The checks, each against a failure seen in practice:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -65,8 +66,17 @@ def _sample(gray: NDArray[np.uint8], pts: NDArray[np.float64]) -> NDArray[np.flo
     y = np.rint(pts[:, 1]).astype(np.int64)
     if x.min() < 1 or y.min() < 1 or x.max() > w - 2 or y.max() > h - 2:
         return None
-    g = gray.astype(np.float64)
-    return (g[y, x] + g[y, x - 1] + g[y, x + 1] + g[y - 1, x] + g[y + 1, x]) / 5.0
+    # index first, convert after: converting the whole image would cost more than the rest
+    g = gray
+    total = g[y, x].astype(np.float64) + g[y, x - 1] + g[y, x + 1] + g[y - 1, x] + g[y + 1, x]
+    return np.asarray(total / 5.0, np.float64)
+
+
+@functools.lru_cache(maxsize=8)
+def _offsets(half: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    offs = np.arange(-half, half + 1, dtype=np.float32)
+    gx, gy = np.meshgrid(offs, offs)
+    return gx, gy
 
 
 def asymmetry(gray: NDArray[np.uint8], pts: NDArray[np.float64], half: int) -> NDArray[np.float64]:
@@ -77,16 +87,34 @@ def asymmetry(gray: NDArray[np.uint8], pts: NDArray[np.float64], half: int) -> N
     into noise. The measure: the energy of ``patch - rot180(patch)`` over twice the patch's
     variance, on ``(2 half + 1)``-pixel patches centred on the (sub-pixel) points."""
     k = 2 * half + 1
-    offs = np.arange(-half, half + 1, dtype=np.float32)
-    gx, gy = np.meshgrid(offs, offs)
+    gx, gy = _offsets(half)
     p = pts.astype(np.float32)
-    mx = (p[:, 0, None, None] + gx[None]).reshape(-1, k)
-    my = (p[:, 1, None, None] + gy[None]).reshape(-1, k)
+    mx = (p[:, 0, None, None] + gx).reshape(-1, k)
+    my = (p[:, 1, None, None] + gy).reshape(-1, k)
     patches = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    a = np.asarray(patches, np.float32).reshape(len(pts), k, k)
-    num = np.sum((a - a[:, ::-1, ::-1]) ** 2, axis=(1, 2))
-    den = 2.0 * np.sum((a - a.mean(axis=(1, 2), keepdims=True)) ** 2, axis=(1, 2)) + 1e-6
+    a = patches.reshape(len(pts), k * k).astype(np.float32)
+    diff = a - a[:, ::-1]  # a patch flattened row by row, reversed: turned by half a turn
+    num = np.einsum("ij,ij->i", diff, diff)
+    c = a - a.mean(axis=1, keepdims=True)
+    den = 2.0 * np.einsum("ij,ij->i", c, c) + 1e-6
     return np.asarray(num / den, np.float64)
+
+
+@functools.lru_cache(maxsize=8)
+def _squares(cols: int, rows: int) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """The centres of the board's squares in units of the square size, and for each a bin of
+    :func:`square_contrast`: ``2 * group + black``, group 0 the inner squares, 1 to 4 the outer
+    ring's sides (-x, +x, -y, +y), 5 the ring's corners (not scored)."""
+    jj, ii = np.mgrid[0 : rows + 1, 0 : cols + 1]
+    centres = np.stack([ii - 0.5, jj - 0.5], axis=-1).reshape(-1, 2).astype(np.float64)
+    group = np.full((rows + 1, cols + 1), 5, np.int64)
+    group[1:-1, 1:-1] = 0
+    group[1:-1, 0] = 1
+    group[1:-1, -1] = 2
+    group[0, 1:-1] = 3
+    group[-1, 1:-1] = 4
+    black = (ii + jj) % 2 == 0
+    return centres, (2 * group + black).reshape(-1)
 
 
 def square_contrast(
@@ -98,35 +126,26 @@ def square_contrast(
 
     The square with centre ``((i - 1/2) s, (j - 1/2) s)`` is black when ``i + j`` is even
     (the board frame of :mod:`cableref.vision.pattern`)."""
-    s = pattern.square
-    obj = pattern.object_points[:, :2] / s
+    obj = pattern.object_points[:, :2] / pattern.square
     H, _ = cv2.findHomography(obj, image_points, 0)
     if H is None:
         return None
-    cols, rows = pattern.cols, pattern.rows
-    jj, ii = np.mgrid[0 : rows + 1, 0 : cols + 1]
-    centres = np.stack([ii - 0.5, jj - 0.5], axis=-1).reshape(-1, 2)
-    img = np.asarray(
-        cv2.perspectiveTransform(centres.reshape(-1, 1, 2).astype(np.float64), H), np.float64
-    ).reshape(-1, 2)
-    vals = _sample(gray, img)
+    centres, bins = _squares(pattern.cols, pattern.rows)
+    img = np.asarray(cv2.perspectiveTransform(centres.reshape(-1, 1, 2), H), np.float64)
+    vals = _sample(gray, img.reshape(-1, 2))
     if vals is None:
         return None
-    v = vals.reshape(rows + 1, cols + 1)
-    black = ((ii + jj) % 2 == 0).reshape(rows + 1, cols + 1)
+    sums = np.bincount(bins, weights=vals, minlength=12)
+    counts = np.bincount(bins, minlength=12)
+    means = sums / np.maximum(counts, 1)
+    score = means[0:10:2] - means[1:10:2]  # white minus black, per group 0..4
+    return float(score[0]), np.asarray(score[1:], np.float64)
 
-    def score(mask: NDArray[np.bool_]) -> float:
-        b, w = v[mask & black], v[mask & ~black]
-        return float(np.mean(w) - np.mean(b)) if len(b) and len(w) else 0.0
 
-    inner = np.zeros_like(black)
-    inner[1:-1, 1:-1] = True
-    sides = [np.zeros_like(black) for _ in range(4)]
-    sides[0][1:-1, 0] = True  # x = -s/2: left of the first column
-    sides[1][1:-1, -1] = True
-    sides[2][0, 1:-1] = True
-    sides[3][-1, 1:-1] = True
-    return score(inner), np.array([score(m) for m in sides])
+def _symmetry_half(window: int) -> int:
+    # half the refinement window: a point 2 px off a corner is as clear as with the whole
+    # window (asymmetry 0.4 to 0.7), at a quarter of the pixels
+    return max(4, window // 2)
 
 
 def start_track(
@@ -146,7 +165,7 @@ def start_track(
     if c is None or c[0] <= 0 or np.any(c[1] <= 0):
         return None
     grid = corners.image_points.reshape(pattern.rows, pattern.cols, 2)
-    asym = float(np.max(asymmetry(gray, corners.image_points, window)))
+    asym = float(np.max(asymmetry(gray, corners.image_points, _symmetry_half(window))))
     if asym > MAX_ASYMMETRY:
         return None  # a blurred or noisy view: no reference to track against
     dx = np.linalg.norm(np.diff(grid, axis=1), axis=2)
@@ -187,7 +206,8 @@ def track_corners(gray: NDArray[np.uint8], pattern: Pattern, track: Track) -> Co
     motion = float(np.max(np.linalg.norm(pts - pred, axis=1)))
     if motion > MAX_MOTION_FRACTION * track.spacing_px:
         return None
-    if np.max(asymmetry(gray, pts, track.window)) > max(MAX_ASYMMETRY, 3.0 * track.asymmetry):
+    worst = np.max(asymmetry(gray, pts, _symmetry_half(track.window)))
+    if worst > max(MAX_ASYMMETRY, 3.0 * track.asymmetry):
         return None
     c = square_contrast(gray, pattern, pts)
     if c is None:
