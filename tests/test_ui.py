@@ -75,6 +75,35 @@ def test_a_stop_request_ends_the_run_halted_with_its_end_record(tmp_path: Path) 
     assert len(commands) == 1
 
 
+def test_a_stop_during_a_measurement_window_ends_it_at_the_next_frame(tmp_path: Path) -> None:
+    # HALT pressed 0.5 s into a 2.5 s window: the run ends there, not at the window's end
+    rt, target = drifted(fast_cfg(tmp=tmp_path))
+    stop = StopRequest()
+    inner = rt.sensor.measure
+    seen: dict[str, float] = {}
+
+    def measuring(image: object) -> Any:
+        if "first" not in seen:
+            seen["first"] = rt.clock.now()
+        if not stop.requested and rt.clock.now() - seen["first"] > 0.5:
+            stop.request("pressed during the window")
+            seen["pressed"] = rt.clock.now()
+        if stop.requested:
+            seen["after"] = seen.get("after", 0) + 1
+        return inner(image)
+
+    rt.sensor.measure = measuring  # type: ignore[method-assign]
+    with referencing_run(tmp_path / "run", rt.clock, report=False) as run:
+        res = run.reference(rt, target, stop=stop)
+    assert res.status == "halted" and "pressed during the window" in res.message
+    assert res.iterations == 0
+    assert rt.clock.now() - seen["pressed"] < 0.1  # a frame or two, not the 2 s left
+    assert seen["after"] == 1  # the frame measured when the request came, no other
+    log = read_log(tmp_path / "run" / "log.jsonl")
+    assert [r["event"] for r in log if r["event"] in ("measure", "command")] == []
+    assert [r["status"] for r in log if r["event"] == Event.END] == ["halted"]
+
+
 class CountingController:
     def __init__(self) -> None:
         self.halts = 0

@@ -38,6 +38,11 @@ class NotStill(ProcedureError):
     time (a ringing platform, a shaking camera mount, the pattern lost)."""
 
 
+class MeasurementStopped(ProcedureError):
+    """A stop was requested (the live view's HALT) while the measurement ran: it ends at the
+    next frame instead of running its window to the end."""
+
+
 def no_capture_stamps() -> ConfigError:
     """The refusal of settle_mode "timestamps" for a camera whose frames carry no capture time."""
     return ConfigError(
@@ -129,8 +134,12 @@ def measure_window(
     on_frame: Callable[[int], None] | None = None,
     require_stamps: bool = False,
     still: StillSettle | None = None,
+    stop_requested: Callable[[], bool] | None = None,
 ) -> Measurement:
     """Collect frames for ``window_s`` on ``clock`` and aggregate them.
+
+    ``stop_requested``: asked before every frame; once it says True, :class:`MeasurementStopped`
+    ends the measurement there (waits for fresh or still frames included).
 
     ``fresh_after``: frames the camera *captured* before this time (its ``captured`` stamp, on the
     procedure's clock) are stale, they show the platform still moving: skipped, and the window
@@ -151,6 +160,8 @@ def measure_window(
         raise InputError(f"window_s: must be > 0, got {window_s}")
 
     def frame_of(timeout: float) -> Frame:
+        if stop_requested is not None and stop_requested():
+            raise MeasurementStopped("stop requested during the measurement")
         frame = _next(source, timeout)
         if require_stamps and frame.captured is None:
             raise no_capture_stamps()
@@ -161,7 +172,13 @@ def measure_window(
     first: list[PoseMeasurement | None]
     if still is not None:
         first, t0, settle = wait_still(
-            source, sensor, clock, still, frame_timeout_s, max_reprojection_px
+            source,
+            sensor,
+            clock,
+            still,
+            frame_timeout_s,
+            max_reprojection_px,
+            stop_requested=stop_requested,
         )
     elif fresh_after is not None:
         while True:
@@ -229,6 +246,8 @@ def wait_still(
     still: StillSettle,
     frame_timeout_s: float = 5.0,
     max_reprojection_px: float = 1.0,
+    *,
+    stop_requested: Callable[[], bool] | None = None,
 ) -> tuple[list[PoseMeasurement | None], float, SettleReport]:
     """The first ``still.frames`` frames in a row, arriving after ``still.after``, whose poses
     are still (:class:`StillSettle`); with the arrival of the first of them and how it went.
@@ -243,6 +262,8 @@ def wait_still(
     rep = SettleReport(mode="still")
     span_mm = span_deg = None
     while True:
+        if stop_requested is not None and stop_requested():
+            raise MeasurementStopped("stop requested while waiting for the pose to hold still")
         frame = _next(source, frame_timeout_s)
         t = arrival(frame, clock)
         if t < still.after:

@@ -36,7 +36,13 @@ from cableref.procedure.correction import (
     measurement_noise,
 )
 from cableref.procedure.log import Event, RunLog
-from cableref.procedure.measure import Measurement, NotStill, StillSettle, measure_window
+from cableref.procedure.measure import (
+    Measurement,
+    MeasurementStopped,
+    NotStill,
+    StillSettle,
+    measure_window,
+)
 from cableref.procedure.stop import StopRequest
 from cableref.procedure.targets import Target
 from cableref.robot.rotation import (
@@ -141,6 +147,7 @@ def measure(
     mounting: Mounting,
     fresh_after: float | None = None,
     still: StillSettle | None = None,
+    stop_requested: Callable[[], bool] | None = None,
 ) -> Measurement:
     """One measurement phase with the cell's procedure settings; settle_mode "timestamps"
     refuses frames without capture stamps (``ConfigError``), and ``still`` (settle_mode
@@ -162,6 +169,7 @@ def measure(
         else None,
         require_stamps=proc.settle_mode == "timestamps",
         still=still,
+        stop_requested=stop_requested,
     )
 
 
@@ -407,7 +415,10 @@ class _Referencing:
                 self.mounting,
                 self.fresh_after,
                 still=self._still(),
+                stop_requested=self._stop_requested if self.stop is not None else None,
             )
+        except MeasurementStopped:
+            return self._halted()
         except NotStill as exc:
             return self._stop("not_still", str(exc))
         except ProcedureError as exc:

@@ -3,8 +3,9 @@
 :class:`StopRequest` is thread-safe: any thread calls :meth:`StopRequest.request`; the loop of
 :func:`cableref.procedure.run.run_reference` checks it before every step and during its waits,
 halts the controller and ends the run with status ``halted``. Whoever requests the stop should
-also call the controller's ``halt()`` itself at once: the loop notices the request only between
-its steps (a measurement window runs to its end; the controller is already halted by then).
+also call the controller's ``halt()`` itself at once: the loop notices the request between its
+steps and before every frame of a measurement (the window ends at the next frame), not in the
+middle of a move (the controller is already halted by then).
 """
 
 from __future__ import annotations
