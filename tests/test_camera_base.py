@@ -253,3 +253,32 @@ def test_parser_reads_part_headers() -> None:
     assert out == [
         (b"abcd", {"content-type": "image/jpeg", "x-timestamp": "12.5", "content-length": "4"})
     ]
+
+
+def test_peek_shows_the_newest_frame_without_taking_it() -> None:
+    slot = NewestFrameSlot("test")
+    assert slot.peek() is None
+    f1 = slot.publish(seq_image(1))
+    assert slot.peek() is f1
+    assert slot.wait_newer(1.0) is f1  # peeking took nothing from the consumer
+    f2 = slot.publish(seq_image(2))
+    assert slot.peek() is f2 and slot.peek() is f2
+    assert slot.wait_newer(1.0) is f2
+
+
+def test_a_live_view_shows_the_cameras_newest_frame_while_the_loop_reads_none() -> None:
+    from cableref.camera.server import MjpegServer
+    from cableref.ui import LiveView
+
+    with MjpegServer(lambda seq: jpeg_of(seq), fps=50) as srv, MjpegSource(srv.url) as src:
+        taken = src.latest(5.0)  # the loop's last frame, before a move
+        time.sleep(0.3)  # the move: the loop reads nothing, the camera goes on
+        newest = src.peek()
+        assert newest is not None and newest.seq > taken.seq
+        view = LiveView()
+        view._frame, view._peek = taken, src.peek
+        view.viewer(+1)
+        view._draw()
+        assert view._drawn_frame_seq >= newest.seq  # the page shows the camera now
+        after = src.latest(5.0)  # and the loop's next frame is not held back by the view
+        assert after.seq >= newest.seq

@@ -360,6 +360,12 @@ class NewestFrameSlot:
             self._closed = True
             self._cond.notify_all()
 
+    def peek(self) -> Frame | None:
+        """The newest frame, without taking it: the next :meth:`wait_newer` still returns it
+        (a second reader, such as the live view during a move, leaves the loop's frames alone)."""
+        with self._cond:
+            return self._frame
+
     def wait_newer(self, timeout: float, why: str | Callable[[], str] = "") -> Frame:
         """Return a frame newer than the last one returned, waiting up to ``timeout`` s.
 

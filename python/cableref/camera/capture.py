@@ -98,6 +98,11 @@ class VideoCaptureSource(SourceBase):
         """The newest frame, newer than the last one returned; see ``FrameSource``."""
         return self._slot.wait_newer(timeout, self._why)
 
+    def peek(self) -> Frame | None:
+        """The newest frame without taking it (see :meth:`NewestFrameSlot.peek`); None before
+        the first."""
+        return self._slot.peek()
+
     def _why(self) -> str:
         with self._lock:
             return f"last error: {self._last_error}" if self._last_error else ""

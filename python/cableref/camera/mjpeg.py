@@ -415,6 +415,11 @@ class MjpegSource(SourceBase):
         """The newest frame, newer than the last one returned; see :class:`FrameSource`."""
         return self._slot.wait_newer(timeout, self._why)
 
+    def peek(self) -> Frame | None:
+        """The newest frame without taking it (see :meth:`NewestFrameSlot.peek`); None before
+        the first."""
+        return self._slot.peek()
+
     def stats(self) -> dict[str, Any]:
         """``fps`` (last 2 s), ``frames``, ``superseded``, ``reconnects``, ``connect_failures``,
         ``dropped_parts``, ``junk_bytes``, ``bytes``, ``connected``, ``width``, ``height``,

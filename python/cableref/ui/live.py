@@ -180,6 +180,10 @@ class LiveView:
         self._ghost_axes: NDArray[np.float64] | None = None
         self._frame: Frame | None = None
         self._detection: PoseMeasurement | None = None
+        # the run's camera, when it can hand out its newest frame without taking it (a real
+        # camera's reader thread): the view shows it while the loop reads none (during moves)
+        self._peek: Callable[[], Frame | None] | None = None
+        self._measured_seq = -1  # the frame the last detection was made on
         self._jpeg = b""
         self._jpeg_seq = 0
         self._drawn_frame_seq = -1
@@ -221,6 +225,8 @@ class LiveView:
             self._state["mode"] = "run"
             self._touch()
         log.listeners.append(self.feed)
+        peek = getattr(rt.source, "peek", None)
+        self._peek = peek if callable(peek) else None
         return dataclasses.replace(
             rt,
             controller=GuardedController(rt.controller, self._stop),
@@ -291,6 +297,8 @@ class LiveView:
 
     def _on_measure(self, m: PoseMeasurement | None) -> None:
         self._detection = m
+        frame = self._frame
+        self._measured_seq = frame.seq if frame is not None else -1
 
     # ---- what the web server calls ----------------------------------------------------------
 
@@ -457,9 +465,14 @@ class LiveView:
         if self._own_source is not None:
             self._read_own()
         frame = self._frame
+        if self._peek is not None:
+            newest = self._peek()
+            if newest is not None and (frame is None or newest.seq > frame.seq):
+                frame = newest  # the loop reads no frame now (a move): the camera's newest
         if frame is None or frame.seq == self._drawn_frame_seq:
             return
-        det = self._detection
+        # the detection belongs to the frame it was made on: not drawn over a newer one
+        det = self._detection if frame.seq == self._measured_seq else None
         ov = Overlay(
             detected=det.image_points if det is not None else None,
             axes=axes_points(self.camera, self.pattern, det.T_cw) if det is not None else None,
@@ -478,7 +491,7 @@ class LiveView:
             self._jpeg_seq += 1
             self._drawn_frame_seq = frame.seq
             found = det is not None
-            if self._state["pattern_found"] != found:
+            if frame.seq == self._measured_seq and self._state["pattern_found"] != found:
                 self._state["pattern_found"] = found
                 self._touch()
 
@@ -498,6 +511,7 @@ class LiveView:
         except Exception:  # noqa: BLE001
             m = None
         self._detection = m
+        self._measured_seq = frame.seq
         if m is None or self.target is None or self.R_og is None:
             return
         c, R_gp = procedure_pose(m.T_cw, self.mounting)
