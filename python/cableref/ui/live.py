@@ -138,6 +138,7 @@ class WatchedSensor(PoseSensor):
             detector=inner.detector,
             subpix_window=inner.subpix_window,
             roi_tracking=inner.roi_tracking,
+            tracking=inner.tracking,
         )
         self._on_measure = on_measure
 
