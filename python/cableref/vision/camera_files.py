@@ -33,14 +33,16 @@ import io
 import math
 import re
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
 
 from cableref.base.errors import ConfigError
 from cableref.base.files import MAX_INPUT_BYTES, atomic_write_text
-from cableref.vision.camera_model import Camera
+
+if TYPE_CHECKING:  # the model imports this module to read its files; this one builds its class
+    from cableref.vision.camera_model import Camera
 
 ROS = "ROS camera_info YAML"
 ROS_MSG = "ROS CameraInfo message"
@@ -74,8 +76,9 @@ for _tag in ("opencv-matrix", "opencv-nd-matrix"):
 _OPENCV_DIRECTIVE = re.compile(r"\A\s*%YAML[: ]\s*1\.\d+[^\n]*\n")
 
 
-def read_camera_file(path: str | Path) -> Camera:
-    """Read any camera file cableref knows (see the module docs); ConfigError otherwise."""
+def read_camera_file(path: str | Path, camera_type: type[Camera]) -> Camera:
+    """Read any camera file cableref knows (see the module docs) into a ``camera_type``
+    (:meth:`Camera.from_file` passes its class); ConfigError otherwise."""
     p = Path(path)
     if not p.exists():
         raise ConfigError(f"{p}: no such camera file")
@@ -102,11 +105,11 @@ def read_camera_file(path: str | Path) -> Camera:
     head = text.lstrip()[:200]
     suffix = p.name.lower().removesuffix(".gz").rsplit(".", 1)[-1] if "." in p.name else ""
     if suffix == "toml" or (suffix not in ("yml", "yaml", "json", "xml") and _looks_toml(head)):
-        return Camera._from_toml(p)
+        return camera_type._from_toml(p)
     if head.startswith(("<?xml", "<opencv_storage")) or suffix == "xml":
-        return _camera_from_dict(p, _read_xml(p, text), OPENCV)
+        return _camera_from_dict(p, _read_xml(p, text), OPENCV, camera_type)
     data = _parse_yaml(p, text)  # JSON is YAML too (OpenCV's JSON FileStorage included)
-    return camera_from_dict(data, str(p))
+    return camera_from_dict(data, camera_type, str(p))
 
 
 def _looks_toml(head: str) -> bool:
@@ -167,12 +170,12 @@ def _fs_value(node: Any) -> Any:
 # ---- recognising the format ------------------------------------------------------------------
 
 
-def camera_from_dict(data: Any, where: str = "camera file") -> Camera:
+def camera_from_dict(data: Any, camera_type: type[Camera], where: str = "camera file") -> Camera:
     """A camera from a parsed YAML/JSON document, whatever the format; ConfigError naming it."""
     if not isinstance(data, dict):
         kind = "empty" if data is None else f"a YAML {type(data).__name__}, not a mapping"
         raise ConfigError(f"{where}: {kind}; {_KNOWN}")
-    return _camera_from_dict(Path(where), data, detect_format(data))
+    return _camera_from_dict(Path(where), data, detect_format(data), camera_type)
 
 
 _KNOWN = (
@@ -208,15 +211,15 @@ def _first(data: dict[str, Any], *names: str) -> Any:
     return None
 
 
-def _camera_from_dict(p: Path, data: dict[str, Any], fmt: str) -> Camera:
+def _camera_from_dict(p: Path, data: dict[str, Any], fmt: str, camera_type: type[Camera]) -> Camera:
     try:
         if fmt == KALIBR:
             raise ConfigError(_kalibr_message(data))
         if fmt == ROS:
-            return _from_ros(data)
+            return _from_ros(data, camera_type)
         if fmt == ROS_MSG:
-            return _from_ros_message(data)
-        return _from_opencv(data)
+            return _from_ros_message(data, camera_type)
+        return _from_opencv(data, camera_type)
     except ConfigError as exc:
         msg = str(exc)
         if not msg.startswith(("this looks like", "not a camera file")):
@@ -300,9 +303,11 @@ def _matrix(value: Any, key: str, sizes: tuple[int, ...] | None = None) -> list[
     return nums
 
 
-def _camera(k: list[float], d: list[float], size: tuple[int, int], key_k: str) -> Camera:
+def _camera(
+    k: list[float], d: list[float], size: tuple[int, int], key_k: str, camera_type: type[Camera]
+) -> Camera:
     try:
-        return Camera(np.reshape(k, (3, 3)), np.asarray(d), size)
+        return camera_type(np.reshape(k, (3, 3)), np.asarray(d), size)
     except ConfigError as exc:
         raise ConfigError(str(exc).replace("camera_matrix", key_k, 1)) from None
 
@@ -333,7 +338,7 @@ def _ros_distortion(model: Any, d: list[float], key: str) -> list[float]:
     return d
 
 
-def _from_ros(data: dict[str, Any]) -> Camera:
+def _from_ros(data: dict[str, Any], camera_type: type[Camera]) -> Camera:
     w = _int(_required(data, "image_width"), "image_width")
     h = _int(_required(data, "image_height"), "image_height")
     k = _matrix(_required(data, "camera_matrix"), "camera_matrix", (9,))
@@ -341,10 +346,10 @@ def _from_ros(data: dict[str, Any]) -> Camera:
     d = _matrix(dv, "distortion_coefficients") if dv is not None else []
     model = data.get("distortion_model", "plumb_bob")
     d = _ros_distortion(model, d, "distortion_coefficients")
-    return _camera(k, d, (w, h), "camera_matrix")
+    return _camera(k, d, (w, h), "camera_matrix", camera_type)
 
 
-def _from_ros_message(data: dict[str, Any]) -> Camera:
+def _from_ros_message(data: dict[str, Any], camera_type: type[Camera]) -> Camera:
     kk = "K" if "K" in data else "k"
     dk = "D" if "D" in data else "d"
     w = _int(_required(data, "width"), "width")
@@ -352,13 +357,13 @@ def _from_ros_message(data: dict[str, Any]) -> Camera:
     k = _matrix(data[kk], kk, (9,))
     d = _matrix(data[dk], dk) if data.get(dk) is not None else []
     d = _ros_distortion(data.get("distortion_model", "plumb_bob"), d, dk)
-    return _camera(k, d, (w, h), kk)
+    return _camera(k, d, (w, h), kk, camera_type)
 
 
 # ---- OpenCV ----------------------------------------------------------------------------------
 
 
-def _from_opencv(data: dict[str, Any]) -> Camera:
+def _from_opencv(data: dict[str, Any], camera_type: type[Camera]) -> Camera:
     kk = next(n for n in ("camera_matrix", "cameraMatrix", "Camera_Matrix") if n in data)
     k = _matrix(data[kk], kk, (9,))
     dk = next(
@@ -383,7 +388,7 @@ def _from_opencv(data: dict[str, Any]) -> Camera:
         size = (_int(vals[0], f"{sk}[0]"), _int(vals[1], f"{sk}[1]"))
     else:
         raise ConfigError("missing key 'image_width' and 'image_height' (or 'image_size')")
-    cam = _camera(k, d, size, kk)
+    cam = _camera(k, d, size, kk, camera_type)
     rms = data.get("avg_reprojection_error")
     if rms is not None:
         cam.rms_px = _number(rms, "avg_reprojection_error")

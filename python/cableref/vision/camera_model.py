@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from cableref.base.errors import ConfigError, VisionError
 from cableref.base.files import atomic_write_text, loads_toml, read_input_text
+from cableref.vision import camera_files
 
 
 def _matrix(value: ArrayLike, what: str, shape: tuple[int, int]) -> NDArray[np.float64]:
@@ -122,9 +123,7 @@ class Camera:
     def from_file(cls, path: str | Path) -> Camera:
         """Read ``camera.toml``, ROS camera_info YAML or an OpenCV calibration file (YAML, XML,
         JSON, optionally gzipped); see :mod:`cableref.vision.camera_files`."""
-        from cableref.vision.camera_files import read_camera_file
-
-        return read_camera_file(path)
+        return camera_files.read_camera_file(path, cls)
 
     @classmethod
     def _from_toml(cls, p: Path) -> Camera:
