@@ -314,3 +314,64 @@ def html_server() -> Iterator[str]:
 def test_cli_probe_of_a_web_page_says_what_it_got(tmp_path: Path, html_server: str) -> None:
     r = run_cli("camera", "probe", html_server, "--seconds", "1", "--timeout", "3", cwd=tmp_path)
     one_line_error(r, "got text/html, not an MJPEG stream")
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path) -> Iterator[Path]:
+    """A real 64 KB tmpfs as the cell's data_dir (root can mount one; elsewhere: skipped)."""
+    d = tmp_path / "data"
+    d.mkdir()
+    r = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(d)], capture_output=True, text=True
+    )
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+    try:
+        yield d
+    finally:
+        subprocess.run(["umount", "-l", str(d)], capture_output=True)
+
+
+def _fill(d: Path) -> Path:
+    """Fill the file system of ``d`` to the last byte; returns the filler."""
+    filler = d / "filler"
+    with filler.open("wb", buffering=0) as f:  # unbuffered: nothing left to flush at close
+        try:
+            while True:
+                f.write(b"\0" * 1024)
+        except OSError as exc:
+            assert exc.errno == errno.ENOSPC
+    return filler
+
+
+def test_a_full_disk_through_the_cli_loses_no_target_and_no_run(
+    tmp_path: Path, small_disk: Path
+) -> None:
+    cell = write_cell(tmp_path)
+    first = run_cli("target", "record", "home", "--cell", str(cell), "--json", cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    stored = small_disk / "targets" / "home.json"
+    before = stored.read_text()
+    filler = _fill(small_disk)
+    # the disk is full: a new record of the target is kept elsewhere, the old one is intact
+    r = run_cli("target", "record", "home", "--force", "--cell", str(cell), cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    errors = [x for x in r.stderr.splitlines() if x.startswith("error:")]
+    assert len(errors) == 1 and r.stderr.splitlines()[-1] == errors[0]  # one line, the last
+    for needle in ("'home' not stored", "No space left", "kept in"):
+        assert needle in errors[0]
+    kept = Path(errors[0].split("kept in ")[-1].split()[0])
+    assert kept.is_file() and Target.from_dict(json.loads(kept.read_text())).name == "home"
+    kept.unlink()
+    assert stored.read_text() == before
+    # room for the log, not for the report's plot: the run converges, exits 0 with a warning
+    filler.unlink()
+    (small_disk / "ballast").write_bytes(b"\0" * 40_000)
+    r = run_cli("home", "--cell", str(cell), "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout)
+    assert out["converged"] is True
+    assert "report" in r.stderr.lower() and "No space left" in r.stderr
+    log = Path(out["run_dir"]) / "log.jsonl"
+    ends = [json.loads(x) for x in log.read_text().splitlines() if '"event": "end"' in x]
+    assert len(ends) == 1 and ends[0]["status"] == "converged"
