@@ -86,12 +86,16 @@ def main() -> None:
                 )
                 wall = time.perf_counter() - t0
                 after = source.stats()
+                window = args.window_s  # frames are taken until the window's end
                 results[name] = {
                     "frames_measured": m.estimate.n_total,
                     "frames_kept": m.estimate.n_frames,
-                    "measured_fps": m.estimate.n_total / wall,
+                    # frames per second of the window
+                    "measured_fps": m.estimate.n_total / window,
                     "tracked_frames": sensor.tracked_frames,
                     "received_fps": (after["frames"] - before["frames"]) / wall,
+                    # after the window: filtering and averaging its frames
+                    "aggregate_s": wall - window,
                 }
     finally:
         assert server.stdin is not None

@@ -98,3 +98,24 @@ def test_procedure_pose_both_mountings() -> None:
     assert np.allclose(aggregate([_meas(T)] * 3).procedure_pose("camera_fixed")[0], t)
     with pytest.raises(VisionError, match="mounting"):
         procedure_pose(T, "camera_on_robot")
+
+
+@pytest.mark.parametrize("window", [None, 7, 1])
+def test_wma_of_a_window_equals_the_streaming_filter_after_its_last_update(
+    window: int | None,
+) -> None:
+    import cv2
+
+    from cableref.vision.filters import WMAFilter, wma
+
+    rng = np.random.default_rng(3)
+    poses = []
+    for _ in range(40):
+        T = np.eye(4)
+        T[:3, :3] = cv2.Rodrigues(rng.normal(0, 0.3, 3))[0]
+        T[:3, 3] = rng.normal(0, 0.1, 3)
+        poses.append(T)
+    f = WMAFilter(window or len(poses))
+    for T in poses:
+        streamed = f.update(T)
+    np.testing.assert_array_equal(wma(poses, window), streamed)

@@ -88,14 +88,16 @@ class WMAFilter:
 
 
 def wma(poses: Sequence[NDArray[Any]], window: int | None = None) -> NDArray[np.float64]:
-    """The WMA's output after the last of ``poses`` (oldest first)."""
-    f = WMAFilter(window or max(1, len(poses)))
-    out = None
-    for p in poses:
-        out = f.update(p)
-    if out is None:
+    """The WMA's output after the last of ``poses`` (oldest first): what :class:`WMAFilter`
+    gives after the last update, computed once on the last ``window`` poses (not at every step:
+    that made a 360-frame window cost 0.4 s)."""
+    if len(poses) == 0:
         raise VisionError("WMA filter: no poses")
-    return out
+    n = window or len(poses)
+    if n < 1:
+        raise VisionError(f"WMA window must be >= 1, got {n}")
+    last = [np.asarray(p, dtype=np.float64).reshape(4, 4) for p in poses[-n:]]
+    return mean_pose(last, wma_weights(len(last)))
 
 
 def procedure_pose(
