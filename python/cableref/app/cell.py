@@ -113,6 +113,7 @@ SIM_BOUNDS: dict[str, tuple[float, float]] = {
     "delay_s": (0.0, 60.0),
     "vibration_hz": (0.0, 1000.0),
     "vibration_decay_s": (0.0, 60.0),
+    "occlusion_fraction": (0.0, 0.9),
 }
 LIMITS_BOUNDS: dict[str, tuple[float, float]] = {
     "linear_velocity_m_s": (1e-4, 10.0),

@@ -262,6 +262,7 @@ class SimCamera:
                 T_cw,
                 blur_px=self.cell.config.sim.blur_px,
                 texels_per_square=self._texels(T_cw),
+                occlusion=self.cell.config.sim.occlusion_fraction,
             )
             if self.occluded:
                 img[:, :] = 110

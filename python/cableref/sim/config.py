@@ -44,6 +44,10 @@ class SimConfig:
     vibration_mm: float = 0.0
     vibration_hz: float = 3.0
     vibration_decay_s: float = 0.15
+    #: The fraction of the pattern hidden for the whole run (0 to 0.9): a grey sheet on the
+    #: board covers it along the board's x axis from its -x edge (a ChArUco board still gives
+    #: the corners it shows; a chessboard is then lost).
+    occlusion_fraction: float = 0.0
 
 
 class SimSetup(Protocol):

@@ -111,6 +111,7 @@ def render(
     background: float = 110.0,
     margin_squares: float = 1.0,
     texels_per_square: int | None = None,
+    occlusion: float = 0.0,
 ) -> NDArray[np.uint8]:
     """Grayscale uint8 image ``(h, w)`` of the pattern at pose ``T_cw`` (pattern to camera, m).
 
@@ -124,6 +125,10 @@ def render(
     camera) should fix it: a resolution that switches with the distance shifts the rendered edges
     by a fraction of a texel, a pose-dependent bias of about 0.01 deg that a look-and-move loop
     would chase.
+
+    ``occlusion``: the fraction of the board, along its x axis from its ``-x`` edge (margin
+    included), covered by a sheet of ``background`` grey lying on the board (it moves with the
+    board): a board partly hidden or cut off.
     """
     pat = Pattern.parse(pattern) if isinstance(pattern, str) else pattern
     T = np.asarray(T_cw, dtype=np.float64)
@@ -139,6 +144,8 @@ def render(
         raise VisionError(f"texels_per_square must be >= 1, got {texels_per_square}")
     if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
         raise VisionError(f"jpeg_quality must be in 1..100, got {jpeg_quality}")
+    if not 0.0 <= float(occlusion) < 1.0:
+        raise VisionError(f"occlusion must be a fraction in [0, 1), got {occlusion}")
     w, h = camera.image_size
     rng = rng if rng is not None else np.random.default_rng()
 
@@ -161,6 +168,11 @@ def render(
             k = int(np.clip(int(texels_per_square), 4, k_max))
         tex, x0, y0 = board_texture(pat, k, margin_squares)
         texel = pat.square / k
+        if occlusion > 0:
+            m = int(round(margin_squares * k))
+            cut = m + int(round(float(occlusion) * nx * k))
+            tex = tex.copy()
+            tex[:, :cut] = (background - black) / (white - black)
         H = np.column_stack([R[:, 0], R[:, 1], t])  # board (X, Y, 1) -> normalised camera
         S = np.array(
             [[1 / texel, 0, -x0 / texel - 0.5], [0, 1 / texel, -y0 / texel - 0.5], [0, 0, 1]]

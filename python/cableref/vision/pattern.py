@@ -244,18 +244,23 @@ class Pattern:
         cc, ci, _mc, _mi = self._charuco_detector.detectBoard(gray)
         if cc is None or ci is None or len(cc) < max(4, min_corners):
             return None
-        if subpix_window:
-            cc = cv2.cornerSubPix(
-                gray,
-                cc.astype(np.float32),
-                (subpix_window, subpix_window),
-                (-1, -1),
-                SUBPIX_CRITERIA,
-            )
+        # The interpolated corners refined as the chessboard's are (a window of about a third of
+        # the corner spacing): half the per-frame spread, which matters most when part of the
+        # board is hidden and fewer corners carry the pose.
+        win = subpix_window or _spacing_window(cc.reshape(-1, 2).astype(np.float64))
+        cc = cv2.cornerSubPix(gray, cc.astype(np.float32), (win, win), (-1, -1), SUBPIX_CRITERIA)
         ids = ci.reshape(-1).astype(np.int64)
         obj = np.asarray(self.charuco_board.getChessboardCorners(), dtype=np.float64)[ids]
         obj = obj - np.array([self.square, self.square, 0.0])
         return Corners(cc.reshape(-1, 2).astype(np.float64), obj, ids)
+
+
+def _spacing_window(points: NDArray[np.float64]) -> int:
+    """cornerSubPix half window for scattered corners (ChArUco): a third of the median
+    nearest-neighbour distance, within 3 to 11 px."""
+    d = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
+    np.fill_diagonal(d, np.inf)
+    return int(np.clip(round(float(np.median(d.min(axis=1))) / 3.0), 3, 11))
 
 
 def auto_subpix_window(grid: NDArray[Any]) -> int:
