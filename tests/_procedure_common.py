@@ -36,6 +36,7 @@ def record(rt: CellRuntime, name: str = "home") -> Target:
         rt.controller,
         proc=rt.config.procedure,
         mounting=rt.config.mounting,
+        limits=rt.config.limits,
     )
 
 

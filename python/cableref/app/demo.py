@@ -32,7 +32,7 @@ from cableref.procedure.targets import TargetStore
 from cableref.robot.rotation import angle_between
 from cableref.sim.cell import SimCell, pose_difference
 from cableref.sim.network import serve_cell
-from cableref.vision import PoseSensor
+from cableref.vision import Pattern, make_sensor
 
 SCENARIOS = ("homing", "facade")
 
@@ -62,6 +62,7 @@ def run_demo(
     watcher: RunWatcher | None = None,
     dry_run: bool = False,
     confirm: Confirm | None = None,
+    pattern: str | None = None,
 ) -> dict[str, Any]:
     """Run one demo; returns the JSON object the CLI prints.
 
@@ -86,6 +87,10 @@ def run_demo(
     ``dry_run``: the procedure plans and checks its first correction and sends nothing (status
     ``dry_run``; the summary's ``planned``); ``confirm``: asked before every move of the
     procedure, False ends it with status ``declined``.
+
+    ``pattern``: a pattern spec instead of the cell's, e.g. ``"scene"`` (the simulated cell then
+    shows a textured plane where the board was, and the scene sensor references against it) or
+    a ChArUco board.
     """
     if scenario not in SCENARIOS:
         raise InputError(f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
@@ -104,6 +109,8 @@ def run_demo(
     if drift_deg is not None:
         sim = type(sim)(**{**sim.__dict__, "drift_deg": tuple(float(v) for v in drift_deg)})
     cfg = cfg.with_overrides(sim=sim).with_procedure(strategy=strategy, quick_measure=quick_measure)
+    if pattern is not None:
+        cfg = cfg.with_overrides(pattern=Pattern.parse(pattern))
     clock = VirtualClock() if fast and not network else RealClock()
     cell = SimCell(cfg, clock)
 
@@ -112,7 +119,7 @@ def run_demo(
         Path(out) if out is not None else cfg.data_dir / "runs" / f"{stamp}-{scenario}-s{sim.seed}"
     )
     store = TargetStore(run_dir / "targets")
-    sensor = PoseSensor(cfg.camera, cfg.pattern)
+    sensor = make_sensor(cfg.camera, cfg.pattern)
 
     with referencing_run(run_dir, clock) as run, contextlib.ExitStack() as stack:
         log = run.log
@@ -144,6 +151,7 @@ def run_demo(
             proc=cfg.procedure,
             mounting=cfg.mounting,
             cell=str(cfg.path),
+            limits=cfg.limits,
         )
         store.save(target, force=True)  # a reused --out: this demo's own target
         truth = cell.truth.target_pose
@@ -202,6 +210,7 @@ def run_demo(
             "run_dir": str(run_dir),
             "seed": sim.seed,
             "camera_preset": sim.camera,
+            "pattern": cfg.pattern.canonical_spec,
             "error_before": before,
             "error_after": after,
             "rog_error_deg": list(sim.rog_error_deg),

@@ -26,7 +26,7 @@ from cableref.procedure.controller import Controller, move_to
 from cableref.robot.rotation import euler_from_matrix, matrix_from_euler
 from cableref.robot.trajectory import MotionLimits
 from cableref.sim.cell import SimCell
-from cableref.vision import PoseSensor
+from cableref.vision import PoseSensor, make_sensor
 
 
 @dataclass
@@ -105,7 +105,7 @@ def default_perturbation(cfg: CellConfig) -> tuple[np.ndarray, np.ndarray]:
 
 def open_cell(cfg: CellConfig, *, fast: bool = True, perturbed: bool = False) -> CellRuntime:
     """Build the runtime of a cell; with the simulator, ``perturbed`` applies its perturbation."""
-    sensor = PoseSensor(cfg.camera, cfg.pattern)
+    sensor = make_sensor(cfg.camera, cfg.pattern)
     if cfg.controller == "sim":
         clock: Clock = VirtualClock() if fast else RealClock()
         sim = SimCell(cfg, clock)

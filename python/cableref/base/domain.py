@@ -32,3 +32,12 @@ CONTROLLER_KINDS: tuple[ControllerKind, ...] = get_args(ControllerKind)
 #: ("not_needed").
 HaltResult = Literal["acknowledged", "timed_out", "not_needed"]
 HALT_RESULTS: tuple[HaltResult, ...] = get_args(HaltResult)
+
+#: The kinds of pattern the pose sensor measures: a printed chessboard or ChArUco board, or
+#: ``scene``, a planar textured surface in view (its own features, no printed pattern).
+PatternKind = Literal["chessboard", "charuco", "scene"]
+PATTERN_KINDS: tuple[PatternKind, ...] = get_args(PatternKind)
+
+#: The local features the scene sensor matches (OpenCV's ORB, AKAZE or SIFT).
+SceneFeatures = Literal["orb", "akaze", "sift"]
+SCENE_FEATURES: tuple[SceneFeatures, ...] = get_args(SceneFeatures)

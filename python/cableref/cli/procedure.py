@@ -112,6 +112,7 @@ def target_record(
                 mounting=cfg.mounting,
                 cell=str(cfg.path),
                 window_s=window_s,
+                limits=cfg.limits,
             )
         try:
             path = rec.save(t)
@@ -545,6 +546,15 @@ def _demo_command(scenario: str) -> Any:
                 "camera: 640 x 480, JPEG, noise, blur, vibration after moves).",
             ),
         ] = None,
+        pattern: Annotated[
+            str | None,
+            typer.Option(
+                "--pattern",
+                help="Pattern instead of the cell's: 'scene' (a textured plane and the scene "
+                "sensor, no printed pattern; 'scene:orb:400' gives the plane's distance in mm) "
+                "or a board spec (e.g. 'charuco:10x7:26.1:19:DICT_5X5_100').",
+            ),
+        ] = None,
         ui: UiOpt = False,
         ui_host: UiHostOpt = None,
         ui_port: UiPortOpt = 0,
@@ -569,6 +579,7 @@ def _demo_command(scenario: str) -> Any:
             estimate_rog=estimate_rog,
             quick_measure=quick_measure,
             camera_preset=camera_preset,
+            pattern=pattern,
             ui=ui,
             ui_host=ui_host,
             ui_port=ui_port,

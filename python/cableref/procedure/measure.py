@@ -97,7 +97,10 @@ def measure_window(
     try:
         est = aggregate(ms, max_reprojection_px=max_reprojection_px, min_frames=min_frames)
     except CablerefError as exc:
-        raise ProcedureError(f"pattern lost: {exc}") from exc
+        why = sensor.last_reason
+        raise ProcedureError(
+            f"pattern lost: {exc}" + (f"; last frame: {why}" if why else "")
+        ) from exc
     c, R = est.procedure_pose(mounting)
     return Measurement(
         c=np.asarray(c), R_gp=np.asarray(R), estimate=est, t_start=t0, t_end=clock.now()

@@ -37,6 +37,7 @@ from cableref.procedure.correction import (
 )
 from cableref.procedure.log import Event, RunLog
 from cableref.procedure.measure import Measurement, measure_window
+from cableref.procedure.scene import record_scene_reference
 from cableref.procedure.stop import StopRequest
 from cableref.procedure.targets import Target
 from cableref.robot.rotation import (
@@ -48,6 +49,7 @@ from cableref.robot.rotation import (
 )
 from cableref.robot.trajectory import MotionLimits, Trajectory
 from cableref.vision import PoseSensor
+from cableref.vision.scene import SceneSensor
 
 Progress = Callable[[dict[str, Any]], None]
 #: Asked before every move with the correction and its checked trajectory: True sends it, False
@@ -192,12 +194,18 @@ def run_reference(
             f"target {target.name!r} was recorded with mounting {target.mounting!r}, "
             f"this cell has {mounting!r}"
         )
+    scene_target = target.pattern.startswith("scene")
+    if scene_target != (sensor.pattern.kind == "scene"):
+        raise InputError(
+            f"target {target.name!r} was recorded with pattern {target.pattern!r}, this cell "
+            f"has {sensor.pattern.canonical_spec!r}"
+        )
     R = np.asarray(R_og, dtype=np.float64)
     return _Referencing(
         target,
         controller,
         source,
-        sensor,
+        sensor.with_reference(target.extra.get("scene")) if scene_target else sensor,
         clock,
         proc,
         limits,
@@ -544,9 +552,19 @@ def record_target(
     mounting: Mounting,
     cell: str = "",
     window_s: float | None = None,
+    limits: MotionLimits | None = None,
 ) -> Target:
-    """A full measurement phase at the current pose, as a :class:`Target` (not yet stored)."""
+    """A full measurement phase at the current pose, as a :class:`Target` (not yet stored).
+
+    With a scene sensor (``pattern = "scene"``) the reference view is recorded first, with the
+    plane's distance from a probe move (with ``limits``; :mod:`cableref.procedure.scene`) unless
+    the pattern gives it; the target's ``c*``, ``R_gp*`` are then measured against it and the
+    reference is stored in its ``extra["scene"]``. ``sensor`` measures against it afterwards."""
     w = proc.window_s if window_s is None else window_s
+    extra: dict[str, Any] = {}
+    if isinstance(sensor, SceneSensor):
+        ref = record_scene_reference(source, sensor, clock, controller, proc=proc, limits=limits)
+        extra["scene"] = ref.to_dict()
     m = measure_window(
         source,
         sensor,
@@ -572,4 +590,5 @@ def record_target(
         },
         n_frames=m.estimate.n_frames,
         cell=cell,
+        extra=extra,
     )

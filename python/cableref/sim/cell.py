@@ -25,7 +25,11 @@ from cableref.robot import Robot
 from cableref.robot.rotation import euler_from_matrix, matrix_from_euler
 from cableref.robot.trajectory import Trajectory
 from cableref.sim.config import SimSetup
-from cableref.sim.render import render
+from cableref.sim.render import render, render_texture
+from cableref.sim.texture import scene_texture
+
+#: The simulated scene's texture: one facade for every seed (the seeds vary the cell and noise).
+SCENE_TEXTURE_SEED = 0
 
 
 def pose_matrix(pose: ArrayLike) -> F64:
@@ -256,19 +260,35 @@ class SimCamera:
         key = np.round(pose, 12).tobytes() + bytes([self.occluded])
         if key != self._cache_key:
             T_cw = self.cell.T_cw_true(pose)
-            img = render(
-                self.cell.config.pattern,
-                self.cell.config.camera,
-                T_cw,
-                blur_px=self.cell.config.sim.blur_px,
-                texels_per_square=self._texels(T_cw),
-                occlusion=self.cell.config.sim.occlusion_fraction,
-            )
+            if self.cell.config.pattern.kind == "scene":
+                img = self._scene(T_cw)
+            else:
+                img = self._board(T_cw)
             if self.occluded:
                 img[:, :] = 110
             self._cache_key, self._cache_img = key, img.astype(np.float32)
         assert self._cache_img is not None
         return self._cache_img
+
+    def _scene(self, T_cw: F64) -> np.ndarray:
+        """The textured plane of a ``scene`` pattern (:mod:`cableref.sim.texture`) where the
+        board would be: z = 0 of the part frame, the same camera model and blur."""
+        return render_texture(
+            scene_texture(SCENE_TEXTURE_SEED),
+            self.cell.config.camera,
+            T_cw,
+            blur_px=self.cell.config.sim.blur_px,
+        )
+
+    def _board(self, T_cw: F64) -> np.ndarray:
+        return render(
+            self.cell.config.pattern,
+            self.cell.config.camera,
+            T_cw,
+            blur_px=self.cell.config.sim.blur_px,
+            texels_per_square=self._texels(T_cw),
+            occlusion=self.cell.config.sim.occlusion_fraction,
+        )
 
     def _texels(self, T_cw: F64) -> int:
         # One texture resolution for the whole run (from the first view, about one texel per

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cableref.base.errors import VisionError
+from cableref.sim.texture import PlaneTexture
 from cableref.vision.camera_model import Camera
 from cableref.vision.pattern import Pattern
 
@@ -154,7 +155,6 @@ def render(
     if cam_in_board[2] >= 0.0:  # behind the board or in its plane: nothing printed is visible
         img = np.full((h, w), background, dtype=np.float32)
     else:
-        rays, ext = _rays(camera, ss)
         # texel size: about one texel per subsample at the board's centre
         nx, ny = pat.squares
         centre = R @ np.array([(nx / 2 - 1) * pat.square, (ny / 2 - 1) * pat.square, 0.0]) + t
@@ -173,35 +173,109 @@ def render(
             cut = m + int(round(float(occlusion) * nx * k))
             tex = tex.copy()
             tex[:, :cut] = (background - black) / (white - black)
-        H = np.column_stack([R[:, 0], R[:, 1], t])  # board (X, Y, 1) -> normalised camera
-        S = np.array(
-            [[1 / texel, 0, -x0 / texel - 0.5], [0, 1 / texel, -y0 / texel - 0.5], [0, 0, 1]]
+        img = _warp_plane(tex, x0, y0, texel, camera, R, t, ss, black, white, background)
+    return _finish(img, blur_px, noise_std, jpeg_quality, rng)
+
+
+def _check_pose(T_cw: NDArray[Any]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    T = np.asarray(T_cw, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise VisionError(f"T_cw: expected a finite 4x4 matrix, got shape {T.shape}")
+    R, t = T[:3, :3], T[:3, 3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise VisionError("T_cw: the rotation part is not a rotation matrix")
+    return R, t
+
+
+def render_texture(
+    texture: PlaneTexture,
+    camera: Camera,
+    T_cw: NDArray[Any],
+    *,
+    blur_px: float = 0.0,
+    noise_std: float = 0.0,
+    jpeg_quality: int | None = None,
+    rng: np.random.Generator | None = None,
+    supersample: int = 2,
+    black: float = 25.0,
+    white: float = 230.0,
+    background: float = 110.0,
+) -> NDArray[np.uint8]:
+    """Grayscale uint8 image of a textured plane (z = 0 of its frame) at pose ``T_cw`` with the
+    same camera model, blur, noise and JPEG as :func:`render`; outside the texture, and seen
+    from behind, the ``background`` grey."""
+    R, t = _check_pose(T_cw)
+    ss = int(supersample)
+    if ss < 1:
+        raise VisionError(f"supersample must be >= 1, got {supersample}")
+    if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
+        raise VisionError(f"jpeg_quality must be in 1..100, got {jpeg_quality}")
+    rng = rng if rng is not None else np.random.default_rng()
+    w, h = camera.image_size
+    img: NDArray[np.float32]
+    if (-R.T @ t)[2] >= 0.0:
+        img = np.full((h, w), background, dtype=np.float32)
+    else:
+        tex = np.asarray(texture.image, dtype=np.float32)
+        img = _warp_plane(
+            tex, texture.x0, texture.y0, texture.texel, camera, R, t, ss, black, white, background
         )
-        A = S @ np.linalg.inv(H)
-        maps = cv2.perspectiveTransform(rays.reshape(-1, 1, 2), A).reshape(rays.shape)
-        # rays that meet the plane behind the camera would map to a mirrored board: mask them
-        r3 = R[:, 2]
-        denom_sign = np.sign(r3 @ t)  # the plane is hit where (r3 . d) has the sign of (r3 . t)
-        ok_corners = (ext @ r3[:2] + r3[2]) * denom_sign > 0
-        sub = cv2.remap(
-            tex,
-            maps,
-            None,
-            interpolation=cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=-1.0,
-        )
-        if not np.all(ok_corners):
-            hit = (rays @ r3[:2].astype(np.float32) + np.float32(r3[2])) * denom_sign > 0
-            sub[~hit] = -1.0
-        bgmask = sub < 0
-        sub = sub * np.float32(white - black) + np.float32(black)
-        if np.any(bgmask):
-            sub[bgmask] = background
-        if ss > 1:
-            img = np.asarray(cv2.resize(sub, (w, h), interpolation=cv2.INTER_AREA), np.float32)
-        else:
-            img = sub
+    return _finish(img, blur_px, noise_std, jpeg_quality, rng)
+
+
+def _warp_plane(
+    tex: NDArray[np.float32],
+    x0: float,
+    y0: float,
+    texel: float,
+    camera: Camera,
+    R: NDArray[np.float64],
+    t: NDArray[np.float64],
+    ss: int,
+    black: float,
+    white: float,
+    background: float,
+) -> NDArray[np.float32]:
+    """The texture ``tex`` (in [0, 1], pixel (0, 0)'s edge at ``(x0, y0)`` on the plane z = 0)
+    seen by ``camera`` at pattern-to-camera ``R, t``, supersampled ``ss`` times, in grey levels."""
+    w, h = camera.image_size
+    rays, ext = _rays(camera, ss)
+    H = np.column_stack([R[:, 0], R[:, 1], t])  # board (X, Y, 1) -> normalised camera
+    S = np.array([[1 / texel, 0, -x0 / texel - 0.5], [0, 1 / texel, -y0 / texel - 0.5], [0, 0, 1]])
+    A = S @ np.linalg.inv(H)
+    maps = cv2.perspectiveTransform(rays.reshape(-1, 1, 2), A).reshape(rays.shape)
+    # rays that meet the plane behind the camera would map to a mirrored board: mask them
+    r3 = R[:, 2]
+    denom_sign = np.sign(r3 @ t)  # the plane is hit where (r3 . d) has the sign of (r3 . t)
+    ok_corners = (ext @ r3[:2] + r3[2]) * denom_sign > 0
+    sub = cv2.remap(
+        tex,
+        maps,
+        None,
+        interpolation=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=-1.0,
+    )
+    if not np.all(ok_corners):
+        hit = (rays @ r3[:2].astype(np.float32) + np.float32(r3[2])) * denom_sign > 0
+        sub[~hit] = -1.0
+    bgmask = sub < 0
+    sub = sub * np.float32(white - black) + np.float32(black)
+    if np.any(bgmask):
+        sub[bgmask] = background
+    if ss > 1:
+        return np.asarray(cv2.resize(sub, (w, h), interpolation=cv2.INTER_AREA), np.float32)
+    return np.asarray(sub, np.float32)
+
+
+def _finish(
+    img: NDArray[np.float32],
+    blur_px: float,
+    noise_std: float,
+    jpeg_quality: int | None,
+    rng: np.random.Generator,
+) -> NDArray[np.uint8]:
+    """Blur, noise and JPEG of a rendered image in grey levels."""
     if blur_px > 0:
         img = np.asarray(cv2.GaussianBlur(img, (0, 0), float(blur_px)), np.float32)
     if noise_std > 0:

@@ -21,7 +21,7 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from types import TracebackType
 from typing import Any, Self
 
@@ -51,7 +51,7 @@ from cableref.ui.overlay import (
     project,
     target_pose_in_camera,
 )
-from cableref.vision import PoseMeasurement, PoseSensor
+from cableref.vision import Corners, PoseMeasurement, PoseSensor
 from cableref.vision.filters import procedure_pose
 
 #: The largest width of the image sent to the browser (px); larger frames are scaled down.
@@ -126,7 +126,8 @@ class GuardedController:
 
 
 class WatchedSensor(PoseSensor):
-    """The same pose sensor, handing every measurement to ``on_measure`` too."""
+    """The same pose sensor, handing every measurement to ``on_measure`` too (the board's or
+    the scene's: measuring is the inner sensor's)."""
 
     def __init__(
         self, inner: PoseSensor, on_measure: Callable[[PoseMeasurement | None], None]
@@ -139,10 +140,19 @@ class WatchedSensor(PoseSensor):
             subpix_window=inner.subpix_window,
             roi_tracking=inner.roi_tracking,
         )
+        self.inner = inner
         self._on_measure = on_measure
 
+    def with_reference(self, reference: Mapping[str, Any] | None) -> PoseSensor:
+        bound = self.inner.with_reference(reference)
+        return self if bound is self.inner else WatchedSensor(bound, self._on_measure)
+
+    def detect(self, image: object) -> Corners | None:
+        return self.inner.detect(image)
+
     def measure(self, image: object) -> PoseMeasurement | None:
-        m = super().measure(image)
+        m = self.inner.measure(image)
+        self.last_reason = self.inner.last_reason
         self._on_measure(m)
         return m
 

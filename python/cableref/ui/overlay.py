@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from cableref.base.domain import Mounting
 from cableref.procedure.targets import Target
-from cableref.vision import Camera, Pattern
+from cableref.vision import Camera, Pattern, SceneReference
 
 F64 = NDArray[np.float64]
 
@@ -53,13 +53,18 @@ def project(camera: Camera, T_cw: F64, points_w: F64) -> F64:
 
 
 def ghost_points(camera: Camera, pattern: Pattern, target: Target, mounting: Mounting) -> F64:
-    """The pattern's corners (in :attr:`Pattern.object_points` order) at the target, in pixels."""
+    """The pattern's corners (in :attr:`Pattern.object_points` order) at the target, in pixels;
+    for a scene, the reference view's corners (where they lie when the platform is at the
+    target)."""
+    if pattern.kind == "scene":
+        ref = target.extra.get("scene")
+        return np.zeros((0, 2)) if ref is None else SceneReference.from_dict(ref).track_points
     return project(camera, target_pose_in_camera(target, mounting), pattern.object_points)
 
 
 def axes_points(camera: Camera, pattern: Pattern, T_cw: F64) -> F64:
     """The origin and the ends of the pattern's x, y, z axes (three squares long), in pixels."""
-    s = 3.0 * pattern.square
+    s = 3.0 * pattern.square or 0.08  # a scene has no squares: 8 cm axes
     pts = np.array([[0, 0, 0], [s, 0, 0], [0, s, 0], [0, 0, -s]], dtype=np.float64)
     return project(camera, T_cw, pts)
 

@@ -14,6 +14,7 @@ from cableref.vision.filters import (
 )
 from cableref.vision.pattern import Corners, Pattern
 from cableref.vision.pose import PoseMeasurement, PoseSensor, solve_pose
+from cableref.vision.scene import SceneReference, SceneSensor, make_sensor
 
 __all__ = [
     "CalibrationResult",
@@ -23,10 +24,13 @@ __all__ = [
     "PoseEstimate",
     "PoseMeasurement",
     "PoseSensor",
+    "SceneReference",
+    "SceneSensor",
     "WMAFilter",
     "aggregate",
     "calibrate",
     "load_gray",
+    "make_sensor",
     "mean_pose",
     "mean_rotation",
     "procedure_pose",

@@ -20,20 +20,23 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from cableref.base.domain import SCENE_FEATURES, PatternKind, SceneFeatures
 from cableref.base.errors import VisionError
 from cableref.vision._image import as_gray
 
 Detector = Literal["classic", "sb", "charuco"]
 
 _SPEC_HELP = (
-    "expected 'chessboard:COLSxROWS:SQUARE_MM' (inner corners, e.g. 'chessboard:9x6:26.1') or "
-    "'charuco:SQUARES_XxSQUARES_Y:SQUARE_MM:MARKER_MM:DICT' (e.g. 'charuco:5x7:40:20:DICT_6X6_250')"
+    "expected 'chessboard:COLSxROWS:SQUARE_MM' (inner corners, e.g. 'chessboard:9x6:26.1'), "
+    "'charuco:SQUARES_XxSQUARES_Y:SQUARE_MM:MARKER_MM:DICT' "
+    "(e.g. 'charuco:5x7:40:20:DICT_6X6_250') or 'scene[:FEATURES[:DISTANCE_MM]]' "
+    "(a textured plane in view, e.g. 'scene' or 'scene:orb:400')"
 )
 
 CLASSIC_FLAGS = (
@@ -88,15 +91,24 @@ class Pattern:
     """A calibration pattern. Build it with :meth:`parse`; sizes are stored in metres.
 
     ``cols`` and ``rows`` count inner corners along the board's x and y axes.
+
+    ``scene`` is no printed pattern but a planar textured surface in view (a facade panel, a
+    bracket plate, a wall), measured by :class:`cableref.vision.scene.SceneSensor` against a
+    reference view: ``features`` names the local features matched (``orb`` by default,
+    ``akaze``, ``sift``), ``distance`` the plane's distance from the camera at the reference
+    view (m) when the user gives it (else the target recording measures it with a probe move).
+    A scene has no corners, so ``cols = rows = 0`` and ``square = 0``.
     """
 
-    kind: Literal["chessboard", "charuco"]
+    kind: PatternKind
     cols: int
     rows: int
     square: float
     marker: float | None = None
     dictionary: str | None = None
     spec: str = field(default="", compare=False)
+    features: SceneFeatures | None = None
+    distance: float | None = None
 
     @classmethod
     def parse(cls, spec: str) -> Pattern:
@@ -147,6 +159,22 @@ class Pattern:
                     + ", ".join(known)
                 )
             return cls("charuco", sx - 1, sy - 1, square, marker, dictionary, spec.strip())
+        if kind == "scene":
+            if len(parts) > 3:
+                raise VisionError(
+                    f"pattern {spec!r}: a scene has at most 3 fields, got {len(parts)}; "
+                    f"{_SPEC_HELP}"
+                )
+            feat = parts[1].lower() if len(parts) > 1 and parts[1] else "orb"
+            if feat not in SCENE_FEATURES:
+                raise VisionError(
+                    f"pattern {spec!r}: unknown features {parts[1]!r}; known: "
+                    + ", ".join(SCENE_FEATURES)
+                )
+            dist = _parse_mm(parts[2], "plane distance", spec) / 1000.0 if len(parts) > 2 else None
+            return cls(
+                "scene", 0, 0, 0.0, None, None, spec.strip(), cast(SceneFeatures, feat), dist
+            )
         raise VisionError(f"pattern {spec!r}: unknown pattern type {parts[0]!r}; {_SPEC_HELP}")
 
     def __str__(self) -> str:
@@ -154,6 +182,9 @@ class Pattern:
 
     @property
     def canonical_spec(self) -> str:
+        if self.kind == "scene":
+            d = "" if self.distance is None else f":{self.distance * 1000:g}"
+            return f"scene:{self.features}{d}"
         s = f"{self.square * 1000:g}"
         if self.kind == "chessboard":
             return f"chessboard:{self.cols}x{self.rows}:{s}"
@@ -208,6 +239,11 @@ class Pattern:
         OpenCV's terms); None picks it from the corner spacing.
         """
         gray = as_gray(image)
+        if self.kind == "scene":
+            raise VisionError(
+                f"pattern {self}: a scene has no corners to detect; measure it with a SceneSensor "
+                "against a reference view"
+            )
         if self.kind == "charuco":
             if detector not in (None, "charuco"):
                 raise VisionError(f"pattern {self}: detector {detector!r} is for chessboards")

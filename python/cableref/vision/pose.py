@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -95,11 +96,26 @@ def solve_pose(
         raise VisionError(f"PnP method {method!r} is not 'iterative' or 'ippe'")
     if not ok:
         raise VisionError("solvePnP failed on the detected corners")
+    rv = np.asarray(rvec, dtype=np.float64).reshape(3)
+    return pose_measurement(camera, obj, img, rv, np.asarray(tvec, dtype=np.float64).reshape(3))
+
+
+def pose_measurement(
+    camera: Camera,
+    object_points: NDArray[np.float64],
+    image_points: NDArray[np.float64],
+    rvec: NDArray[np.float64],
+    tvec: NDArray[np.float64],
+) -> PoseMeasurement:
+    """The pose ``rvec, tvec`` fitted to these correspondences, with its covariance from the
+    fit's Jacobian and residuals (any planar or 3-D points: the board's corners, the scene's)."""
+    obj, img = object_points, image_points
+    k, d = camera.camera_matrix, camera.dist_coeffs
     rvec = np.asarray(rvec, dtype=np.float64).reshape(3)
     tvec = np.asarray(tvec, dtype=np.float64).reshape(3)
     proj, jac = cv2.projectPoints(obj, rvec, tvec, k, d)
     res = (proj.reshape(-1, 2) - img).reshape(-1)
-    n = corners.n
+    n = int(obj.shape[0])
     rms = float(np.sqrt(np.mean(res**2) * 2.0))  # per-corner distance RMS
     dof = max(2 * n - 6, 1)
     sigma2 = float(res @ res) / dof
@@ -153,6 +169,14 @@ class PoseSensor:
         self.subpix_window = subpix_window
         self.roi_tracking = roi_tracking
         self._last_roi: tuple[int, int, int, int] | None = None
+        #: Why the last :meth:`measure` found no pose (None after a pose): the "pattern lost"
+        #: reason a measurement window reports.
+        self.last_reason: str | None = None
+
+    def with_reference(self, reference: Mapping[str, Any] | None) -> PoseSensor:
+        """The sensor that measures against a target's reference (its ``extra["scene"]``): a
+        printed pattern needs none, so this sensor itself (a scene sensor needs one)."""
+        return self
 
     def detect(self, image: object) -> Corners | None:
         gray = as_gray(image)
@@ -188,5 +212,7 @@ class PoseSensor:
         """The pattern's pose in one image, or None when the pattern is not found."""
         corners = self.detect(image)
         if corners is None:
+            self.last_reason = f"no {self.pattern.kind} found in the image"
             return None
+        self.last_reason = None
         return solve_pose(self.camera, corners, self.method)

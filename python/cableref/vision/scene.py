@@ -1,0 +1,757 @@
+"""The scene sensor: the relative pose of the camera against a planar textured surface in view
+(``pattern = "scene"``), with no printed pattern (paper sections 4.1 and 6: "a coordinate frame
+can also be defined by using the features of the surrounding environment").
+
+Recording a target stores a **reference view** (:class:`SceneReference`): the image, its
+keypoints and descriptors (OpenCV's ORB, AKAZE or SIFT), corners to track, the camera, and the
+plane in the reference camera frame (unit normal ``n``, pointing away from the camera, and
+distance ``d``: ``n . X = d``). The reference defines the **scene frame** S, the pattern frame of a
+scene: its z axis is ``n``, its x axis the reference camera's x axis projected onto the plane, its
+origin where the reference camera's optical axis meets the plane. A plane faced squarely has its
+scene frame parallel to the reference camera (``R_og`` of a scene on the ground is then the
+camera's orientation at the target, in H_O). The features and corners are back-projected onto
+the plane, so each has a point in S.
+
+Measuring one frame:
+
+1. detect and describe its features, match them to the reference's (nearest neighbours with
+   Lowe's ratio test, which drops the ambiguous matches of a repeated texture);
+2. fit the homography robustly (``findHomography`` with USAC_MAGSAC) on undistorted
+   coordinates; too few matches or inliers, or a degenerate homography (near singular, mirrored),
+   are "pattern lost" with the reason, never a pose;
+3. decompose it (``decomposeHomographyMat``) and keep the physically valid solution (the
+   reference points in front of the camera) whose plane normal is nearest the known ``n`` (and,
+   when two are alike, the one nearest the last pose: continuity); the translation is metric since
+   ``d`` is known: a first pose of S in the camera;
+4. refine: the corners of the reference are predicted by that pose, tracked with sub-pixel
+   Lucas-Kanade (forward and backward), and the pose is fitted to them (``solvePnPRefineLM``,
+   robust to outliers); its covariance comes from the fit's residuals, as the board's does
+   (:func:`cableref.vision.pose.pose_measurement`).
+
+The output is a :class:`~cableref.vision.pose.PoseMeasurement` of S in the camera: the same
+windows, filters, thresholds and strategies as a board's. The metric scale is ``d``: given by the
+user (``scene:orb:400``) or measured when the target is recorded by a probe move of known length
+(:func:`distance_from_probe`); an error in it changes the loop's gain, not where it converges
+(the reference view itself is the fixed point).
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, cast
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from cableref.base.domain import SceneFeatures
+from cableref.base.errors import VisionError
+from cableref.vision._image import as_gray
+from cableref.vision.camera_model import Camera
+from cableref.vision.pattern import Corners, Pattern
+from cableref.vision.pose import PoseMeasurement, PoseSensor, pose_measurement
+
+F64 = NDArray[np.float64]
+
+#: Features detected per frame (ORB, SIFT) and kept in a reference.
+MAX_FEATURES = 1500
+#: Lowe's ratio: a match is kept when its nearest neighbour is clearly nearer than the second.
+RATIO = 0.8
+#: The fewest ratio-tested matches, homography inliers and tracked corners for a pose.
+MIN_MATCHES = 20
+MIN_INLIERS = 20
+MIN_TRACKED = 30
+#: The least fraction of the matches that must agree on one plane: below it, the view shows
+#: another place (or a repeated texture) and the consensus is not to be trusted.
+MIN_INLIER_FRACTION = 0.25
+#: A homography whose singular values spread more than this is degenerate for a rigid motion
+#: before a plane (a view almost edge-on, a collapse of the matches onto a line).
+MAX_CONDITION = 12.0
+#: Homography inlier threshold (px, in undistorted pixels).
+INLIER_PX = 2.5
+#: Corners tracked per reference, their Lucas-Kanade window and the forward-backward bound (px).
+MAX_TRACK = 500
+LK_WINDOW = 21
+LK_LEVELS = 3
+#: A tracked pose (no feature match) is kept when its fit is within this (px RMS).
+TRACK_RMS_PX = 0.5
+#: A tracked corner farther than this from where the homography puts it is a wrong track (px).
+PREDICT_MAX_PX = 8.0
+#: A reference with more than this fraction of features that have a twin elsewhere in the view
+#: (a repeated texture: tiles, bricks, a printed grid) is refused: it would match one period off.
+MAX_TWIN_FRACTION = 0.2
+
+
+def feature_detector(kind: SceneFeatures) -> Any:
+    """OpenCV's detector and descriptor of ``kind``."""
+    if kind == "orb":
+        return cv2.ORB_create(  # type: ignore[attr-defined]
+            nfeatures=MAX_FEATURES, scaleFactor=1.2, nlevels=8, fastThreshold=12
+        )
+    if kind == "akaze":
+        create = getattr(cv2, "AKAZE_create", None)
+        if create is None:
+            raise VisionError(
+                f"scene features 'akaze': not in this OpenCV build ({cv2.__version__}; OpenCV 5 "
+                "moved AKAZE to opencv-contrib); use 'orb' or 'sift'"
+            )
+        return create(threshold=0.0008)
+    if kind == "sift":
+        return cv2.SIFT_create(nfeatures=MAX_FEATURES)  # type: ignore[attr-defined]
+    raise VisionError(f"scene features {kind!r}: not one of orb, akaze, sift")
+
+
+def _norm(kind: SceneFeatures) -> int:
+    return cv2.NORM_L2 if kind == "sift" else cv2.NORM_HAMMING
+
+
+def _twin_distance(kind: SceneFeatures, descriptors: NDArray[Any]) -> float:
+    """A descriptor distance below which two features are twins (the same texture twice)."""
+    if kind == "sift":
+        return 0.15 * float(np.median(np.linalg.norm(descriptors.astype(np.float64), axis=1)))
+    return 0.08 * 8 * float(descriptors.shape[1])  # Hamming: 8 % of the bits
+
+
+def detect_features(
+    gray: NDArray[np.uint8], kind: SceneFeatures, detector: Any = None
+) -> tuple[F64, NDArray[Any]]:
+    """Keypoints ``(N, 2)`` px and descriptors ``(N, D)`` of one image."""
+    det = detector if detector is not None else feature_detector(kind)
+    kps, desc = det.detectAndCompute(gray, None)
+    if desc is None or len(kps) == 0:
+        return np.zeros((0, 2)), np.zeros((0, 32), np.uint8)
+    pts = np.array([k.pt for k in kps], dtype=np.float64).reshape(-1, 2)
+    return pts, np.asarray(desc)
+
+
+def undistort(camera: Camera, pts: F64) -> F64:
+    """Normalised undistorted coordinates ``(N, 2)`` of pixels ``(N, 2)``."""
+    if len(pts) == 0:
+        return np.zeros((0, 2))
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-9)
+    und = cv2.undistortPoints(
+        pts.reshape(-1, 1, 2).astype(np.float64),
+        camera.camera_matrix,
+        camera.dist_coeffs,
+        None,
+        None,
+        None,
+        crit,
+    )
+    return np.asarray(und, dtype=np.float64).reshape(-1, 2)
+
+
+def distort(camera: Camera, m: F64) -> F64:
+    """Pixels ``(N, 2)`` of normalised coordinates ``(N, 2)`` (the camera's distortion)."""
+    pts = np.c_[m, np.ones(len(m))]
+    img, _ = cv2.projectPoints(
+        pts, np.zeros(3), np.zeros(3), camera.camera_matrix, camera.dist_coeffs
+    )
+    return np.asarray(img, dtype=np.float64).reshape(-1, 2)
+
+
+def _angle(a: F64, b: F64) -> float:
+    c = float(np.dot(a, b) / max(np.linalg.norm(a) * np.linalg.norm(b), 1e-300))
+    return math.acos(max(-1.0, min(1.0, c)))
+
+
+def rotation_angle(R: F64) -> float:
+    return math.acos(max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0)))
+
+
+@dataclass(frozen=True)
+class Decomposition:
+    """One solution of a homography ``H = R + t n^T / d`` (reference camera 1 to camera 2):
+    ``X2 = R X1 + t``; ``t_over_d`` is ``t / d``; ``normal`` the plane's unit normal in camera 1
+    (pointing away from it). ``margin`` is how much better it scored than the runner-up
+    (rad; large: unambiguous); ``n_valid`` how many solutions were physically valid."""
+
+    R: F64
+    t_over_d: F64
+    normal: F64
+    margin: float
+    n_valid: int
+
+
+def normalise_homography(H: F64, m1: F64) -> F64:
+    """``H`` scaled to unit middle singular value, with the sign that puts the reference points in
+    front of camera 2 (``(H m1)_z > 0``); ``m1`` ``(N, 2)`` normalised reference coordinates."""
+    Hn: F64 = np.asarray(H, dtype=np.float64) / float(np.linalg.svd(H, compute_uv=False)[1])
+    z = (np.c_[m1, np.ones(len(m1))] @ Hn.T)[:, 2]
+    if np.median(z) < 0:
+        Hn = -Hn
+    return Hn
+
+
+def decompose_homography(
+    H: F64,
+    m1: F64,
+    *,
+    normal: F64 | None = None,
+    R_prior: F64 | None = None,
+    t_prior: F64 | None = None,
+) -> Decomposition:
+    """The physically valid solution of the homography ``H`` (normalised coordinates: ``K = I``,
+    ``m2 ~ H m1``) nearest the priors.
+
+    Valid: every reference point (``m1``, ``(N, 2)``) is in front of camera 1 (``n . m1 > 0``);
+    this leaves two of OpenCV's four. Of those, the one whose normal is nearest ``normal`` (the
+    known plane); and with ``R_prior`` (a known or the last rotation) and ``t_prior`` (the last
+    ``t / d``) the one nearest them too (continuity). With no prior at all, the one facing
+    camera 1 most squarely. Raises VisionError when no solution is valid."""
+    Hn = normalise_homography(H, m1)
+    n_sol, Rs, ts, ns = cv2.decomposeHomographyMat(Hn, np.eye(3))
+    rays = np.c_[m1, np.ones(len(m1))]
+    cands: list[tuple[float, F64, F64, F64]] = []
+    for i in range(int(n_sol)):
+        n = np.asarray(ns[i], dtype=np.float64).reshape(3)
+        if not np.linalg.norm(n) > 1e-9:  # a pure rotation: the plane is not seen
+            n = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, np.float64)
+        R = np.asarray(Rs[i], dtype=np.float64)
+        t = np.asarray(ts[i], dtype=np.float64).reshape(3)
+        front = rays @ n
+        # the points in front of camera 1 (allowing a stray outlier); with no translation to
+        # speak of, the normal is undetermined and every solution is the same motion
+        if np.mean(front > 0) < 0.95 and np.linalg.norm(t) > 1e-3:
+            continue
+        score = 0.0
+        if normal is not None:
+            score += _angle(n, np.asarray(normal, dtype=np.float64))
+        if R_prior is not None:
+            score += rotation_angle(R @ np.asarray(R_prior, dtype=np.float64).T)
+        if t_prior is not None:
+            score += float(np.linalg.norm(t - np.asarray(t_prior, dtype=np.float64)))
+        if normal is None and R_prior is None and t_prior is None:
+            score = _angle(n, np.array([0.0, 0.0, 1.0]))
+        cands.append((score, R, t, n))
+    if not cands:
+        raise VisionError("homography: no physically valid decomposition (points behind a camera)")
+    cands.sort(key=lambda c: c[0])
+    # solutions that are one and the same (t parallel to n) are no ambiguity
+    distinct = [
+        c
+        for c in cands[1:]
+        if rotation_angle(c[1] @ cands[0][1].T) > 1e-6 or _angle(c[3], cands[0][3]) > 1e-6
+    ]
+    margin = distinct[0][0] - cands[0][0] if distinct else math.inf
+    s, R, t, n = cands[0]
+    return Decomposition(
+        R=R, t_over_d=t, normal=n / np.linalg.norm(n), margin=margin, n_valid=len(cands)
+    )
+
+
+def distance_from_probe(H: F64, m1: F64, probe_length_m: float) -> tuple[float, F64, Decomposition]:
+    """The plane's distance ``d`` (m) and normal at the reference view, from the homography of a
+    probe move: the sensor part on the platform translated by ``probe_length_m`` (the robot
+    knows how far it moved), without rotating. The solution is the one whose rotation is nearest
+    the identity; ``|t / d|`` then gives ``d = L / |t / d|``."""
+    if not (math.isfinite(probe_length_m) and probe_length_m > 0):
+        raise VisionError(f"probe length: must be > 0 m, got {probe_length_m}")
+    dec = decompose_homography(H, m1, R_prior=np.eye(3))
+    k = float(np.linalg.norm(dec.t_over_d))
+    if k < 1e-4:
+        raise VisionError(
+            "probe move: the view did not change (|t/d| below 1e-4); is the platform moving?"
+        )
+    return probe_length_m / k, dec.normal, dec
+
+
+def scene_frame(normal: F64, distance: float) -> F64:
+    """``T_cs`` (scene to reference camera) of the plane ``n . X = d`` (see the module)."""
+    n = np.asarray(normal, dtype=np.float64) / np.linalg.norm(normal)
+    if n[2] <= 0.05:
+        raise VisionError(
+            f"scene plane: its normal {n.round(3).tolist()} does not face the camera (the optical "
+            "axis must meet the plane in front of it)"
+        )
+    x = np.array([1.0, 0.0, 0.0]) - n[0] * n
+    x /= np.linalg.norm(x)
+    y = np.cross(n, x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, n])
+    T[:3, 3] = np.array([0.0, 0.0, distance / n[2]])
+    return T
+
+
+def back_project(m: F64, normal: F64, distance: float, T_cs: F64) -> F64:
+    """Scene-frame points ``(N, 3)`` of normalised reference coordinates on the plane."""
+    rays = np.c_[m, np.ones(len(m))]
+    s = distance / (rays @ normal)
+    X = rays * s[:, None]
+    return np.asarray((X - T_cs[:3, 3]) @ T_cs[:3, :3], dtype=np.float64)
+
+
+def twin_fraction(kind: SceneFeatures, keypoints: F64, descriptors: NDArray[Any]) -> float:
+    """The fraction of features with a twin elsewhere in the same view (a descriptor nearer
+    than :func:`_twin_distance`, more than 10 px away): about 0 for a natural texture, large for
+    a repeated one."""
+    n = len(keypoints)
+    if n < 2:
+        return 0.0
+    bf = cv2.BFMatcher(_norm(kind))
+    knn = bf.knnMatch(descriptors, descriptors, k=min(4, n))
+    limit = _twin_distance(kind, descriptors)
+    twins = 0
+    for i, ms in enumerate(knn):
+        for m in ms:
+            if m.trainIdx == i:
+                continue
+            if np.linalg.norm(keypoints[m.trainIdx] - keypoints[i]) < 10.0:
+                continue  # the same spot at another scale
+            if m.distance < limit:
+                twins += 1
+            break
+    return twins / n
+
+
+def _b64(a: NDArray[Any]) -> str:
+    buf = io.BytesIO()
+    np.save(buf, a, allow_pickle=False)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _unb64(s: object, what: str) -> NDArray[Any]:
+    if not isinstance(s, str):
+        raise VisionError(f"scene reference: {what} is not a base64 string")
+    try:
+        return np.asarray(
+            np.load(io.BytesIO(base64.b64decode(s, validate=True)), allow_pickle=False)
+        )
+    except (ValueError, OSError) as exc:
+        raise VisionError(f"scene reference: {what} is unreadable ({exc})") from None
+
+
+@dataclass(frozen=True)
+class SceneReference:
+    """The reference view of a scene target (see the module)."""
+
+    features: SceneFeatures
+    image: NDArray[np.uint8]
+    keypoints: F64
+    descriptors: NDArray[Any]
+    track_points: F64
+    normal: F64
+    distance: float
+    T_cs: F64
+    #: How the distance was found: "probe" (with its length, m), or "given".
+    scale_source: str = "given"
+    probe_length_m: float = 0.0
+
+    @property
+    def key_object(self) -> F64:
+        return back_project(self._m_keys, self.normal, self.distance, self.T_cs)
+
+    @property
+    def _m_keys(self) -> F64:
+        return self._m[0]
+
+    @property
+    def _m(self) -> tuple[F64, F64]:
+        cached = self.__dict__.get("_m_cache")
+        if cached is None:
+            raise VisionError("scene reference: not bound to a camera")
+        return cast(tuple[F64, F64], cached)
+
+    def bind(self, camera: Camera) -> SceneReference:
+        """Attach the undistorted coordinates of its points for ``camera`` (once)."""
+        object.__setattr__(
+            self,
+            "_m_cache",
+            (undistort(camera, self.keypoints), undistort(camera, self.track_points)),
+        )
+        return self
+
+    @property
+    def track_object(self) -> F64:
+        return back_project(self._m[1], self.normal, self.distance, self.T_cs)
+
+    def with_plane(self, normal: F64, distance: float, **kw: Any) -> SceneReference:
+        """The same view with the plane ``n . X = d`` (after a probe move measured it)."""
+        n = np.asarray(normal, dtype=np.float64)
+        n = n / np.linalg.norm(n)
+        ref = SceneReference(
+            self.features,
+            self.image,
+            self.keypoints,
+            self.descriptors,
+            self.track_points,
+            n,
+            float(distance),
+            scene_frame(n, float(distance)),
+            **kw,
+        )
+        cached = self.__dict__.get("_m_cache")
+        if cached is not None:
+            object.__setattr__(ref, "_m_cache", cached)
+        return ref
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "features": self.features,
+            "normal": self.normal.tolist(),
+            "distance_m": self.distance,
+            "T_cs": self.T_cs.tolist(),
+            "scale_source": self.scale_source,
+            "probe_length_m": self.probe_length_m,
+            "n_keypoints": int(len(self.keypoints)),
+            "n_track": int(len(self.track_points)),
+            "image_png": base64.b64encode(cv2.imencode(".png", self.image)[1].tobytes()).decode(),
+            "keypoints": _b64(self.keypoints.astype(np.float32)),
+            "descriptors": _b64(self.descriptors),
+            "track_points": _b64(self.track_points.astype(np.float32)),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> SceneReference:
+        if not isinstance(d, Mapping):
+            raise VisionError("scene reference: not a JSON object")
+        try:
+            feat = str(d["features"])
+            if feat not in ("orb", "akaze", "sift"):
+                raise VisionError(f"scene reference: features {feat!r} not one of orb, akaze, sift")
+            png = base64.b64decode(str(d["image_png"]), validate=True)
+            img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
+            if img is None:
+                raise VisionError("scene reference: image_png is not a PNG image")
+            normal = np.asarray(d["normal"], dtype=np.float64).reshape(3)
+            dist = float(d["distance_m"])
+            kps = _unb64(d["keypoints"], "keypoints").astype(np.float64).reshape(-1, 2)
+            desc = _unb64(d["descriptors"], "descriptors")
+            track = _unb64(d["track_points"], "track_points").astype(np.float64).reshape(-1, 2)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise VisionError(f"scene reference: missing or bad field ({exc})") from None
+        if len(desc) != len(kps) or not (math.isfinite(dist) and dist > 0):
+            raise VisionError("scene reference: keypoints, descriptors or distance inconsistent")
+        return cls(
+            cast(SceneFeatures, feat),
+            np.asarray(img, np.uint8),
+            kps,
+            desc,
+            track,
+            normal / np.linalg.norm(normal),
+            dist,
+            scene_frame(normal, dist),
+            str(d.get("scale_source", "given")),
+            float(d.get("probe_length_m", 0.0)),
+        )
+
+
+def build_reference(
+    camera: Camera,
+    image: object,
+    features: SceneFeatures = "orb",
+    *,
+    normal: F64 | None = None,
+    distance: float = 1.0,
+) -> SceneReference:
+    """A reference view of the scene in ``image`` (better: a mean of a few frames), with the
+    plane ``n . X = d`` (default: faced squarely at 1 m, to be replaced by
+    :meth:`SceneReference.with_plane` once a probe move has measured it).
+
+    Refused (VisionError): too little texture (too few features or corners), and a repeated
+    texture (more than :data:`MAX_TWIN_FRACTION` of the features have a twin in the view)."""
+    gray = as_gray(image, "scene reference")
+    camera.check_image(gray, "scene reference")
+    kps, desc = detect_features(gray, features)
+    if len(kps) < 4 * MIN_MATCHES:
+        raise VisionError(
+            f"scene reference: only {len(kps)} {features} features in view (need "
+            f"{4 * MIN_MATCHES}): too little texture"
+        )
+    twins = twin_fraction(features, kps, desc)
+    if twins > MAX_TWIN_FRACTION:
+        raise VisionError(
+            f"scene reference: the texture repeats ({twins:.0%} of its features have a twin "
+            f"elsewhere in the view, at most {MAX_TWIN_FRACTION:.0%}): matches would be ambiguous "
+            "(tiles, bricks, a grid); aim at a part without repetition or use a printed pattern"
+        )
+    corners = cv2.goodFeaturesToTrack(gray, MAX_TRACK, 0.01, 20, blockSize=7)
+    if corners is None or len(corners) < 2 * MIN_TRACKED:
+        n = 0 if corners is None else len(corners)
+        raise VisionError(
+            f"scene reference: only {n} corners to track (need {2 * MIN_TRACKED}): too little "
+            "texture"
+        )
+    corners = cv2.cornerSubPix(
+        gray,
+        corners.astype(np.float32),
+        (5, 5),
+        (-1, -1),
+        (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.001),
+    )
+    nrm: F64 = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, np.float64)
+    nrm = nrm / np.linalg.norm(nrm)
+    ref = SceneReference(
+        features,
+        gray.copy(),
+        kps,
+        desc,
+        corners.reshape(-1, 2).astype(np.float64),
+        nrm,
+        float(distance),
+        scene_frame(nrm, float(distance)),
+    )
+    return ref.bind(camera)
+
+
+@dataclass(frozen=True)
+class Match:
+    """The current view against the reference: the homography (normalised coordinates,
+    reference to current), its inliers' reference coordinates ``m1``, and the counts."""
+
+    H: F64
+    m1: F64
+    m2: F64
+    n_matches: int
+    n_inliers: int
+
+
+class SceneSensor(PoseSensor):
+    """The pose of the scene frame S in the camera, against a :class:`SceneReference`.
+
+    Built from a ``scene`` pattern; :meth:`with_reference` binds it to a target's reference.
+    Without one, :meth:`measure` raises VisionError. ``last_reason`` says why the last frame gave
+    no pose."""
+
+    def __init__(
+        self, camera: Camera, pattern: Pattern | str, reference: SceneReference | None = None
+    ) -> None:
+        super().__init__(camera, pattern)
+        if self.pattern.kind != "scene":
+            raise VisionError(f"pattern {self.pattern}: a SceneSensor needs a 'scene' pattern")
+        self.features: SceneFeatures = self.pattern.features or "orb"
+        self._detector = feature_detector(self.features)
+        self._matcher = cv2.BFMatcher(_norm(self.features))
+        self.reference = None if reference is None else reference.bind(camera)
+        self._last_T: F64 | None = None
+        self.last_corners: Corners | None = None
+
+    def with_reference(self, reference: Mapping[str, Any] | None) -> PoseSensor:
+        if reference is None:
+            raise VisionError(
+                "scene target: it has no reference view (extra.scene); record it again with "
+                "pattern 'scene'"
+            )
+        ref = SceneReference.from_dict(reference)
+        if ref.image.shape[::-1] != tuple(self.camera.image_size):
+            raise VisionError("scene target: its reference view is not of this camera's size")
+        return SceneSensor(self.camera, self.pattern, ref)
+
+    def use(self, reference: SceneReference) -> None:
+        """Measure against ``reference`` from now on."""
+        self.reference = (
+            reference.bind(self.camera) if "_m_cache" not in reference.__dict__ else reference
+        )
+        self._last_T = None
+
+    def _lost(self, reason: str) -> None:
+        self.last_reason = reason
+        self.last_corners = None
+
+    def match(self, gray: NDArray[np.uint8]) -> Match | None:
+        """Features matched and the homography fitted, or None (``last_reason`` says why)."""
+        ref = self._ref()
+        kps, desc = detect_features(gray, self.features, self._detector)
+        if len(kps) < MIN_MATCHES:
+            self._lost(f"only {len(kps)} features in view (need {MIN_MATCHES}): too little texture")
+            return None
+        knn = self._matcher.knnMatch(ref.descriptors, desc, k=2)
+        pairs = [
+            (m[0].queryIdx, m[0].trainIdx)
+            for m in knn
+            if len(m) == 2 and m[0].distance < RATIO * m[1].distance
+        ]
+        if len(pairs) < MIN_MATCHES:
+            self._lost(
+                f"only {len(pairs)} distinctive matches with the reference view (need "
+                f"{MIN_MATCHES}): the view shows another place, or too little of the scene"
+            )
+            return None
+        qi = np.array([p[0] for p in pairs])
+        ti = np.array([p[1] for p in pairs])
+        m1 = ref._m[0][qi]
+        m2 = undistort(self.camera, kps[ti])
+        f = 0.5 * (self.camera.fx + self.camera.fy)
+        H, mask = cv2.findHomography(
+            m1, m2, cv2.USAC_MAGSAC, INLIER_PX / f, maxIters=2000, confidence=0.999
+        )
+        if H is None or mask is None:
+            self._lost(f"no homography fits the {len(pairs)} matches with the reference view")
+            return None
+        inl = mask.reshape(-1).astype(bool)
+        n_in = int(inl.sum())
+        if n_in < MIN_INLIERS or n_in < MIN_INLIER_FRACTION * len(pairs):
+            self._lost(
+                f"only {n_in} of {len(pairs)} matches agree on one plane (need {MIN_INLIERS} and "
+                f"{MIN_INLIER_FRACTION:.0%}): the view matches the wrong place or a repeated "
+                "texture"
+            )
+            return None
+        Hn = normalise_homography(np.asarray(H, dtype=np.float64), m1[inl])
+        if np.linalg.det(Hn) <= 0:
+            self._lost("degenerate homography: it mirrors the view")
+            return None
+        sv = np.linalg.svd(Hn, compute_uv=False)
+        if sv[0] / sv[2] > MAX_CONDITION:
+            self._lost(
+                f"degenerate homography: singular values {sv.round(3).tolist()} spread more than "
+                f"{MAX_CONDITION:g} (the plane seen almost edge-on, or the matches on a line)"
+            )
+            return None
+        return Match(Hn, m1[inl], m2[inl], len(pairs), n_in)
+
+    def _ref(self) -> SceneReference:
+        if self.reference is None:
+            raise VisionError(
+                "scene sensor: no reference view (record a target with pattern 'scene' first)"
+            )
+        return self.reference
+
+    def _track(
+        self, gray: NDArray[np.uint8], predicted: F64, near_px: float | None = PREDICT_MAX_PX
+    ) -> tuple[F64, NDArray[np.bool_]]:
+        """The reference's corners tracked into ``gray`` from ``predicted`` (px), and which were
+        tracked (found, with a small residual, and within ``near_px`` of the prediction)."""
+        ref = self._ref()
+        p0 = ref.track_points.astype(np.float32).reshape(-1, 1, 2)
+        guess = predicted.astype(np.float32).reshape(-1, 1, 2)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.005)
+        win = (LK_WINDOW, LK_WINDOW)
+        p1, st, err = cv2.calcOpticalFlowPyrLK(
+            ref.image,
+            gray,
+            p0,
+            guess,
+            winSize=win,
+            maxLevel=LK_LEVELS,
+            criteria=crit,
+            flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+        )
+        cur = p1.reshape(-1, 2).astype(np.float64)
+        e = err.reshape(-1)
+        ok = (st.reshape(-1) == 1) & np.isfinite(e)
+        if ok.any():
+            ok &= e <= max(3.0 * float(np.median(e[ok])), 1.0)  # mean grey difference per pixel
+        if near_px is not None:
+            ok &= np.linalg.norm(cur - predicted, axis=1) < near_px
+        return cur, ok
+
+    def tracked_homography(self, image: object) -> Match | None:
+        """The homography of the current view refined on the tracked corners (least squares on
+        the good tracks), for a probe move before the plane is known; None when lost."""
+        gray = as_gray(image)
+        self.camera.check_image(gray)
+        mt = self.match(gray)
+        if mt is None:
+            return None
+        ref = self._ref()
+        m1 = ref._m[1]
+        pred_m = np.c_[m1, np.ones(len(m1))] @ mt.H.T
+        pred = distort(self.camera, pred_m[:, :2] / pred_m[:, 2:3])
+        cur, ok = self._track(gray, pred)
+        if int(ok.sum()) < MIN_TRACKED:
+            self._lost(f"only {int(ok.sum())} corners tracked (need {MIN_TRACKED})")
+            return None
+        m2 = undistort(self.camera, cur[ok])
+        H, _ = cv2.findHomography(m1[ok], m2, 0)
+        if H is None:
+            self._lost("no homography fits the tracked corners")
+            return None
+        Hn = normalise_homography(np.asarray(H, dtype=np.float64), m1[ok])
+        self.last_reason = None
+        return Match(Hn, m1[ok], m2, mt.n_matches, int(ok.sum()))
+
+    def detect(self, image: object) -> Corners | None:
+        """The reference corners tracked in ``image`` with their scene points (for overlays)."""
+        self.measure(image)
+        return self.last_corners
+
+    def measure(self, image: object) -> PoseMeasurement | None:
+        gray = as_gray(image)
+        self.camera.check_image(gray)
+        ref = self._ref()
+        if self._last_T is not None:
+            # Tracking: the corners from the last pose, no features; kept only when most of
+            # them track and the pose explains them (else the full match below decides).
+            pm = self._refine(gray, self._last_T, strict=True)
+            if pm is not None:
+                return pm
+        mt = self.match(gray)
+        if mt is None:
+            self._last_T = None
+            return None
+        last = self._last_T
+        T_cs = ref.T_cs
+        prior_R = None if last is None else (last @ np.linalg.inv(T_cs))[:3, :3]
+        try:
+            dec = decompose_homography(mt.H, mt.m1, normal=ref.normal, R_prior=prior_R)
+        except VisionError as exc:
+            self._lost(str(exc))
+            return None
+        T_cr = np.eye(4)
+        T_cr[:3, :3] = dec.R
+        T_cr[:3, 3] = dec.t_over_d * ref.distance
+        pm = self._refine(gray, T_cr @ T_cs, strict=False)
+        if pm is None:
+            self._last_T = None
+        return pm
+
+    def _refine(self, gray: NDArray[np.uint8], T0: F64, *, strict: bool) -> PoseMeasurement | None:
+        """Track the reference corners from where the pose ``T0`` puts them and fit the pose to
+        them (robustly); ``strict`` (tracking without a homography): at least 60 % of the
+        corners tracked and a fit within :data:`TRACK_RMS_PX`, else None without a reason."""
+        ref = self._ref()
+        obj = ref.track_object
+        rvec0 = cv2.Rodrigues(T0[:3, :3])[0].reshape(3, 1)
+        tvec0 = T0[:3, 3].copy().reshape(3, 1)
+        k, d = self.camera.camera_matrix, self.camera.dist_coeffs
+        pred, _ = cv2.projectPoints(obj, rvec0, tvec0, k, d)
+        cur, ok = self._track(
+            gray, pred.reshape(-1, 2).astype(np.float64), None if strict else PREDICT_MAX_PX
+        )
+        n_ok = int(ok.sum())
+        if n_ok < (max(MIN_TRACKED, 0.6 * len(ok)) if strict else MIN_TRACKED):
+            if not strict:
+                self._lost(
+                    f"only {n_ok} of {len(ok)} reference corners tracked (need {MIN_TRACKED})"
+                )
+            return None
+        o, p = obj[ok], cur[ok]
+        rvec, tvec = cv2.solvePnPRefineLM(o, p, k, d, rvec0, tvec0)
+        for _ in range(3):  # drop the tracks the pose does not explain, refit
+            proj, _ = cv2.projectPoints(o, rvec, tvec, k, d)
+            r = np.linalg.norm(proj.reshape(-1, 2) - p, axis=1)
+            keep = r <= max(4.0 * 1.4826 * float(np.median(r)), 0.3)
+            if keep.all() or int(keep.sum()) < MIN_TRACKED:
+                break
+            o, p = o[keep], p[keep]
+            rvec, tvec = cv2.solvePnPRefineLM(o, p, k, d, rvec, tvec)
+        pm = pose_measurement(
+            self.camera,
+            o,
+            p,
+            np.asarray(rvec, dtype=np.float64).reshape(3),
+            np.asarray(tvec, dtype=np.float64).reshape(3),
+        )
+        if strict and (len(o) < 0.5 * len(ok) or pm.reprojection_rms_px > TRACK_RMS_PX):
+            return None
+        if pm.T_cw[2, 3] <= 0:
+            self._lost("the fitted pose puts the scene behind the camera")
+            return None
+        self._last_T = pm.T_cw
+        self.last_reason = None
+        self.last_corners = Corners(p, o, np.arange(len(p), dtype=np.int64))
+        return pm
+
+
+def make_sensor(camera: Camera, pattern: Pattern | str) -> PoseSensor:
+    """The pose sensor of a pattern: a :class:`SceneSensor` for ``scene``, else a
+    :class:`~cableref.vision.pose.PoseSensor`."""
+    pat = Pattern.parse(pattern) if isinstance(pattern, str) else pattern
+    if pat.kind == "scene":
+        return SceneSensor(camera, pat)
+    return PoseSensor(camera, pat)
