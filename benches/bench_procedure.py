@@ -1,7 +1,8 @@
 """Seeds x strategies on the simulated cell: iterations, simulated time, final error.
 
 ``python benches/bench_procedure.py [--seeds 20] [--scenario homing] [--quick-measure]
-[--rog-error-deg a,b,c] [--camera-preset paper] [--jobs 2]`` prints one JSON object (per
+[--rog-error-deg a,b,c] [--camera-preset paper] [--pattern scene] [--occlusion 0.4] [--jobs 2]``
+prints one JSON object (per
 strategy: mean, std, max) and a table like the README's. Each run is
 ``cableref.app.demo.run_demo`` with the built-in cell.
 """
@@ -23,13 +24,13 @@ import numpy as np
 STRATEGIES = ("paper", "geodesic", "jacobian")
 
 
-Task = tuple[str, str, int, bool, list[float] | None, str | None]
+Task = tuple[str, str, int, bool, list[float] | None, str | None, str | None, float | None]
 
 
 def one(args: Task) -> dict[str, Any]:
     from cableref.app.demo import run_demo
 
-    scenario, strategy, seed, quick, rog, preset = args
+    scenario, strategy, seed, quick, rog, preset, pattern, occlusion = args
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
         s = run_demo(
@@ -40,6 +41,8 @@ def one(args: Task) -> dict[str, Any]:
             quick_measure=quick,
             rog_error_deg=rog,
             camera_preset=preset,
+            pattern=pattern,
+            occlusion_fraction=occlusion,
         )
         s["wall_s"] = time.perf_counter() - t0
     return s
@@ -61,6 +64,8 @@ def main() -> None:
     ap.add_argument("--quick-measure", action="store_true")
     ap.add_argument("--rog-error-deg", default=None, help="a,b,c error of the given R_og")
     ap.add_argument("--camera-preset", default=None, choices=("default", "paper"))
+    ap.add_argument("--pattern", default=None, help="pattern spec instead of the cell's (scene)")
+    ap.add_argument("--occlusion", type=float, default=None, help="fraction of the board hidden")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     a = ap.parse_args()
     from cableref.reports import eq16_stats
@@ -68,7 +73,7 @@ def main() -> None:
     rog = None if a.rog_error_deg is None else [float(x) for x in a.rog_error_deg.split(",")]
     strategies = a.strategies.split(",")
     tasks: list[Task] = [
-        (a.scenario, st, s, a.quick_measure, rog, a.camera_preset)
+        (a.scenario, st, s, a.quick_measure, rog, a.camera_preset, a.pattern, a.occlusion)
         for st in strategies
         for s in range(a.seeds)
     ]
@@ -80,6 +85,8 @@ def main() -> None:
         "quick_measure": a.quick_measure,
         "rog_error_deg": rog,
         "camera_preset": a.camera_preset,
+        "pattern": a.pattern,
+        "occlusion": a.occlusion,
         "strategies": {},
     }
     for st in strategies:

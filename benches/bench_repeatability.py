@@ -11,6 +11,10 @@ image, z along the optical axis), mm; angles: the Euler angles of ``R_gp``, deg.
 on stderr and one JSON object on stdout.
 
     python benches/bench_repeatability.py [--frames 30] [--windows 8] [--distances 400,500,600]
+        [--patterns chessboard,scene]
+
+``--patterns``: ``chessboard`` (the cell's 9x6 board) and/or ``scene`` (the textured plane and
+the scene sensor, its reference recorded at that distance) or any pattern spec.
 
 The paper (section 4): "in the order of magnitude of 0.1 mm for each position component, and
 0.01 to 0.1 deg for each orientation component", at 400 to 600 mm.
@@ -41,27 +45,35 @@ def main() -> None:
     ap.add_argument("--distances", default="400,500,600", help="camera-pattern distances (mm)")
     ap.add_argument("--presets", default=",".join(CAMERA_PRESETS))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--patterns", default="chessboard", help="chessboard, scene or specs")
     args = ap.parse_args()
 
     distances = [float(v) for v in args.distances.split(",")]
     t0 = time.perf_counter()
     rows = []
-    for preset in args.presets.split(","):
-        for d in distances:
-            rows.append(
-                measure_repeatability(
-                    preset, d / 1000.0, frames=args.frames, windows=args.windows, seed=args.seed
+    for pattern in args.patterns.split(","):
+        spec = None if pattern == "chessboard" else pattern
+        for preset in args.presets.split(","):
+            for d in distances:
+                r = measure_repeatability(
+                    preset,
+                    d / 1000.0,
+                    frames=args.frames,
+                    windows=args.windows,
+                    seed=args.seed,
+                    pattern=spec,
                 )
-            )
+                rows.append({"pattern": pattern, **r})
     print(
-        f"{'preset':8} {'mm':>5}  {'per frame: x y z (mm)':24} {'a b c (deg)':22} "
+        f"{'pattern':10} {'preset':8} {'mm':>5}  {'per frame: x y z (mm)':24} {'a b c (deg)':22} "
         f"{'window: x y z (mm)':24} {'a b c (deg)':22}",
         file=sys.stderr,
     )
     for r in rows:
         w = r.get("window", {"position_mm": [float("nan")] * 3, "angle_deg": [float("nan")] * 3})
         print(
-            f"{r['preset']:8} {r['distance_mm']:5.0f}  {_fmt(r['per_frame']['position_mm'], 4):24} "
+            f"{r['pattern']:10} {r['preset']:8} {r['distance_mm']:5.0f}  "
+            f"{_fmt(r['per_frame']['position_mm'], 4):24} "
             f"{_fmt(r['per_frame']['angle_deg'], 4):22} {_fmt(w['position_mm'], 4):24} "
             f"{_fmt(w['angle_deg'], 4):22}",
             file=sys.stderr,

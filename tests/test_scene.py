@@ -12,6 +12,7 @@ import pytest
 
 from _procedure_common import FACADE, HOMING, fast_cfg, record, reference
 from _vision_common import board_pose, pose_error, rot
+from cableref.app.cell import load_cell
 from cableref.app.runtime import default_perturbation, open_cell, perturb
 from cableref.base.errors import ProcedureError, VisionError
 from cableref.procedure.measure import measure_window
@@ -335,3 +336,9 @@ def test_a_lost_scene_says_why(tmp_path: Path) -> None:
         measure_window(
             rt.source, rt.sensor, rt.clock, window_s=0.5, mounting=cfg.mounting, min_frames=3
         )
+
+
+def test_the_scene_cell_loads() -> None:
+    cfg = load_cell(FACADE.with_name("facade-scene.toml"))
+    assert cfg.pattern.kind == "scene" and cfg.mounting == "camera_on_platform"
+    assert isinstance(make_sensor(cfg.camera, cfg.pattern), SceneSensor)

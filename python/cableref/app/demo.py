@@ -63,6 +63,7 @@ def run_demo(
     dry_run: bool = False,
     confirm: Confirm | None = None,
     pattern: str | None = None,
+    occlusion_fraction: float | None = None,
 ) -> dict[str, Any]:
     """Run one demo; returns the JSON object the CLI prints.
 
@@ -90,7 +91,8 @@ def run_demo(
 
     ``pattern``: a pattern spec instead of the cell's, e.g. ``"scene"`` (the simulated cell then
     shows a textured plane where the board was, and the scene sensor references against it) or
-    a ChArUco board.
+    a ChArUco board. ``occlusion_fraction``: that fraction of the board hidden the whole run
+    (``[sim] occlusion_fraction``).
     """
     if scenario not in SCENARIOS:
         raise InputError(f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
@@ -108,6 +110,10 @@ def run_demo(
         sim = type(sim)(**{**sim.__dict__, "drift_mm": tuple(float(v) for v in drift_mm)})
     if drift_deg is not None:
         sim = type(sim)(**{**sim.__dict__, "drift_deg": tuple(float(v) for v in drift_deg)})
+    if occlusion_fraction is not None:
+        if not 0.0 <= occlusion_fraction <= 0.9:
+            raise InputError(f"--occlusion: must be in [0, 0.9], got {occlusion_fraction}")
+        sim = type(sim)(**{**sim.__dict__, "occlusion_fraction": float(occlusion_fraction)})
     cfg = cfg.with_overrides(sim=sim).with_procedure(strategy=strategy, quick_measure=quick_measure)
     if pattern is not None:
         cfg = cfg.with_overrides(pattern=Pattern.parse(pattern))

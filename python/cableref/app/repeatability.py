@@ -12,9 +12,10 @@ from cableref.app.cell import default_cell, load_cell
 from cableref.base.clock import VirtualClock
 from cableref.base.errors import VisionError
 from cableref.procedure.measure import measure_window
+from cableref.procedure.scene import record_scene_reference
 from cableref.robot.rotation import euler_from_matrix
 from cableref.sim.cell import SimCell
-from cableref.vision import PoseSensor, procedure_pose
+from cableref.vision import Pattern, SceneSensor, make_sensor, procedure_pose
 
 
 def measure_repeatability(
@@ -24,6 +25,7 @@ def measure_repeatability(
     frames: int = 30,
     windows: int = 0,
     seed: int = 0,
+    pattern: str | None = None,
 ) -> dict[str, Any]:
     """Measure the pose sensor's repeatability under ``preset`` on the homing cell, with the
     camera ``distance_m`` below the static pattern (``distance_mm`` in the result: from the camera
@@ -31,7 +33,10 @@ def measure_repeatability(
     (render, wobble, noise, JPEG), each measured by the :class:`PoseSensor`, and then
     ``windows`` measurement phases of the procedure (``measure_window``: the cell's window_s,
     outlier rejection, WMA). Returns the 1-sigma spread of the procedure's ``c`` (mm, camera axes)
-    and of the Euler angles of ``R_gp`` (deg): ``per_frame`` and ``window``."""
+    and of the Euler angles of ``R_gp`` (deg): ``per_frame`` and ``window``.
+
+    ``pattern``: a spec instead of the cell's board; ``"scene"``: the textured plane, measured by
+    the scene sensor against a reference view recorded first (the plane's distance given)."""
     cfg = load_cell(default_cell("homing"), camera_preset=preset)
     s = cfg.sim
     pattern_z = s.target_position_m[2] + s.platform_part_position_m[2]  # the board is level
@@ -39,9 +44,16 @@ def measure_repeatability(
     cfg = cfg.with_overrides(
         sim=replace(s, seed=seed, ground_part_position_m=(g[0], g[1], pattern_z - distance_m))
     )
+    if pattern is not None:
+        pat = Pattern.parse(pattern)
+        if pat.kind == "scene" and pat.distance is None:
+            pat = Pattern.parse(f"scene:{pat.features}:{distance_m * 1000.0:g}")
+        cfg = cfg.with_overrides(pattern=pat)
     clock = VirtualClock()
     cell = SimCell(cfg, clock)
-    sensor = PoseSensor(cfg.camera, cfg.pattern)
+    sensor = make_sensor(cfg.camera, cfg.pattern)
+    if isinstance(sensor, SceneSensor):
+        record_scene_reference(cell.camera, sensor, clock, cell.controller, proc=cfg.procedure)
 
     def spread(cs: list[Any], Rs: list[Any]) -> dict[str, list[float]]:
         c = np.array(cs) * 1000.0
@@ -51,7 +63,9 @@ def measure_repeatability(
             "angle_deg": e.std(axis=0, ddof=1).tolist(),
         }
 
-    centre = cfg.pattern.object_points.reshape(-1, 3).mean(axis=0)  # the board's centre
+    # the board's centre; a scene's: its frame's origin, where the optical axis meets it
+    pts = cfg.pattern.object_points.reshape(-1, 3)
+    centre = pts.mean(axis=0) if len(pts) else np.zeros(3)
     cs, Rs, rms, centres, missing = [], [], [], [], 0
     for _ in range(frames):
         m = sensor.measure(cell.camera.latest().gray)

@@ -555,6 +555,14 @@ def _demo_command(scenario: str) -> Any:
                 "or a board spec (e.g. 'charuco:10x7:26.1:19:DICT_5X5_100').",
             ),
         ] = None,
+        occlusion: Annotated[
+            float | None,
+            typer.Option(
+                "--occlusion",
+                help="Hide this fraction of the board (0 to 0.9) the whole run: a grey sheet "
+                "on it (a ChArUco board still gives the corners it shows).",
+            ),
+        ] = None,
         ui: UiOpt = False,
         ui_host: UiHostOpt = None,
         ui_port: UiPortOpt = 0,
@@ -580,6 +588,7 @@ def _demo_command(scenario: str) -> Any:
             quick_measure=quick_measure,
             camera_preset=camera_preset,
             pattern=pattern,
+            occlusion_fraction=occlusion,
             ui=ui,
             ui_host=ui_host,
             ui_port=ui_port,

@@ -243,6 +243,9 @@ class LiveView:
         self._setup(rt, target)
         self._own_source = rt.source
         self._own_sensor = rt.sensor
+        if target is not None and rt.sensor.pattern.kind == "scene":
+            # a scene is measured against the target's reference view
+            self._own_sensor = rt.sensor.with_reference(target.extra.get("scene"))
         with self._lock:
             self._state["mode"] = "view"
             self._state["state"] = "viewing"

@@ -1,0 +1,120 @@
+"""The scene sensor (``pattern = "scene"``) at 1280 x 720: frames per second and its parts,
+per feature type, on the simulated facade cell's view of its textured plane.
+
+Frames are the simulated camera's (render, blur, noise, JPEG at the cell's quality), decoded to
+grey once, so the figures are the sensor's alone (decoding: ``benches/bench_decode.py``). For
+each feature type (ORB, SIFT; AKAZE is not in OpenCV 5's main modules):
+
+- ``full``: every frame from scratch: features, ratio-tested matches, USAC_MAGSAC homography,
+  decomposition, Lucas-Kanade refinement and the pose fit (what a frame costs after a move);
+- ``tracked``: the frames of a measurement window, tracked from the last pose (LK and the fit
+  only; a frame that fails the checks falls back to ``full``);
+- the parts of ``full``: detect+describe, match, homography, refine.
+
+    python benches/bench_scene.py [--frames 40] [--features orb,sift]
+
+Prints a table on stderr and one JSON object on stdout. The per-frame repeatability next to the
+chessboard's: ``python benches/bench_repeatability.py --patterns chessboard,scene``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+from typing import Any
+
+import cv2
+import numpy as np
+
+from cableref.app.cell import default_cell, load_cell
+from cableref.base.clock import VirtualClock
+from cableref.sim.cell import SimCell
+from cableref.vision import Pattern, SceneSensor
+from cableref.vision.scene import build_reference, detect_features
+
+
+def _median_ms(f: Any, frames: list[np.ndarray]) -> float:
+    ts = []
+    for g in frames:
+        t0 = time.perf_counter()
+        f(g)
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts) * 1000.0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--features", default="orb,sift")
+    a = ap.parse_args()
+    cv2.setNumThreads(cv2.getNumberOfCPUs())
+    cfg = load_cell(default_cell("facade")).with_overrides(pattern=Pattern.parse("scene"))
+    clock = VirtualClock()
+    cell = SimCell(cfg, clock)
+    cell.place_true(np.r_[cfg.sim.target_position_m, np.radians(cfg.sim.target_orientation_deg)])
+    clock.sleep(2.0)
+    frames = [cell.camera.latest().gray for _ in range(a.frames)]
+    mean = np.clip(np.rint(np.mean(np.asarray(frames[:8], np.float32), axis=0)), 0, 255)
+    out: dict[str, Any] = {
+        "machine": f"{platform.machine()}, {cv2.getNumberOfCPUs()} cores, Python "
+        f"{platform.python_version()}, OpenCV {cv2.__version__}",
+        "image_size": list(cfg.camera.image_size),
+        "frames": a.frames,
+        "features": {},
+    }
+    for feat in a.features.split(","):
+        ref = build_reference(cfg.camera, mean.astype(np.uint8), feat, distance=0.4)  # type: ignore[arg-type]
+        sensor = SceneSensor(cfg.camera, f"scene:{feat}", ref)
+
+        def full(g: np.ndarray, s: SceneSensor = sensor, r: Any = ref) -> None:
+            s.use(r)  # forget the last pose
+            if s.measure(g) is None:
+                raise SystemExit(f"{s.features}: lost ({s.last_reason})")
+
+        t_full = _median_ms(full, frames)
+        sensor.use(ref)
+        sensor.measure(frames[0])
+        t_track = _median_ms(sensor.measure, frames)
+        det = sensor._detector
+        t_detect = _median_ms(lambda g, f=feat, d=det: detect_features(g, f, d), frames)
+        t_match = _median_ms(sensor.match, frames)
+        mt = sensor.match(frames[0])
+        assert mt is not None
+        m = sensor.measure(frames[0])
+        assert m is not None
+        out["features"][feat] = {
+            "full_ms": t_full,
+            "full_fps": 1000.0 / t_full,
+            "tracked_ms": t_track,
+            "tracked_fps": 1000.0 / t_track,
+            "detect_ms": t_detect,
+            "detect_match_homography_ms": t_match,
+            "reference_keypoints": len(ref.keypoints),
+            "matches": mt.n_matches,
+            "inliers": mt.n_inliers,
+            "tracked_corners": m.n_corners,
+            "reprojection_rms_px": m.reprojection_rms_px,
+        }
+    print(json.dumps(out, indent=2))
+    print(f"{out['machine']}, {out['image_size'][0]} x {out['image_size'][1]}", file=sys.stderr)
+    print(
+        "| features | full: ms (fps) | tracked: ms (fps) | detect ms | detect+match+H ms "
+        "| matches / inliers | corners | rms px |",
+        file=sys.stderr,
+    )
+    for feat, d in out["features"].items():
+        print(
+            f"| {feat} | {d['full_ms']:.1f} ({d['full_fps']:.0f}) | {d['tracked_ms']:.1f} "
+            f"({d['tracked_fps']:.0f}) | {d['detect_ms']:.1f} | "
+            f"{d['detect_match_homography_ms']:.1f} | {d['matches']} / {d['inliers']} | "
+            f"{d['tracked_corners']} | {d['reprojection_rms_px']:.3f} |",
+            file=sys.stderr,
+        )
+
+
+if __name__ == "__main__":
+    main()
