@@ -10,6 +10,7 @@ an error still leaves its record.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -160,6 +161,10 @@ def reference_cell(
     """Reference ``runtime``'s cell to ``target`` in ``run_dir``: optionally estimate ``R_og``
     first (``on_estimate`` sees it before the procedure starts), then run the procedure, then
     write the report. ``watcher`` (the live view) is attached before anything moves."""
+    if runtime.sensor.pattern.kind == "scene" and target.pattern.startswith("scene"):
+        # the probe moves of --estimate-rog measure against the target's reference view too
+        bound = runtime.sensor.with_reference(target.extra.get("scene"))
+        runtime = dataclasses.replace(runtime, sensor=bound)
     with referencing_run(run_dir, runtime.clock, report=report) as run:
         stop = None
         if watcher is not None:
