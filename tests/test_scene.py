@@ -342,3 +342,22 @@ def test_the_scene_cell_loads() -> None:
     cfg = load_cell(FACADE.with_name("facade-scene.toml"))
     assert cfg.pattern.kind == "scene" and cfg.mounting == "camera_on_platform"
     assert isinstance(make_sensor(cfg.camera, cfg.pattern), SceneSensor)
+
+
+def test_almost_no_motion_is_not_refused() -> None:
+    # the reference view itself, with noise: |t/d| at the noise floor, the normal is noise
+    rng = np.random.default_rng(5)
+    n = np.array([0.0, 0.0, 1.0])
+    m1 = _rays(n)
+    rays = np.c_[m1, np.ones(len(m1))]
+    no_visible = 0
+    for _ in range(50):
+        H = np.eye(3) + rng.normal(0.0, 1e-3, (3, 3))
+        _, _, ts, ns = cv2.decomposeHomographyMat(
+            H / np.linalg.svd(H, compute_uv=False)[1], np.eye(3)
+        )
+        no_visible += all(np.mean(rays @ v.reshape(3) > 0) < 0.95 for v in ns)
+        dec = decompose_homography(H, m1, normal=n)
+        assert _angle_deg(dec.R) < 0.3
+        assert np.linalg.norm(dec.t_over_d) < 0.01
+    assert no_visible > 0  # some of them had no solution with every point in front

@@ -71,6 +71,8 @@ MIN_INLIER_FRACTION = 0.25
 #: A homography whose singular values spread more than this is degenerate for a rigid motion
 #: before a plane (a view almost edge-on, a collapse of the matches onto a line).
 MAX_CONDITION = 12.0
+#: Below this ``|t / d|`` a homography is "almost no motion" (see :func:`decompose_homography`).
+SMALL_MOTION = 0.02
 #: Homography inlier threshold (px, in undistorted pixels).
 INLIER_PX = 2.5
 #: Corners tracked per reference, their Lucas-Kanade window and the forward-backward bound (px).
@@ -228,6 +230,17 @@ def decompose_homography(
         if normal is None and R_prior is None and t_prior is None:
             score = _angle(n, np.array([0.0, 0.0, 1.0]))
         cands.append((score, R, t, n))
+    if not cands:
+        # Almost no motion (|t/d| at the noise floor): the normal is noise and may fail the
+        # visibility test, yet every solution is nearly the same motion; the priors pick one and
+        # the refinement on the tracked corners does the rest.
+        small = [i for i in range(int(n_sol)) if np.linalg.norm(ts[i]) < SMALL_MOTION]
+        for i in small:
+            R = np.asarray(Rs[i], dtype=np.float64)
+            t = np.asarray(ts[i], dtype=np.float64).reshape(3)
+            n = np.asarray(normal if normal is not None else [0.0, 0.0, 1.0], dtype=np.float64)
+            score = 0.0 if R_prior is None else rotation_angle(R @ np.asarray(R_prior).T)
+            cands.append((score + float(np.linalg.norm(t)), R, t, n))
     if not cands:
         raise VisionError("homography: no physically valid decomposition (points behind a camera)")
     cands.sort(key=lambda c: c[0])
