@@ -14,11 +14,13 @@ from _procedure_common import FACADE, HOMING, fast_cfg, record, reference
 from _vision_common import board_pose, pose_error, rot
 from cableref.app.cell import load_cell
 from cableref.app.runtime import default_perturbation, open_cell, perturb
+from cableref.app.workflow import referencing_run
 from cableref.base.errors import ProcedureError, VisionError
 from cableref.procedure.measure import measure_window
 from cableref.sim.cell import pose_difference
 from cableref.sim.render import render_texture
 from cableref.sim.texture import PlaneTexture, natural_texture, scene_texture
+from cableref.ui import LiveView, ghost_points
 from cableref.vision import Camera, Pattern, SceneReference, SceneSensor, make_sensor
 from cableref.vision.scene import (
     build_reference,
@@ -361,3 +363,27 @@ def test_almost_no_motion_is_not_refused() -> None:
         assert _angle_deg(dec.R) < 0.3
         assert np.linalg.norm(dec.t_over_d) < 0.01
     assert no_visible > 0  # some of them had no solution with every point in front
+
+
+def test_the_live_view_shows_and_watches_a_scene(tmp_path: Path) -> None:
+    cfg = fast_cfg(FACADE, window_s=1.0, strategy="jacobian")
+    cfg = cfg.with_overrides(pattern=Pattern.parse("scene:orb:400"))
+    rt = open_cell(cfg, fast=True)
+    target = record(rt)
+    # at the target, the ghost (the reference corners) lies on the corners tracked now
+    ghost = ghost_points(rt.sensor.camera, rt.sensor.pattern, target, cfg.mounting)
+    seen = rt.sensor.detect(rt.source.latest().gray)
+    assert seen is not None and len(seen.ids) > 100
+    assert np.median(np.linalg.norm(ghost[seen.ids] - seen.image_points, axis=1)) < 0.2
+    # off the target, through the view's watched sensor: measured against the reference
+    perturb(rt.sim.drift, rt.controller, cfg.mounting, *default_perturbation(cfg), cfg.limits)
+    rt.clock.sleep(cfg.procedure.settle_s)
+    view = LiveView()
+    seen_by_view: list[object] = []
+    with referencing_run(tmp_path / "run", rt.clock, report=False) as run:
+        watched = view.attach(rt, target, run.log)
+        watched.sensor._on_measure = seen_by_view.append  # type: ignore[attr-defined]
+        res = run.reference(watched, target)
+    view.close()
+    assert res.converged, res.message
+    assert len(seen_by_view) > 10 and all(m is not None for m in seen_by_view)

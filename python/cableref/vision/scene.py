@@ -733,6 +733,7 @@ class SceneSensor(PoseSensor):
                     f"only {n_ok} of {len(ok)} reference corners tracked (need {MIN_TRACKED})"
                 )
             return None
+        ids = np.flatnonzero(ok).astype(np.int64)  # which reference corners
         o, p = obj[ok], cur[ok]
         rvec, tvec = cv2.solvePnPRefineLM(o, p, k, d, rvec0, tvec0)
         for _ in range(3):  # drop the tracks the pose does not explain, refit
@@ -741,7 +742,7 @@ class SceneSensor(PoseSensor):
             keep = r <= max(4.0 * 1.4826 * float(np.median(r)), 0.3)
             if keep.all() or int(keep.sum()) < MIN_TRACKED:
                 break
-            o, p = o[keep], p[keep]
+            o, p, ids = o[keep], p[keep], ids[keep]
             rvec, tvec = cv2.solvePnPRefineLM(o, p, k, d, rvec, tvec)
         pm = pose_measurement(
             self.camera,
@@ -757,7 +758,7 @@ class SceneSensor(PoseSensor):
             return None
         self._last_T = pm.T_cw
         self.last_reason = None
-        self.last_corners = Corners(p, o, np.arange(len(p), dtype=np.int64))
+        self.last_corners = Corners(p, o, ids)
         return pm
 
 
