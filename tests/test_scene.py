@@ -387,3 +387,25 @@ def test_the_live_view_shows_and_watches_a_scene(tmp_path: Path) -> None:
     view.close()
     assert res.converged, res.message
     assert len(seen_by_view) > 10 and all(m is not None for m in seen_by_view)
+
+
+@pytest.mark.parametrize(
+    ("H", "words"),
+    [(np.diag([1.0, 1.0, 0.01]), "spread"), (np.diag([1.0, -1.0, 1.0]), "mirrors")],
+    ids=["near_singular", "mirrored"],
+)
+def test_a_degenerate_homography_is_lost_not_a_pose(
+    H: np.ndarray, words: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    T_ref = board_pose(8.0, -5.0, 3.0, 0.45, CENTRE)
+    sensor, _ = _reference(T_ref)
+    img = _render(T_ref, 3)
+    assert sensor.match(img) is not None
+
+    def fit(src: np.ndarray, *a: object, **k: object) -> tuple[np.ndarray, np.ndarray]:
+        return H, np.ones((len(src), 1), np.uint8)
+
+    monkeypatch.setattr(cv2, "findHomography", fit)  # the module the sensor calls
+    sensor.use(sensor.reference)  # type: ignore[arg-type]
+    assert sensor.measure(img) is None
+    assert "degenerate" in (sensor.last_reason or "") and words in (sensor.last_reason or "")
