@@ -15,7 +15,7 @@ from _vision_common import board_pose, pose_error, rot
 from cableref.app.cell import load_cell
 from cableref.app.runtime import default_perturbation, open_cell, perturb
 from cableref.app.workflow import referencing_run
-from cableref.base.errors import ProcedureError, VisionError
+from cableref.base.errors import InputError, ProcedureError, VisionError
 from cableref.procedure.measure import measure_window
 from cableref.sim.cell import pose_difference
 from cableref.sim.render import render_texture
@@ -409,3 +409,15 @@ def test_a_degenerate_homography_is_lost_not_a_pose(
     sensor.use(sensor.reference)  # type: ignore[arg-type]
     assert sensor.measure(img) is None
     assert "degenerate" in (sensor.last_reason or "") and words in (sensor.last_reason or "")
+
+
+def test_a_board_target_is_not_referenced_with_a_scene_nor_back(tmp_path: Path) -> None:
+    board = fast_cfg(FACADE, window_s=0.5)
+    rt = open_cell(board, fast=True)
+    target = record(rt)
+    scene_rt = open_cell(board.with_overrides(pattern=Pattern.parse("scene:orb:400")), fast=True)
+    with pytest.raises(InputError, match="recorded with pattern 'chessboard"):
+        reference(scene_rt, target, tmp_path)
+    scene_target = record(scene_rt)
+    with pytest.raises(InputError, match="recorded with pattern 'scene:orb:400'"):
+        reference(rt, scene_target, tmp_path)
