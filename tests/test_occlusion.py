@@ -81,3 +81,26 @@ def test_charuco_40_percent_hidden_converges(cell: Path, tmp_path: Path) -> None
     dp, de = pose_difference(rt.sim.true_pose, rt.sim.truth.target_pose)
     assert np.abs(dp).max() < 0.3e-3
     assert np.degrees(np.abs(de)).max() < 0.02
+
+
+def test_a_moving_occluder_hides_corners_frame_by_frame(tmp_path: Path) -> None:
+    cfg = fast_cfg(HOMING, strategy="jacobian", window_s=2.5)
+    sim = dataclasses.replace(cfg.sim, occluder_width=0.3, occluder_period_s=2.0)
+    charuco = cfg.with_overrides(pattern=Pattern.parse(CHARUCO), sim=sim)
+    counts = {}
+    for name, c in (("charuco", charuco), ("chessboard", cfg.with_overrides(sim=sim))):
+        rt, _ = drifted(c, d_mm=(0, 0, 0), d_deg=(0, 0, 0))
+        ms = [rt.sensor.measure(rt.source.latest().gray) for _ in range(60)]  # one sweep
+        counts[name] = [0 if m is None else m.n_corners for m in ms]
+    full = Pattern.parse(CHARUCO).n_corners
+    # the ChArUco board is measured in every frame, with fewer corners while the bar crosses it
+    assert min(counts["charuco"]) >= 6 and max(counts["charuco"]) == full
+    assert min(counts["charuco"]) < 0.8 * full
+    # the chessboard is lost while the bar is on it, and found when it is not
+    assert 0 in counts["chessboard"] and 54 in counts["chessboard"]
+    # and a referencing with the ChArUco board goes on through it
+    rt, target = drifted(charuco, d_mm=None)
+    res = reference(rt, target, tmp_path)
+    assert res.converged, res.message
+    dp, de = pose_difference(rt.sim.true_pose, rt.sim.truth.target_pose)
+    assert np.abs(dp).max() < 0.3e-3 and np.degrees(np.abs(de)).max() < 0.02

@@ -114,6 +114,8 @@ SIM_BOUNDS: dict[str, tuple[float, float]] = {
     "vibration_hz": (0.0, 1000.0),
     "vibration_decay_s": (0.0, 60.0),
     "occlusion_fraction": (0.0, 0.9),
+    "occluder_width": (0.0, 0.9),
+    "occluder_period_s": (0.1, 3600.0),
 }
 LIMITS_BOUNDS: dict[str, tuple[float, float]] = {
     "linear_velocity_m_s": (1e-4, 10.0),

@@ -311,6 +311,8 @@ class SimCamera:
         self._last_t = t_f
         pose = self.cell.history.at(t_f - self.delay)
         img = self._clean(pose).copy()
+        if self.cell.config.sim.occluder_width > 0:
+            self._occlude(img, t_f - self.delay)
         if self.jitter_px > 0 or self.jitter_roll_deg > 0:
             img = self._wobble(img)
         if self.noise > 0:
@@ -326,6 +328,19 @@ class SimCamera:
         self._seq += 1
         self.frames += 1
         return Frame.from_gray(dec, self._seq, t_f, jpeg, captured=t_f - self.delay)
+
+    def _occlude(self, img: np.ndarray, t: float) -> None:
+        """A moving occluder between the camera and the scene (someone walking past): a dark
+        vertical bar ``occluder_width`` of the image wide, crossing it left to right every
+        ``occluder_period_s`` (it enters and leaves the image), drawn in place."""
+        cfg = self.cell.config.sim
+        w = img.shape[1]
+        bar = cfg.occluder_width * w
+        phase = (t / cfg.occluder_period_s) % 1.0
+        x0 = -bar + phase * (w + bar)
+        a, b = max(0, int(round(x0))), min(w, int(round(x0 + bar)))
+        if b > a:
+            img[:, a:b] = 60.0
 
     def _wobble(self, img: np.ndarray) -> np.ndarray:
         """The frame moved by a random sub-pixel shift and roll about the principal point."""

@@ -48,6 +48,10 @@ class SimConfig:
     #: board covers it along the board's x axis from its -x edge (a ChArUco board still gives
     #: the corners it shows; a chessboard is then lost).
     occlusion_fraction: float = 0.0
+    #: A moving occluder between the camera and the scene: a dark vertical bar this fraction of
+    #: the image wide (0: none), crossing the image left to right every ``occluder_period_s``.
+    occluder_width: float = 0.0
+    occluder_period_s: float = 8.0
 
 
 class SimSetup(Protocol):
