@@ -24,9 +24,13 @@ Measuring one frame:
    when two are alike, the one nearest the last pose: continuity); the translation is metric since
    ``d`` is known: a first pose of S in the camera;
 4. refine: the corners of the reference are predicted by that pose, tracked with sub-pixel
-   Lucas-Kanade (forward and backward), and the pose is fitted to them (``solvePnPRefineLM``,
-   robust to outliers); its covariance comes from the fit's residuals, as the board's does
-   (:func:`cableref.vision.pose.pose_measurement`).
+   Lucas-Kanade (near the prediction, with a small residual), and the pose is fitted to them
+   (``solvePnPRefineLM``, robust to outliers); its covariance comes from the fit's residuals, as
+   the board's does (:func:`cableref.vision.pose.pose_measurement`).
+
+Within a measurement window (the platform still) a frame is first tracked from the last pose
+without features; it is kept when most corners track and the fit is good, else the frame goes
+through the whole chain above.
 
 The output is a :class:`~cableref.vision.pose.PoseMeasurement` of S in the camera: the same
 windows, filters, thresholds and strategies as a board's. The metric scale is ``d``: given by the
@@ -75,7 +79,7 @@ MAX_CONDITION = 12.0
 SMALL_MOTION = 0.02
 #: Homography inlier threshold (px, in undistorted pixels).
 INLIER_PX = 2.5
-#: Corners tracked per reference, their Lucas-Kanade window and the forward-backward bound (px).
+#: Corners tracked per reference, and their Lucas-Kanade window and pyramid levels.
 MAX_TRACK = 500
 LK_WINDOW = 21
 LK_LEVELS = 3
@@ -353,14 +357,6 @@ class SceneReference:
     #: How the distance was found: "probe" (with its length, m), or "given".
     scale_source: str = "given"
     probe_length_m: float = 0.0
-
-    @property
-    def key_object(self) -> F64:
-        return back_project(self._m_keys, self.normal, self.distance, self.T_cs)
-
-    @property
-    def _m_keys(self) -> F64:
-        return self._m[0]
 
     @property
     def _m(self) -> tuple[F64, F64]:
