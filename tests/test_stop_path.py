@@ -12,6 +12,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -326,12 +327,13 @@ def test_cli_signal_over_ads_sends_halt_and_writes_the_record(
         time.sleep(0.6)
         after = plc_status(cell, tmp_path)
         assert after["state"] in ("IDLE", "DONE") and after["error_id"] == 0, after
+        assert after["owner"] is None, after  # the run released its claim on the way out
         if end["halt"] == "acknowledged":
             assert after["state"] == "IDLE"
-        if mode == "pose":  # the PLC latched one command per move sent, and the HALT
-            commands = records(run_dir, Event.COMMAND)
+        if mode == "pose":  # the PLC latched one command per move sent, the HALT, the CLAIM
+            commands = records(run_dir, Event.COMMAND)  # at connect and the RELEASE at close
             halted = 1 if end["halt"] == "acknowledged" else 0
-            sent = after["seq_ack"] - before["seq_ack"] - halted
+            sent = after["seq_ack"] - before["seq_ack"] - halted - 2
             assert sent in (len(commands), len(commands) - 1)  # the last one may not have gone
             last = commands[-1]
             if sent == len(commands) and end["t"] < last["t"] + last["duration_s"]:
@@ -348,13 +350,23 @@ def test_cli_plc_killed_mid_move_is_link_lost_in_one_line(tmp_path: Path, record
     try:
         run_dir = tmp_path / "run"
         proc = cli(["home", "--cell", str(cell), "--out", str(run_dir), "--quiet"], tmp_path)
+        seen: list[tuple[float, str]] = []  # stderr lines as they come, with their time
+
+        def pump() -> None:
+            assert proc.stderr is not None
+            for ln in proc.stderr:
+                seen.append((time.monotonic(), ln))
+
+        reader = threading.Thread(target=pump, daemon=True)
+        reader.start()
         try:
             wait_for(lambda: moving(run_dir) or proc.poll() is not None, 120.0, "a move")
             assert proc.poll() is None, proc.communicate()
             time.sleep(0.15)  # the move is sent after its command record (see above)
             served.proc.send_signal(signal.SIGKILL)
             t_kill = time.monotonic()
-            rc, _out, err = finish(proc)
+            rc = proc.wait(timeout=60.0)
+            reader.join(timeout=10.0)
             # measured, not asserted (the reconnect window is 3 s): see the report of issue 18
             t_exit = time.monotonic() - t_kill
             t_end = records(run_dir, Event.END)[0]["t"] - t_kill  # the same monotonic clock
@@ -362,7 +374,14 @@ def test_cli_plc_killed_mid_move_is_link_lost_in_one_line(tmp_path: Path, record
         finally:
             if proc.poll() is None:
                 proc.kill()
+        err = "".join(ln for _, ln in seen)
         assert rc == 2, err
+        # the error line is said with the end record, not again once the report is written
+        # (a second or so later): it is the last line, and comes at the end record's time
+        t_line = [ts for ts, ln in seen if ln.startswith("error: ")]
+        assert len(t_line) == 1 and seen[-1][1].startswith("error: "), err
+        print(f"the error line {t_line[0] - t_kill - t_end:+.2f} s after the end record")
+        assert t_line[0] - t_kill - t_end < 0.5, err
         # The camera died with the process too and says so once per kind of error (its own
         # warnings); of the PLC, one line: no AdsLib output, no traceback.
         lines = [ln for ln in err.strip().splitlines() if not ln.startswith("camera http://")]
@@ -384,6 +403,101 @@ def test_cli_unreachable_plc_is_one_line(tmp_path: Path, command: list[str]) -> 
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1, res.stderr
     assert lines[0].startswith("error: connecting to the PLC at 127.0.0.1"), lines
+
+
+def _signal_in_a_move(
+    proc: subprocess.Popen[str], observer: Any, signum: int, margin: int = 150
+) -> bool:
+    """Send ``signum`` once the PLC (seen through ``observer``, an ``AdsController`` that only
+    reads) runs a move with at least ``margin`` set-points to go; True when it was sent so
+    (else it is sent when the process has exited or after the wait, and False)."""
+    from cableref.plc import State
+
+    def in_move() -> bool:
+        st = observer.status()
+        return bool(st.state == State.BUSY and st.total_count - st.ring_read >= margin)
+
+    moving = False
+
+    def seen() -> bool:
+        nonlocal moving
+        moving = in_move()
+        return moving or proc.poll() is not None
+
+    try:
+        wait_for(seen, 120.0, "a move on the PLC")
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signum)
+    return moving
+
+
+def test_cli_signal_during_the_rog_probe_moves_halts_and_writes_the_record(
+    tmp_path: Path, recorded: Path
+) -> None:
+    """`home --estimate-rog` over ADS, Ctrl-C during a probe move (before the loop): the PLC's
+    HALT, the end record (phase rog_estimate) and the report, exit 130."""
+    from cableref.app.cell import load_cell
+    from cableref.plc import AdsController
+
+    port = free_port()
+    cell = ads_cell(tmp_path, port, "pose")
+    served = Served(tmp_path, recorded, port)
+    try:
+        run_dir = tmp_path / "run"
+        robot = load_cell(cell).robot
+        with AdsController(robot, claim=False) as observer:
+            proc = cli(
+                ["home", "--cell", str(cell), "--estimate-rog", "--out", str(run_dir)], tmp_path
+            )
+            try:
+                assert _signal_in_a_move(proc, observer, signal.SIGINT), proc.communicate()
+            finally:
+                rc, _out, err = finish(proc)
+            assert rc == 130, err
+            assert "Traceback" not in err
+            end = check_stopped_run(run_dir, "interrupted", ("acknowledged",))
+            assert end["phase"] == "rog_estimate" and end["iterations"] == 0, end
+            assert not records(run_dir, Event.COMMAND)  # the loop never started
+            st = observer.status()
+            # halted in the probe move (IDLE, not DONE), not by the heartbeat watchdog; released
+            assert st.state == 0 and st.error_id == 0 and st.owner_id == 0
+            assert st.ring_read < st.total_count
+    finally:
+        served.stop()
+
+
+def test_cli_signal_during_the_demo_perturbation_halts_and_writes_the_record(
+    tmp_path: Path,
+) -> None:
+    """`demo facade --network`: SIGTERM while the perturbation moves the platform (before the
+    loop): the HALT, the end record (phase perturbation) and the report, exit 143."""
+    from cableref.app.cell import load_cell
+    from cableref.plc import AdsController
+
+    wait_port_free()
+    cell = short_cell(tmp_path, "facade")
+    run_dir = tmp_path / "run"
+    proc = cli(
+        ["demo", "facade", "--network", "--cell", str(cell), "--out", str(run_dir)], tmp_path
+    )
+    try:
+        # the demo's own simulated PLC serves once the network record is written
+        wait_for(
+            lambda: bool(records(run_dir, Event.NETWORK)) or proc.poll() is not None,
+            120.0,
+            "the demo's network",
+        )
+        assert proc.poll() is None, proc.communicate()
+        with AdsController(load_cell(cell).robot, claim=False) as observer:
+            assert _signal_in_a_move(proc, observer, signal.SIGTERM, margin=100)
+    finally:
+        rc, _out, err = finish(proc)
+    assert rc == 143, err
+    assert "Traceback" not in err
+    assert records(run_dir, Event.TARGET) and not records(run_dir, Event.PERTURBED)
+    end = check_stopped_run(run_dir, "interrupted", ("acknowledged",))
+    assert end["phase"] == "perturbation" and end["iterations"] == 0, end
 
 
 def test_cli_plc_in_error_is_refused_before_measuring_then_reset(tmp_path: Path) -> None:
@@ -421,7 +535,12 @@ def test_cli_plc_in_error_is_refused_before_measuring_then_reset(tmp_path: Path)
         assert reset.returncode == 0, reset.stderr
         out = json.loads(reset.stdout)
         assert out["before"]["state"] == "ERROR" and out["state"] == "IDLE"
-        assert plc.status().state == 0 and plc.latched[-1].command == Command.RESET
+        assert plc.status().state == 0
+        assert [c.command for c in plc.latched[-3:]] == [
+            Command.CLAIM,
+            Command.RESET,
+            Command.RELEASE,
+        ]
 
 
 # --- the pieces, in process ---------------------------------------------------------------------
@@ -504,7 +623,7 @@ def test_ads_halt_says_how_it_went(tmp_path: Path) -> None:
         ctrl = AdsController(robot, **plc.address, mode="pose", reconnect_window_s=1.0)
         with ctrl:
             assert ctrl.halt() == "not_needed"  # at rest: nothing sent
-            assert [c.command for c in plc.latched] == []
+            assert [c.command for c in plc.latched] == [Command.CLAIM]  # at connect
             start = ctrl.commanded_pose()
             far = start + np.array([0.05, 0, 0, 0, 0, 0])
             ctrl.move_along(cr.Trajectory(robot, start, far, duration=2.0))

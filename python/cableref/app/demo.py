@@ -62,6 +62,8 @@ def run_demo(
     watcher: RunWatcher | None = None,
     dry_run: bool = False,
     confirm: Confirm | None = None,
+    settle: str | None = None,
+    capture_stamps: bool | None = None,
     pattern: str | None = None,
     occlusion_fraction: float | None = None,
 ) -> dict[str, Any]:
@@ -74,6 +76,9 @@ def run_demo(
 
     ``quick_measure``: skip stale frames by their capture stamps instead of a fixed settle, and
     end each measurement window once the standard error is a quarter of the thresholds.
+    ``settle``: the settle mode (``fixed``, ``timestamps``, ``still``) over the cell's and
+    quick_measure's. ``capture_stamps``: False makes the simulated camera withhold its capture
+    stamps (``[sim] capture_stamps = false``); None keeps the cell's.
 
     ``camera_preset``: ``"default"`` or ``"paper"`` instead of the cell's ``[sim] camera``
     (:mod:`cableref.sim.camera_presets`: the paper's wireless camera, with vibration).
@@ -110,11 +115,15 @@ def run_demo(
         sim = type(sim)(**{**sim.__dict__, "drift_mm": tuple(float(v) for v in drift_mm)})
     if drift_deg is not None:
         sim = type(sim)(**{**sim.__dict__, "drift_deg": tuple(float(v) for v in drift_deg)})
+    if capture_stamps is not None:
+        sim = type(sim)(**{**sim.__dict__, "capture_stamps": bool(capture_stamps)})
     if occlusion_fraction is not None:
         if not 0.0 <= occlusion_fraction <= 0.9:
             raise InputError(f"--occlusion: must be in [0, 0.9], got {occlusion_fraction}")
         sim = type(sim)(**{**sim.__dict__, "occlusion_fraction": float(occlusion_fraction)})
-    cfg = cfg.with_overrides(sim=sim).with_procedure(strategy=strategy, quick_measure=quick_measure)
+    cfg = cfg.with_overrides(sim=sim).with_procedure(
+        strategy=strategy, quick_measure=quick_measure, settle=settle
+    )
     if pattern is not None:
         cfg = cfg.with_overrides(pattern=Pattern.parse(pattern))
     clock = VirtualClock() if fast and not network else RealClock()
@@ -165,9 +174,9 @@ def run_demo(
 
         # 2. The perturbation (drawn from the seed, or as given).
         d_mm, d_deg = default_perturbation(cfg)
-        with halting_on_error(controller):
+        with halting_on_error(controller, log, clock=clock, phase="perturbation"):
             perturb(drift, controller, cfg.mounting, d_mm, d_deg, cfg.limits)
-        clock.sleep(cfg.procedure.settle_s)
+            clock.sleep(cfg.procedure.settle_s)
         before = error_entry(cell.true_pose, truth)
         log.write(
             Event.PERTURBED,
@@ -216,6 +225,8 @@ def run_demo(
             "run_dir": str(run_dir),
             "seed": sim.seed,
             "camera_preset": sim.camera,
+            "settle_mode": cfg.procedure.settle_mode,
+            "capture_stamps": sim.capture_stamps,
             "pattern": cfg.pattern.canonical_spec,
             "error_before": before,
             "error_after": after,

@@ -150,6 +150,9 @@ class WatchedSensor(PoseSensor):
     def detect(self, image: object) -> Corners | None:
         return self.inner.detect(image)
 
+    def reset_tracking(self) -> None:
+        self.inner.reset_tracking()
+
     def measure(self, image: object) -> PoseMeasurement | None:
         m = self.inner.measure(image)
         self.last_reason = self.inner.last_reason

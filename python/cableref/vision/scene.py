@@ -620,7 +620,7 @@ class SceneSensor(PoseSensor):
             )
         return self.reference
 
-    def _track(
+    def _lk_track(
         self, gray: NDArray[np.uint8], predicted: F64, near_px: float | None = PREDICT_MAX_PX
     ) -> tuple[F64, NDArray[np.bool_]]:
         """The reference's corners tracked into ``gray`` from ``predicted`` (px), and which were
@@ -661,7 +661,7 @@ class SceneSensor(PoseSensor):
         m1 = ref._m[1]
         pred_m = np.c_[m1, np.ones(len(m1))] @ mt.H.T
         pred = distort(self.camera, pred_m[:, :2] / pred_m[:, 2:3])
-        cur, ok = self._track(gray, pred)
+        cur, ok = self._lk_track(gray, pred)
         if int(ok.sum()) < MIN_TRACKED:
             self._lost(f"only {int(ok.sum())} corners tracked (need {MIN_TRACKED})")
             return None
@@ -719,7 +719,7 @@ class SceneSensor(PoseSensor):
         tvec0 = T0[:3, 3].copy().reshape(3, 1)
         k, d = self.camera.camera_matrix, self.camera.dist_coeffs
         pred, _ = cv2.projectPoints(obj, rvec0, tvec0, k, d)
-        cur, ok = self._track(
+        cur, ok = self._lk_track(
             gray, pred.reshape(-1, 2).astype(np.float64), None if strict else PREDICT_MAX_PX
         )
         n_ok = int(ok.sum())
