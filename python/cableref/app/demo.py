@@ -32,7 +32,7 @@ from cableref.procedure.targets import TargetStore
 from cableref.robot.rotation import angle_between
 from cableref.sim.cell import SimCell, pose_difference
 from cableref.sim.network import serve_cell
-from cableref.vision import PoseSensor
+from cableref.vision import Pattern, make_sensor
 
 SCENARIOS = ("homing", "facade")
 
@@ -64,6 +64,8 @@ def run_demo(
     confirm: Confirm | None = None,
     settle: str | None = None,
     capture_stamps: bool | None = None,
+    pattern: str | None = None,
+    occlusion_fraction: float | None = None,
 ) -> dict[str, Any]:
     """Run one demo; returns the JSON object the CLI prints.
 
@@ -91,6 +93,11 @@ def run_demo(
     ``dry_run``: the procedure plans and checks its first correction and sends nothing (status
     ``dry_run``; the summary's ``planned``); ``confirm``: asked before every move of the
     procedure, False ends it with status ``declined``.
+
+    ``pattern``: a pattern spec instead of the cell's, e.g. ``"scene"`` (the simulated cell then
+    shows a textured plane where the board was, and the scene sensor references against it) or
+    a ChArUco board. ``occlusion_fraction``: that fraction of the board hidden the whole run
+    (``[sim] occlusion_fraction``).
     """
     if scenario not in SCENARIOS:
         raise InputError(f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
@@ -110,9 +117,15 @@ def run_demo(
         sim = type(sim)(**{**sim.__dict__, "drift_deg": tuple(float(v) for v in drift_deg)})
     if capture_stamps is not None:
         sim = type(sim)(**{**sim.__dict__, "capture_stamps": bool(capture_stamps)})
+    if occlusion_fraction is not None:
+        if not 0.0 <= occlusion_fraction <= 0.9:
+            raise InputError(f"--occlusion: must be in [0, 0.9], got {occlusion_fraction}")
+        sim = type(sim)(**{**sim.__dict__, "occlusion_fraction": float(occlusion_fraction)})
     cfg = cfg.with_overrides(sim=sim).with_procedure(
         strategy=strategy, quick_measure=quick_measure, settle=settle
     )
+    if pattern is not None:
+        cfg = cfg.with_overrides(pattern=Pattern.parse(pattern))
     clock = VirtualClock() if fast and not network else RealClock()
     cell = SimCell(cfg, clock)
 
@@ -121,7 +134,7 @@ def run_demo(
         Path(out) if out is not None else cfg.data_dir / "runs" / f"{stamp}-{scenario}-s{sim.seed}"
     )
     store = TargetStore(run_dir / "targets")
-    sensor = PoseSensor(cfg.camera, cfg.pattern)
+    sensor = make_sensor(cfg.camera, cfg.pattern)
 
     with referencing_run(run_dir, clock) as run, contextlib.ExitStack() as stack:
         log = run.log
@@ -153,6 +166,7 @@ def run_demo(
             proc=cfg.procedure,
             mounting=cfg.mounting,
             cell=str(cfg.path),
+            limits=cfg.limits,
         )
         store.save(target, force=True)  # a reused --out: this demo's own target
         truth = cell.truth.target_pose
@@ -213,6 +227,7 @@ def run_demo(
             "camera_preset": sim.camera,
             "settle_mode": cfg.procedure.settle_mode,
             "capture_stamps": sim.capture_stamps,
+            "pattern": cfg.pattern.canonical_spec,
             "error_before": before,
             "error_after": after,
             "rog_error_deg": list(sim.rog_error_deg),

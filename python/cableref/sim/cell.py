@@ -25,7 +25,11 @@ from cableref.robot import Robot
 from cableref.robot.rotation import euler_from_matrix, matrix_from_euler
 from cableref.robot.trajectory import Trajectory
 from cableref.sim.config import SimSetup
-from cableref.sim.render import render
+from cableref.sim.render import render, render_texture
+from cableref.sim.texture import scene_texture
+
+#: The simulated scene's texture: one facade for every seed (the seeds vary the cell and noise).
+SCENE_TEXTURE_SEED = 0
 
 
 def pose_matrix(pose: ArrayLike) -> F64:
@@ -259,18 +263,35 @@ class SimCamera:
         key = np.round(pose, 12).tobytes() + bytes([self.occluded])
         if key != self._cache_key:
             T_cw = self.cell.T_cw_true(pose)
-            img = render(
-                self.cell.config.pattern,
-                self.cell.config.camera,
-                T_cw,
-                blur_px=self.cell.config.sim.blur_px,
-                texels_per_square=self._texels(T_cw),
-            )
+            if self.cell.config.pattern.kind == "scene":
+                img = self._scene(T_cw)
+            else:
+                img = self._board(T_cw)
             if self.occluded:
                 img[:, :] = 110
             self._cache_key, self._cache_img = key, img.astype(np.float32)
         assert self._cache_img is not None
         return self._cache_img
+
+    def _scene(self, T_cw: F64) -> np.ndarray:
+        """The textured plane of a ``scene`` pattern (:mod:`cableref.sim.texture`) where the
+        board would be: z = 0 of the part frame, the same camera model and blur."""
+        return render_texture(
+            scene_texture(SCENE_TEXTURE_SEED),
+            self.cell.config.camera,
+            T_cw,
+            blur_px=self.cell.config.sim.blur_px,
+        )
+
+    def _board(self, T_cw: F64) -> np.ndarray:
+        return render(
+            self.cell.config.pattern,
+            self.cell.config.camera,
+            T_cw,
+            blur_px=self.cell.config.sim.blur_px,
+            texels_per_square=self._texels(T_cw),
+            occlusion=self.cell.config.sim.occlusion_fraction,
+        )
 
     def _texels(self, T_cw: F64) -> int:
         # One texture resolution for the whole run (from the first view, about one texel per
@@ -293,6 +314,8 @@ class SimCamera:
         self._last_t = t_f
         pose = self.cell.history.at(t_f - self.delay)
         img = self._clean(pose).copy()
+        if self.cell.config.sim.occluder_width > 0:
+            self._occlude(img, t_f - self.delay)
         if self.jitter_px > 0 or self.jitter_roll_deg > 0:
             img = self._wobble(img)
         if self.noise > 0:
@@ -309,6 +332,19 @@ class SimCamera:
         self.frames += 1
         captured = t_f - self.delay if self.stamps else None
         return Frame.from_gray(dec, self._seq, t_f, jpeg, captured=captured)
+
+    def _occlude(self, img: np.ndarray, t: float) -> None:
+        """A moving occluder between the camera and the scene (someone walking past): a dark
+        vertical bar ``occluder_width`` of the image wide, crossing it left to right every
+        ``occluder_period_s`` (it enters and leaves the image), drawn in place."""
+        cfg = self.cell.config.sim
+        w = img.shape[1]
+        bar = cfg.occluder_width * w
+        phase = (t / cfg.occluder_period_s) % 1.0
+        x0 = -bar + phase * (w + bar)
+        a, b = max(0, int(round(x0))), min(w, int(round(x0 + bar)))
+        if b > a:
+            img[:, a:b] = 60.0
 
     def _wobble(self, img: np.ndarray) -> np.ndarray:
         """The frame moved by a random sub-pixel shift and roll about the principal point."""
