@@ -133,6 +133,11 @@ def test_stamped_settle_refuses_a_camera_without_stamps(tmp_path: Path) -> None:
     assert len(end) == 1 and end[0]["status"] == "error" and "capture stamps" in end[0]["message"]
     bad = _cli("demo", "homing", "--settle", "sometimes", cwd=tmp_path)
     assert bad.returncode == 2 and "--settle" in bad.stderr and "still" in bad.stderr
+    # without --json the progress says the end: the same one line, not twice
+    p = _cli("demo", "homing", "--quick-measure", "--no-capture-stamps", cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    lines = [x for x in p.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: procedure.settle_mode"), p.stderr
 
 
 def test_camera_latency_measures_the_simulated_delay_and_writes_it(tmp_path: Path) -> None:

@@ -14,7 +14,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from cableref.base.errors import DeviceError, InputError
+from cableref.base.errors import CablerefError, InputError
 from cableref.base.signals import Interrupted
 from cableref.cli._common import parse_floats, print_json
 from cableref.cli.ui import EXIT_HALTED, UiHostOpt, UiOpt, UiPortOpt, live_view
@@ -35,7 +35,9 @@ FastOpt = Annotated[
 
 
 #: End statuses of a run that an exception ended whose line the command line prints at exit.
-_SAID_ENDS = ("link_lost", "interrupted")
+# The ends an exception brought (a lost link or device, a stop signal, any other error): said
+# once, with the end record, in the line the command line prints for that exception.
+_SAID_ENDS = ("link_lost", "interrupted", "error")
 
 
 class _Progress:
@@ -78,7 +80,7 @@ def _said_once(progress: _Progress | None) -> Iterator[None]:
     code and no second line."""
     try:
         yield
-    except DeviceError:
+    except CablerefError:
         if progress is not None and progress.said_end:
             raise typer.Exit(2) from None
         raise
@@ -102,7 +104,7 @@ def _progress_line(d: dict[str, Any], state: _Progress) -> None:
     elif d.get("event") == "end" and d["status"] in _SAID_ENDS:
         state.said_end = True
         text = escape(_exception_text(d))
-        line = f"[red]error:[/red] {text}" if d["status"] == "link_lost" else f"[yellow]{text}"
+        line = f"[yellow]{text}" if d["status"] == "interrupted" else f"[red]error:[/red] {text}"
         console.print(line, highlight=False, soft_wrap=True)
     elif d.get("event") == "end":
         colour = "green" if d["converged"] else "red"
