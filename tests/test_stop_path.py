@@ -23,6 +23,7 @@ import pytest
 from _procedure_common import drifted, fast_cfg
 from cableref.app.workflow import referencing_run
 from cableref.base.errors import CameraError, PlcError
+from cableref.plc.simplc import port_is_free
 from cableref.procedure.log import Event, read_log
 from cableref.robot.trajectory import Trajectory
 from test_network import short_cell
@@ -225,17 +226,7 @@ def ads_cell(tmp_path: Path, camera_port: int, mode: str = "pose") -> Path:
 def wait_port_free(timeout_s: float = 60.0) -> None:
     """Port 48898 is fixed (AdsLib): wait for another test's server to go."""
 
-    def free() -> bool:
-        # a bind probe: a connect probe to a port nobody listens on can connect to itself
-        with socket.socket() as s:
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            try:
-                s.bind(("127.0.0.1", 48898))
-            except OSError:
-                return False
-            return True
-
-    wait_for(free, timeout_s, "ADS port 48898 free")
+    wait_for(lambda: port_is_free("127.0.0.1", 48898), timeout_s, "ADS port 48898 free")
 
 
 class Served:

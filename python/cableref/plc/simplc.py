@@ -225,6 +225,20 @@ def _sources(plcproj: Path) -> Sources:
     return load_sources(plcproj)
 
 
+def port_is_free(ip_address: str, port: int) -> bool:
+    """Whether a server could listen on ``ip_address:port`` now.
+
+    A bind probe, not a connect: a connect to a loopback port in the ephemeral range with
+    nothing listening can connect the socket to itself and hold the port it probes."""
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((ip_address, port))
+        except OSError:
+            return False
+    return True
+
+
 _TCP_STATES = {"01": "ESTABLISHED", "06": "TIME_WAIT", "08": "CLOSE_WAIT"}
 
 
@@ -430,19 +444,9 @@ class SimulatedPlc:
         self._start_server()
 
     def wait_port_free(self, timeout_s: float = 2.0) -> None:
-        """Block until the port can be bound again (for tests that restart).
-
-        A bind probe, not a connect: a connect to a loopback port in the ephemeral range with
-        nothing listening can connect the socket to itself and hold the port it probes."""
+        """Block until the port can be bound again (for tests that restart)."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            with socket.socket() as s:
-                s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-                try:
-                    s.bind((self.ip_address, self.port))
-                    return
-                except OSError:
-                    pass
+        while time.monotonic() < deadline and not port_is_free(self.ip_address, self.port):
             time.sleep(0.01)
 
     # --- inspection
@@ -559,4 +563,5 @@ __all__ = [
     "RecordingPlant",
     "SimulatedPlc",
     "TrajectoryCnc",
+    "port_is_free",
 ]

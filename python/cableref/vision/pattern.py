@@ -299,16 +299,22 @@ def _spacing_window(points: NDArray[np.float64]) -> int:
     return int(np.clip(round(float(np.median(d.min(axis=1))) / 3.0), 3, 11))
 
 
-def auto_subpix_window(grid: NDArray[Any]) -> int:
-    """cornerSubPix half window from the corner spacing: about a third of it, within 3 to 11 px."""
+def corner_spacing(grid: NDArray[Any]) -> float:
+    """The smallest distance between neighbouring corners of a ``(rows, cols, 2)`` grid (px)."""
     g = np.asarray(grid, dtype=np.float64)
     dx = np.linalg.norm(np.diff(g, axis=1), axis=2)
     dy = np.linalg.norm(np.diff(g, axis=0), axis=2)
-    spacing = float(min(np.min(dx), np.min(dy)))
-    return int(np.clip(round(spacing / 3.0), 3, 11))
+    return float(min(np.min(dx), np.min(dy)))
 
 
-def _sample(gray: NDArray[np.uint8], pts: NDArray[np.float64]) -> NDArray[np.float64]:
+def auto_subpix_window(grid: NDArray[Any]) -> int:
+    """cornerSubPix half window from the corner spacing: about a third of it, within 3 to 11 px."""
+    return int(np.clip(round(corner_spacing(grid) / 3.0), 3, 11))
+
+
+def sample_grey(gray: NDArray[np.uint8], pts: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The mean of 5 pixels (a point and its 4 neighbours) around each point, clamped to the
+    image."""
     h, w = gray.shape
     out = np.zeros(len(pts))
     for dx, dy in ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)):
@@ -338,7 +344,7 @@ def orient_grid(
         if dx[0] * dy[1] - dx[1] * dy[0] <= 0:  # image y points down: z must point away
             continue
         centres = 0.25 * (cand[:-1, :-1] + cand[1:, :-1] + cand[:-1, 1:] + cand[1:, 1:])
-        vals = _sample(gray, centres.reshape(-1, 2))
+        vals = sample_grey(gray, centres.reshape(-1, 2))
         score = float(np.mean(vals[~even]) - np.mean(vals[even]))  # white minus black
         if score > best_score:
             best, best_score = cand, score

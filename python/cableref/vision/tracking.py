@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from cableref.vision.pattern import SUBPIX_CRITERIA, Corners, Pattern
+from cableref.vision.pattern import SUBPIX_CRITERIA, Corners, Pattern, corner_spacing, sample_grey
 
 #: Largest corner motion accepted between two frames, as a fraction of the corner spacing.
 MAX_MOTION_FRACTION = 0.3
@@ -60,16 +60,13 @@ class Track:
 
 
 def _sample(gray: NDArray[np.uint8], pts: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """Mean of 5 pixels around each point; None when a point is outside the image."""
+    """:func:`sample_grey` of the points, or None when one lies on or outside the image's edge
+    (a square out of view: nothing to compare)."""
     h, w = gray.shape
-    x = np.rint(pts[:, 0]).astype(np.int64)
-    y = np.rint(pts[:, 1]).astype(np.int64)
+    x, y = np.rint(pts[:, 0]), np.rint(pts[:, 1])
     if x.min() < 1 or y.min() < 1 or x.max() > w - 2 or y.max() > h - 2:
         return None
-    # index first, convert after: converting the whole image would cost more than the rest
-    g = gray
-    total = g[y, x].astype(np.float64) + g[y, x - 1] + g[y, x + 1] + g[y - 1, x] + g[y + 1, x]
-    return np.asarray(total / 5.0, np.float64)
+    return sample_grey(gray, pts)
 
 
 @functools.lru_cache(maxsize=8)
@@ -168,14 +165,12 @@ def start_track(
     asym = float(np.max(asymmetry(gray, corners.image_points, _symmetry_half(window))))
     if asym > MAX_ASYMMETRY:
         return None  # a blurred or noisy view: no reference to track against
-    dx = np.linalg.norm(np.diff(grid, axis=1), axis=2)
-    dy = np.linalg.norm(np.diff(grid, axis=0), axis=2)
     return Track(
         corners=corners,
         rvec=rvec,
         tvec=tvec,
         window=window,
-        spacing_px=float(min(dx.min(), dy.min())),
+        spacing_px=corner_spacing(grid),
         contrast=c[0],
         ring=c[1],
         rms_px=rms_px,
