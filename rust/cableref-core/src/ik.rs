@@ -3,8 +3,10 @@
 
 use nalgebra::{DMatrix, Matrix3, Vector3};
 
+use crate::atan::wrap_angle;
 use crate::error::{check_finite, Error, Result};
 use crate::geometry::{Cable, Robot};
+use crate::lanes::{lengths_lanes, set_pose, PoseLanes, LANES};
 use crate::rotation::{matrix_from_euler, Pose};
 
 /// Below this distance from the swivel axis (m) the swivel angle is undefined: the pose is refused.
@@ -50,8 +52,9 @@ fn check_pose(pose: &Pose) -> Result<()> {
     check_finite("pose", pose)
 }
 
-/// Shared by the fast path and the detailed one: `(v, rho, d^2, l_f)` or the reason it fails.
-#[inline(always)]
+/// The detailed path's pulley coordinates `(v, rho, d^2, l_f)`, or the reason the point is refused
+/// (the fast path's `cable_length` refuses the same points and then asks here why).
+#[inline]
 fn pulley_coords(i: usize, c: &Cable, p: &Vector3<f64>) -> Result<(Vector3<f64>, f64, f64, f64)> {
     let r_p = c.pulley_radius;
     let v = c.pulley_frame.tr_mul(&(p - c.base));
@@ -80,25 +83,74 @@ fn pulley_coords(i: usize, c: &Cable, p: &Vector3<f64>) -> Result<(Vector3<f64>,
     Ok((v, rho, d2, lf2.sqrt()))
 }
 
-/// The argument of `re + i im` in `[0, 2 pi)`: the wrap angle lies in `[0, 3 pi / 2]`. One `atan`
-/// of the ratio plus the quadrant, which is cheaper than `atan2` on the 1 ms path.
+/// One cable at one pose, free of branches (selects only): `(L, dL/dt, ok)`. `rot` is R
+/// row-major; `(vel, omega)` is the twist of P in H_O, used when `RATES`. `ok` is false where
+/// `pulley_coords` refuses the point (it then names the reason). The scalar path
+/// (`Robot::lengths_rt`) and the lane kernel (`crate::lanes`) both run this, so they agree to the
+/// last bit.
 #[inline(always)]
-fn wrap_angle(re: f64, im: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    if re > 0.0 {
-        let a = (im / re).atan();
-        if a < 0.0 {
-            a + TAU
-        } else {
-            a
-        }
-    } else if re < 0.0 {
-        (im / re).atan() + PI
-    } else if im >= 0.0 {
-        PI / 2.0
+pub(crate) fn cable_length<const RATES: bool>(
+    c: &Cable,
+    r: &[f64; 3],
+    rot: &[f64; 9],
+    vel: &[f64; 3],
+    omega: &[f64; 3],
+) -> (f64, f64, bool) {
+    let b = &c.platform;
+    let f = &c.pulley_frame;
+    // rb = R b_i, p = r + rb (step 1), v = R_A^T (p - A_i) in the pulley frame
+    let rb = [
+        rot[0] * b.x + rot[1] * b.y + rot[2] * b.z,
+        rot[3] * b.x + rot[4] * b.y + rot[5] * b.z,
+        rot[6] * b.x + rot[7] * b.y + rot[8] * b.z,
+    ];
+    let q = [
+        r[0] + rb[0] - c.base.x,
+        r[1] + rb[1] - c.base.y,
+        r[2] + rb[2] - c.base.z,
+    ];
+    let vx = f[(0, 0)] * q[0] + f[(1, 0)] * q[1] + f[(2, 0)] * q[2];
+    let vy = f[(0, 1)] * q[0] + f[(1, 1)] * q[1] + f[(2, 1)] * q[2];
+    let vz = f[(0, 2)] * q[0] + f[(1, 2)] * q[1] + f[(2, 2)] * q[2];
+    let r_p = c.pulley_radius;
+    let rho = (vx * vx + vy * vy).sqrt();
+    let e = rho - r_p;
+    let d2 = e * e + vz * vz;
+    let lf2 = d2 - r_p * r_p;
+    let ok = !(r_p > 0.0 && rho < MIN_RHO) && d2.abs() < f64::INFINITY && lf2 > 0.0 && d2 > 0.0;
+    let l_f = lf2.sqrt();
+    // beta = acos(l_f / d) + acos(h / d) (step 4) as one argument: the two angles are
+    // atan2(r_p, l_f) and atan2(|rho - r_p|, h); their sum is the argument of the product
+    // (l_f + i r_p)(h + i |rho - r_p|), whose modulus is d^2.
+    let ea = e.abs();
+    let re = l_f * vz - r_p * ea;
+    let im = l_f * ea + r_p * vz;
+    let length = if r_p == 0.0 {
+        l_f
     } else {
-        1.5 * PI
+        r_p * wrap_angle(re, im) + l_f
+    };
+    if !RATES {
+        return (length, 0.0, ok);
     }
+    // dL/dt = -u . p_dot (the wrap term cancels); u in the pulley frame from cos/sin of
+    // gamma = (v_x, v_y) / rho and of beta = (re, im) / d^2 (step 5).
+    let pd = [
+        vel[0] + omega[1] * rb[2] - omega[2] * rb[1],
+        vel[1] + omega[2] * rb[0] - omega[0] * rb[2],
+        vel[2] + omega[0] * rb[1] - omega[1] * rb[0],
+    ];
+    let wx = f[(0, 0)] * pd[0] + f[(1, 0)] * pd[1] + f[(2, 0)] * pd[2];
+    let wy = f[(0, 1)] * pd[0] + f[(1, 1)] * pd[1] + f[(2, 1)] * pd[2];
+    let wz = f[(0, 2)] * pd[0] + f[(1, 2)] * pd[1] + f[(2, 2)] * pd[2];
+    let inv_d2 = 1.0 / d2;
+    let (cb, sb) = (re * inv_d2, im * inv_d2);
+    let inv_rho = 1.0 / rho;
+    let cg = if rho > 0.0 { vx * inv_rho } else { 1.0 };
+    let sg = if rho > 0.0 { vy * inv_rho } else { 0.0 };
+    let radial = r_p * (1.0 - cb);
+    let dot = (radial * cg - vx) * wx + (radial * sg - vy) * wy + (r_p * sb - vz) * wz;
+    (length, -dot / l_f, ok)
 }
 
 impl Robot {
@@ -116,8 +168,8 @@ impl Robot {
     }
 
     /// Lengths (and, with a twist `(v, omega)` of P in H_O, cable velocities) from a position and
-    /// a rotation matrix, without allocating and without any trigonometry but one atan per
-    /// pulley cable.
+    /// a rotation matrix, without allocating and without a libm call (`cable_length`). Batches go
+    /// through `crate::lanes`, eight poses at a time, with the same arithmetic.
     #[inline(always)] // ik_into's rates = None then drops the velocity code from the loop
     pub fn lengths_rt(
         &self,
@@ -133,40 +185,37 @@ impl Robot {
                 out.len()
             )));
         }
+        let r = [r.x, r.y, r.z];
+        let rot = [
+            rot[(0, 0)],
+            rot[(0, 1)],
+            rot[(0, 2)],
+            rot[(1, 0)],
+            rot[(1, 1)],
+            rot[(1, 2)],
+            rot[(2, 0)],
+            rot[(2, 1)],
+            rot[(2, 2)],
+        ];
         for (i, c) in self.cables.iter().enumerate() {
-            let rb = rot * c.platform;
-            let p = r + rb;
-            let (v, rho, d2, l_f) = pulley_coords(i, c, &p)?;
-            let r_p = c.pulley_radius;
-            // beta = acos(l_f / d) + acos(h / d) (step 4) as one atan2: the two angles are
-            // atan2(r_p, l_f) and atan2(|rho - r_p|, h); their sum is the argument of the
-            // product (l_f + i r_p)(h + i |rho - r_p|), whose modulus is d^2.
-            let e = (rho - r_p).abs();
-            let re = l_f * v.z - r_p * e;
-            let im = l_f * e + r_p * v.z;
-            out[i] = if r_p == 0.0 {
-                l_f
-            } else {
-                r_p * wrap_angle(re, im) + l_f
+            let (length, _, ok) = match rates.as_mut() {
+                None => cable_length::<false>(c, &r, &rot, &[0.0; 3], &[0.0; 3]),
+                Some((vel, omega, ldot)) => {
+                    let (v, w) = ([vel.x, vel.y, vel.z], [omega.x, omega.y, omega.z]);
+                    let out = cable_length::<true>(c, &r, &rot, &v, &w);
+                    ldot[i] = out.1;
+                    out
+                }
             };
-            if let Some((vel, omega, ldot)) = rates.as_mut() {
-                // dL/dt = -u . p_dot (the wrap term cancels); u in the pulley frame from
-                // cos/sin of gamma = (v_x, v_y) / rho and of beta = (re, im) / d^2 (step 5).
-                let pdot = *vel + omega.cross(&rb);
-                let w = c.pulley_frame.tr_mul(&pdot);
-                // One division each (they dominate this loop): cos/sin beta, cos/sin gamma, u.
-                let inv_d2 = 1.0 / d2;
-                let (cb, sb) = (re * inv_d2, im * inv_d2);
-                let (cg, sg) = if rho > 0.0 {
-                    let inv_rho = 1.0 / rho;
-                    (v.x * inv_rho, v.y * inv_rho)
-                } else {
-                    (1.0, 0.0)
-                };
-                let radial = r_p * (1.0 - cb);
-                let leave = Vector3::new(radial * cg, radial * sg, r_p * sb);
-                ldot[i] = -(leave - v).dot(&w) / l_f;
+            if !ok {
+                let p = Vector3::new(r[0], r[1], r[2]) + Matrix3::from_row_slice(&rot) * c.platform;
+                pulley_coords(i, c, &p)?;
+                // pulley_coords accepts what cable_length refuses only if they disagree:
+                return Err(Error::Kinematics(format!(
+                    "cable {i}: platform point refused"
+                )));
             }
+            out[i] = length;
         }
         Ok(())
     }
@@ -202,11 +251,33 @@ impl Robot {
             .collect::<Result<()>>()
     }
 
+    /// Rows of `ik_batch`, eight poses at a time through `crate::lanes`; a block with a pose that
+    /// is not finite or that the kernel refuses runs the scalar path, which names the pose.
     fn ik_rows(&self, poses: &[Pose], out: &mut [f64], first: usize) -> Result<()> {
         let m = self.cables.len();
-        for (k, (pose, row)) in poses.iter().zip(out.chunks_exact_mut(m)).enumerate() {
-            self.ik_into(pose, row)
-                .map_err(|e| prefix(e, &format!("poses[{}]: ", first + k)))?;
+        let mut lanes = PoseLanes::default();
+        let (mut len, mut rate) = (vec![[0.0; LANES]; m], vec![[0.0; LANES]; m]);
+        let blocks = poses.chunks(LANES).zip(out.chunks_mut(LANES * m));
+        for (b, (block, rows)) in blocks.enumerate() {
+            if block.iter().all(|p| p.iter().all(|x| x.is_finite())) {
+                for j in 0..LANES {
+                    let p = &block[j.min(block.len() - 1)];
+                    let rot = matrix_from_euler([p[3], p[4], p[5]]);
+                    set_pose(&mut lanes, j, &Vector3::new(p[0], p[1], p[2]), rot.matrix());
+                }
+                if lengths_lanes(self, &lanes, None, &mut len, &mut rate) {
+                    for (j, row) in rows.chunks_exact_mut(m).enumerate() {
+                        for (o, l) in row.iter_mut().zip(&len) {
+                            *o = l[j];
+                        }
+                    }
+                    continue;
+                }
+            }
+            for (k, (pose, row)) in block.iter().zip(rows.chunks_exact_mut(m)).enumerate() {
+                self.ik_into(pose, row)
+                    .map_err(|e| prefix(e, &format!("poses[{}]: ", first + b * LANES + k)))?;
+            }
         }
         Ok(())
     }
@@ -407,18 +478,23 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn wrap_angle_quadrants() {
-        for k in 0..720 {
-            let t = k as f64 * std::f64::consts::TAU / 720.0;
-            let (im, re) = t.sin_cos();
-            let want = im.atan2(re).rem_euclid(std::f64::consts::TAU);
-            let got = wrap_angle(re * 3.0, im * 3.0);
-            let d = (got - want).abs();
-            assert!(
-                d < 1e-12 || (d - std::f64::consts::TAU).abs() < 1e-12,
-                "{t}: {got} vs {want}"
-            );
-        }
+    fn batch_names_the_pose_a_block_refuses() {
+        let r = ipanema();
+        let mut poses = vec![[0.1, -0.2, 1.0, 0.01, -0.02, 0.05]; 37];
+        let mut out = vec![0.0; 37 * 8];
+        r.ik_batch(&poses, &mut out).unwrap();
+        let one = r.ik(&poses[0]).unwrap();
+        assert!(out.chunks(8).all(|row| row == one));
+        // pose 13 puts platform point 0 on pulley 0's swivel axis
+        let c = &r.cables[0];
+        let on_axis = c.base + c.pulley_frame * nalgebra::Vector3::new(0.0, 0.0, -1.0);
+        let p = on_axis - c.platform;
+        poses[13] = [p.x, p.y, p.z, 0.0, 0.0, 0.0];
+        let e = r.ik_batch(&poses, &mut out).unwrap_err().to_string();
+        assert!(
+            e.starts_with("poses[13]: cable 0:") && e.contains("swivel axis"),
+            "{e}"
+        );
     }
 
     proptest! {

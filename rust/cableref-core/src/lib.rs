@@ -9,11 +9,13 @@
 //! Pose convention (docs/DESIGN.md): `x = [x, y, z, a, b, c]`, position of P in H_O and
 //! `R = Rz(c) Ry(b) Rx(a)` (fixed axes x, then y, then z). SI units throughout.
 
+mod atan;
 pub mod correction;
 pub mod error;
 pub mod fk;
 pub mod geometry;
 pub mod ik;
+pub mod lanes;
 pub mod rotation;
 pub mod supervisor;
 pub mod trajectory;

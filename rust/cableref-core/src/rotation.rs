@@ -6,6 +6,7 @@
 
 use nalgebra::{Matrix3, Rotation3, Unit, UnitQuaternion, Vector3};
 
+use crate::atan::atan2;
 use crate::error::{check_finite, Error, Result};
 
 /// A platform pose `[x, y, z, a, b, c]` (m, rad).
@@ -22,6 +23,28 @@ pub fn matrix_from_euler(abc: [f64; 3]) -> Rotation3<f64> {
 pub fn euler_from_rotation(r: &Rotation3<f64>) -> [f64; 3] {
     let (a, b, c) = r.euler_angles();
     [a, b, c]
+}
+
+/// The fixed-axis triplet `[a, b, c]` of a rotation matrix given row-major, away from gimbal lock
+/// (`|R_20| < 1`): `a = atan2(R_21, R_22)`, `b = atan2(-R_20, |(R_00, R_10)|)`,
+/// `c = atan2(R_10, R_00)`, by the branch-free `atan2` of `crate::atan`, so that batches
+/// vectorise it. The same angles as nalgebra's `euler_angles` to about 1e-15 rad.
+#[inline(always)]
+pub(crate) fn euler_regular(m: &[f64; 9]) -> [f64; 3] {
+    let cb = (m[0] * m[0] + m[3] * m[3]).sqrt();
+    [atan2(m[7], m[8]), atan2(-m[6], cb), atan2(m[3], m[0])]
+}
+
+/// `euler_regular`, or nalgebra's convention at gimbal lock.
+#[inline]
+pub(crate) fn euler_from_rows(m: &[f64; 9]) -> [f64; 3] {
+    if m[6].abs() < 1.0 {
+        euler_regular(m)
+    } else {
+        euler_from_rotation(&Rotation3::from_matrix_unchecked(Matrix3::from_row_slice(
+            m,
+        )))
+    }
 }
 
 /// Check that a 3 x 3 matrix is a proper rotation (orthonormal to `tol`, determinant +1).
@@ -295,6 +318,50 @@ mod tests {
         assert!(kabsch(&observed, &commanded, Some(&[1.0, -1.0, 1.0])).is_err());
         bad[0][1] = f64::NAN;
         assert!(kabsch(&bad, &commanded, None).is_err());
+    }
+
+    #[test]
+    fn euler_regular_matches_nalgebra_and_falls_back_at_gimbal_lock() {
+        for k in 0..2000 {
+            let t = k as f64 * 0.001;
+            let abc = [
+                (t * 7.0).sin() * 3.1,
+                (t * 3.0).cos() * 1.55,
+                (t * 11.0).sin() * 3.1,
+            ];
+            let r = matrix_from_euler(abc);
+            let m = r.matrix();
+            let rows = [
+                m[(0, 0)],
+                m[(0, 1)],
+                m[(0, 2)],
+                m[(1, 0)],
+                m[(1, 1)],
+                m[(1, 2)],
+                m[(2, 0)],
+                m[(2, 1)],
+                m[(2, 2)],
+            ];
+            let got = euler_from_rows(&rows);
+            let want = euler_from_rotation(&r);
+            for i in 0..3 {
+                assert!(
+                    (got[i] - want[i]).abs() < 2e-14,
+                    "{abc:?}: {got:?} vs {want:?}"
+                );
+            }
+        }
+        let lock = Rotation3::from_euler_angles(0.3, std::f64::consts::FRAC_PI_2, 0.0);
+        let m = lock.matrix();
+        let mut rows = [0.0; 9];
+        for k in 0..9 {
+            rows[k] = m[(k / 3, k % 3)];
+        }
+        rows[6] = -1.0; // exactly at the lock
+        let want = euler_from_rotation(&Rotation3::from_matrix_unchecked(Matrix3::from_row_slice(
+            &rows,
+        )));
+        assert_eq!(euler_from_rows(&rows), want);
     }
 
     proptest! {

@@ -13,13 +13,17 @@ use std::sync::Arc;
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
+use crate::lanes::{lengths_lanes, Lane, PoseLanes, TwistLanes, LANES};
+
 use crate::error::{check_finite, Error, Result};
 use crate::fk::FkOptions;
 use crate::geometry::Robot;
-use crate::rotation::{pose_from_parts, pose_parts, Pose};
+use crate::rotation::{euler_from_rows, euler_regular, pose_parts, Pose};
 
-/// Batches of at least this many operational samples are spread over the cores.
-const PARALLEL_SAMPLES: usize = 512;
+/// Batches of at least this many operational samples are spread over the cores. The lane kernel
+/// samples a 2 s move at 1 ms in about 0.1 ms on one core; below this size waking a second
+/// thread (which may have to wait for a busy core) costs more than it saves.
+const PARALLEL_SAMPLES: usize = 32_768;
 
 /// Peak of `|s'|` (at tau = 1/2).
 pub const PEAK_VELOCITY: f64 = 35.0 / 16.0;
@@ -125,6 +129,12 @@ pub struct Trajectory {
     rot0: Rotation3<f64>,
     /// `log(R_end R_start^T)`: the fixed axis of H_O times the angle.
     dtheta: Vector3<f64>,
+    /// Its angle and, with `K` the cross-product matrix of its axis, `K R_start` and
+    /// `K^2 R_start`: `R(s) = R_start + sin(s theta) K R_start + (1 - cos(s theta)) K^2 R_start`
+    /// (Rodrigues), one `sin_cos` per sample.
+    theta: f64,
+    k_r0: Matrix3<f64>,
+    kk_r0: Matrix3<f64>,
     l0: Vec<f64>,
     dl: Vec<f64>,
 }
@@ -136,6 +146,14 @@ pub struct Samples {
     pub poses: Vec<Pose>,
     pub lengths: Vec<f64>,
     pub velocities: Vec<f64>,
+}
+
+/// A sample's pose, with the Euler angles that the lane kernel computes (`euler_from_rows`).
+fn pose_of(r: &Vector3<f64>, rot: &Rotation3<f64>) -> Pose {
+    let m = rot.matrix();
+    let rows = std::array::from_fn(|k| m[(k / 3, k % 3)]);
+    let e = euler_from_rows(&rows);
+    [r.x, r.y, r.z, e[0], e[1], e[2]]
 }
 
 /// Number of cycles of `dt` covering `duration` (the last sample is at `duration` exactly).
@@ -205,6 +223,12 @@ impl Trajectory {
                 (l0, dl)
             }
         };
+        let theta = dtheta.norm();
+        let k = if theta > 0.0 {
+            (dtheta / theta).cross_matrix()
+        } else {
+            Matrix3::zeros()
+        };
         Ok(Trajectory {
             robot,
             start: *start,
@@ -215,6 +239,9 @@ impl Trajectory {
             dr,
             rot0,
             dtheta,
+            theta,
+            k_r0: k * rot0.matrix(),
+            kk_r0: k * k * rot0.matrix(),
             l0,
             dl,
         })
@@ -255,10 +282,9 @@ impl Trajectory {
     /// Position and rotation at path parameter `s`.
     #[inline]
     fn pose_rt(&self, s: f64) -> (Vector3<f64>, Rotation3<f64>) {
-        (
-            self.r0 + self.dr * s,
-            Rotation3::new(self.dtheta * s) * self.rot0,
-        )
+        let (sn, cs) = (self.theta * s).sin_cos();
+        let m = self.rot0.matrix() + self.k_r0 * sn + self.kk_r0 * (1.0 - cs);
+        (self.r0 + self.dr * s, Rotation3::from_matrix_unchecked(m))
     }
 
     /// Lengths and cable velocities at time `t` (the operational path runs IK here).
@@ -308,7 +334,7 @@ impl Trajectory {
         let pose = match self.space {
             Space::Operational => {
                 let (r, rot) = self.pose_rt(self.profile(t)[0]);
-                pose_from_parts(&r, &rot)
+                pose_of(&r, &rot)
             }
             Space::Joint => self.joint_pose(&l, guess.unwrap_or(&self.start))?,
         };
@@ -356,8 +382,19 @@ impl Trajectory {
 
     /// Check every sample at cycle `dt` without keeping any (what a sampler does first).
     pub fn check(&self, dt: f64) -> Result<()> {
-        let mut l = vec![0.0; self.robot.n_cables()];
-        for t in self.times(dt)? {
+        let m = self.robot.n_cables();
+        let times = self.times(dt)?;
+        if self.space == Space::Operational {
+            const CHUNK: usize = 32 * LANES;
+            let (mut l, mut v) = (vec![0.0; CHUNK * m], vec![0.0; CHUNK * m]);
+            for ts in times.chunks(CHUNK) {
+                let n = ts.len() * m;
+                self.fill_operational(ts, None, &mut l[..n], &mut v[..n])?;
+            }
+            return Ok(());
+        }
+        let mut l = vec![0.0; m];
+        for t in times {
             self.sample_checked(t, &mut l, None)?;
         }
         Ok(())
@@ -382,12 +419,14 @@ impl Trajectory {
         let mut poses = vec![[0.0; 6]; n];
         let mut lengths = vec![0.0; n * m];
         let mut velocities = vec![0.0; n * m];
-        if self.space == Space::Joint || n < PARALLEL_SAMPLES {
+        if self.space == Space::Joint {
             self.fill(&times, &mut poses, &mut lengths, &mut velocities)?;
+        } else if n < PARALLEL_SAMPLES || rayon::current_num_threads() < 2 {
+            self.fill_operational(&times, Some(&mut poses), &mut lengths, &mut velocities)?;
         } else {
             // rayon's pool: no thread start-up per call (it cost as much as the work here).
             use rayon::prelude::*;
-            let chunk = PARALLEL_SAMPLES / 2;
+            let chunk = PARALLEL_SAMPLES / 4;
             times
                 .par_chunks(chunk)
                 .zip(poses.par_chunks_mut(chunk))
@@ -396,7 +435,7 @@ impl Trajectory {
                         .par_chunks_mut(chunk * m)
                         .zip(velocities.par_chunks_mut(chunk * m)),
                 )
-                .map(|((t, p), (l, v))| self.fill(t, p, l, v))
+                .map(|((t, p), (l, v))| self.fill_operational(t, Some(p), l, v))
                 .collect::<Result<()>>()?;
         }
         Ok(Samples {
@@ -405,6 +444,104 @@ impl Trajectory {
             lengths,
             velocities,
         })
+    }
+
+    /// Operational samples at `times` into the given rows, eight at a time through the lane
+    /// kernel (`crate::lanes`): the same arithmetic as `fill`, to the last bit. A block that the
+    /// kernel refuses or that leaves a limit runs `fill`, which names the sample and the cable.
+    fn fill_operational(
+        &self,
+        times: &[f64],
+        mut poses: Option<&mut [Pose]>,
+        lengths: &mut [f64],
+        velocities: &mut [f64],
+    ) -> Result<()> {
+        let m = self.robot.n_cables();
+        let r0m = *self.rot0.matrix();
+        let (mut lanes, mut tw) = (PoseLanes::default(), TwistLanes::default());
+        let (mut len, mut rate) = (vec![[0.0; LANES]; m], vec![[0.0; LANES]; m]);
+        let mut scratch = [[0.0; 6]; LANES];
+        for (b, ts) in times.chunks(LANES).enumerate() {
+            let (k0, n) = (b * LANES, ts.len());
+            // lane loops innermost, so that each line is one vector instruction
+            let (mut s, mut sd, mut sn, mut omc) =
+                ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
+            for j in 0..LANES {
+                [s[j], sd[j], _, _] = self.profile(ts[j.min(n - 1)]);
+            }
+            for j in 0..LANES {
+                let (a, c) = (self.theta * s[j]).sin_cos();
+                (sn[j], omc[j]) = (a, 1.0 - c);
+            }
+            for k in 0..3 {
+                for j in 0..LANES {
+                    lanes.r[k][j] = self.r0[k] + self.dr[k] * s[j];
+                    tw.v[k][j] = self.dr[k] * sd[j];
+                    tw.omega[k][j] = self.dtheta[k] * sd[j];
+                }
+                for col in 0..3 {
+                    let (a, b, c) = (r0m[(k, col)], self.k_r0[(k, col)], self.kk_r0[(k, col)]);
+                    for j in 0..LANES {
+                        lanes.rot[3 * k + col][j] = a + b * sn[j] + c * omc[j];
+                    }
+                }
+            }
+            let rows_l = &mut lengths[k0 * m..(k0 + n) * m];
+            let rows_v = &mut velocities[k0 * m..(k0 + n) * m];
+            let ok = lengths_lanes(&self.robot, &lanes, Some(&tw), &mut len, &mut rate)
+                && self.lanes_within_limits(&lanes, &len, n);
+            if !ok {
+                let p = match poses.as_deref_mut() {
+                    Some(p) => &mut p[k0..k0 + n],
+                    None => &mut scratch[..n],
+                };
+                self.fill(ts, p, rows_l, rows_v)?;
+                continue;
+            }
+            for j in 0..n {
+                for i in 0..m {
+                    rows_l[j * m + i] = len[i][j];
+                    rows_v[j * m + i] = rate[i][j];
+                }
+            }
+            if let Some(p) = poses.as_deref_mut() {
+                let mut e = [[0.0; 3]; LANES];
+                for (j, e) in e.iter_mut().enumerate() {
+                    *e = euler_regular(&std::array::from_fn(|k| lanes.rot[k][j]));
+                }
+                for j in 0..n {
+                    let rows = std::array::from_fn(|k| lanes.rot[k][j]);
+                    if rows[6].abs() >= 1.0 {
+                        e[j] = euler_from_rows(&rows); // gimbal lock: nalgebra's convention
+                    }
+                    let r = [lanes.r[0][j], lanes.r[1][j], lanes.r[2][j]];
+                    p[k0 + j] = [r[0], r[1], r[2], e[j][0], e[j][1], e[j][2]];
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the first `n` lanes keep every cable length and the position within limits (the
+    /// test of `check_sample`, which names what is left).
+    fn lanes_within_limits(&self, lanes: &PoseLanes, len: &[Lane], n: usize) -> bool {
+        for (c, l) in self.robot.cables.iter().zip(len) {
+            let [lo, hi] = c.length_limits;
+            if l[..n].iter().any(|&x| x < lo || x > hi) {
+                return false;
+            }
+        }
+        if let Some(ws) = &self.robot.workspace {
+            for k in 0..3 {
+                if lanes.r[k][..n]
+                    .iter()
+                    .any(|&x| x < ws.min[k] || x > ws.max[k])
+                {
+                    return false;
+                }
+            }
+        }
+        true
     }
 
     /// Samples at `times` into the given rows: one profile, one pose and one IK per sample.
@@ -431,7 +568,7 @@ impl Trajectory {
                         .lengths_rt(&r, rot.matrix(), l, Some((&lin, &ang, v)))
                         .map_err(|e| Error::Trajectory(format!("t = {t:.3} s: {e}")))?;
                     self.check_sample(t, l, Some(&r))?;
-                    pose_from_parts(&r, &rot)
+                    pose_of(&r, &rot)
                 }
                 Space::Joint => {
                     self.sample_checked(t, l, Some(v))?;
@@ -632,6 +769,88 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn batch_samples_equal_the_scalar_path_bit_for_bit() {
+        // 1001 samples: the lane kernel's blocks of eight and a last block of one
+        let start = [0.1, 0.2, 1.0, 0.1, -0.05, 0.2];
+        let end = [-0.2, 0.4, 1.3, -0.1, 0.1, -0.3];
+        let tr = Trajectory::new(
+            robot(),
+            &start,
+            &end,
+            Timing::Duration(1.0),
+            Space::Operational,
+        )
+        .unwrap();
+        let s = tr.sample(1e-3).unwrap();
+        assert_eq!(s.t.len() % LANES, 1);
+        for (k, &t) in s.t.iter().enumerate() {
+            let (pose, l, v) = tr.at(t, None).unwrap();
+            assert_eq!(
+                pose.map(f64::to_bits),
+                s.poses[k].map(f64::to_bits),
+                "pose {k}"
+            );
+            for i in 0..8 {
+                assert_eq!(
+                    l[i].to_bits(),
+                    s.lengths[k * 8 + i].to_bits(),
+                    "length {k} {i}"
+                );
+                assert_eq!(
+                    v[i].to_bits(),
+                    s.velocities[k * 8 + i].to_bits(),
+                    "rate {k} {i}"
+                );
+            }
+        }
+        // the cycle sampler gives the same lengths
+        let arc = Arc::new(tr);
+        let mut sp = arc.sampler(1e-3).unwrap();
+        let mut out = vec![0.0; 8];
+        let mut k = 0;
+        while sp.next_into(&mut out).unwrap().is_some() {
+            assert_eq!(out, s.lengths[k * 8..(k + 1) * 8], "sample {k}");
+            k += 1;
+        }
+    }
+
+    #[test]
+    fn the_first_sample_leaving_a_limit_is_named_from_inside_a_block() {
+        let start = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
+        let far = [8.0, 5.0, 2.9, 0.0, 0.0, 0.0];
+        let tr = Trajectory::new(
+            robot(),
+            &start,
+            &far,
+            Timing::Duration(2.0),
+            Space::Operational,
+        )
+        .unwrap();
+        // the first time at which the scalar path finds a length out of its limits
+        let times = tr.times(1e-3).unwrap();
+        let first = times
+            .iter()
+            .position(|&t| {
+                let (_, l, _) = tr.at(t, None).unwrap();
+                tr.robot().limit_violation(&l).is_some()
+            })
+            .unwrap();
+        assert_ne!(
+            first % LANES,
+            0,
+            "pick a move whose first violation is inside a block"
+        );
+        let want = format!("t = {:.3} s", times[first]);
+        for e in [tr.sample(1e-3).unwrap_err(), tr.check(1e-3).unwrap_err()] {
+            let e = e.to_string();
+            assert!(
+                e.contains(&want) && e.contains("cable 1"),
+                "{e} (want {want})"
+            );
         }
     }
 
