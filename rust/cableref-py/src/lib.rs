@@ -14,6 +14,13 @@ use pyo3::prelude::*;
 mod correction;
 mod traj;
 
+/// The module's Rust allocations (the arrays it hands to NumPy among them) come from mimalloc,
+/// which keeps freed pages for the next call. With the system allocator, once the heap's layout
+/// put these blocks at its top, every `Trajectory.sample` gave its 350 KB back to the kernel and
+/// paid about 80 page faults to take it again: 0.31 instead of 0.24 ms for a 2 s move.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 pyo3::import_exception!(cableref.base.errors, InputError);
 pyo3::import_exception!(cableref.base.errors, ConfigError);
 pyo3::import_exception!(cableref.base.errors, KinematicsError);
