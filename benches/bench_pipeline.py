@@ -1,6 +1,9 @@
 """Frames per second through the measurement pipeline: a loopback MJPEG camera at a given rate,
 ``MjpegSource`` (HTTP, multipart parsing, decode in its reader thread, newest frame kept) and
-``measure_window`` with the pose sensor (tracking on, and off for comparison).
+``measure_window`` with the pose sensor: tracking with region decodes (the reader decodes only
+the tracked board's neighbourhood, ``MjpegSource.set_region_hint``), tracking with whole frames,
+and full detections, for comparison. ``cpu_ms_per_frame`` is this process's CPU time (reader
+thread and measurement loop) per frame received.
 
 Prints one JSON object. ``python benches/bench_pipeline.py [--fps 120] [--window-s 3]``.
 The camera runs in a child process (``MjpegServer`` serving pre-encoded 1280 x 720 JPEGs of a
@@ -69,12 +72,17 @@ def main() -> None:
     url = server.stdout.readline().strip()
     results = {}
     try:
-        with MjpegSource(url) as source:
-            source.latest(10.0)
-            time.sleep(1.0)  # the stream at its rate
-            for name, tracking in (("tracking", True), ("full_detection", False)):
+        for name, tracking, region in (
+            ("tracking", True, True),
+            ("tracking_whole_frames", True, False),
+            ("full_detection", False, False),
+        ):
+            with MjpegSource(url, region_decode=region) as source:
+                source.latest(10.0)
+                time.sleep(1.0)  # the stream at its rate
                 sensor = PoseSensor(cam, "chessboard:9x6:26.1", tracking=tracking)
                 before = source.stats()
+                cpu0 = time.process_time()
                 t0 = time.perf_counter()
                 m = measure_window(
                     source,
@@ -85,7 +93,9 @@ def main() -> None:
                     max_reprojection_px=2.0,
                 )
                 wall = time.perf_counter() - t0
+                cpu = time.process_time() - cpu0
                 after = source.stats()
+                received = after["frames"] - before["frames"]
                 window = args.window_s  # frames are taken until the window's end
                 results[name] = {
                     "frames_measured": m.estimate.n_total,
@@ -93,7 +103,9 @@ def main() -> None:
                     # frames per second of the window
                     "measured_fps": m.estimate.n_total / window,
                     "tracked_frames": sensor.tracked_frames,
-                    "received_fps": (after["frames"] - before["frames"]) / wall,
+                    "received_fps": received / wall,
+                    "region_frames": after["region_frames"] - before["region_frames"],
+                    "cpu_ms_per_frame": 1e3 * cpu / max(1, received),
                     # after the window: filtering and averaging its frames
                     "aggregate_s": wall - window,
                 }

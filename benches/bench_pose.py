@@ -3,7 +3,8 @@
 Both sides do the same steps in the same process: JPEG decode, findChessboardCorners (same
 flags), cornerSubPix (same window), solvePnP ITERATIVE. cableref adds its checks, the board-frame
 resolution from the square colours and the covariance from the PnP Jacobian. Prints one JSON
-object with medians in ms.
+object with medians in ms. ``tracked_region_decode``: tracking with the frame decoded only
+around the board (``_core.decode_gray_region``, what ``MjpegSource`` does on the tracker's hint).
 
     PYTHONPATH=python python benches/bench_pose.py [--frames 60]
 """
@@ -19,6 +20,8 @@ import time
 import cv2
 import numpy as np
 
+from cableref import _core
+from cableref.camera import Frame
 from cableref.sim.render import render
 from cableref.vision import Camera, Pattern, PoseSensor
 from cableref.vision.pattern import CLASSIC_FLAGS, SUBPIX_CRITERIA, auto_subpix_window
@@ -67,6 +70,16 @@ def main() -> None:
         assert m is not None
         return m.tvec
 
+    def ours_region(sensor: PoseSensor, buf: bytes) -> np.ndarray:
+        # what MjpegSource does with the tracker's hint: decode only the board's neighbourhood
+        hint = sensor.region_hint()
+        if hint is None or not _core.JPEG_REGION_DECODE:
+            return ours(sensor, buf)
+        band, rect, size = _core.decode_gray_region(buf, hint)
+        m = sensor.measure(Frame.from_jpeg_region(band, rect, size, buf, 0, 0.0))
+        assert m is not None
+        return m.tvec
+
     def decode_only(buf: bytes) -> object:
         return cv2.imdecode(np.frombuffer(buf, np.uint8), cv2.IMREAD_GRAYSCALE)
 
@@ -92,6 +105,8 @@ def main() -> None:
     t_ours = timed(lambda b: ours(sensor, b))
     t_roi = timed(lambda b: ours(tracking, b))
     t_tracked = timed(lambda b: ours(tracked, b))
+    region = PoseSensor(cam, pat)
+    t_region = timed(lambda b: ours_region(region, b))
     # accuracy: the tracked poses against a full detection of the same frames
     full, trk = PoseSensor(cam, pat, tracking=False), PoseSensor(cam, pat)
     d_mm, d_deg = [], []
@@ -115,6 +130,9 @@ def main() -> None:
         "cableref_tracked_ms": round(t_tracked, 3),
         "tracked_ratio": round(t_tracked / t_plain, 3),
         "tracked_frames": f"{trk.tracked_frames}/{args.frames}",
+        "cableref_tracked_region_decode_ms": round(t_region, 3),
+        "tracked_region_decode_ratio": round(t_region / t_plain, 3),
+        "region_decode": _core.JPEG_REGION_DECODE,
         "tracked_vs_full_max_mm": round(max(d_mm), 5),
         "tracked_vs_full_max_deg": round(max(d_deg), 5),
         "opencv": cv2.__version__,

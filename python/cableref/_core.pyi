@@ -5,6 +5,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "JPEG_REGION_DECODE",
     "Broyden",
     "CorrectionParams",
     "Outcome",
@@ -22,6 +23,7 @@ __all__ = [
     "Sampler",
     "Trajectory",
     "septic",
+    "decode_gray_region",
     "elementary",
     "euler_from_matrix",
     "exp_rotation",
@@ -288,3 +290,10 @@ class Supervisor:
     def growing(self) -> int: ...
     @property
     def best(self) -> tuple[float, float]: ...
+
+#: Whether this build decodes rectangles of JPEGs (built against the system's libjpeg-turbo).
+JPEG_REGION_DECODE: bool
+
+def decode_gray_region(
+    jpeg: bytes, rect: tuple[int, int, int, int]
+) -> tuple[NDArray[np.uint8], tuple[int, int, int, int], tuple[int, int]]: ...

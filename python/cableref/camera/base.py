@@ -56,7 +56,7 @@ class Frame:
             (MJPEG ``X-Timestamp`` part header, Unix seconds), else ``None``.
     """
 
-    __slots__ = ("_bgr", "_gray", "captured", "jpeg", "received", "seq")
+    __slots__ = ("_bgr", "_gray", "_region", "_size", "captured", "jpeg", "received", "seq")
 
     seq: int
     received: float
@@ -64,6 +64,10 @@ class Frame:
     captured: float | None
     _bgr: list[ImageArray]  # one entry once decoded (a list: the frame is immutable)
     _gray: list[ImageArray]
+    #: a grey decode of part of the image only (:meth:`from_jpeg_region`): the array and the
+    #: rectangle ``(x0, y0, x1, y1)`` it covers
+    _region: tuple[ImageArray, tuple[int, int, int, int]] | None
+    _size: tuple[int, int]
 
     def __init__(
         self,
@@ -93,7 +97,12 @@ class Frame:
         *,
         bgr: list[ImageArray],
         gray: list[ImageArray],
+        region: tuple[ImageArray, tuple[int, int, int, int]] | None = None,
+        size: tuple[int, int] | None = None,
     ) -> None:
+        if size is None:
+            h, w = (gray or bgr)[0].shape[:2]
+            size = (int(w), int(h))
         for name, value in (
             ("seq", seq),
             ("received", received),
@@ -101,6 +110,8 @@ class Frame:
             ("captured", captured),
             ("_bgr", bgr),
             ("_gray", gray),
+            ("_region", region),
+            ("_size", size),
         ):
             object.__setattr__(self, name, value)
 
@@ -139,34 +150,96 @@ class Frame:
         frame._init(seq, received, jpeg, captured, bgr=[], gray=[gray])
         return frame
 
+    @classmethod
+    def from_jpeg_region(
+        cls,
+        band: ImageArray,
+        rect: tuple[int, int, int, int],
+        size: tuple[int, int],
+        jpeg: bytes,
+        seq: int,
+        received: float,
+        captured: float | None = None,
+    ) -> Frame:
+        """A frame of which only the rectangle ``rect = (x0, y0, x1, y1)`` of its ``size = (W, H)``
+        image was decoded, in grey (``band``: the rows ``y0..y1`` at full width, valid in the
+        columns ``x0..x1``), as ``_core.decode_gray_region`` gives it. :meth:`gray_within` reads
+        that rectangle; :attr:`gray` and :attr:`image` decode the whole ``jpeg`` on first use."""
+        x0, y0, x1, y1 = (int(v) for v in rect)
+        w, h = (int(v) for v in size)
+        if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h) or band.shape != (y1 - y0, w):
+            raise CameraError(
+                f"Frame.from_jpeg_region: rect {rect} and band of shape {band.shape} do not fit "
+                f"a {w}x{h} image"
+            )
+        frame = cls.__new__(cls)
+        frame._init(
+            seq,
+            received,
+            jpeg,
+            captured,
+            bgr=[],
+            gray=[],
+            region=(band[:, x0:x1], (x0, y0, x1, y1)),
+            size=(w, h),
+        )
+        return frame
+
     @property
     def image(self) -> ImageArray:
         """The image as BGR ``(H, W, 3)`` uint8 (decoded on first use for a gray-decoded frame)."""
         if not self._bgr:
-            gray = self._gray[0]
             img = None
             if self.jpeg is not None:
                 img = cv2.imdecode(np.frombuffer(self.jpeg, np.uint8), cv2.IMREAD_COLOR)
-            if img is None or img.shape[:2] != gray.shape:
-                img = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+            if img is None or img.shape[:2] != (self.height, self.width):
+                img = cv2.cvtColor(self.gray, cv2.COLOR_GRAY2BGR)
             self._bgr.append(np.ascontiguousarray(img, dtype=np.uint8))
         return self._bgr[0]
 
     @property
     def gray(self) -> ImageArray:
-        """The image as grayscale ``(H, W)`` uint8 (converted on first use, then cached)."""
+        """The image as grayscale ``(H, W)`` uint8 (converted or decoded on first use, then
+        cached)."""
         if not self._gray:
-            gray = cv2.cvtColor(self._bgr[0], cv2.COLOR_BGR2GRAY)
+            if self._bgr:
+                gray = cv2.cvtColor(self._bgr[0], cv2.COLOR_BGR2GRAY)
+            else:  # a region-decoded frame: the whole luma now
+                assert self.jpeg is not None
+                gray = decode_gray_image(self.jpeg, f"frame {self.seq}")
+                if gray.shape != (self.height, self.width):
+                    raise CameraError(
+                        f"frame {self.seq}: the JPEG is {gray.shape[1]}x{gray.shape[0]} px, "
+                        f"its region decode said {self.width}x{self.height}"
+                    )
             self._gray.append(np.asarray(gray, dtype=np.uint8))
         return self._gray[0]
 
     @property
+    def region(self) -> tuple[int, int, int, int] | None:
+        """The rectangle ``(x0, y0, x1, y1)`` that a region decode covered, or None for a frame
+        decoded whole."""
+        return None if self._region is None else self._region[1]
+
+    def gray_within(self, rect: tuple[int, int, int, int]) -> tuple[ImageArray, tuple[int, int]]:
+        """A grey view covering ``rect = (x0, y0, x1, y1)`` clipped to the image, and the pixel
+        position of its top-left corner: from the region decode when it covers the rectangle
+        (without decoding the rest), else from :attr:`gray`."""
+        x0, y0 = max(0, int(rect[0])), max(0, int(rect[1]))
+        x1, y1 = min(self.width, int(rect[2])), min(self.height, int(rect[3]))
+        if not self._gray and self._region is not None:
+            band, (rx0, ry0, rx1, ry1) = self._region
+            if rx0 <= x0 and ry0 <= y0 and x1 <= rx1 and y1 <= ry1:
+                return band[y0 - ry0 : y1 - ry0, x0 - rx0 : x1 - rx0], (x0, y0)
+        return self.gray[y0:y1, x0:x1], (x0, y0)
+
+    @property
     def width(self) -> int:
-        return int((self._gray or self._bgr)[0].shape[1])
+        return self._size[0]
 
     @property
     def height(self) -> int:
-        return int((self._gray or self._bgr)[0].shape[0])
+        return self._size[1]
 
     def __repr__(self) -> str:
         jpeg = "None" if self.jpeg is None else f"<{len(self.jpeg)} bytes>"
@@ -264,7 +337,7 @@ def decode_image(data: bytes, what: str = "image") -> ImageArray:
     A JPEG must end with its end-of-image marker: a truncated JPEG is rejected rather than
     returned half grey (libjpeg would otherwise fill the missing rows).
     """
-    _check_complete(data, what)
+    check_complete(data, what)
     img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
     if img is None or img.ndim != 3 or img.shape[2] != 3:
         raise CameraError(f"{what}: not a decodable image ({len(data)} bytes)")
@@ -275,14 +348,16 @@ def decode_gray_image(data: bytes, what: str = "image") -> ImageArray:
     """Decode JPEG/PNG/... bytes to a grayscale ``(H, W)`` uint8 image (for a JPEG, libjpeg
     decodes the luma only), raising CameraError naming ``what``; the same checks as
     :func:`decode_image`."""
-    _check_complete(data, what)
+    check_complete(data, what)
     img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
     if img is None or img.ndim != 2 or img.size == 0:
         raise CameraError(f"{what}: not a decodable image ({len(data)} bytes)")
     return np.ascontiguousarray(img, dtype=np.uint8)
 
 
-def _check_complete(data: bytes, what: str) -> None:
+def check_complete(data: bytes, what: str) -> None:
+    """Raise CameraError naming ``what`` for bytes too short to be an image, or a JPEG without
+    its end-of-image marker (a truncated part)."""
     if len(data) < 4:
         raise CameraError(f"{what}: {len(data)} bytes is not an image")
     if data[:2] == b"\xff\xd8" and not data.rstrip(b"\r\n\x00 ").endswith(b"\xff\xd9"):
@@ -327,15 +402,21 @@ class NewestFrameSlot:
         captured: float | None = None,
         *,
         gray_only: bool = False,
+        region: tuple[tuple[int, int, int, int], tuple[int, int]] | None = None,
     ) -> Frame:
         """Store a new frame (stamped with ``time.monotonic()``) and wake waiting consumers.
 
         ``gray_only``: ``image`` is the grayscale decode of ``jpeg``; the frame decodes its BGR
-        image only if someone asks for it (:meth:`Frame.from_jpeg_gray`)."""
+        image only if someone asks for it (:meth:`Frame.from_jpeg_gray`). ``region``:
+        ``(rect, size)``, ``image`` is the band that a region decode of ``jpeg`` gave
+        (:meth:`Frame.from_jpeg_region`)."""
         with self._cond:
             self._seq += 1
             now = time.monotonic()
-            if gray_only and jpeg is not None:
+            if region is not None and jpeg is not None:
+                rect, size = region
+                frame = Frame.from_jpeg_region(image, rect, size, jpeg, self._seq, now, captured)
+            elif gray_only and jpeg is not None:
                 frame = Frame.from_jpeg_gray(image, jpeg, self._seq, now, captured)
             else:
                 frame = Frame(image, self._seq, now, jpeg, captured)

@@ -31,11 +31,13 @@ from urllib.parse import unquote, urlsplit, urlunsplit
 
 import httpx
 
-from cableref.base.errors import CameraError
+from cableref import _core
+from cableref.base.errors import CameraError, InputError
 from cableref.camera.base import (
     _SECRET_QUERY_KEYS,
     NewestFrameSlot,
     SourceBase,
+    check_complete,
     decode_gray_image,
     redact_url,
 )
@@ -334,6 +336,8 @@ class MjpegSource(SourceBase):
         reconnect_delay: first backoff delay in seconds, doubled after each failed attempt ...
         max_reconnect_delay: ... up to this; reset after a frame arrives.
         verify: TLS certificate verification for ``https`` (cameras often have self-signed ones).
+        region_decode: follow :meth:`set_region_hint` (decode only the tracked board's
+            neighbourhood, where the build can); False decodes every frame whole.
     """
 
     def __init__(
@@ -347,6 +351,7 @@ class MjpegSource(SourceBase):
         reconnect_delay: float = 0.1,
         max_reconnect_delay: float = 5.0,
         verify: bool = True,
+        region_decode: bool = True,
     ) -> None:
         url = str(url)
         self._display_url = redact_url(url)
@@ -399,6 +404,9 @@ class MjpegSource(SourceBase):
         self._last_error = ""
         self._started = time.monotonic()
         self._first_frame_s: float | None = None
+        self._region_hint: tuple[int, int, int, int] | None = None
+        self._region_decode = bool(region_decode) and _core.JPEG_REGION_DECODE
+        self._region_frames = 0
         self._thread = threading.Thread(
             target=self._run, name=f"MjpegSource {self._display_url}", daemon=True
         )
@@ -420,6 +428,18 @@ class MjpegSource(SourceBase):
         the first."""
         return self._slot.peek()
 
+    def set_region_hint(self, rect: tuple[int, int, int, int] | None) -> None:
+        """Decode only the rectangle ``(x0, y0, x1, y1)`` of the frames that come from now on
+        (where this build can: ``_core.JPEG_REGION_DECODE``), or whole frames again with None.
+
+        The pose sensor's tracker sets it to the board's neighbourhood (a third to a half of a
+        full decode's work); :attr:`Frame.gray` still decodes a whole frame when asked.
+        """
+        if rect is not None:
+            x0, y0, x1, y1 = (int(v) for v in rect)
+            rect = (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+        self._region_hint = rect  # one reference: the reader thread reads it per part
+
     def stats(self) -> dict[str, Any]:
         """``fps`` (last 2 s), ``frames``, ``superseded``, ``reconnects``, ``connect_failures``,
         ``dropped_parts``, ``junk_bytes``, ``bytes``, ``connected``, ``width``, ``height``,
@@ -433,6 +453,7 @@ class MjpegSource(SourceBase):
                     "reconnects": max(0, self._connections - 1),
                     "connect_failures": self._failures,
                     "dropped_parts": self._dropped,
+                    "region_frames": self._region_frames,
                     "junk_bytes": self._junk,
                     "bytes": self._bytes,
                     "connected": self._connected,
@@ -611,13 +632,26 @@ class MjpegSource(SourceBase):
         return self._publish(bytes(body), headers, t0)
 
     def _publish(self, body: bytes, headers: Mapping[str, str], t0: float) -> bool:
+        hint = self._region_hint if self._region_decode else None
+        region: tuple[tuple[int, int, int, int], tuple[int, int]] | None = None
         try:
-            # the luma only: what the pose sensor reads (the BGR image waits until asked for)
-            image = decode_gray_image(body, "MJPEG part")
+            if hint is not None and body[:2] == b"\xff\xd8":
+                check_complete(body, "MJPEG part")
+                try:
+                    image, rect, size = _core.decode_gray_region(body, hint)
+                    region = (rect, size)
+                except InputError as e:
+                    raise CameraError(f"MJPEG part: {e}") from None
+            else:
+                # the luma only: what the pose sensor reads (the BGR image waits until asked for)
+                image = decode_gray_image(body, "MJPEG part")
         except CameraError:
             with self._lock:
                 self._dropped += 1
             return False
+        if region is not None:
+            with self._lock:
+                self._region_frames += 1
         captured: float | None = None
         stamp = headers.get("x-timestamp")
         if stamp:
@@ -625,7 +659,7 @@ class MjpegSource(SourceBase):
                 captured = float(stamp)
             except ValueError:
                 captured = None
-        self._slot.publish(image, body, captured, gray_only=True)
+        self._slot.publish(image, body, captured, gray_only=True, region=region)
         if self._first_frame_s is None:
             with self._lock:
                 self._first_frame_s = time.monotonic() - t0

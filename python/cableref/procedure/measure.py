@@ -118,6 +118,17 @@ class Measurement:
         }
 
 
+def _measure(source: FrameSource, sensor: PoseSensor, frame: Frame) -> PoseMeasurement | None:
+    """``sensor.measure(frame)``, then tell a camera that decodes regions which rectangle the next
+    frame needs (``region_hint``, None for a whole frame): a tracked board is decoded alone."""
+    m = sensor.measure(frame)
+    hint = getattr(sensor, "region_hint", None)
+    set_hint = getattr(source, "set_region_hint", None)
+    if callable(set_hint):
+        set_hint(hint() if callable(hint) else None)
+    return m
+
+
 def measure_window(
     source: FrameSource,
     sensor: PoseSensor,
@@ -195,13 +206,13 @@ def measure_window(
                     f"camera: no fresh frame within {frame_timeout_s} s after the motion"
                 )
         t0 = clock.now()
-        first = [sensor.measure(frame.gray)]
+        first = [_measure(source, sensor, frame)]
     else:
         first = []
     t_end = t0 + window_s
     ms = first
     while clock.now() < t_end:
-        ms.append(sensor.measure(frame_of(frame_timeout_s).gray))
+        ms.append(_measure(source, sensor, frame_of(frame_timeout_s)))
         if on_frame is not None:
             on_frame(len(ms))
         if early_stop is not None and len(ms) >= max(min_frames, 5) and _precise(ms, *early_stop):
@@ -274,7 +285,7 @@ def wait_still(
             continue
         if t > deadline:
             raise NotStill(_not_still_message(still, rep, span_mm, span_deg, lim_mm, lim_deg))
-        m = sensor.measure(frame.gray)
+        m = _measure(source, sensor, frame)
         if m is None or m.reprojection_rms_px > max_reprojection_px:
             rep.missing += 1
             row.clear()

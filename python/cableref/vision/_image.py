@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Protocol, TypeGuard
 
 import cv2
 import numpy as np
@@ -13,12 +14,36 @@ from cableref.base.errors import VisionError
 GrayImage = NDArray[np.uint8]
 
 
+class GrayFrame(Protocol):
+    """What the vision code reads of a camera frame (:class:`cableref.camera.Frame`): its grey
+    image, its size, and a grey view of a rectangle that may not need the whole image decoded."""
+
+    @property
+    def gray(self) -> GrayImage: ...
+
+    @property
+    def width(self) -> int: ...
+
+    @property
+    def height(self) -> int: ...
+
+    def gray_within(self, rect: tuple[int, int, int, int]) -> tuple[GrayImage, tuple[int, int]]: ...
+
+
+def is_gray_frame(obj: object) -> TypeGuard[GrayFrame]:
+    """Whether ``obj`` is a camera frame. Looks at its class only: ``isinstance`` with a runtime
+    protocol would read the ``gray`` property, which decodes a region-decoded frame whole."""
+    return not isinstance(obj, np.ndarray) and callable(getattr(type(obj), "gray_within", None))
+
+
 def as_gray(image: object, what: str = "image") -> GrayImage:
     """Return ``image`` as a 2-D uint8 grayscale array, or raise a VisionError naming ``what``.
 
     Accepts a 2-D array, or a 3-D array with 1, 3 (BGR) or 4 (BGRA) channels. uint16 and float
     images are refused rather than silently rescaled.
     """
+    if is_gray_frame(image):
+        image = image.gray
     if not isinstance(image, np.ndarray):
         raise VisionError(f"{what}: expected a numpy array, got {type(image).__name__}")
     if image.size == 0:

@@ -103,6 +103,10 @@ class Camera:
     def check_image(self, image: NDArray[Any], what: str = "image") -> None:
         """Raise a VisionError unless ``image`` has this camera's size."""
         h, w = image.shape[:2]
+        self.check_size(int(w), int(h), what)
+
+    def check_size(self, w: int, h: int, what: str = "image") -> None:
+        """Raise a VisionError unless ``w`` x ``h`` px is this camera's size."""
         if (w, h) != self.image_size:
             raise VisionError(
                 f"{what}: image is {w}x{h} px but the camera was calibrated at "

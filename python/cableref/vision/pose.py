@@ -11,10 +11,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cableref.base.errors import VisionError
-from cableref.vision._image import as_gray
+from cableref.vision._image import as_gray, is_gray_frame
 from cableref.vision.camera_model import Camera
 from cableref.vision.pattern import Corners, Detector, Pattern, auto_subpix_window
 from cableref.vision.tracking import Track, max_rms_px, start_track, track_corners
+from cableref.vision.tracking import region as tracking_region
 
 PnPMethod = Literal["iterative", "ippe"]
 
@@ -236,8 +237,23 @@ class PoseSensor:
         self._last_roi = (x0, y0, x1, y1)
 
     def measure(self, image: object) -> PoseMeasurement | None:
-        """The pattern's pose in one image, or None when the pattern is not found."""
-        gray = as_gray(image)
+        """The pattern's pose in one image, or None when the pattern is not found.
+
+        ``image``: an array, or a camera frame (anything with ``gray``, ``width``, ``height``
+        and ``gray_within``, as :class:`cableref.camera.Frame`): a tracked frame then reads only
+        the board's neighbourhood (:meth:`region_hint`), which a region-decoded frame holds
+        without decoding the rest."""
+        frame = image if is_gray_frame(image) else None
+        if frame is not None and self._track is not None:
+            self.camera.check_size(frame.width, frame.height, "frame")
+            rect = tracking_region(self._track, frame.width, frame.height)
+            sub, origin = frame.gray_within(rect)
+            m = self._measure_tracked(sub, origin)
+            if m is not None:
+                self.last_reason = None
+                return m
+            self._track = None
+        gray = as_gray(frame.gray if frame is not None else image)
         self.camera.check_image(gray)
         if self._track is not None:
             m = self._measure_tracked(gray)
@@ -266,10 +282,20 @@ class PoseSensor:
         """Forget the last frame: the next one is detected afresh."""
         self._track = None
 
-    def _measure_tracked(self, gray: NDArray[np.uint8]) -> PoseMeasurement | None:
+    def region_hint(self) -> tuple[int, int, int, int] | None:
+        """The rectangle ``(x0, y0, x1, y1)`` that tracking the next frame reads, or None when
+        the next frame needs a full detection (what a camera that decodes regions is told)."""
+        if self._track is None:
+            return None
+        w, h = self.camera.image_size
+        return tracking_region(self._track, w, h)
+
+    def _measure_tracked(
+        self, gray: NDArray[np.uint8], origin: tuple[int, int] = (0, 0)
+    ) -> PoseMeasurement | None:
         track = self._track
         assert track is not None
-        corners = track_corners(gray, self.pattern, track)
+        corners = track_corners(gray, self.pattern, track, origin)
         if corners is None:
             return None
         m = solve_pose(self.camera, corners, self.method, guess=(track.rvec, track.tvec))

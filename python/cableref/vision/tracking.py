@@ -178,10 +178,31 @@ def start_track(
     )
 
 
-def track_corners(gray: NDArray[np.uint8], pattern: Pattern, track: Track) -> Corners | None:
+def region(track: Track, width: int, height: int) -> tuple[int, int, int, int]:
+    """The rectangle ``(x0, y0, x1, y1)`` of a ``width`` x ``height`` image that tracking the next
+    frame reads: the track's corners, then one square around them for the outer ring's samples
+    (:func:`square_contrast`), the refinement window, and the largest motion it accepts."""
+    pts = track.corners.image_points
+    pad = (1.0 + MAX_MOTION_FRACTION) * track.spacing_px + track.window + 8.0
+    lo = np.floor(pts.min(axis=0) - pad)
+    hi = np.ceil(pts.max(axis=0) + pad)
+    x0, y0 = max(0, int(lo[0])), max(0, int(lo[1]))
+    x1, y1 = min(width, int(hi[0]) + 1), min(height, int(hi[1]) + 1)
+    return (x0, y0, x1, y1)
+
+
+def track_corners(
+    gray: NDArray[np.uint8],
+    pattern: Pattern,
+    track: Track,
+    origin: tuple[int, int] = (0, 0),
+) -> Corners | None:
     """The corners in ``gray`` refined from the track's, or None when a check fails (the caller
-    then detects the board afresh)."""
-    pred = track.corners.image_points
+    then detects the board afresh). ``gray`` may be a part of the image whose top-left pixel
+    is at ``origin`` (what :func:`region` asks for): every check then stays inside that part,
+    and a board that reaches its edge fails like one at the image's edge."""
+    offset = np.array(origin, dtype=np.float64)
+    pred = track.corners.image_points - offset
     h, w = gray.shape
     m = track.window + 2
     if pred[:, 0].min() < m or pred[:, 1].min() < m:
@@ -212,7 +233,7 @@ def track_corners(gray: NDArray[np.uint8], pattern: Pattern, track: Track) -> Co
         return None
     if np.any(ring < MIN_RING_FRACTION * track.ring):
         return None
-    return Corners(pts, track.corners.object_points, track.corners.ids)
+    return Corners(pts + offset, track.corners.object_points, track.corners.ids)
 
 
 def max_rms_px(track: Track) -> float:
@@ -228,6 +249,7 @@ __all__ = [
     "Track",
     "asymmetry",
     "max_rms_px",
+    "region",
     "square_contrast",
     "start_track",
     "track_corners",

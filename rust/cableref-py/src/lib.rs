@@ -12,6 +12,7 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, P
 use pyo3::prelude::*;
 
 mod correction;
+mod jpeg;
 mod traj;
 
 /// The module's Rust allocations (the arrays it hands to NumPy among them) come from mimalloc,
@@ -526,5 +527,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pose_error, m)?)?;
     traj::register(m)?;
     correction::register(m)?;
+    jpeg::register(m)?;
     Ok(())
 }
