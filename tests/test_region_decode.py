@@ -164,3 +164,28 @@ def test_corrupt_part_under_a_hint_is_dropped_and_the_next_passes() -> None:
             wait_until(lambda: src.stats()["dropped_parts"] >= 2, 5.0)
             f = src.latest(5.0)
             assert f.width == 1280 and src.stats()["region_frames"] >= 1
+
+
+def test_measure_window_passes_the_trackers_hint_to_the_camera() -> None:
+    from cableref.base.clock import RealClock
+    from cableref.procedure.measure import measure_window
+    from cableref.ui.live import WatchedSensor
+
+    frames = [board_jpeg(i, seed=3) for i in range(4)]
+    seen: list[object] = []
+    with MjpegServer(lambda seq: frames[seq % 4], fps=60.0) as srv:
+        with MjpegSource(srv.url) as src:
+            src.latest(5.0)
+            sensor = WatchedSensor(PoseSensor(CAM, PAT), seen.append)  # as the live view wraps it
+            m = measure_window(
+                src,
+                sensor,
+                RealClock(),
+                window_s=0.6,
+                mounting="camera_fixed",
+                max_reprojection_px=2.0,
+            )
+            assert m.estimate.n_frames >= 10 and len(seen) == m.estimate.n_total
+            assert sensor.region_hint() == sensor.inner.region_hint() is not None
+            assert src.stats()["region_frames"] >= 5  # the tracked frames came decoded alone
+            assert sensor.inner.tracked_frames >= m.estimate.n_total - 2

@@ -154,6 +154,10 @@ class WatchedSensor(PoseSensor):
     def reset_tracking(self) -> None:
         self.inner.reset_tracking()
 
+    def region_hint(self) -> tuple[int, int, int, int] | None:
+        hint = getattr(self.inner, "region_hint", None)  # a scene sensor has none
+        return hint() if callable(hint) else None
+
     def measure(self, image: object) -> PoseMeasurement | None:
         m = self.inner.measure(image)
         self.last_reason = self.inner.last_reason
