@@ -189,3 +189,23 @@ def test_measure_window_passes_the_trackers_hint_to_the_camera() -> None:
             assert sensor.region_hint() == sensor.inner.region_hint() is not None
             assert src.stats()["region_frames"] >= 5  # the tracked frames came decoded alone
             assert sensor.inner.tracked_frames >= m.estimate.n_total - 2
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        [cv2.IMWRITE_JPEG_PROGRESSIVE, 1],
+        [cv2.IMWRITE_JPEG_RST_INTERVAL, 4],
+        [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444],
+        "grey",
+    ],
+    ids=["progressive", "restart-markers", "4:4:4", "grey"],
+)
+def test_other_jpeg_kinds_decode_the_same(params: object) -> None:
+    img = cv2.imdecode(np.frombuffer(board_jpeg(2), np.uint8), cv2.IMREAD_COLOR)
+    if params == "grey":
+        jpeg = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))[1].tobytes()
+    else:
+        jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90, *params])[1].tobytes()  # type: ignore[misc]
+    band, (x0, y0, x1, y1), _ = _core.decode_gray_region(jpeg, (333, 77, 901, 611))
+    assert np.array_equal(band[:, x0:x1], whole(jpeg)[y0:y1, x0:x1])

@@ -641,6 +641,22 @@ mod tests {
         Arc::new(ipanema())
     }
 
+    /// A 1 s move with every coordinate changing (1001 samples at 1 ms).
+    const SWING_START: Pose = [0.1, 0.2, 1.0, 0.1, -0.05, 0.2];
+    const SWING_END: Pose = [-0.2, 0.4, 1.3, -0.1, 0.1, -0.3];
+
+    fn swing() -> Trajectory {
+        let timing = Timing::Duration(1.0);
+        Trajectory::new(
+            robot(),
+            &SWING_START,
+            &SWING_END,
+            timing,
+            Space::Operational,
+        )
+        .unwrap()
+    }
+
     #[test]
     fn septic_boundary_and_peaks() {
         assert_eq!(septic(0.0), [0.0; 4]);
@@ -707,16 +723,8 @@ mod tests {
 
     #[test]
     fn path_on_line_and_geodesic() {
-        let start = [0.1, 0.2, 1.0, 0.1, -0.05, 0.2];
-        let end = [-0.2, 0.4, 1.3, -0.1, 0.1, -0.3];
-        let tr = Trajectory::new(
-            robot(),
-            &start,
-            &end,
-            Timing::Duration(1.0),
-            Space::Operational,
-        )
-        .unwrap();
+        let (start, end) = (SWING_START, SWING_END);
+        let tr = swing();
         let s = tr.sample(1e-3).unwrap();
         assert_eq!(s.t.len(), 1001);
         let first = s.poses[0];
@@ -775,16 +783,7 @@ mod tests {
     #[test]
     fn batch_samples_equal_the_scalar_path_bit_for_bit() {
         // 1001 samples: the lane kernel's blocks of eight and a last block of one
-        let start = [0.1, 0.2, 1.0, 0.1, -0.05, 0.2];
-        let end = [-0.2, 0.4, 1.3, -0.1, 0.1, -0.3];
-        let tr = Trajectory::new(
-            robot(),
-            &start,
-            &end,
-            Timing::Duration(1.0),
-            Space::Operational,
-        )
-        .unwrap();
+        let tr = swing();
         let s = tr.sample(1e-3).unwrap();
         assert_eq!(s.t.len() % LANES, 1);
         for (k, &t) in s.t.iter().enumerate() {

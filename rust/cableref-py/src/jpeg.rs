@@ -29,10 +29,12 @@ mod ffi {
     }
 }
 
+/// The error for a shim status other than 0, with libjpeg's message.
 #[cfg(jpeg_region)]
-fn message(msg: &[u8]) -> String {
+fn not_decodable(msg: &[u8]) -> PyErr {
     let end = msg.iter().position(|&b| b == 0).unwrap_or(msg.len());
-    String::from_utf8_lossy(&msg[..end]).into_owned()
+    let why = String::from_utf8_lossy(&msg[..end]);
+    crate::InputError::new_err(format!("jpeg: not decodable ({why})"))
 }
 
 /// Decode rows `[y0, y1)` and at least columns `[x0, x1)` of a JPEG as grey, the rectangle
@@ -65,10 +67,7 @@ fn decode_gray_region<'py>(
         )
     };
     if st != 0 {
-        return Err(crate::InputError::new_err(format!(
-            "jpeg: not decodable ({})",
-            message(&msg)
-        )));
+        return Err(not_decodable(&msg));
     }
     let [w, h] = size;
     let mut r = [rect.0.max(0), rect.1.max(0), rect.2.min(w), rect.3.min(h)];
@@ -95,10 +94,7 @@ fn decode_gray_region<'py>(
         }
     });
     if st != 0 {
-        return Err(crate::InputError::new_err(format!(
-            "jpeg: not decodable ({})",
-            message(&msg)
-        )));
+        return Err(not_decodable(&msg));
     }
     let band = numpy::ndarray::Array2::from_shape_vec((rows, stride), band).expect("shape");
     Ok((band.into_pyarray(py), (r[0], r[1], r[2], r[3]), (w, h)))
