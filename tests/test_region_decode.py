@@ -209,3 +209,14 @@ def test_other_jpeg_kinds_decode_the_same(params: object) -> None:
         jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90, *params])[1].tobytes()  # type: ignore[misc]
     band, (x0, y0, x1, y1), _ = _core.decode_gray_region(jpeg, (333, 77, 901, 611))
     assert np.array_equal(band[:, x0:x1], whole(jpeg)[y0:y1, x0:x1])
+
+
+def test_a_frame_whose_rest_does_not_decode_is_a_missing_frame(jpegs: list[bytes]) -> None:
+    s = PoseSensor(CAM, PAT)
+    band, rect, size = _core.decode_gray_region(jpegs[0], (0, 0, 64, 64))  # no board in there
+    broken = Frame.from_jpeg_region(band, rect, size, b"\xff\xd8 not the rest \xff\xd9", 1, 0.0)
+    with pytest.raises(CameraError, match="frame 1: not a decodable image"):
+        _ = broken.gray
+    assert s.measure(broken) is None
+    assert s.last_reason is not None and s.last_reason.startswith("frame not decodable: frame 1")
+    assert s.measure(whole(jpegs[0])) is not None  # and the next frame measures

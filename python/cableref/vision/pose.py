@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from cableref.base.errors import VisionError
+from cableref.base.errors import CameraError, VisionError
 from cableref.vision._image import as_gray, is_gray_frame
 from cableref.vision.camera_model import Camera
 from cableref.vision.pattern import Corners, Detector, Pattern, auto_subpix_window
@@ -253,7 +253,14 @@ class PoseSensor:
                 self.last_reason = None
                 return m
             self._track = None
-        gray = as_gray(frame.gray if frame is not None else image)
+        try:
+            gray = as_gray(frame.gray if frame is not None else image)
+        except CameraError as exc:
+            # a region-decoded frame whose rest does not decode: a missing frame, as when the
+            # reader drops a broken part, not the end of the measurement
+            self._track = None
+            self.last_reason = f"frame not decodable: {exc}"
+            return None
         self.camera.check_image(gray)
         if self._track is not None:
             m = self._measure_tracked(gray)
