@@ -30,6 +30,9 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_procedure import stats  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 HOMING = ROOT / "examples" / "cells" / "homing.toml"
 MODES = ("stamped", "still", "still-unmeasured")
@@ -75,14 +78,6 @@ def one(task: Task) -> dict[str, Any]:
         s["wall_s"] = time.perf_counter() - t0
     s["mode"] = mode
     return s
-
-
-def stats(v: list[float]) -> dict[str, float]:
-    return {
-        "mean": statistics.fmean(v),
-        "std": statistics.stdev(v) if len(v) > 1 else 0.0,
-        "max": max(v),
-    }
 
 
 def summary(rs: list[dict[str, Any]]) -> dict[str, Any]:

@@ -132,19 +132,10 @@ def render(
     board): a board partly hidden or cut off.
     """
     pat = Pattern.parse(pattern) if isinstance(pattern, str) else pattern
-    T = np.asarray(T_cw, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise VisionError(f"T_cw: expected a finite 4x4 matrix, got shape {T.shape}")
-    R, t = T[:3, :3], T[:3, 3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-        raise VisionError("T_cw: the rotation part is not a rotation matrix")
-    ss = int(supersample)
-    if ss < 1:
-        raise VisionError(f"supersample must be >= 1, got {supersample}")
+    R, t = _check_pose(T_cw)
+    ss = _check_finish(supersample, jpeg_quality)
     if texels_per_square is not None and int(texels_per_square) < 1:
         raise VisionError(f"texels_per_square must be >= 1, got {texels_per_square}")
-    if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
-        raise VisionError(f"jpeg_quality must be in 1..100, got {jpeg_quality}")
     if not 0.0 <= float(occlusion) < 1.0:
         raise VisionError(f"occlusion must be a fraction in [0, 1), got {occlusion}")
     w, h = camera.image_size
@@ -187,6 +178,16 @@ def _check_pose(T_cw: NDArray[Any]) -> tuple[NDArray[np.float64], NDArray[np.flo
     return R, t
 
 
+def _check_finish(supersample: int, jpeg_quality: int | None) -> int:
+    """The supersampling factor, after checking it and the JPEG quality."""
+    ss = int(supersample)
+    if ss < 1:
+        raise VisionError(f"supersample must be >= 1, got {supersample}")
+    if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
+        raise VisionError(f"jpeg_quality must be in 1..100, got {jpeg_quality}")
+    return ss
+
+
 def render_texture(
     texture: PlaneTexture,
     camera: Camera,
@@ -205,11 +206,7 @@ def render_texture(
     same camera model, blur, noise and JPEG as :func:`render`; outside the texture, and seen
     from behind, the ``background`` grey."""
     R, t = _check_pose(T_cw)
-    ss = int(supersample)
-    if ss < 1:
-        raise VisionError(f"supersample must be >= 1, got {supersample}")
-    if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
-        raise VisionError(f"jpeg_quality must be in 1..100, got {jpeg_quality}")
+    ss = _check_finish(supersample, jpeg_quality)
     rng = rng if rng is not None else np.random.default_rng()
     w, h = camera.image_size
     img: NDArray[np.float32]

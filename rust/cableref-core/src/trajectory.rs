@@ -13,7 +13,7 @@ use std::sync::Arc;
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
-use crate::lanes::{lengths_lanes, Lane, PoseLanes, TwistLanes, LANES};
+use crate::lanes::{lengths_lanes, PoseLanes, TwistLanes, LANES};
 
 use crate::error::{check_finite, Error, Result};
 use crate::fk::FkOptions;
@@ -488,8 +488,17 @@ impl Trajectory {
             }
             let rows_l = &mut lengths[k0 * m..(k0 + n) * m];
             let rows_v = &mut velocities[k0 * m..(k0 + n) * m];
-            let ok = lengths_lanes(&self.robot, &lanes, Some(&tw), &mut len, &mut rate)
-                && self.lanes_within_limits(&lanes, &len, n);
+            let mut ok = lengths_lanes(&self.robot, &lanes, Some(&tw), &mut len, &mut rate);
+            if ok {
+                for (j, row) in rows_l.chunks_exact_mut(m).enumerate() {
+                    for i in 0..m {
+                        row[i] = len[i][j];
+                        rows_v[j * m + i] = rate[i][j];
+                    }
+                    let r = Vector3::new(lanes.r[0][j], lanes.r[1][j], lanes.r[2][j]);
+                    ok &= self.check_sample(ts[j], row, Some(&r)).is_ok();
+                }
+            }
             if !ok {
                 let p = match poses.as_deref_mut() {
                     Some(p) => &mut p[k0..k0 + n],
@@ -497,12 +506,6 @@ impl Trajectory {
                 };
                 self.fill(ts, p, rows_l, rows_v)?;
                 continue;
-            }
-            for j in 0..n {
-                for i in 0..m {
-                    rows_l[j * m + i] = len[i][j];
-                    rows_v[j * m + i] = rate[i][j];
-                }
             }
             if let Some(p) = poses.as_deref_mut() {
                 let mut e = [[0.0; 3]; LANES];
@@ -520,28 +523,6 @@ impl Trajectory {
             }
         }
         Ok(())
-    }
-
-    /// Whether the first `n` lanes keep every cable length and the position within limits (the
-    /// test of `check_sample`, which names what is left).
-    fn lanes_within_limits(&self, lanes: &PoseLanes, len: &[Lane], n: usize) -> bool {
-        for (c, l) in self.robot.cables.iter().zip(len) {
-            let [lo, hi] = c.length_limits;
-            if l[..n].iter().any(|&x| x < lo || x > hi) {
-                return false;
-            }
-        }
-        if let Some(ws) = &self.robot.workspace {
-            for k in 0..3 {
-                if lanes.r[k][..n]
-                    .iter()
-                    .any(|&x| x < ws.min[k] || x > ws.max[k])
-                {
-                    return false;
-                }
-            }
-        }
-        true
     }
 
     /// Samples at `times` into the given rows: one profile, one pose and one IK per sample.
@@ -644,6 +625,17 @@ mod tests {
     /// A 1 s move with every coordinate changing (1001 samples at 1 ms).
     const SWING_START: Pose = [0.1, 0.2, 1.0, 0.1, -0.05, 0.2];
     const SWING_END: Pose = [-0.2, 0.4, 1.3, -0.1, 0.1, -0.3];
+
+    /// A 2 s move that takes cable 1 below 1 m, under its length limit, near the end.
+    const TOO_FAR: (Pose, Pose) = (
+        [0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+        [8.0, 5.0, 2.9, 0.0, 0.0, 0.0],
+    );
+
+    fn too_far() -> Trajectory {
+        let timing = Timing::Duration(2.0);
+        Trajectory::new(robot(), &TOO_FAR.0, &TOO_FAR.1, timing, Space::Operational).unwrap()
+    }
 
     fn swing() -> Trajectory {
         let timing = Timing::Duration(1.0);
@@ -819,16 +811,7 @@ mod tests {
 
     #[test]
     fn the_first_sample_leaving_a_limit_is_named_from_inside_a_block() {
-        let start = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
-        let far = [8.0, 5.0, 2.9, 0.0, 0.0, 0.0];
-        let tr = Trajectory::new(
-            robot(),
-            &start,
-            &far,
-            Timing::Duration(2.0),
-            Space::Operational,
-        )
-        .unwrap();
+        let tr = too_far();
         // the first time at which the scalar path finds a length out of its limits
         let times = tr.times(1e-3).unwrap();
         let first = times
@@ -855,16 +838,8 @@ mod tests {
 
     #[test]
     fn refuses_moves_leaving_limits() {
-        let start = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
-        let far = [8.0, 5.0, 2.9, 0.0, 0.0, 0.0]; // cable 1 shorter than 1 m near the end
-        let tr = Trajectory::new(
-            robot(),
-            &start,
-            &far,
-            Timing::Duration(2.0),
-            Space::Operational,
-        )
-        .unwrap();
+        let (start, far) = (TOO_FAR.0, TOO_FAR.1);
+        let tr = too_far();
         let Err(e) = tr.sample(1e-3) else {
             panic!("not refused")
         };
