@@ -432,8 +432,9 @@ class MjpegSource(SourceBase):
         """Decode only the rectangle ``(x0, y0, x1, y1)`` of the frames that come from now on
         (where this build can: ``_core.JPEG_REGION_DECODE``), or whole frames again with None.
 
-        The pose sensor's tracker sets it to the board's neighbourhood (a third to a half of a
-        full decode's work); :attr:`Frame.gray` still decodes a whole frame when asked.
+        The pose sensor's tracker sets it to the board's neighbourhood (about 0.6 ms less than a
+        whole 1280 x 720 decode, ``benches/bench_pose.py``); :attr:`Frame.gray` still decodes a
+        whole frame when asked.
         """
         if rect is not None:
             x0, y0, x1, y1 = (int(v) for v in rect)
