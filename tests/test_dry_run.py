@@ -14,6 +14,7 @@ import pytest
 from _procedure_common import drifted, fast_cfg
 from cableref.app.workflow import referencing_run
 from cableref.procedure.log import Event, read_log
+from cableref.procedure.run import RunStatus
 
 
 def _cli(*args: str, cwd: Path, stdin: str = "") -> subprocess.CompletedProcess[str]:
@@ -74,7 +75,7 @@ def test_confirm_asks_before_every_move(tmp_path: Path) -> None:
 
     with referencing_run(tmp_path / "run", rt.clock, report=False) as run:
         res = run.reference(rt, target, confirm=yes_twice)
-    assert res.status == "declined" and res.iterations == 2 and len(asked) == 3
+    assert res.status == RunStatus.Declined and res.iterations == 2 and len(asked) == 3
     assert asked[2] in res.message
     assert res.halt == "not_needed"
 

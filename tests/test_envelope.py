@@ -15,6 +15,7 @@ from _procedure_common import HOMING, ROOT, drifted, fast_cfg
 from cableref.app.cell import load_cell
 from cableref.app.workflow import referencing_run
 from cableref.procedure.log import Event, read_log
+from cableref.procedure.run import RunStatus
 from cableref.robot.rotation import angle_between, matrix_from_euler
 
 
@@ -48,7 +49,7 @@ def test_a_correction_past_the_envelope_is_refused_before_sending(
     rt, target = drifted(cfg, d_mm=drift_mm, d_deg=drift_deg)
     with referencing_run(tmp_path / "run", rt.clock, report=False) as run:
         res = run.reference(rt, target)
-    assert res.status == "envelope", res.message
+    assert res.status == RunStatus.Envelope, res.message
     assert bound in res.message and f"{limit:g}" in res.message
     assert "refused before sending" in res.message
     mm, deg = _distance(res.final_commanded, res.start_pose)
@@ -69,7 +70,7 @@ def test_the_default_envelope_lets_the_demo_drift_converge(tmp_path: Path) -> No
     rt, target = drifted(cfg)
     with referencing_run(tmp_path / "run", rt.clock, report=False) as run:
         res = run.reference(rt, target)
-    assert res.status == "converged", res.message
+    assert res.status == RunStatus.Converged, res.message
 
 
 @pytest.mark.parametrize(

@@ -21,6 +21,7 @@ from cableref import _core
 from cableref.app.cell import load_cell
 from cableref.procedure.correction import CorrectionParams, Step, apply_step, paper_step
 from cableref.procedure.log import read_log
+from cableref.procedure.run import RunStatus
 from cableref.procedure.targets import Target, TargetStore
 from cableref.robot.rotation import PoseError, angle_between, elementary, matrix_from_euler
 
@@ -109,7 +110,7 @@ def test_limits_stop_before_sending(tmp_path: Path) -> None:
     cfg = cfg.with_overrides(robot=cr.Robot.from_dict(d))
     rt, target = drifted(cfg, d_mm=(0.0, 0.0, -8.0), d_deg=(0.0, 0.0, 0.0))
     res = reference(rt, target, tmp_path)
-    assert res.status == "limits" and "workspace" in res.message
+    assert res.status == RunStatus.Limits and "workspace" in res.message
     # the refused move was never sent: no command and no commanded pose ever left the box
     ends = [r["end"][2] for r in read_log(tmp_path / "log.jsonl") if r["event"] == "command"]
     assert all(z <= 1.002 for z in ends)
@@ -123,24 +124,24 @@ def test_divergence_returns_to_start(tmp_path: Path) -> None:
     # R_og wrong by 180 deg about x: y and z corrections go the wrong way
     bad = elementary(0, math.pi) @ rt.config.R_og
     res = reference(rt, target, tmp_path, R_og=bad)
-    assert res.status == "diverged"
+    assert res.status == RunStatus.Diverged
     np.testing.assert_allclose(rt.controller.commanded_pose(), start, atol=1e-12)
 
 
 def test_timeout_and_max_iterations(tmp_path: Path) -> None:
     rt, target = drifted(fast_cfg(timeout_s=3.0))
     res = reference(rt, target, tmp_path)
-    assert res.status == "timeout" and not res.converged
+    assert res.status == RunStatus.Timeout and not res.converged
     rt, target = drifted(fast_cfg(max_iterations=1))
     res = reference(rt, target, tmp_path / "b")
-    assert res.status == "max_iterations" and res.iterations == 1
+    assert res.status == RunStatus.MaxIterations and res.iterations == 1
 
 
 def test_pattern_lost(tmp_path: Path) -> None:
     rt, target = drifted(fast_cfg())
     rt.sim.camera.occluded = True
     res = reference(rt, target, tmp_path)
-    assert res.status == "pattern_lost" and "pattern lost" in res.message
+    assert res.status == RunStatus.PatternLost and "pattern lost" in res.message
     assert rt.sim.controller.moves == 0  # no correction was sent
 
 

@@ -17,6 +17,7 @@ from cableref.app.demo import run_demo
 from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.correction import CorrectionParams, Strategy, measurement_noise
 from cableref.procedure.log import read_log
+from cableref.procedure.run import RunStatus
 from cableref.robot.rotation import PoseError, exp
 from cableref.vision.filters import PoseEstimate
 
@@ -56,7 +57,8 @@ def test_paper_strategy_fails_with_rog_sixty_degrees_off(tmp_path: Path) -> None
     )
     rt, target = drifted(cfg, d_mm=None)
     res = reference(rt, target, tmp_path)
-    assert not res.converged and res.status in ("stalled", "max_iterations"), res.message
+    assert not res.converged, res.message
+    assert res.status in (RunStatus.Stalled, RunStatus.MaxIterations), res.message
     assert res.learned_rog_error_deg is None  # only the jacobian strategy learns
 
 
@@ -196,19 +198,19 @@ def test_supervisor_outcomes_in_order() -> None:
     converged = _core.Step(_core.StepKind.Converged)
     # converged first, even on a spent budget; then the budget
     w = supervisor(max_iterations=2)
-    assert w.decide(2, converged, 0.1, 0.1).outcome == _core.Outcome.Converged
-    assert w.decide(2, rot, 5.0, 5.0).outcome == _core.Outcome.MaxIterations
+    assert w.decide(2, converged, 0.1, 0.1).status == RunStatus.Converged
+    assert w.decide(2, rot, 5.0, 5.0).status == RunStatus.MaxIterations
     v = w.decide(1, rot, 5.0, 5.0)
-    assert (v.outcome, v.best, v.growing) == (_core.Outcome.Continue, None, None)
+    assert (v.status, v.best, v.growing) == (None, None, None)
     # diverged: the rotation's error grew three times in a row above the floor
     w = supervisor()
     verdicts = [w.decide(i, rot, a, 0.5) for i, a in enumerate([10.0, 20.0, 30.0, 40.0])]
-    assert [v.outcome.label for v in verdicts] == ["continue"] * 3 + ["diverged"]
+    assert [v.status for v in verdicts] == [None] * 3 + [RunStatus.Diverged]
     assert verdicts[-1].growing == 3
     # stalled: no new best in n corrections, reported with the best errors; before divergence
     w = supervisor(stall_iterations=2)
     verdicts = [w.decide(i, rot, a, 2.0) for i, a in enumerate([4.0, 5.0, 6.0])]
-    assert [v.outcome.label for v in verdicts] == ["continue", "continue", "stalled"]
+    assert [v.status for v in verdicts] == [None, None, RunStatus.Stalled]
     assert verdicts[-1].best == (4.0, 2.0)
 
 
@@ -243,3 +245,41 @@ def test_demo_keeps_the_cells_strategy(tmp_path: Path) -> None:
     assert s["strategy"] == "geodesic" and s["converged"]
     with pytest.raises(cr.CablerefError, match="--strategy"):
         run_demo("homing", cell_file=cell, strategy="newton", out=tmp_path / "bad")
+
+
+def test_every_status_is_the_cores_and_named_once() -> None:
+    statuses = RunStatus.all()
+    labels = [s.label for s in statuses]
+    assert len(set(labels)) == len(labels) == 15
+    assert [RunStatus.from_label(x) for x in labels] == statuses
+    assert {s for s in statuses if s.converged} == {RunStatus.Converged}
+    with pytest.raises(cr.CablerefError, match='unknown run status "done".*converged'):
+        RunStatus.from_label("done")
+    # every incident the loop reports ends the run with a status of that one list
+    assert _core.Incident.StopRequested.status == RunStatus.Halted
+    assert _core.Incident.PlanRefused.status == RunStatus.Limits
+    assert supervisor().on_incident(_core.Incident.LinkLost) == RunStatus.LinkLost
+
+
+def test_the_supervisor_bounds_the_time_and_the_envelope() -> None:
+    w = _core.Supervisor(
+        max_iterations=40,
+        divergence_iterations=3,
+        stall_iterations=10,
+        timeout_s=120.0,
+        max_total_correction_mm=20.0,
+        max_total_correction_deg=2.0,
+    )
+    assert not w.timed_out(120.0) and w.timed_out(120.5)
+    start = np.array([0.1, -0.2, 1.0, 0.01, 0.02, -0.03])
+    inside = start + [0.019, 0.0, 0.0, 0.0, 0.0, np.radians(1.9)]
+    assert w.check_envelope(start, inside) is None
+    far = w.check_envelope(start, start + [0.0, 0.0, -0.0201, 0.0, 0.0, 0.0])
+    assert far is not None and far.quantity == "position"
+    assert far.distance == pytest.approx(0.0201) and far.limit == pytest.approx(0.020)
+    turned = w.check_envelope(start, start + [0.0, 0.0, 0.0, np.radians(2.05), 0.0, 0.0])
+    assert turned is not None and turned.quantity == "orientation"
+    assert np.degrees(turned.distance) == pytest.approx(2.05, abs=1e-9)
+    # without bounds, nothing is refused
+    assert supervisor().check_envelope(start, start + 100.0) is None
+    assert not supervisor().timed_out(1e12)

@@ -20,8 +20,9 @@ from _procedure_common import FACADE, HOMING, ROOT, drifted, fast_cfg, record
 from cableref.app.runtime import open_cell
 from cableref.app.workflow import referencing_run
 from cableref.base.errors import ProcedureError
-from cableref.procedure.controller import move_to
+from cableref.procedure.controller import MoveAfterStop, guarded, move_to
 from cableref.procedure.log import Event, read_log
+from cableref.procedure.run import RunStatus
 from cableref.procedure.stop import StopRequest
 from cableref.ui import LiveServer, LiveView, ghost_points
 
@@ -65,7 +66,7 @@ def test_a_stop_request_ends_the_run_halted_with_its_end_record(tmp_path: Path) 
 
     with referencing_run(tmp_path / "run", rt.clock, report=False) as run:
         res = run.reference(rt, target, progress=progress, stop=stop)
-    assert res.status == "halted" and not res.converged
+    assert res.status == RunStatus.Halted and not res.converged
     assert res.iterations == 1 and "pressed in a test" in res.message
     assert halts  # the loop halted the controller itself too
     end = [r for r in read_log(tmp_path / "run" / "log.jsonl") if r["event"] == Event.END]
@@ -73,6 +74,42 @@ def test_a_stop_request_ends_the_run_halted_with_its_end_record(tmp_path: Path) 
     # no move after the request: the last command is the first correction
     commands = [r for r in read_log(tmp_path / "run" / "log.jsonl") if r["event"] == "command"]
     assert len(commands) == 1
+
+
+def test_the_procedure_refuses_a_move_after_a_stop_for_every_front_end(tmp_path: Path) -> None:
+    # No live view: a stop requested after the loop's last check (here while the operator is
+    # asked to confirm) still sends nothing, since the procedure drives the controller through
+    # its HALT guard whenever it is given a stop request.
+    rt, target = drifted(fast_cfg(tmp=tmp_path))
+    stop = StopRequest()
+    sent: list[object] = []
+    inner_move = rt.controller.move_along
+
+    def counting_move(traj: Any) -> None:
+        sent.append(traj)
+        inner_move(traj)
+
+    rt.controller.move_along = counting_move  # type: ignore[method-assign]
+
+    def confirm(step: Any, traj: Any) -> bool:
+        stop.request("pressed while asked")
+        return True
+
+    with referencing_run(tmp_path / "run", rt.clock, report=False) as run:
+        res = run.reference(rt, target, stop=stop, confirm=confirm)
+    assert res.status == RunStatus.Halted and "pressed while asked" in res.message
+    assert sent == [] and res.iterations == 0
+    end = [r for r in read_log(tmp_path / "run" / "log.jsonl") if r["event"] == Event.END]
+    assert len(end) == 1 and end[0]["status"] == "halted"
+    # the guard itself: nothing moves after the request, whoever asks
+    guarded_ctrl = guarded(rt.controller, stop)
+    assert (
+        guarded(guarded_ctrl, stop) is guarded_ctrl
+        and guarded(rt.controller, None) is rt.controller
+    )
+    with pytest.raises(MoveAfterStop, match="no move after HALT"):
+        move_to(guarded_ctrl, rt.controller.commanded_pose() + [0.001, 0, 0, 0, 0, 0])
+    assert sent == []
 
 
 def test_a_stop_during_a_measurement_window_ends_it_at_the_next_frame(tmp_path: Path) -> None:
@@ -95,7 +132,7 @@ def test_a_stop_during_a_measurement_window_ends_it_at_the_next_frame(tmp_path: 
     rt.sensor.measure = measuring  # type: ignore[method-assign]
     with referencing_run(tmp_path / "run", rt.clock, report=False) as run:
         res = run.reference(rt, target, stop=stop)
-    assert res.status == "halted" and "pressed during the window" in res.message
+    assert res.status == RunStatus.Halted and "pressed during the window" in res.message
     assert res.iterations == 0
     assert rt.clock.now() - seen["pressed"] < 0.1  # a frame or two, not the 2 s left
     assert seen["after"] == 1  # the frame measured when the request came, no other
@@ -251,7 +288,7 @@ def test_the_view_follows_the_log_and_nothing_moves_after_its_halt(tmp_path: Pat
                     view.halt("pressed in a test")
 
             res = run.reference(watched, target, progress=progress, stop=view.stop)
-        assert res.status == "halted" and res.iterations == 2 and view.halts == 1
+        assert res.status == RunStatus.Halted and res.iterations == 2 and view.halts == 1
         assert rt.sim.controller.moves == moves_before + 2  # type: ignore[union-attr]
         with pytest.raises(ProcedureError, match="no move after HALT"):
             move_to(watched.controller, watched.controller.commanded_pose() + 0.001)

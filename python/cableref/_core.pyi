@@ -8,8 +8,10 @@ __all__ = [
     "JPEG_REGION_DECODE",
     "Broyden",
     "CorrectionParams",
-    "Outcome",
+    "EnvelopeBreach",
+    "Incident",
     "PoseError",
+    "RunStatus",
     "Step",
     "StepKind",
     "Strategy",
@@ -258,20 +260,61 @@ class Broyden:
     def updates(self) -> int: ...
 
 @final
-class Outcome:
-    Continue: ClassVar[Outcome]
-    Converged: ClassVar[Outcome]
-    MaxIterations: ClassVar[Outcome]
-    Stalled: ClassVar[Outcome]
-    Diverged: ClassVar[Outcome]
+class RunStatus:
+    Converged: ClassVar[RunStatus]
+    MaxIterations: ClassVar[RunStatus]
+    Stalled: ClassVar[RunStatus]
+    Diverged: ClassVar[RunStatus]
+    Timeout: ClassVar[RunStatus]
+    PatternLost: ClassVar[RunStatus]
+    Limits: ClassVar[RunStatus]
+    Envelope: ClassVar[RunStatus]
+    LinkLost: ClassVar[RunStatus]
+    Interrupted: ClassVar[RunStatus]
+    Error: ClassVar[RunStatus]
+    Halted: ClassVar[RunStatus]
+    DryRun: ClassVar[RunStatus]
+    Declined: ClassVar[RunStatus]
+    NotStill: ClassVar[RunStatus]
     @property
     def label(self) -> str: ...
+    @property
+    def converged(self) -> bool: ...
+    @staticmethod
+    def all() -> list[RunStatus]: ...
+    @staticmethod
+    def from_label(label: str) -> RunStatus: ...
     def __int__(self) -> int: ...
+    def __hash__(self) -> int: ...
+
+@final
+class Incident:
+    StopRequested: ClassVar[Incident]
+    PatternLost: ClassVar[Incident]
+    NotStill: ClassVar[Incident]
+    PlanRefused: ClassVar[Incident]
+    DryRunPlanned: ClassVar[Incident]
+    Declined: ClassVar[Incident]
+    LinkLost: ClassVar[Incident]
+    Interrupted: ClassVar[Incident]
+    Error: ClassVar[Incident]
+    @property
+    def status(self) -> RunStatus: ...
+    def __int__(self) -> int: ...
+
+@final
+class EnvelopeBreach:
+    @property
+    def quantity(self) -> str: ...
+    @property
+    def distance(self) -> float: ...
+    @property
+    def limit(self) -> float: ...
 
 @final
 class Verdict:
     @property
-    def outcome(self) -> Outcome: ...
+    def status(self) -> RunStatus | None: ...
     @property
     def best(self) -> tuple[float, float] | None: ...
     @property
@@ -281,8 +324,18 @@ class Verdict:
 class Supervisor:
     DIVERGENCE_FLOOR: ClassVar[float]
     def __new__(
-        cls, *, max_iterations: int, divergence_iterations: int, stall_iterations: int
+        cls,
+        *,
+        max_iterations: int,
+        divergence_iterations: int,
+        stall_iterations: int,
+        timeout_s: float = ...,
+        max_total_correction_mm: float = ...,
+        max_total_correction_deg: float = ...,
     ) -> Self: ...
+    def timed_out(self, elapsed_s: float) -> bool: ...
+    def on_incident(self, incident: Incident) -> RunStatus: ...
+    def check_envelope(self, start: _F, pose: _F) -> EnvelopeBreach | None: ...
     def decide(
         self, iteration: int, step: Step, orientation: float, position: float
     ) -> Verdict: ...

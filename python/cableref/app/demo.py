@@ -219,7 +219,7 @@ def run_demo(
             "scenario": scenario,
             "strategy": cfg.procedure.strategy,
             "converged": res.converged,
-            "status": res.status,
+            "status": res.status.label,
             "iterations": res.iterations,
             "sim_time_s": clock.now() - t_run,
             "run_dir": str(run_dir),

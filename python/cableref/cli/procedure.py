@@ -395,6 +395,7 @@ def reference_cmd(
     from cableref.app.cell import load_cell
     from cableref.app.runtime import open_cell
     from cableref.app.workflow import reference_cell
+    from cableref.procedure.run import RunStatus
 
     cfg = load_cell(cell).with_procedure(
         strategy=strategy, quick_measure=quick_measure, settle=settle
@@ -451,9 +452,9 @@ def reference_cmd(
     elif not quiet:
         _print_planned(res.planned)
         console.print(f"run directory: {run_dir}  report: {report}", markup=False, highlight=False)
-    if res.status == "halted":
+    if res.status == RunStatus.Halted:
         raise typer.Exit(EXIT_HALTED)
-    if not res.converged and res.status != "dry_run":
+    if not res.converged and res.status != RunStatus.DryRun:
         raise typer.Exit(3)
 
 

@@ -21,6 +21,8 @@ from numpy.typing import ArrayLike
 
 from cableref.base.arrays import F64, pose6
 from cableref.base.domain import HaltResult
+from cableref.base.errors import ProcedureError
+from cableref.procedure.stop import StopRequest
 from cableref.robot import Robot
 from cableref.robot.trajectory import MotionLimits, Trajectory
 
@@ -53,6 +55,50 @@ class Controller(Protocol):
     def is_idle(self) -> bool:
         """True when no move is running."""
         ...
+
+
+class MoveAfterStop(ProcedureError):
+    """A move refused because a stop was requested: after HALT nothing moves again."""
+
+
+class GuardedController:
+    """A controller that refuses every new move once ``stop`` is requested, whoever asks (the
+    loop, the R_og probe moves, a demo step): the procedure's HALT guard, for every front end.
+    :func:`cableref.procedure.run.run_reference` drives its controller through one whenever it
+    is given a stop request; a front end wraps the controller of a whole run (probes included)."""
+
+    def __init__(self, inner: Controller, stop: StopRequest) -> None:
+        self.inner = inner
+        self.stop = stop
+
+    @property
+    def robot(self) -> Robot:
+        return self.inner.robot
+
+    def commanded_pose(self) -> F64:
+        return self.inner.commanded_pose()
+
+    def move_along(self, trajectory: Trajectory) -> None:
+        if self.stop.requested:
+            raise MoveAfterStop(f"move refused: {self.stop.reason} (no move after HALT)")
+        self.inner.move_along(trajectory)
+
+    def wait_idle(self, timeout_s: float) -> None:
+        self.inner.wait_idle(timeout_s)
+
+    def halt(self) -> HaltResult:
+        return self.inner.halt()
+
+    def is_idle(self) -> bool:
+        return self.inner.is_idle()
+
+
+def guarded(controller: Controller, stop: StopRequest | None) -> Controller:
+    """``controller`` behind the HALT guard of ``stop`` (itself when there is no stop request, or
+    when it is guarded by that request already)."""
+    if stop is None or (isinstance(controller, GuardedController) and controller.stop is stop):
+        return controller
+    return GuardedController(controller, stop)
 
 
 def plan_move(

@@ -14,7 +14,7 @@ import contextlib
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -27,7 +27,7 @@ from cableref.base.errors import DeviceError, InputError, ProcedureError, Trajec
 from cableref.base.signals import Interrupted, deferred_signals
 from cableref.camera.base import FrameSource
 from cableref.procedure.config import ProcedureConfig
-from cableref.procedure.controller import Controller, plan_move
+from cableref.procedure.controller import Controller, MoveAfterStop, guarded, plan_move
 from cableref.procedure.correction import (
     Step,
     Strategy,
@@ -48,7 +48,6 @@ from cableref.procedure.stop import StopRequest
 from cableref.procedure.targets import Target
 from cableref.robot.rotation import (
     PoseError,
-    angle_between,
     euler_from_matrix,
     matrix_from_euler,
     pose_error,
@@ -62,30 +61,11 @@ Progress = Callable[[dict[str, Any]], None]
 #: ends the run with status ``declined`` (``--confirm``).
 Confirm = Callable[[Step, Trajectory], bool]
 
-#: How a run ended: converged, or one of the safety stops (the supervisor's, the timeout, a lost
-#: pattern, a correction refused by the limits or by the envelope), or ended by an exception: a
-#: lost link or device (``link_lost``), Ctrl-C or SIGTERM (``interrupted``), anything else
-#: (``error``); ``halted``: a :class:`~cableref.procedure.stop.StopRequest` (the live view's HALT
-#: button); ``dry_run``: the first correction planned and checked, nothing sent; ``declined``: a
-#: move refused when asked (``confirm``); ``not_still``: settle_mode "still" saw the pose hold
-#: still within the sensor's noise nowhere within ``still_timeout_s`` after a move.
-RunStatus = Literal[
-    "converged",
-    "max_iterations",
-    "stalled",
-    "diverged",
-    "timeout",
-    "pattern_lost",
-    "limits",
-    "envelope",
-    "link_lost",
-    "interrupted",
-    "error",
-    "halted",
-    "dry_run",
-    "declined",
-    "not_still",
-]
+#: How a run ended: the core's one list of statuses (``_core.RunStatus``; its ``label`` is what
+#: the log and the JSON say). The supervisor decides each (``procedure.run._Referencing``).
+RunStatus = _core.RunStatus
+#: What the loop reports to the supervisor: an event outside the per-iteration decision.
+Incident = _core.Incident
 
 
 @dataclass
@@ -110,11 +90,11 @@ class ReferenceResult:
 
     @property
     def converged(self) -> bool:
-        return self.status == "converged"
+        return self.status.converged
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "status": self.status,
+            "status": self.status.label,
             "converged": self.converged,
             "iterations": self.iterations,
             "message": self.message,
@@ -226,7 +206,7 @@ def run_reference(
     R = np.asarray(R_og, dtype=np.float64)
     return _Referencing(
         target,
-        controller,
+        guarded(controller, stop),
         source,
         sensor.with_reference(target.extra.get("scene")) if scene_target else sensor,
         clock,
@@ -306,7 +286,7 @@ def _end_outside_the_loop(
     except DeviceError:
         final = start  # a lost link must not cost the end record
     res = ReferenceResult(
-        status=_status_of(exc),
+        status=_incident_of(exc).status,
         iterations=0,
         message=f"{phase + ': ' if phase else ''}{type(exc).__name__}: {exc}",
         start_pose=start,
@@ -317,13 +297,15 @@ def _end_outside_the_loop(
     log.write(Event.END, **res.to_dict(), phase=phase)
 
 
-def _status_of(exc: BaseException) -> RunStatus:
-    """The status of a run that ``exc`` ended, by the exception's class (no message is read)."""
+def _incident_of(exc: BaseException) -> _core.Incident:
+    """What ended a run that ``exc`` ended, by the exception's class (no message is read)."""
+    if isinstance(exc, MoveAfterStop):
+        return Incident.StopRequested
     if isinstance(exc, Interrupted | KeyboardInterrupt | SystemExit):
-        return "interrupted"
+        return Incident.Interrupted
     if isinstance(exc, DeviceError):
-        return "link_lost"
-    return "error"
+        return Incident.LinkLost
+    return Incident.Error
 
 
 @dataclass
@@ -365,11 +347,15 @@ class _Referencing:
         self.start = self.controller.commanded_pose()
         lever_o = matrix_from_euler(self.start[3:]) @ np.asarray(proc.lever_guess_m, np.float64)
         self.strategy = Strategy(proc.strategy, self.params, lever_m=lever_o)
-        # The one stop/go decision (converged, budget, divergence by phase, stall), in the core.
+        # The one stop/go decision, in the core: converged, the budget, divergence by phase,
+        # a stall, the timeout, the envelope, and the status of every incident reported to it.
         self.supervisor = _core.Supervisor(
             max_iterations=proc.max_iterations,
             divergence_iterations=proc.divergence_iterations,
             stall_iterations=proc.stall_iterations,
+            timeout_s=proc.timeout_s,
+            max_total_correction_mm=proc.max_total_correction_mm,
+            max_total_correction_deg=proc.max_total_correction_deg,
         )
         # The commanded pose as last confirmed: the end record's when the link is gone.
         self.last_commanded = self.start.copy()
@@ -403,17 +389,21 @@ class _Referencing:
             except Exception as halt_exc:  # noqa: BLE001 - the halt is attempted; exc matters
                 exc.add_note(f"halting the controller failed too: {halt_exc}")
             try:
-                self._finish(_status_of(exc), f"{type(exc).__name__}: {exc}", halt=halt)
+                status = self.supervisor.on_incident(_incident_of(exc))
+                self._finish(status, f"{type(exc).__name__}: {exc}", halt=halt)
             except Exception as log_exc:  # noqa: BLE001
                 exc.add_note(f"writing the end record failed too: {log_exc}")
 
     def _iteration(self) -> ReferenceResult | None:
-        """One measure-decide-move cycle; the result when the run ends here."""
+        """One measure-decide-move cycle; the result when the run ends here. Every stop or go
+        is the supervisor's: the loop asks it at each gate and reports what happened."""
         proc, controller = self.proc, self.controller
         if self._stop_requested():
             return self._halted()
-        if self.clock.now() - self.t0 > proc.timeout_s:
-            return self._stop("timeout", f"not converged within timeout_s = {proc.timeout_s} s")
+        if self.supervisor.timed_out(self.clock.now() - self.t0):
+            return self._stop(
+                RunStatus.Timeout, f"not converged within timeout_s = {proc.timeout_s} s"
+            )
         try:
             m = measure(
                 self.source,
@@ -428,9 +418,9 @@ class _Referencing:
         except MeasurementStopped:
             return self._halted()
         except NotStill as exc:
-            return self._stop("not_still", str(exc))
+            return self._stop(self.supervisor.on_incident(Incident.NotStill), str(exc))
         except ProcedureError as exc:
-            return self._stop("pattern_lost", str(exc))
+            return self._stop(self.supervisor.on_incident(Incident.PatternLost), str(exc))
         self.noise = (m.estimate.std_mm, m.estimate.std_deg)
         err = pose_error(self.R_og, m.R_gp, self.target.R, m.c, self.target.c)
         self.err = err
@@ -438,45 +428,62 @@ class _Referencing:
         self._record(m, err, step)
         a_m, p_m = error_metric(err, self.params)
         verdict = self.supervisor.decide(self.moves, step.core(), a_m, p_m)
-        outcome = verdict.outcome
-        if outcome == _core.Outcome.Converged:
-            return self._finish("converged", f"converged after {self.moves} corrections")
-        if outcome == _core.Outcome.MaxIterations:
-            return self._stop("max_iterations", f"not converged in max_iterations = {self.moves}")
-        if outcome == _core.Outcome.Stalled:
-            assert verdict.best is not None
-            best = verdict.best
-            return self._stop(
-                "stalled",
-                f"no progress in {proc.stall_iterations} corrections (best errors "
-                f"{best[0]:.2f} and {best[1]:.2f} thresholds in orientation and position): the "
-                "measurement's floor is above the thresholds",
-            )
-        if outcome == _core.Outcome.Diverged:
-            msg = f"diverging: the {step.kind} error grew {verdict.growing} times in a row"
-            self.log.write(Event.DIVERGED, message=msg)
-            _return_to(controller, self.start, self.limits, proc, self.clock, self.log)
-            return self._finish("diverged", msg + "; returned to the start pose")
+        if verdict.status is not None:
+            return self._verdict(verdict, step)
         if self._stop_requested():
             return self._halted()
         new_cmd = apply_step(controller.commanded_pose(), step)
-        outside = self._outside_envelope(new_cmd)
-        if outside is not None:
+        breach = self.supervisor.check_envelope(self.start, new_cmd)
+        if breach is not None:
             self.strategy.cancel()
-            return self._stop("envelope", f"correction refused before sending: {outside}")
+            return self._stop(
+                RunStatus.Envelope,
+                f"correction refused before sending: {_envelope_text(breach, proc)}",
+            )
         try:
             traj = plan_move(controller, new_cmd, limits=self.limits, min_duration=proc.min_move_s)
         except TrajectoryError as exc:
             self.strategy.cancel()
-            return self._stop("limits", f"correction refused before sending: {exc}")
+            return self._stop(
+                self.supervisor.on_incident(Incident.PlanRefused),
+                f"correction refused before sending: {exc}",
+            )
         if self.dry_run:
             return self._dry_run(traj, step)
         if self.confirm is not None and not self.confirm(step, traj):
             self.strategy.cancel()
             # Nothing is moving (the last move was waited for): no halt needed.
-            return self._finish("declined", f"declined before sending: {step.describe()}")
-        self._move(traj, step)
+            return self._finish(
+                self.supervisor.on_incident(Incident.Declined),
+                f"declined before sending: {step.describe()}",
+            )
+        try:
+            self._move(traj, step)
+        except MoveAfterStop:
+            return self._halted()  # a stop requested since the check above: nothing was sent
         return None
+
+    def _verdict(self, verdict: _core.Verdict, step: Step) -> ReferenceResult:
+        """End the run as the supervisor's per-iteration decision says (not ``Continue``)."""
+        status = verdict.status
+        if status == RunStatus.Converged:
+            return self._finish(status, f"converged after {self.moves} corrections")
+        if status == RunStatus.MaxIterations:
+            return self._stop(status, f"not converged in max_iterations = {self.moves}")
+        if status == RunStatus.Stalled:
+            assert verdict.best is not None
+            best = verdict.best
+            return self._stop(
+                status,
+                f"no progress in {self.proc.stall_iterations} corrections (best errors "
+                f"{best[0]:.2f} and {best[1]:.2f} thresholds in orientation and position): the "
+                "measurement's floor is above the thresholds",
+            )
+        assert status == RunStatus.Diverged, status
+        msg = f"diverging: the {step.kind} error grew {verdict.growing} times in a row"
+        self.log.write(Event.DIVERGED, message=msg)
+        _return_to(self.controller, self.start, self.limits, self.proc, self.clock, self.log)
+        return self._finish(status, msg + "; returned to the start pose")
 
     def _still(self) -> StillSettle | None:
         """settle_mode "still" after a move: the settle of the next window, with the sensor's
@@ -513,30 +520,10 @@ class _Referencing:
         }
         self.log.write(Event.COMMAND, **planned, dry_run=True)
         return self._finish(
-            "dry_run",
+            self.supervisor.on_incident(Incident.DryRunPlanned),
             f"dry run: would send {step.describe()} ({traj.duration:.2f} s move); nothing sent",
             planned=planned,
         )
-
-    def _outside_envelope(self, pose: F64) -> str | None:
-        """Which bound of the envelope (``max_total_correction_mm`` / ``_deg``) ``pose`` is past,
-        with its distance from the start pose and the limit; None when it is inside both."""
-        proc = self.proc
-        d_mm = float(np.linalg.norm(np.asarray(pose[:3]) - self.start[:3])) * 1000.0
-        if d_mm > proc.max_total_correction_mm:
-            return (
-                f"{d_mm:.3f} mm from the start pose, past "
-                f"max_total_correction_mm = {proc.max_total_correction_mm:g}"
-            )
-        d_deg = math.degrees(
-            angle_between(matrix_from_euler(pose[3:]), matrix_from_euler(self.start[3:]))
-        )
-        if d_deg > proc.max_total_correction_deg:
-            return (
-                f"{d_deg:.4f} deg from the start pose, past "
-                f"max_total_correction_deg = {proc.max_total_correction_deg:g}"
-            )
-        return None
 
     def _record(self, m: Measurement, err: PoseError, step: Step) -> None:
         rec = {
@@ -604,7 +591,9 @@ class _Referencing:
 
     def _halted(self) -> ReferenceResult:
         assert self.stop is not None
-        return self._stop("halted", f"halted: {self.stop.reason}")
+        return self._stop(
+            self.supervisor.on_incident(Incident.StopRequested), f"halted: {self.stop.reason}"
+        )
 
     def _stop(self, status: RunStatus, message: str) -> ReferenceResult:
         """A safety stop: halt the controller, then end the run."""
@@ -644,6 +633,20 @@ class _Referencing:
         if self.progress:
             self.progress({"event": "end", **res.to_dict()})
         return res
+
+
+def _envelope_text(breach: _core.EnvelopeBreach, proc: ProcedureConfig) -> str:
+    """Which bound of the envelope a correction is past, with its distance from the start pose
+    and the limit, in the cell's units."""
+    if breach.quantity == "position":
+        return (
+            f"{breach.distance * 1000.0:.3f} mm from the start pose, past "
+            f"max_total_correction_mm = {proc.max_total_correction_mm:g}"
+        )
+    return (
+        f"{math.degrees(breach.distance):.4f} deg from the start pose, past "
+        f"max_total_correction_deg = {proc.max_total_correction_deg:g}"
+    )
 
 
 def _return_to(

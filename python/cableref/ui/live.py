@@ -30,19 +30,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cableref.app.runtime import CellRuntime
-from cableref.base.arrays import F64
 from cableref.base.clock import Clock
-from cableref.base.domain import HaltResult, Mounting
-from cableref.base.errors import ProcedureError
+from cableref.base.domain import Mounting
 from cableref.camera.base import Frame, FrameSource, encode_jpeg
-from cableref.procedure.controller import Controller
+from cableref.procedure.controller import Controller, GuardedController
 from cableref.procedure.correction import Step
 from cableref.procedure.log import RunLog
 from cableref.procedure.stop import StopRequest
 from cableref.procedure.targets import Target
-from cableref.robot import Robot
 from cableref.robot.rotation import euler_from_matrix, pose_error
-from cableref.robot.trajectory import Trajectory
 from cableref.ui.overlay import (
     Overlay,
     axes_points,
@@ -90,39 +86,6 @@ class WatchedSource:
         tb: TracebackType | None,
     ) -> None:
         self.close()
-
-
-class GuardedController:
-    """The run's controller, refusing every new move once the view's HALT was pressed: after
-    HALT nothing moves again, whoever asks (the loop, the R_og probe moves, a demo step)."""
-
-    def __init__(self, inner: Controller, stop: StopRequest) -> None:
-        self.inner = inner
-        self._stop = stop
-
-    @property
-    def robot(self) -> Robot:
-        return self.inner.robot
-
-    def commanded_pose(self) -> F64:
-        return self.inner.commanded_pose()
-
-    def move_along(self, trajectory: Trajectory) -> None:
-        if self._stop.requested:
-            raise ProcedureError(f"move refused: {self._stop.reason} (no move after HALT)")
-        self.inner.move_along(trajectory)
-
-    def wait_idle(self, timeout_s: float) -> None:
-        self.inner.wait_idle(timeout_s)
-
-    def halt(self) -> HaltResult:
-        return self.inner.halt()
-
-    def is_idle(self) -> bool:
-        return self.inner.is_idle()
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.inner, name)
 
 
 class WatchedSensor(PoseSensor):
@@ -544,4 +507,4 @@ class LiveView:
             self._touch()
 
 
-__all__ = ["GuardedController", "LiveView", "WatchedSensor", "WatchedSource", "project"]
+__all__ = ["LiveView", "WatchedSensor", "WatchedSource", "project"]

@@ -1,6 +1,6 @@
 //! Bindings of the correction laws and the stop/go decision: typed classes (`Strategy`,
-//! `CorrectionParams`, `PoseError`, `StepKind`, `Step`, `Broyden`, `Outcome`, `Verdict`,
-//! `Supervisor`) and the functions `paper_step`, `geodesic_step`, `apply_step`, `kabsch`.
+//! `CorrectionParams`, `PoseError`, `StepKind`, `Step`, `Broyden`, `RunStatus`, `Incident`,
+//! `Verdict`, `EnvelopeBreach`, `Supervisor`) and the functions `paper_step`, `geodesic_step`, `apply_step`, `kabsch`.
 //! Conversions and error mapping only: every rule and every default lives in the core crate.
 
 use cableref_core::correction::{
@@ -8,7 +8,9 @@ use cableref_core::correction::{
     paper_step as core_step, Broyden, CorrectionParams, Step, StepKind, Strategy,
 };
 use cableref_core::rotation::{kabsch as core_kabsch, rotation_from_matrix, PoseError};
-use cableref_core::supervisor::{StopRules, Supervisor, Verdict, DIVERGENCE_FLOOR};
+use cableref_core::supervisor::{
+    EnvelopeBreach, Incident, RunStatus, StopRules, Supervisor, Verdict, DIVERGENCE_FLOOR,
+};
 use nalgebra::{Matrix3, Vector3};
 use numpy::ndarray::Array2;
 use numpy::{
@@ -473,9 +475,121 @@ impl PyBroyden {
     }
 }
 
-/// What the stop/go decision says (`label`: the status of the run, or `continue`).
+/// How a referencing run ended (the core's `RunStatus`; `label` as the log spells it).
 #[pyclass(
-    name = "Outcome",
+    name = "RunStatus",
+    module = "cableref._core",
+    eq,
+    eq_int,
+    hash,
+    frozen,
+    from_py_object
+)]
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PyRunStatus {
+    Converged,
+    MaxIterations,
+    Stalled,
+    Diverged,
+    Timeout,
+    PatternLost,
+    Limits,
+    Envelope,
+    LinkLost,
+    Interrupted,
+    Error,
+    Halted,
+    DryRun,
+    Declined,
+    NotStill,
+}
+
+impl From<RunStatus> for PyRunStatus {
+    fn from(s: RunStatus) -> Self {
+        match s {
+            RunStatus::Converged => PyRunStatus::Converged,
+            RunStatus::MaxIterations => PyRunStatus::MaxIterations,
+            RunStatus::Stalled => PyRunStatus::Stalled,
+            RunStatus::Diverged => PyRunStatus::Diverged,
+            RunStatus::Timeout => PyRunStatus::Timeout,
+            RunStatus::PatternLost => PyRunStatus::PatternLost,
+            RunStatus::Limits => PyRunStatus::Limits,
+            RunStatus::Envelope => PyRunStatus::Envelope,
+            RunStatus::LinkLost => PyRunStatus::LinkLost,
+            RunStatus::Interrupted => PyRunStatus::Interrupted,
+            RunStatus::Error => PyRunStatus::Error,
+            RunStatus::Halted => PyRunStatus::Halted,
+            RunStatus::DryRun => PyRunStatus::DryRun,
+            RunStatus::Declined => PyRunStatus::Declined,
+            RunStatus::NotStill => PyRunStatus::NotStill,
+        }
+    }
+}
+
+impl From<PyRunStatus> for RunStatus {
+    fn from(s: PyRunStatus) -> Self {
+        match s {
+            PyRunStatus::Converged => RunStatus::Converged,
+            PyRunStatus::MaxIterations => RunStatus::MaxIterations,
+            PyRunStatus::Stalled => RunStatus::Stalled,
+            PyRunStatus::Diverged => RunStatus::Diverged,
+            PyRunStatus::Timeout => RunStatus::Timeout,
+            PyRunStatus::PatternLost => RunStatus::PatternLost,
+            PyRunStatus::Limits => RunStatus::Limits,
+            PyRunStatus::Envelope => RunStatus::Envelope,
+            PyRunStatus::LinkLost => RunStatus::LinkLost,
+            PyRunStatus::Interrupted => RunStatus::Interrupted,
+            PyRunStatus::Error => RunStatus::Error,
+            PyRunStatus::Halted => RunStatus::Halted,
+            PyRunStatus::DryRun => RunStatus::DryRun,
+            PyRunStatus::Declined => RunStatus::Declined,
+            PyRunStatus::NotStill => RunStatus::NotStill,
+        }
+    }
+}
+
+#[pymethods]
+impl PyRunStatus {
+    /// The status as the log, the JSON and the reports spell it.
+    #[getter]
+    fn label(&self) -> &'static str {
+        RunStatus::from(*self).label()
+    }
+
+    /// Whether the run converged.
+    #[getter]
+    fn converged(&self) -> bool {
+        *self == PyRunStatus::Converged
+    }
+
+    /// Every status, in the core's order.
+    #[staticmethod]
+    fn all() -> Vec<PyRunStatus> {
+        RunStatus::ALL.into_iter().map(PyRunStatus::from).collect()
+    }
+
+    /// The status of a label (as read back from a log); an InputError naming the known ones.
+    #[staticmethod]
+    fn from_label(label: &str) -> PyResult<PyRunStatus> {
+        RunStatus::from_label(label)
+            .map(PyRunStatus::from)
+            .ok_or_else(|| {
+                let known: Vec<_> = RunStatus::ALL.iter().map(|s| s.label()).collect();
+                InputError::new_err(format!(
+                    "unknown run status {label:?} (known: {})",
+                    known.join(", ")
+                ))
+            })
+    }
+
+    fn __str__(&self) -> &'static str {
+        self.label()
+    }
+}
+
+/// What the orchestration reports to the supervisor (the core's `Incident`).
+#[pyclass(
+    name = "Incident",
     module = "cableref._core",
     eq,
     eq_int,
@@ -483,25 +597,80 @@ impl PyBroyden {
     from_py_object
 )]
 #[derive(Clone, Copy, PartialEq)]
-pub enum PyOutcome {
-    Continue,
-    Converged,
-    MaxIterations,
-    Stalled,
-    Diverged,
+pub enum PyIncident {
+    StopRequested,
+    PatternLost,
+    NotStill,
+    PlanRefused,
+    DryRunPlanned,
+    Declined,
+    LinkLost,
+    Interrupted,
+    Error,
+}
+
+impl From<PyIncident> for Incident {
+    fn from(i: PyIncident) -> Self {
+        match i {
+            PyIncident::StopRequested => Incident::StopRequested,
+            PyIncident::PatternLost => Incident::PatternLost,
+            PyIncident::NotStill => Incident::NotStill,
+            PyIncident::PlanRefused => Incident::PlanRefused,
+            PyIncident::DryRunPlanned => Incident::DryRunPlanned,
+            PyIncident::Declined => Incident::Declined,
+            PyIncident::LinkLost => Incident::LinkLost,
+            PyIncident::Interrupted => Incident::Interrupted,
+            PyIncident::Error => Incident::Error,
+        }
+    }
 }
 
 #[pymethods]
-impl PyOutcome {
+impl PyIncident {
+    /// The status this incident ends a run with (the same as `Supervisor.on_incident`).
     #[getter]
-    fn label(&self) -> &'static str {
-        match self {
-            PyOutcome::Continue => "continue",
-            PyOutcome::Converged => "converged",
-            PyOutcome::MaxIterations => "max_iterations",
-            PyOutcome::Stalled => "stalled",
-            PyOutcome::Diverged => "diverged",
+    fn status(&self) -> PyRunStatus {
+        Incident::from(*self).status().into()
+    }
+}
+
+/// A correction past the envelope: `quantity` ("position" or "orientation"), the distance from
+/// the start pose and the bound, in m or rad.
+#[pyclass(name = "EnvelopeBreach", module = "cableref._core", frozen)]
+pub struct PyEnvelopeBreach {
+    inner: EnvelopeBreach,
+}
+
+#[pymethods]
+impl PyEnvelopeBreach {
+    #[getter]
+    fn quantity(&self) -> &'static str {
+        match self.inner {
+            EnvelopeBreach::Position { .. } => "position",
+            EnvelopeBreach::Orientation { .. } => "orientation",
         }
+    }
+
+    /// How far the pose is from the start pose (m for position, rad for orientation).
+    #[getter]
+    fn distance(&self) -> f64 {
+        match self.inner {
+            EnvelopeBreach::Position { distance_m, .. } => distance_m,
+            EnvelopeBreach::Orientation { angle_rad, .. } => angle_rad,
+        }
+    }
+
+    /// The bound it is past (same unit).
+    #[getter]
+    fn limit(&self) -> f64 {
+        match self.inner {
+            EnvelopeBreach::Position { limit_m, .. } => limit_m,
+            EnvelopeBreach::Orientation { limit_rad, .. } => limit_rad,
+        }
+    }
+
+    fn __repr__(&self) -> String {
+        format!("{:?}", self.inner)
     }
 }
 
@@ -514,15 +683,10 @@ pub struct PyVerdict {
 
 #[pymethods]
 impl PyVerdict {
+    /// The status the run ends with; None: make the move.
     #[getter]
-    fn outcome(&self) -> PyOutcome {
-        match self.inner {
-            Verdict::Continue => PyOutcome::Continue,
-            Verdict::Converged => PyOutcome::Converged,
-            Verdict::MaxIterations => PyOutcome::MaxIterations,
-            Verdict::Stalled { .. } => PyOutcome::Stalled,
-            Verdict::Diverged { .. } => PyOutcome::Diverged,
-        }
+    fn status(&self) -> Option<PyRunStatus> {
+        self.inner.status().map(PyRunStatus::from)
     }
 
     #[getter]
@@ -557,16 +721,61 @@ pub struct PySupervisor {
 
 #[pymethods]
 impl PySupervisor {
+    /// The budgets, and the bounds in the cell's units: `timeout_s`, `max_total_correction_mm`
+    /// and `_deg` (unbounded when not given).
     #[new]
-    #[pyo3(signature = (*, max_iterations, divergence_iterations, stall_iterations))]
-    fn new(max_iterations: usize, divergence_iterations: usize, stall_iterations: usize) -> Self {
+    #[pyo3(signature = (
+        *,
+        max_iterations,
+        divergence_iterations,
+        stall_iterations,
+        timeout_s = f64::INFINITY,
+        max_total_correction_mm = f64::INFINITY,
+        max_total_correction_deg = f64::INFINITY
+    ))]
+    fn new(
+        max_iterations: usize,
+        divergence_iterations: usize,
+        stall_iterations: usize,
+        timeout_s: f64,
+        max_total_correction_mm: f64,
+        max_total_correction_deg: f64,
+    ) -> Self {
         PySupervisor {
             inner: Supervisor::new(StopRules {
                 max_iterations,
                 divergence_iterations,
                 stall_iterations,
+                timeout_s,
+                max_total_correction_m: max_total_correction_mm / 1000.0,
+                max_total_correction_rad: max_total_correction_deg.to_radians(),
             }),
         }
+    }
+
+    /// Whether `elapsed_s` since the run started is past its timeout.
+    fn timed_out(&self, elapsed_s: f64) -> bool {
+        self.inner.timed_out(elapsed_s)
+    }
+
+    /// The status that `incident` ends the run with.
+    fn on_incident(&self, incident: PyIncident) -> PyRunStatus {
+        self.inner.on_incident(incident.into()).into()
+    }
+
+    /// None when the commanded `pose` is within the envelope around `start`; else the breach
+    /// (the run's status is then `Envelope`).
+    fn check_envelope(
+        &self,
+        start: PyReadonlyArray1<'_, f64>,
+        pose: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Option<PyEnvelopeBreach>> {
+        let s = pose_of("start", &start)?;
+        let p = pose_of("pose", &pose)?;
+        Ok(self
+            .inner
+            .check_envelope(&s, &p)
+            .map(|inner| PyEnvelopeBreach { inner }))
     }
 
     /// Errors below this many thresholds never count as growing.
@@ -609,7 +818,9 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyStepKind>()?;
     m.add_class::<PyStep>()?;
     m.add_class::<PyBroyden>()?;
-    m.add_class::<PyOutcome>()?;
+    m.add_class::<PyRunStatus>()?;
+    m.add_class::<PyIncident>()?;
+    m.add_class::<PyEnvelopeBreach>()?;
     m.add_class::<PyVerdict>()?;
     m.add_class::<PySupervisor>()?;
     m.add_function(wrap_pyfunction!(paper_step, m)?)?;
