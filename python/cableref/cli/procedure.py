@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
@@ -18,6 +18,10 @@ from cableref.base.errors import CablerefError, InputError
 from cableref.base.signals import Interrupted
 from cableref.cli._common import parse_floats, print_json
 from cableref.cli.ui import EXIT_HALTED, UiHostOpt, UiOpt, UiPortOpt, live_view
+
+if TYPE_CHECKING:
+    from cableref.procedure.records import EndRecord, MeasureRecord
+    from cableref.procedure.run import RunStatus
 
 console = Console(stderr=True)
 target_app = typer.Typer(help="Record, list, show and delete stored targets.", no_args_is_help=True)
@@ -37,7 +41,10 @@ FastOpt = Annotated[
 #: End statuses of a run that an exception ended whose line the command line prints at exit.
 # The ends an exception brought (a lost link or device, a stop signal, any other error): said
 # once, with the end record, in the line the command line prints for that exception.
-_SAID_ENDS = ("link_lost", "interrupted", "error")
+def _said_ends() -> tuple[RunStatus, ...]:
+    from cableref.procedure.run import RunStatus
+
+    return (RunStatus.LinkLost, RunStatus.Interrupted, RunStatus.Error)
 
 
 class _Progress:
@@ -54,19 +61,8 @@ class _Progress:
         self.quiet = quiet
         self.said_end = False
 
-    def __call__(self, d: dict[str, Any]) -> None:
-        _progress_line(d, self)
-
-
-def _exception_text(d: dict[str, Any]) -> str:
-    """The ended run's exception as the command line says it: the end record's message without
-    the phase and the exception's class it starts with (``rog_estimate: AdsPlcError: ...``)."""
-    msg = str(d["message"])
-    phase = d.get("phase")
-    if phase and msg.startswith(f"{phase}: "):
-        msg = msg[len(phase) + 2 :]
-    head, sep, rest = msg.partition(": ")
-    return rest if sep and head.isidentifier() else msg
+    def __call__(self, rec: MeasureRecord | EndRecord) -> None:
+        _progress_line(rec, self)
 
 
 def _progress(quiet: bool) -> _Progress:
@@ -90,27 +86,33 @@ def _said_once(progress: _Progress | None) -> Iterator[None]:
         raise
 
 
-def _progress_line(d: dict[str, Any], state: _Progress) -> None:
-    if state.quiet and not (d.get("event") == "end" and d["status"] in _SAID_ENDS):
+def _progress_line(rec: MeasureRecord | EndRecord, state: _Progress) -> None:
+    from cableref.procedure.records import EndRecord, MeasureRecord
+    from cableref.procedure.run import RunStatus
+
+    said = isinstance(rec, EndRecord) and rec.status in _said_ends()
+    if state.quiet and not said:
         return
-    if d.get("event") == "measure":
-        e = ", ".join(f"{v:+.4f}" for v in d["euler_et_deg"])
-        p = ", ".join(f"{v:+.3f}" for v in d["dc_o_mm"])
+    if isinstance(rec, MeasureRecord):
+        e = ", ".join(f"{v:+.4f}" for v in rec.euler_et_deg)
+        p = ", ".join(f"{v:+.3f}" for v in rec.dc_o_mm)
         console.print(
-            f"[bold]iter {d['iteration']:2d}[/bold]  E^T [{e}] deg  dc_O [{p}] mm  "
-            f"({d['n_frames']} frames) -> [cyan]{d['describe']}[/cyan]",
+            f"[bold]iter {rec.iteration:2d}[/bold]  E^T [{e}] deg  dc_O [{p}] mm  "
+            f"({rec.n_frames} frames) -> [cyan]{escape(rec.step_text)}[/cyan]",
             highlight=False,
         )
-    elif d.get("event") == "end" and d["status"] in _SAID_ENDS:
+    elif said:
         state.said_end = True
-        text = escape(_exception_text(d))
-        line = f"[yellow]{text}" if d["status"] == "interrupted" else f"[red]error:[/red] {text}"
+        # The exception's own text, as the command line says it at exit.
+        text = escape(rec.error if rec.error is not None else rec.message)
+        interrupted = rec.status == RunStatus.Interrupted
+        line = f"[yellow]{text}" if interrupted else f"[red]error:[/red] {text}"
         console.print(line, highlight=False, soft_wrap=True)
-    elif d.get("event") == "end":
-        colour = "green" if d["converged"] else "red"
-        text = escape(str(d["message"]))  # a message quotes user text: shown as it is
-        console.print(f"[{colour}]{d['status']}[/{colour}]: {text}", highlight=False)
-        learned = d.get("learned_rog_error_deg")
+    else:
+        colour = "green" if rec.converged else "red"
+        text = escape(rec.message)  # a message quotes user text: shown as it is
+        console.print(f"[{colour}]{rec.status.label}[/{colour}]: {text}", highlight=False)
+        learned = rec.learned_rog_error_deg
         if learned is not None and learned > 1.0:
             # The jacobian strategy copes, but the paper's would not: worth fixing the cell.
             console.print(

@@ -35,13 +35,23 @@ from cableref.procedure.correction import (
     error_metric,
     measurement_noise,
 )
-from cableref.procedure.log import Event, RunLog
+from cableref.procedure.log import RunLog
 from cableref.procedure.measure import (
     Measurement,
     MeasurementStopped,
     NotStill,
     StillSettle,
     measure_window,
+)
+from cableref.procedure.records import (
+    CommandRecord,
+    DivergedRecord,
+    EndRecord,
+    MeasureRecord,
+    MovedRecord,
+    ReturnedRecord,
+    ReturnRefusedRecord,
+    StartRecord,
 )
 from cableref.procedure.scene import record_scene_reference
 from cableref.procedure.stop import StopRequest
@@ -56,7 +66,9 @@ from cableref.robot.trajectory import MotionLimits, Trajectory
 from cableref.vision import PoseSensor
 from cableref.vision.scene import SceneSensor
 
-Progress = Callable[[dict[str, Any]], None]
+#: Called with the loop's measure and end records as they are written (the command line's
+#: progress lines).
+Progress = Callable[[MeasureRecord | EndRecord], None]
 #: Asked before every move with the correction and its checked trajectory: True sends it, False
 #: ends the run with status ``declined`` (``--confirm``).
 Confirm = Callable[[Step, Trajectory], bool]
@@ -79,7 +91,8 @@ class ReferenceResult:
     final_commanded: F64
     elapsed_s: float
     final_error: dict[str, list[float]] = field(default_factory=dict)
-    history: list[dict[str, Any]] = field(default_factory=list)
+    #: The measurements of the run, as logged.
+    history: list[MeasureRecord] = field(default_factory=list)
     #: Strategy jacobian: the angle of the R_og error it learnt from the responses (deg).
     learned_rog_error_deg: float | None = None
     #: How the controller's halt at the end went (``not_needed`` when the run ended at rest).
@@ -91,6 +104,28 @@ class ReferenceResult:
     @property
     def converged(self) -> bool:
         return self.status.converged
+
+    def end_record(self, *, phase: str = "", error: str | None = None) -> EndRecord:
+        """The log's end record of this result (``phase`` and ``error``: a run that an exception
+        ended outside the loop, and the exception's text)."""
+        d = self.to_dict()
+        return EndRecord(
+            halt=self.halt,
+            status=self.status,
+            converged=self.converged,
+            iterations=self.iterations,
+            message=self.message,
+            start_pose=tuple(d["start_pose"]),
+            final_commanded=tuple(d["final_commanded"]),
+            elapsed_s=float(self.elapsed_s),
+            final_error=self.final_error,
+            dry_run=self.dry_run,
+            moves_sent=self.iterations,
+            planned=self.planned,
+            learned_rog_error_deg=self.learned_rog_error_deg,
+            phase=phase,
+            error=error,
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -279,7 +314,7 @@ def _end_outside_the_loop(
     start: F64,
     t0: float,
 ) -> None:
-    if any(r.get("event") == Event.END for r in log.records):
+    if any(isinstance(r, EndRecord) for r in log.records):
         return  # the loop (or an inner phase) wrote it
     try:
         final = np.asarray(controller.commanded_pose(), dtype=np.float64)
@@ -294,7 +329,7 @@ def _end_outside_the_loop(
         elapsed_s=(clock.now() - t0) if clock is not None else 0.0,
         halt=halt,
     )
-    log.write(Event.END, **res.to_dict(), phase=phase)
+    log.write(res.end_record(phase=phase, error=str(exc)))
 
 
 def _incident_of(exc: BaseException) -> _core.Incident:
@@ -328,7 +363,7 @@ class _Referencing:
     dry_run: bool = False
     confirm: Confirm | None = None
     moves: int = 0
-    history: list[dict[str, Any]] = field(default_factory=list)
+    history: list[MeasureRecord] = field(default_factory=list)
     err: PoseError | None = None
     #: settle_mode "still": the camera's latency (s).
     latency_s: float = 2.0
@@ -362,11 +397,12 @@ class _Referencing:
 
     def run(self) -> ReferenceResult:
         self.log.write(
-            Event.START,
-            target=self.target.name,
-            commanded=self.start,
-            strategy=self.proc.strategy,
-            params=self.params.__dict__,
+            StartRecord(
+                target=self.target.name,
+                commanded=tuple(self.start.tolist()),
+                strategy=self.proc.strategy,
+                params=dict(self.params.__dict__),
+            )
         )
         try:
             while True:
@@ -390,7 +426,7 @@ class _Referencing:
                 exc.add_note(f"halting the controller failed too: {halt_exc}")
             try:
                 status = self.supervisor.on_incident(_incident_of(exc))
-                self._finish(status, f"{type(exc).__name__}: {exc}", halt=halt)
+                self._finish(status, f"{type(exc).__name__}: {exc}", halt=halt, error=str(exc))
             except Exception as log_exc:  # noqa: BLE001
                 exc.add_note(f"writing the end record failed too: {log_exc}")
 
@@ -481,7 +517,7 @@ class _Referencing:
             )
         assert status == RunStatus.Diverged, status
         msg = f"diverging: the {step.kind} error grew {verdict.growing} times in a row"
-        self.log.write(Event.DIVERGED, message=msg)
+        self.log.write(DivergedRecord(message=msg))
         _return_to(self.controller, self.start, self.limits, self.proc, self.clock, self.log)
         return self._finish(status, msg + "; returned to the start pose")
 
@@ -518,7 +554,17 @@ class _Referencing:
             "step": step.to_dict(),
             "describe": step.describe(),
         }
-        self.log.write(Event.COMMAND, **planned, dry_run=True)
+        self.log.write(
+            CommandRecord(
+                iteration=self.moves,
+                start=tuple(planned["start"]),
+                end=tuple(planned["end"]),
+                duration_s=traj.duration,
+                step=planned["step"],
+                dry_run=True,
+                describe=planned["describe"],
+            )
+        )
         return self._finish(
             self.supervisor.on_incident(Incident.DryRunPlanned),
             f"dry run: would send {step.describe()} ({traj.duration:.2f} s move); nothing sent",
@@ -526,25 +572,29 @@ class _Referencing:
         )
 
     def _record(self, m: Measurement, err: PoseError, step: Step) -> None:
-        rec = {
-            "iteration": self.moves,
-            **error_dict(err),
-            "c_m": m.c.tolist(),
-            "euler_gp_deg": np.degrees(euler_from_matrix(m.R_gp)).tolist(),
-            "std_mm": m.estimate.std_mm.tolist(),
-            "std_deg": m.estimate.std_deg.tolist(),
-            "n_frames": m.estimate.n_frames,
-            "t_called": m.t_called,
-            "t_start": m.t_start,
-            "t_end": m.t_end,
-            "step": step.to_dict(),
-            "commanded": self.controller.commanded_pose().tolist(),
-            **({"settle": m.settle.to_dict()} if m.settle is not None else {}),
-        }
+        e = error_dict(err)
+        rec = self.log.write(
+            MeasureRecord(
+                iteration=self.moves,
+                euler_et_deg=tuple(e["euler_et_deg"]),
+                dc_o_mm=tuple(e["dc_o_mm"]),
+                c_m=tuple(m.c.tolist()),
+                euler_gp_deg=tuple(np.degrees(euler_from_matrix(m.R_gp)).tolist()),
+                std_mm=tuple(m.estimate.std_mm.tolist()),
+                std_deg=tuple(m.estimate.std_deg.tolist()),
+                n_frames=int(m.estimate.n_frames),
+                t_called=float(m.t_called),
+                t_start=float(m.t_start),
+                t_end=float(m.t_end),
+                step=step.to_dict(),
+                commanded=tuple(self.controller.commanded_pose().tolist()),
+                settle=m.settle.to_dict() if m.settle is not None else None,
+            )
+        )
+        assert isinstance(rec, MeasureRecord)
         self.history.append(rec)
-        self.log.write(Event.MEASURE, **rec)
         if self.progress:
-            self.progress({"event": "measure", **rec, "describe": step.describe()})
+            self.progress(rec)
 
     def _move(self, traj: Trajectory, step: Step) -> None:
         """Send the checked move, wait for it, then settle (a fixed time; by the camera's
@@ -552,12 +602,13 @@ class _Referencing:
         the camera's latency here, and the next window waits for the pose to hold still)."""
         proc, clock = self.proc, self.clock
         self.log.write(
-            Event.COMMAND,
-            iteration=self.moves,
-            start=traj.start,
-            end=traj.end,
-            duration_s=traj.duration,
-            step=step.to_dict(),
+            CommandRecord(
+                iteration=self.moves,
+                start=tuple(np.asarray(traj.start, np.float64).tolist()),
+                end=tuple(np.asarray(traj.end, np.float64).tolist()),
+                duration_s=traj.duration,
+                step=step.to_dict(),
+            )
         )
         t_move = clock.now()
         self.controller.move_along(traj)
@@ -578,12 +629,13 @@ class _Referencing:
         else:
             clock.sleep(proc.settle_s)
         self.log.write(
-            Event.MOVED,
-            iteration=self.moves,
-            t_move=t_move,
-            t_moved=t_moved,
-            duration_s=traj.duration,
-            settled_at=clock.now(),
+            MovedRecord(
+                iteration=self.moves,
+                t_move=t_move,
+                t_moved=t_moved,
+                duration_s=traj.duration,
+                settled_at=clock.now(),
+            )
         )
 
     def _stop_requested(self) -> bool:
@@ -613,6 +665,7 @@ class _Referencing:
         *,
         halt: HaltResult = "not_needed",
         planned: dict[str, Any] | None = None,
+        error: str | None = None,
     ) -> ReferenceResult:
         self.ended = True
         res = ReferenceResult(
@@ -629,9 +682,10 @@ class _Referencing:
             dry_run=self.dry_run,
             planned=planned,
         )
-        self.log.write(Event.END, **res.to_dict())
+        end = self.log.write(res.end_record(error=error))
+        assert isinstance(end, EndRecord)
         if self.progress:
-            self.progress({"event": "end", **res.to_dict()})
+            self.progress(end)
         return res
 
 
@@ -661,11 +715,11 @@ def _return_to(
         traj = plan_move(controller, pose, limits=limits, min_duration=proc.min_move_s)
     except TrajectoryError as exc:
         controller.halt()
-        log.write(Event.RETURN_REFUSED, message=str(exc))
+        log.write(ReturnRefusedRecord(message=str(exc)))
         return
     controller.move_along(traj)
     controller.wait_idle(traj.duration + proc.frame_timeout_s)
-    log.write(Event.RETURNED, pose=pose)
+    log.write(ReturnedRecord(pose=tuple(np.asarray(pose, np.float64).tolist())))
 
 
 def record_target(

@@ -88,7 +88,7 @@ def _eq16_html(run: RunData) -> str:
     after = flat_error(gt.get("error_after"))
     thr = (run.threshold_mm, run.threshold_deg)
     # The paper's eq. (16) is for homing; next to another scenario it would mislead.
-    paper = run.demo is None or run.demo.get("scenario") in (None, "homing")
+    paper = run.demo is None or run.demo.scenario == "homing"
     head = (
         "<tr><th></th><th>unit</th><th>&epsilon;<sub>b</sub> (before)</th>"
         "<th>&epsilon;<sub>a</sub> (after)</th><th>threshold</th>"
@@ -226,50 +226,55 @@ def render_html(run: RunData, png: bytes, summary: Mapping[str, Any]) -> str:
     info: list[tuple[str, Any]] = [("run directory", str(run.run_dir))]
     if run.demo is not None:
         info += [
-            ("demo scenario", run.demo.get("scenario")),
-            ("seed", run.demo.get("seed")),
-            ("cell", run.demo.get("cell")),
+            ("demo scenario", run.demo.scenario),
+            ("seed", run.demo.seed),
+            ("cell", run.demo.cell),
             ("clock", "virtual (simulated seconds)" if run.simulated else "wall clock"),
         ]
     if run.start is not None:
-        info += [("target", run.start.get("target")), ("strategy", run.start.get("strategy"))]
+        info += [("target", run.start.target), ("strategy", run.start.strategy)]
     if run.end is not None:
         info += [
-            ("status", run.end.get("status")),
-            ("corrections (moves)", run.end.get("iterations")),
-            ("procedure time [s]", run.end.get("elapsed_s")),
-            ("message", run.end.get("message")),
+            ("status", run.end.status.label),
+            ("corrections (moves)", run.end.iterations),
+            ("procedure time [s]", run.end.elapsed_s),
+            ("message", run.end.message),
         ]
-    if run.summary is not None and "sim_time_s" in run.summary:
-        info.append(("simulated time of the referencing [s]", run.summary["sim_time_s"]))
+    if run.summary is not None:
+        info.append(("simulated time of the referencing [s]", run.summary.sim_time_s))
+    if run.unreadable:
+        info.append(("log lines that are no record (skipped)", len(run.unreadable)))
 
     params: list[tuple[str, Any]] = list(run.params.items())
-    if run.summary is not None and "rog_error_deg" in run.summary:
-        params.append(("R_og error of the cell config [deg] (sim)", run.summary["rog_error_deg"]))
+    if run.summary is not None:
+        params.append(
+            ("R_og error of the cell config [deg] (sim)", list(run.summary.rog_error_deg))
+        )
     if run.perturbed is not None:
-        params.append(("perturbation [mm]", run.perturbed.get("drift_mm")))
-        params.append(("perturbation [deg]", run.perturbed.get("drift_deg")))
-    if run.start is not None and "commanded" in run.start:
-        params.append(("commanded pose at start [m, rad]", run.start["commanded"]))
-    if run.end is not None and "final_commanded" in run.end:
-        params.append(("commanded pose at end [m, rad]", run.end["final_commanded"]))
+        params.append(("perturbation [mm]", list(run.perturbed.drift_mm)))
+        params.append(("perturbation [deg]", list(run.perturbed.drift_deg)))
+    if run.start is not None:
+        params.append(("commanded pose at start [m, rad]", list(run.start.commanded)))
+    if run.end is not None:
+        params.append(("commanded pose at end [m, rad]", list(run.end.final_commanded)))
 
     incidents = ""
     if run.incidents:
         items = []
         for i in run.incidents:
-            rest = {k: v for k, v in i.items() if k not in ("event", "t")}
+            rest = {k: v for k, v in i.to_json().items() if k not in ("event", "t")}
+            t = math.nan if i.t is None else i.t
             items.append(
-                f"<li>t = {float(i.get('t', math.nan)) - run.t0:.2f} s: <b>{_e(i['event'])}</b> "
-                f"{_e(i.get('message') or _fmt_value(rest))}</li>"
+                f"<li>t = {t - run.t0:.2f} s: <b>{_e(i.event.value)}</b> "
+                f"{_e(rest.get('message') or _fmt_value(rest))}</li>"
             )
         incidents = f"<h2>Other events</h2><ul>{''.join(items)}</ul>"
 
     title = "cableref run report"
     if run.demo is not None:
-        title += f": demo {run.demo.get('scenario', '')} (seed {run.demo.get('seed', '')})"
+        title += f": demo {run.demo.scenario} (seed {run.demo.seed})"
     elif run.start is not None:
-        title += f": target {run.start.get('target', '')}"
+        title += f": target {run.start.target}"
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
 <meta name="viewport" content="width=device-width, initial-scale=1">

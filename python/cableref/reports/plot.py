@@ -41,8 +41,8 @@ def render_convergence_png(run: RunData, dpi: int = 110) -> bytes:
         t_max = max(t_max, r["t_s"])
     for _, b in phases:
         t_max = max(t_max, b)
-    if run.end is not None and "t" in run.end:
-        t_max = max(t_max, float(run.end["t"]) - t0)
+    if run.end is not None and run.end.t is not None:
+        t_max = max(t_max, run.end.t - t0)
     t_max = t_max if t_max > 0 else 1.0
 
     for ax, key, thr, unit, ylabel, names in panels:
@@ -102,10 +102,10 @@ def render_convergence_png(run: RunData, dpi: int = 110) -> bytes:
             frameon=False, borderaxespad=0.0,
         )  # fmt: skip
         for inc in run.incidents:
-            if "t" in inc and inc["event"] in _INCIDENT_LINES:
-                ax.axvline(float(inc["t"]) - t0, color="#d62728", lw=1.2, ls=":")
+            if inc.t is not None and inc.event in _INCIDENT_LINES:
+                ax.axvline(inc.t - t0, color="#d62728", lw=1.2, ls=":")
                 ax.text(
-                    float(inc["t"]) - t0, 0.02, f" {inc['event']}", color="#d62728",
+                    inc.t - t0, 0.02, f" {inc.event.value}", color="#d62728",
                     transform=ax.get_xaxis_transform(), fontsize=9, rotation=90, va="bottom",
                 )  # fmt: skip
 
@@ -154,13 +154,13 @@ def _connector(
 def _title(run: RunData) -> str:
     parts = []
     if run.demo is not None:
-        parts.append(f"demo {run.demo.get('scenario', '?')}, seed {run.demo.get('seed', '?')}")
+        parts.append(f"demo {run.demo.scenario}, seed {run.demo.seed}")
     if run.start is not None:
-        parts.append(f"target {run.start.get('target', '?')!s}")
-        parts.append(f"strategy {run.start.get('strategy', '?')!s}")
+        parts.append(f"target {run.start.target}")
+        parts.append(f"strategy {run.start.strategy}")
     head = "Convergence (paper Fig. 8): " + ", ".join(parts)
     if run.end is not None:
-        return f"{head}\n{run.end.get('status', '?')}: {run.end.get('message', '')}"
+        return f"{head}\n{run.end.status.label}: {run.end.message}"
     return f"{head}\n(the log has no end event: run incomplete)"
 
 

@@ -11,6 +11,7 @@ from typing import Any
 
 from cableref.base.files import atomic_write_bytes
 from cableref.base.jsonsafe import plain_json
+from cableref.procedure.records import Record
 from cableref.reports.html import render_html
 from cableref.reports.plot import render_convergence_png
 from cableref.reports.run import RunData, iteration_rows, load_run, time_totals
@@ -20,28 +21,32 @@ SUMMARY_NAME = "summary.json"
 HTML_NAME = "report.html"
 
 
+def _json(rec: Record | None) -> dict[str, Any] | None:
+    return None if rec is None else rec.to_json()
+
+
 def build_summary(run: RunData, files: Mapping[str, Path] | None = None) -> dict[str, Any]:
     """The content of ``summary.json``."""
-    end = run.end or {}
-    s = run.summary or {}
+    end, s = run.end, run.summary
     rows = iteration_rows(run)
     # NaN (a vector missing from the log) is null in summary.json: JSON has no NaN
     out: dict[str, Any] = plain_json(
         {
             "run_dir": str(run.run_dir),
             "generated_at": datetime.now(UTC).isoformat(timespec="seconds"),
-            "status": end.get("status", s.get("status", "incomplete")),
-            "converged": bool(end.get("converged", s.get("converged", False))),
-            "iterations": end.get("iterations", s.get("iterations")),
-            "message": end.get("message", s.get("message", "the log has no end event")),
-            "strategy": (run.start or {}).get("strategy", s.get("strategy")),
-            "target": (run.start or {}).get("target"),
+            "status": end.status.label if end else s.status if s else "incomplete",
+            "converged": end.converged if end else s.converged if s else False,
+            "iterations": end.iterations if end else s.iterations if s else None,
+            "message": end.message if end else s.message if s else "the log has no end event",
+            "strategy": run.start.strategy if run.start else s.strategy if s else None,
+            "target": run.start.target if run.start else None,
             "params": run.params,
-            "demo": run.demo,
-            "summary": run.summary,
-            "end": run.end,
+            "demo": _json(run.demo),
+            "summary": _json(run.summary),
+            "end": _json(run.end),
             "ground_truth": run.ground_truth,
-            "incidents": run.incidents,
+            "incidents": [r.to_json() for r in run.incidents],
+            "unreadable_lines": [{"line": u.line, "reason": u.reason} for u in run.unreadable],
             "per_iteration": rows,
             # where the procedure's time went, by phase (the rows' time_s summed)
             "time_s": time_totals(run, rows),

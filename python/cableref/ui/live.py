@@ -34,8 +34,16 @@ from cableref.base.clock import Clock
 from cableref.base.domain import Mounting
 from cableref.camera.base import Frame, FrameSource, encode_jpeg
 from cableref.procedure.controller import Controller, GuardedController
-from cableref.procedure.correction import Step
 from cableref.procedure.log import RunLog
+from cableref.procedure.records import (
+    CommandRecord,
+    DivergedRecord,
+    EndRecord,
+    MeasureRecord,
+    MovedRecord,
+    Record,
+    StartRecord,
+)
 from cableref.procedure.stop import StopRequest
 from cableref.procedure.targets import Target
 from cableref.robot.rotation import euler_from_matrix, pose_error
@@ -145,7 +153,7 @@ class LiveView:
         self.fps = float(fps)
         self._stop = StopRequest()
         self._lock = threading.Lock()
-        self._events: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
+        self._events: queue.SimpleQueue[Record] = queue.SimpleQueue()
         self._closed = threading.Event()
         self._worker: threading.Thread | None = None
         self.controller: Controller | None = None
@@ -272,7 +280,7 @@ class LiveView:
 
     # ---- what the loop's thread calls: no work, only references ---------------------------
 
-    def feed(self, rec: dict[str, Any]) -> None:
+    def feed(self, rec: Record) -> None:
         """A run log record (a RunLog listener): queued for the worker."""
         self._events.put(rec)
 
@@ -351,28 +359,22 @@ class LiveView:
                 except Exception:  # noqa: BLE001 - a frame lost, the view goes on
                     pass
 
-    def _rel(self, rec: dict[str, Any]) -> float:
-        t = float(rec.get("t", 0.0))
+    def _rel(self, t: float | None) -> float:
+        t = 0.0 if t is None else float(t)
         if self._t0 is None:
             self._t0 = t
         return t - self._t0
 
-    def _apply(self, rec: dict[str, Any]) -> None:
-        ev = rec.get("event")
+    def _apply(self, rec: Record) -> None:
         with self._lock:
             st = self._state
-            if ev == "start":
-                self._t0 = float(rec.get("t", 0.0))
+            if isinstance(rec, StartRecord):
+                self._t0 = float(rec.t or 0.0)
                 st["state"] = "measuring"
                 st["iteration"] = 0
-            elif ev == "measure":
-                it = int(rec["iteration"])
-                step = rec.get("step") or {}
-                try:
-                    describe = Step.from_dict(step).describe()
-                except Exception:  # noqa: BLE001
-                    describe = str(step.get("kind", ""))
-                err = self._error_entry(rec["dc_o_mm"], rec["euler_et_deg"])
+            elif isinstance(rec, MeasureRecord):
+                it = rec.iteration
+                err = self._error_entry(list(rec.dc_o_mm), list(rec.euler_et_deg))
                 st["error"] = err
                 st["iteration"] = it
                 st["state"] = "deciding"
@@ -380,43 +382,39 @@ class LiveView:
                     *st["rows"],
                     {
                         "iteration": it,
-                        "t_s": round(self._rel({"t": rec.get("t_end", rec.get("t", 0.0))}), 3),
-                        "dc_o_mm": _round(rec["dc_o_mm"]),
-                        "euler_et_deg": _round(rec["euler_et_deg"], 5),
-                        "n_frames": int(rec.get("n_frames", 0)),
+                        "t_s": round(self._rel(rec.t_end), 3),
+                        "dc_o_mm": _round(list(rec.dc_o_mm)),
+                        "euler_et_deg": _round(list(rec.euler_et_deg), 5),
+                        "n_frames": rec.n_frames,
                         "p": err["p"],
                         "a": err["a"],
-                        "correction": describe,
+                        "correction": rec.step_text,
                     },
                 ]
-            elif ev == "command":
-                t = self._rel(rec)
-                dur = float(rec.get("duration_s", 0.0))
+            elif isinstance(rec, CommandRecord):
+                t = self._rel(rec.t)
+                dur = rec.duration_s
                 st["state"] = "moving"
                 st["phases"] = [*st["phases"], [round(t, 3), round(t + dur, 3)]]
-                self._move_ends = float(rec.get("t", 0.0)) + dur
-                try:
-                    st["last_correction"] = Step.from_dict(rec.get("step") or {}).describe()
-                except Exception:  # noqa: BLE001
-                    st["last_correction"] = ""
-            elif ev == "moved":
-                st["moves"] = int(rec["iteration"])
+                self._move_ends = float(rec.t or 0.0) + dur
+                st["last_correction"] = rec.step_text
+            elif isinstance(rec, MovedRecord):
+                st["moves"] = rec.iteration
                 st["state"] = "measuring"
                 self._move_ends = None
-            elif ev == "diverged":
+            elif isinstance(rec, DivergedRecord):
                 st["state"] = "returning"
-                st["message"] = str(rec.get("message", ""))
-            elif ev == "end":
-                status = str(rec["status"])
-                st["status"] = status
-                st["state"] = "converged" if status == "converged" else "stopped"
-                st["message"] = str(rec.get("message", ""))
-                st["moves"] = int(rec.get("iterations", st["moves"]))
+                st["message"] = rec.message
+            elif isinstance(rec, EndRecord):
+                st["status"] = rec.status.label
+                st["state"] = "converged" if rec.converged else "stopped"
+                st["message"] = rec.message
+                st["moves"] = rec.iterations
                 self._move_ends = None
             else:
                 return
-            if "t" in rec:
-                st["t_now"] = round(self._rel(rec), 3)
+            if rec.t is not None:
+                st["t_now"] = round(self._rel(rec.t), 3)
             self._touch()
 
     def _error_entry(self, dc_o_mm: Any, euler_et_deg: Any) -> dict[str, Any]:
