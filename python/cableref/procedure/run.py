@@ -527,14 +527,7 @@ class _Referencing:
         measured it."""
         if self.still_after is None:
             return None
-        spread = self.target.spread if isinstance(self.target.spread, dict) else {}
-        try:
-            mm = np.asarray(spread["std_mm"], np.float64).reshape(3)
-            deg = np.asarray(spread["std_deg"], np.float64).reshape(3)
-            if not (np.all(np.isfinite(mm)) and np.all(np.isfinite(deg))):
-                raise ValueError("not finite")
-        except (KeyError, TypeError, ValueError):
-            mm, deg = self.noise
+        mm, deg = self.target.noise or self.noise
         return StillSettle(
             after=self.still_after,
             noise_mm=(float(mm[0]), float(mm[1]), float(mm[2])),

@@ -65,6 +65,20 @@ class Target:
     def R(self) -> F64:
         return np.array(self.R_gp, dtype=np.float64)
 
+    @property
+    def noise(self) -> tuple[F64, F64] | None:
+        """The per-frame spread the target was recorded with (1 sigma: mm and deg, camera
+        axes); None when its file carries none that is usable (an older target's)."""
+        spread = self.spread if isinstance(self.spread, dict) else {}
+        try:
+            mm = np.asarray(spread["std_mm"], np.float64).reshape(3)
+            deg = np.asarray(spread["std_deg"], np.float64).reshape(3)
+        except (KeyError, TypeError, ValueError):
+            return None
+        if not (np.all(np.isfinite(mm)) and np.all(np.isfinite(deg))):
+            return None
+        return mm, deg
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
