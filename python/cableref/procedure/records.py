@@ -132,52 +132,74 @@ def _number(v: Any) -> float:
     return float(v)
 
 
+def _integer(v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise TypeError(f"expected an integer, got {v!r}")
+    return v
+
+
+def _boolean(v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise TypeError(f"expected true or false, got {v!r}")
+    return v
+
+
+def _string(v: Any) -> str:
+    if not isinstance(v, str):
+        raise TypeError(f"expected a string, got {v!r}")
+    return v
+
+
+def _status(v: Any) -> _core.RunStatus:
+    return _core.RunStatus.from_label(_string(v))
+
+
+def _object(v: Any) -> Mapping[str, Any]:
+    if not isinstance(v, dict):
+        raise TypeError(f"expected an object, got {v!r}")
+    return v
+
+
+#: How a JSON value becomes each plain field type.
+_PLAIN: dict[Any, Any] = {
+    float: _number,
+    int: _integer,
+    bool: _boolean,
+    str: _string,
+    _core.RunStatus: _status,
+    Mapping: _object,
+    Any: lambda v: v,
+}
+
+
 def _coerce(v: Any, hint: Any) -> Any:
     """``v`` (as JSON read it) as the type ``hint`` names; TypeError when it is not one."""
     origin = typing.get_origin(hint)
     if origin in (typing.Union, types.UnionType):
-        args = typing.get_args(hint)
-        if v is None and type(None) in args:
-            return None
-        errors = []
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _coerce(v, a)
-            except (TypeError, ValueError) as exc:
-                errors.append(str(exc))
-        raise TypeError("; ".join(errors))
-    if hint is float:
-        return _number(v)
-    if hint is int:
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise TypeError(f"expected an integer, got {v!r}")
-        return v
-    if hint is bool:
-        if not isinstance(v, bool):
-            raise TypeError(f"expected true or false, got {v!r}")
-        return v
-    if hint is str:
-        if not isinstance(v, str):
-            raise TypeError(f"expected a string, got {v!r}")
-        return v
-    if hint is _core.RunStatus:
-        if not isinstance(v, str):
-            raise TypeError(f"expected a status, got {v!r}")
-        return _core.RunStatus.from_label(v)
+        return _coerce_union(v, typing.get_args(hint))
     if origin is tuple:
         if not isinstance(v, list | tuple):
             raise TypeError(f"expected a list, got {v!r}")
         (inner, _) = typing.get_args(hint)
         return tuple(_coerce(x, inner) for x in v)
-    if origin is Mapping or hint is Mapping:
-        if not isinstance(v, dict):
-            raise TypeError(f"expected an object, got {v!r}")
-        return v
-    if hint is Any:
-        return v
-    raise TypeError(f"no conversion to {hint!r}")  # pragma: no cover - a class's own mistake
+    convert = _PLAIN.get(origin if origin is not None else hint)
+    if convert is None:  # pragma: no cover - a record class's own mistake
+        raise TypeError(f"no conversion to {hint!r}")
+    return convert(v)
+
+
+def _coerce_union(v: Any, args: tuple[Any, ...]) -> Any:
+    if v is None and type(None) in args:
+        return None
+    errors = []
+    for a in args:
+        if a is type(None):
+            continue
+        try:
+            return _coerce(v, a)
+        except (TypeError, ValueError) as exc:
+            errors.append(str(exc))
+    raise TypeError("; ".join(errors))
 
 
 # ---- the records, in the order a demo writes them ---------------------------------------------
