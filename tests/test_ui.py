@@ -22,6 +22,7 @@ from cableref.app.workflow import referencing_run
 from cableref.base.errors import ProcedureError
 from cableref.procedure.controller import MoveAfterStop, guarded, move_to
 from cableref.procedure.log import Event, read_log
+from cableref.procedure.records import EndRecord, MeasureRecord
 from cableref.procedure.run import RunStatus
 from cableref.procedure.stop import StopRequest
 from cableref.ui import LiveServer, LiveView, ghost_points
@@ -60,8 +61,8 @@ def test_a_stop_request_ends_the_run_halted_with_its_end_record(tmp_path: Path) 
 
     rt.controller.halt = counting_halt  # type: ignore[method-assign]
 
-    def progress(d: dict[str, Any]) -> None:
-        if d["event"] == "measure" and d["iteration"] == 1:
+    def progress(d: MeasureRecord | EndRecord) -> None:
+        if isinstance(d, MeasureRecord) and d.iteration == 1:
             stop.request("pressed in a test")
 
     with referencing_run(tmp_path / "run", rt.clock, report=False) as run:
@@ -283,8 +284,8 @@ def test_the_view_follows_the_log_and_nothing_moves_after_its_halt(tmp_path: Pat
             assert watched.controller is not rt.controller  # guarded
             moves_before = rt.sim.controller.moves  # type: ignore[union-attr]
 
-            def progress(d: dict[str, Any]) -> None:
-                if d["event"] == "measure" and d["iteration"] == 2:
+            def progress(d: MeasureRecord | EndRecord) -> None:
+                if isinstance(d, MeasureRecord) and d.iteration == 2:
                     view.halt("pressed in a test")
 
             res = run.reference(watched, target, progress=progress, stop=view.stop)
