@@ -15,7 +15,7 @@ from cableref.procedure.measure import measure_window
 from cableref.procedure.scene import record_scene_reference
 from cableref.robot.rotation import euler_from_matrix
 from cableref.sim.cell import SimCell
-from cableref.vision import Pattern, SceneSensor, make_sensor, procedure_pose
+from cableref.vision import Pattern, make_sensor, procedure_pose
 
 
 def measure_repeatability(
@@ -30,7 +30,7 @@ def measure_repeatability(
     """Measure the pose sensor's repeatability under ``preset`` on the homing cell, with the
     camera ``distance_m`` below the static pattern (``distance_mm`` in the result: from the camera
     to the board's centre, as measured): ``frames`` frames of the :class:`SimCamera`
-    (render, wobble, noise, JPEG), each measured by the :class:`PoseSensor`, and then
+    (render, wobble, noise, JPEG), each measured by the cell's pose sensor, and then
     ``windows`` measurement phases of the procedure (``measure_window``: the cell's window_s,
     outlier rejection, WMA). Returns the 1-sigma spread of the procedure's ``c`` (mm, camera axes)
     and of the Euler angles of ``R_gp`` (deg): ``per_frame`` and ``window``.
@@ -52,8 +52,9 @@ def measure_repeatability(
     clock = VirtualClock()
     cell = SimCell(cfg, clock)
     sensor = make_sensor(cfg.camera, cfg.pattern)
-    if isinstance(sensor, SceneSensor):
-        record_scene_reference(cell.camera, sensor, clock, cell.controller, proc=cfg.procedure)
+    recorder = sensor.reference_recorder()
+    if recorder is not None:
+        record_scene_reference(cell.camera, recorder, clock, cell.controller, proc=cfg.procedure)
 
     def spread(cs: list[Any], Rs: list[Any]) -> dict[str, list[float]]:
         c = np.array(cs) * 1000.0

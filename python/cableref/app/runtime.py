@@ -26,7 +26,7 @@ from cableref.procedure.controller import Controller, move_to
 from cableref.robot.rotation import euler_from_matrix, matrix_from_euler
 from cableref.robot.trajectory import MotionLimits
 from cableref.sim.cell import SimCell
-from cableref.vision import PoseSensor, make_sensor
+from cableref.vision import PoseSource, make_sensor
 
 
 @dataclass
@@ -37,7 +37,7 @@ class CellRuntime:
     controller: Controller
     source: FrameSource
     clock: Clock
-    sensor: PoseSensor
+    sensor: PoseSource
     #: The R_og the procedure works with (the cell's, or the simulator's given one).
     R_og: F64
     sim: SimCell | None = None  # the SimCell when simulated: its ground truth

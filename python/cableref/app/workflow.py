@@ -163,9 +163,11 @@ def reference_cell(
     """Reference ``runtime``'s cell to ``target`` in ``run_dir``: optionally estimate ``R_og``
     first (``on_estimate`` sees it before the procedure starts), then run the procedure, then
     write the report. ``watcher`` (the live view) is attached before anything moves."""
-    if runtime.sensor.pattern.kind == "scene" and target.pattern.startswith("scene"):
-        # the probe moves of --estimate-rog measure against the target's reference view too
-        bound = runtime.sensor.with_reference(target.extra.get("scene"))
+    reference = target.extra.get("scene")
+    if runtime.sensor.needs_reference and reference is not None:
+        # the probe moves of --estimate-rog measure against the target's reference view too (a
+        # target without one is refused by the procedure, naming its pattern)
+        bound = runtime.sensor.with_reference(reference)
         runtime = dataclasses.replace(runtime, sensor=bound)
     with referencing_run(run_dir, runtime.clock, report=report) as run:
         stop = None

@@ -31,7 +31,7 @@ from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.controller import Controller, plan_move
 from cableref.procedure.measure import arrival
 from cableref.robot.trajectory import MotionLimits, Trajectory, septic
-from cableref.vision import PoseSensor
+from cableref.vision import PoseSource
 from cableref.vision.filters import procedure_pose
 
 AXES = ("x", "y", "z")
@@ -104,7 +104,7 @@ def _septic_inverse(f: float) -> float:
 class _Prober:
     controller: Controller
     source: FrameSource
-    sensor: PoseSensor
+    sensor: PoseSource
     clock: Clock
     proc: ProcedureConfig
     mounting: Mounting
@@ -211,7 +211,7 @@ class _Prober:
 def measure_latency(
     controller: Controller,
     source: FrameSource,
-    sensor: PoseSensor,
+    sensor: PoseSource,
     clock: Clock,
     *,
     proc: ProcedureConfig,

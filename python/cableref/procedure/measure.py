@@ -17,7 +17,7 @@ from cableref.base.domain import Mounting
 from cableref.base.errors import CablerefError, ConfigError, InputError, ProcedureError
 from cableref.camera.base import Frame, FrameSource
 from cableref.robot.rotation import log
-from cableref.vision import PoseEstimate, PoseSensor, aggregate
+from cableref.vision import PoseEstimate, PoseSource, aggregate
 from cableref.vision.pose import PoseMeasurement
 
 #: settle_mode "still": the frames in a row count as still when every position component (camera
@@ -118,20 +118,19 @@ class Measurement:
         }
 
 
-def _measure(source: FrameSource, sensor: PoseSensor, frame: Frame) -> PoseMeasurement | None:
+def _measure(source: FrameSource, sensor: PoseSource, frame: Frame) -> PoseMeasurement | None:
     """``sensor.measure(frame)``, then tell a camera that decodes regions which rectangle the next
     frame needs (``region_hint``, None for a whole frame): a tracked board is decoded alone."""
     m = sensor.measure(frame)
-    hint = getattr(sensor, "region_hint", None)
-    set_hint = getattr(source, "set_region_hint", None)
+    set_hint = getattr(source, "set_region_hint", None)  # a camera's option, not the protocol's
     if callable(set_hint):
-        set_hint(hint() if callable(hint) else None)
+        set_hint(sensor.region_hint())
     return m
 
 
 def measure_window(
     source: FrameSource,
-    sensor: PoseSensor,
+    sensor: PoseSource,
     clock: Clock,
     *,
     window_s: float,
@@ -255,7 +254,7 @@ def pose_spans(ms: Sequence[PoseMeasurement]) -> tuple[F64, F64]:
 
 def wait_still(
     source: FrameSource,
-    sensor: PoseSensor,
+    sensor: PoseSource,
     clock: Clock,
     still: StillSettle,
     frame_timeout_s: float = 5.0,

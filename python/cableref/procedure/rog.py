@@ -45,7 +45,7 @@ from cableref.procedure.measure import Measurement
 from cableref.procedure.run import halting_on_error, measure
 from cableref.robot.rotation import angle_between, euler_from_matrix, exp, log, matrix_from_euler
 from cableref.robot.trajectory import MotionLimits
-from cableref.vision import PoseSensor
+from cableref.vision import PoseSource
 
 MAX_STEP_M = 0.05  # a probe is a small move: refuse anything larger
 MAX_STEP_DEG = 5.0
@@ -164,7 +164,7 @@ def _solve(groups: list[_Group], step_m: float, step_rad: float) -> tuple[F64, F
 
 def _measure(
     source: FrameSource,
-    sensor: PoseSensor,
+    sensor: PoseSource,
     clock: Clock,
     proc: ProcedureConfig,
     mounting: Mounting,
@@ -213,7 +213,7 @@ def _probe_repeat(
 def estimate_rog(
     controller: Controller,
     source: FrameSource,
-    sensor: PoseSensor,
+    sensor: PoseSource,
     clock: Clock,
     *,
     proc: ProcedureConfig,

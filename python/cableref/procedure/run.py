@@ -54,8 +54,7 @@ from cableref.robot.rotation import (
     pose_error,
 )
 from cableref.robot.trajectory import MotionLimits, Trajectory
-from cableref.vision import PoseSensor
-from cableref.vision.scene import SceneSensor
+from cableref.vision import PoseSource
 
 Progress = Callable[[dict[str, Any]], None]
 #: Asked before every move with the correction and its checked trajectory: True sends it, False
@@ -143,7 +142,7 @@ def error_dict(err: PoseError) -> dict[str, list[float]]:
 
 def measure(
     source: FrameSource,
-    sensor: PoseSensor,
+    sensor: PoseSource,
     clock: Clock,
     proc: ProcedureConfig,
     mounting: Mounting,
@@ -179,7 +178,7 @@ def run_reference(
     target: Target,
     controller: Controller,
     source: FrameSource,
-    sensor: PoseSensor,
+    sensor: PoseSource,
     clock: Clock,
     *,
     proc: ProcedureConfig,
@@ -217,8 +216,7 @@ def run_reference(
             f"target {target.name!r} was recorded with mounting {target.mounting!r}, "
             f"this cell has {mounting!r}"
         )
-    scene_target = target.pattern.startswith("scene")
-    if scene_target != (sensor.pattern.kind == "scene"):
+    if target.pattern.startswith("scene") != sensor.needs_reference:
         raise InputError(
             f"target {target.name!r} was recorded with pattern {target.pattern!r}, this cell "
             f"has {sensor.pattern.canonical_spec!r}"
@@ -228,7 +226,7 @@ def run_reference(
         target,
         controller,
         source,
-        sensor.with_reference(target.extra.get("scene")) if scene_target else sensor,
+        sensor.with_reference(target.extra.get("scene")),
         clock,
         proc,
         limits,
@@ -334,7 +332,7 @@ class _Referencing:
     target: Target
     controller: Controller
     source: FrameSource
-    sensor: PoseSensor
+    sensor: PoseSource
     clock: Clock
     proc: ProcedureConfig
     limits: MotionLimits
@@ -668,7 +666,7 @@ def _return_to(
 def record_target(
     name: str,
     source: FrameSource,
-    sensor: PoseSensor,
+    sensor: PoseSource,
     clock: Clock,
     controller: Controller,
     *,
@@ -686,8 +684,9 @@ def record_target(
     reference is stored in its ``extra["scene"]``. ``sensor`` measures against it afterwards."""
     w = proc.window_s if window_s is None else window_s
     extra: dict[str, Any] = {}
-    if isinstance(sensor, SceneSensor):
-        ref = record_scene_reference(source, sensor, clock, controller, proc=proc, limits=limits)
+    recorder = sensor.reference_recorder()
+    if recorder is not None:
+        ref = record_scene_reference(source, recorder, clock, controller, proc=proc, limits=limits)
         extra["scene"] = ref.to_dict()
     m = measure_window(
         source,

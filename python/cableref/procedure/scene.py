@@ -20,7 +20,8 @@ from cableref.camera.base import FrameSource
 from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.controller import Controller, move_to
 from cableref.robot.trajectory import MotionLimits
-from cableref.vision.scene import SceneReference, SceneSensor, build_reference, distance_from_probe
+from cableref.vision.scene import SceneReference, build_reference, distance_from_probe
+from cableref.vision.sensor import ReferenceRecorder
 
 #: Frames averaged into the reference image, and measured at the probe pose.
 REFERENCE_FRAMES = 8
@@ -41,7 +42,7 @@ def _frames(source: FrameSource, n: int, timeout_s: float) -> list[np.ndarray]:
 
 def record_scene_reference(
     source: FrameSource,
-    sensor: SceneSensor,
+    sensor: ReferenceRecorder,
     clock: Clock,
     controller: Controller,
     *,
@@ -49,8 +50,9 @@ def record_scene_reference(
     limits: MotionLimits | None = None,
     probe_m: float = PROBE_M,
 ) -> SceneReference:
-    """The reference view at the current pose, with its plane; ``sensor`` measures against it
-    from then on. Raises VisionError for a scene that cannot be a reference (too little or a
+    """The reference view at the current pose, with its plane; ``sensor`` (a pose source's
+    :meth:`~cableref.vision.sensor.PoseSource.reference_recorder`) measures against it from then
+    on. Raises VisionError for a scene that cannot be a reference (too little or a
     repeated texture) and ProcedureError ("pattern lost") when the probe view does not match."""
     frames = _frames(source, REFERENCE_FRAMES, proc.frame_timeout_s)
     mean = np.clip(np.rint(np.mean(np.asarray(frames, dtype=np.float32), axis=0)), 0, 255)

@@ -51,7 +51,7 @@ from cableref.ui.overlay import (
     project,
     target_pose_in_camera,
 )
-from cableref.vision import Corners, PoseMeasurement, PoseSensor
+from cableref.vision import Camera, Pattern, PoseMeasurement, PoseSource, ReferenceRecorder
 from cableref.vision.filters import procedure_pose
 
 #: The largest width of the image sent to the browser (px); larger frames are scaled down.
@@ -60,7 +60,7 @@ MAX_WIDTH = 960
 
 class WatchedSource:
     """A frame source that hands every frame the loop takes to ``on_frame`` too (a reference,
-    no copy); everything else is the wrapped source's."""
+    no copy); everything else is the wrapped source's, forwarded member by member."""
 
     def __init__(self, inner: FrameSource, on_frame: Callable[[Frame], None]) -> None:
         self.inner = inner
@@ -74,11 +74,14 @@ class WatchedSource:
     def stats(self) -> dict[str, Any]:
         return self.inner.stats()
 
+    def set_region_hint(self, rect: tuple[int, int, int, int] | None) -> None:
+        """The inner camera's region hint, when it decodes regions (else nothing to tell)."""
+        set_hint = getattr(self.inner, "set_region_hint", None)  # a camera's option
+        if callable(set_hint):
+            set_hint(rect)
+
     def close(self) -> None:
         self.inner.close()
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.inner, name)
 
     def __enter__(self) -> Self:
         return self
@@ -94,7 +97,8 @@ class WatchedSource:
 
 class GuardedController:
     """The run's controller, refusing every new move once the view's HALT was pressed: after
-    HALT nothing moves again, whoever asks (the loop, the R_og probe moves, a demo step)."""
+    HALT nothing moves again, whoever asks (the loop, the R_og probe moves, a demo step). Every
+    member of :class:`~cableref.procedure.controller.Controller` is forwarded explicitly."""
 
     def __init__(self, inner: Controller, stop: StopRequest) -> None:
         self.inner = inner
@@ -121,48 +125,55 @@ class GuardedController:
     def is_idle(self) -> bool:
         return self.inner.is_idle()
 
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.inner, name)
 
-
-class WatchedSensor(PoseSensor):
-    """The same pose sensor, handing every measurement to ``on_measure`` too (the board's or
-    the scene's: measuring is the inner sensor's)."""
+class WatchedSensor:
+    """The same pose source, handing every measurement to ``on_measure`` too (the board's or
+    the scene's: measuring is the inner sensor's). A wrapper by composition: every member of
+    :class:`~cableref.vision.PoseSource` is forwarded explicitly to ``inner``."""
 
     def __init__(
-        self, inner: PoseSensor, on_measure: Callable[[PoseMeasurement | None], None]
+        self, inner: PoseSource, on_measure: Callable[[PoseMeasurement | None], None]
     ) -> None:
-        super().__init__(
-            inner.camera,
-            inner.pattern,
-            method=inner.method,
-            detector=inner.detector,
-            subpix_window=inner.subpix_window,
-            roi_tracking=inner.roi_tracking,
-            tracking=inner.tracking,
-        )
         self.inner = inner
         self._on_measure = on_measure
 
-    def with_reference(self, reference: Mapping[str, Any] | None) -> PoseSensor:
-        bound = self.inner.with_reference(reference)
-        return self if bound is self.inner else WatchedSensor(bound, self._on_measure)
+    @property
+    def camera(self) -> Camera:
+        return self.inner.camera
 
-    def detect(self, image: object) -> Corners | None:
-        return self.inner.detect(image)
+    @property
+    def pattern(self) -> Pattern:
+        return self.inner.pattern
+
+    @property
+    def last_reason(self) -> str | None:
+        return self.inner.last_reason
+
+    @property
+    def tracking(self) -> bool:
+        return self.inner.tracking
+
+    @property
+    def needs_reference(self) -> bool:
+        return self.inner.needs_reference
+
+    def measure(self, image: object) -> PoseMeasurement | None:
+        m = self.inner.measure(image)
+        self._on_measure(m)
+        return m
 
     def reset_tracking(self) -> None:
         self.inner.reset_tracking()
 
     def region_hint(self) -> tuple[int, int, int, int] | None:
-        hint = getattr(self.inner, "region_hint", None)  # a scene sensor has none
-        return hint() if callable(hint) else None
+        return self.inner.region_hint()
 
-    def measure(self, image: object) -> PoseMeasurement | None:
-        m = self.inner.measure(image)
-        self.last_reason = self.inner.last_reason
-        self._on_measure(m)
-        return m
+    def reference_recorder(self) -> ReferenceRecorder | None:
+        return self.inner.reference_recorder()
+
+    def with_reference(self, reference: Mapping[str, Any] | None) -> PoseSource:
+        bound = self.inner.with_reference(reference)
+        return self if bound is self.inner else WatchedSensor(bound, self._on_measure)
 
 
 def _round(values: Any, nd: int = 4) -> list[float]:
@@ -193,7 +204,7 @@ class LiveView:
         self.target: Target | None = None
         self.R_og: NDArray[np.float64] | None = None
         self._own_source: FrameSource | None = None  # watch(): the worker reads the camera
-        self._own_sensor: PoseSensor | None = None
+        self._own_sensor: PoseSource | None = None
         self._ghost: NDArray[np.float64] | None = None
         self._ghost_axes: NDArray[np.float64] | None = None
         self._frame: Frame | None = None
@@ -257,7 +268,7 @@ class LiveView:
         self._setup(rt, target)
         self._own_source = rt.source
         self._own_sensor = rt.sensor
-        if target is not None and rt.sensor.pattern.kind == "scene":
+        if target is not None and rt.sensor.needs_reference:
             # a scene is measured against the target's reference view
             self._own_sensor = rt.sensor.with_reference(target.extra.get("scene"))
         with self._lock:

@@ -1,4 +1,5 @@
-"""Vision: patterns, camera calibration, the PnP pose sensor and the measurement filters."""
+"""Vision: patterns, camera calibration, the pose sensors (the :class:`PoseSource` protocol, the
+PnP board sensor and the scene sensor) and the measurement filters."""
 
 from cableref.vision._image import load_gray
 from cableref.vision.calibrate import CalibrationResult, calibrate
@@ -14,7 +15,8 @@ from cableref.vision.filters import (
 )
 from cableref.vision.pattern import Corners, Pattern
 from cableref.vision.pose import PoseMeasurement, PoseSensor, solve_pose
-from cableref.vision.scene import SceneReference, SceneSensor, make_sensor
+from cableref.vision.scene import SceneReference, SceneSensor
+from cableref.vision.sensor import PoseSource, ReferenceRecorder, make_sensor
 
 __all__ = [
     "CalibrationResult",
@@ -24,6 +26,8 @@ __all__ = [
     "PoseEstimate",
     "PoseMeasurement",
     "PoseSensor",
+    "PoseSource",
+    "ReferenceRecorder",
     "SceneReference",
     "SceneSensor",
     "WMAFilter",

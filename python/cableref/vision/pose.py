@@ -161,7 +161,8 @@ def pose_measurement(
 
 
 class PoseSensor:
-    """A calibrated camera and a pattern: ``measure(gray)`` gives the pattern's pose or None.
+    """A calibrated camera and a printed pattern (chessboard or ChArUco): ``measure(gray)`` gives
+    the pattern's pose or None; a :class:`~cableref.vision.sensor.PoseSource`.
 
     ``method``: ``"iterative"`` (solvePnP ITERATIVE, default) or ``"ippe"`` (IPPE then
     solvePnPRefineLM). ``detector`` and ``subpix_window`` are passed to :meth:`Pattern.detect`.
@@ -200,6 +201,15 @@ class PoseSensor:
         #: Why the last :meth:`measure` found no pose (None after a pose): the "pattern lost"
         #: reason a measurement window reports.
         self.last_reason: str | None = None
+
+    @property
+    def needs_reference(self) -> bool:
+        """A printed pattern defines its own frame: no reference view (a scene needs one)."""
+        return False
+
+    def reference_recorder(self) -> None:
+        """None: a board target records no reference view."""
+        return None
 
     def with_reference(self, reference: Mapping[str, Any] | None) -> PoseSensor:
         """The sensor that measures against a target's reference (its ``extra["scene"]``): a

@@ -57,7 +57,7 @@ from cableref.base.errors import VisionError
 from cableref.vision._image import as_gray
 from cableref.vision.camera_model import Camera
 from cableref.vision.pattern import Corners, Pattern
-from cableref.vision.pose import PoseMeasurement, PoseSensor, pose_measurement
+from cableref.vision.pose import PoseMeasurement, pose_measurement
 
 F64 = NDArray[np.float64]
 
@@ -519,27 +519,48 @@ class Match:
     n_inliers: int
 
 
-class SceneSensor(PoseSensor):
-    """The pose of the scene frame S in the camera, against a :class:`SceneReference`.
+class SceneSensor:
+    """The pose of the scene frame S in the camera, against a :class:`SceneReference` (a
+    :class:`~cableref.vision.sensor.PoseSource`).
 
     Built from a ``scene`` pattern; :meth:`with_reference` binds it to a target's reference.
     Without one, :meth:`measure` raises VisionError. ``last_reason`` says why the last frame gave
-    no pose."""
+    no pose. ``tracking`` (default on): a frame is first tracked from the last pose, without
+    features (:meth:`measure`); off, every frame is matched afresh."""
 
     def __init__(
-        self, camera: Camera, pattern: Pattern | str, reference: SceneReference | None = None
+        self,
+        camera: Camera,
+        pattern: Pattern | str,
+        reference: SceneReference | None = None,
+        *,
+        tracking: bool = True,
     ) -> None:
-        super().__init__(camera, pattern)
+        self.camera = camera
+        self.pattern = Pattern.parse(pattern) if isinstance(pattern, str) else pattern
         if self.pattern.kind != "scene":
             raise VisionError(f"pattern {self.pattern}: a SceneSensor needs a 'scene' pattern")
+        self.tracking = tracking
         self.features: SceneFeatures = self.pattern.features or "orb"
         self._detector = feature_detector(self.features)
         self._matcher = cv2.BFMatcher(_norm(self.features))
         self.reference = None if reference is None else reference.bind(camera)
         self._last_T: F64 | None = None
         self.last_corners: Corners | None = None
+        #: Why the last :meth:`measure` found no pose (None after a pose).
+        self.last_reason: str | None = None
 
-    def with_reference(self, reference: Mapping[str, Any] | None) -> PoseSensor:
+    @property
+    def needs_reference(self) -> bool:
+        """True: a scene is measured against the reference view recorded with its target."""
+        return True
+
+    def reference_recorder(self) -> SceneSensor:
+        """This sensor: recording a target's reference view builds it, :meth:`use` s it and
+        measures the plane through :meth:`tracked_homography`."""
+        return self
+
+    def with_reference(self, reference: Mapping[str, Any] | None) -> SceneSensor:
         if reference is None:
             raise VisionError(
                 "scene target: it has no reference view (extra.scene); record it again with "
@@ -548,7 +569,15 @@ class SceneSensor(PoseSensor):
         ref = SceneReference.from_dict(reference)
         if ref.image.shape[::-1] != tuple(self.camera.image_size):
             raise VisionError("scene target: its reference view is not of this camera's size")
-        return SceneSensor(self.camera, self.pattern, ref)
+        return SceneSensor(self.camera, self.pattern, ref, tracking=self.tracking)
+
+    def reset_tracking(self) -> None:
+        """Forget the last pose: the next frame is matched afresh."""
+        self._last_T = None
+
+    def region_hint(self) -> None:
+        """None: the features and corners are searched in the whole frame."""
+        return None
 
     def use(self, reference: SceneReference) -> None:
         """Measure against ``reference`` from now on."""
@@ -683,7 +712,7 @@ class SceneSensor(PoseSensor):
         gray = as_gray(image)
         self.camera.check_image(gray)
         ref = self._ref()
-        if self._last_T is not None:
+        if self.tracking and self._last_T is not None:
             # Tracking: the corners from the last pose, no features; kept only when most of
             # them track and the pose explains them (else the full match below decides).
             pm = self._refine(gray, self._last_T, strict=True)
@@ -756,12 +785,3 @@ class SceneSensor(PoseSensor):
         self.last_reason = None
         self.last_corners = Corners(p, o, ids)
         return pm
-
-
-def make_sensor(camera: Camera, pattern: Pattern | str) -> PoseSensor:
-    """The pose sensor of a pattern: a :class:`SceneSensor` for ``scene``, else a
-    :class:`~cableref.vision.pose.PoseSensor`."""
-    pat = Pattern.parse(pattern) if isinstance(pattern, str) else pattern
-    if pat.kind == "scene":
-        return SceneSensor(camera, pat)
-    return PoseSensor(camera, pat)
