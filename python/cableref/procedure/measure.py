@@ -18,7 +18,7 @@ from cableref.base.errors import CablerefError, ConfigError, InputError, Procedu
 from cableref.camera.base import Frame, FrameSource
 from cableref.robot.rotation import log
 from cableref.vision import PoseEstimate, PoseSource, aggregate
-from cableref.vision.pose import PoseMeasurement
+from cableref.vision.measurement import PoseMeasurement
 
 #: settle_mode "still": the frames in a row count as still when every position component (camera
 #: axes) and every small rotation spans at most this many noise sigmas over them. The range of 4

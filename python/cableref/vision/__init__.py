@@ -13,10 +13,11 @@ from cableref.vision.filters import (
     procedure_pose,
     wma,
 )
+from cableref.vision.measurement import PoseMeasurement
 from cableref.vision.pattern import Corners, Pattern
-from cableref.vision.pose import PoseMeasurement, PoseSensor, solve_pose
-from cableref.vision.scene import SceneReference, SceneSensor
-from cableref.vision.sensor import PoseSource, ReferenceRecorder, make_sensor
+from cableref.vision.pose import PoseSensor, solve_pose
+from cableref.vision.scene import ReferenceRecorder, SceneReference, SceneSensor
+from cableref.vision.sensor import PoseSource, make_sensor
 
 __all__ = [
     "CalibrationResult",

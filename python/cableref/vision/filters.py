@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from cableref.base.domain import MOUNTINGS, Mounting
 from cableref.base.errors import VisionError
 from cableref.robot import rotation
-from cableref.vision.pose import PoseMeasurement
+from cableref.vision.measurement import PoseMeasurement
 
 
 def mean_rotation(

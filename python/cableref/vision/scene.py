@@ -26,13 +26,13 @@ Measuring one frame:
 4. refine: the corners of the reference are predicted by that pose, tracked with sub-pixel
    Lucas-Kanade (near the prediction, with a small residual), and the pose is fitted to them
    (``solvePnPRefineLM``, robust to outliers); its covariance comes from the fit's residuals, as
-   the board's does (:func:`cableref.vision.pose.pose_measurement`).
+   the board's does (:func:`cableref.vision.measurement.pose_measurement`).
 
 Within a measurement window (the platform still) a frame is first tracked from the last pose
 without features; it is kept when most corners track and the fit is good, else the frame goes
 through the whole chain above.
 
-The output is a :class:`~cableref.vision.pose.PoseMeasurement` of S in the camera: the same
+The output is a :class:`~cableref.vision.measurement.PoseMeasurement` of S in the camera: the same
 windows, filters, thresholds and strategies as a board's. The metric scale is ``d``: given by the
 user (``scene:orb:400``) or measured when the target is recorded by a probe move of known length
 (:func:`distance_from_probe`); an error in it changes the loop's gain, not where it converges
@@ -46,7 +46,7 @@ import io
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any, Protocol, cast, runtime_checkable
 
 import cv2
 import numpy as np
@@ -56,8 +56,8 @@ from cableref.base.domain import SceneFeatures
 from cableref.base.errors import VisionError
 from cableref.vision._image import as_gray
 from cableref.vision.camera_model import Camera
+from cableref.vision.measurement import PoseMeasurement, pose_measurement
 from cableref.vision.pattern import Corners, Pattern
-from cableref.vision.pose import PoseMeasurement, pose_measurement
 
 F64 = NDArray[np.float64]
 
@@ -519,6 +519,36 @@ class Match:
     n_inliers: int
 
 
+@runtime_checkable
+class ReferenceRecorder(Protocol):
+    """What recording a reference view needs of a sensor that measures against one (a scene):
+    :func:`cableref.procedure.scene.record_scene_reference` builds the view from frames of
+    ``camera`` with ``features``, has the sensor :meth:`use` it, and measures the plane by a probe
+    move through :meth:`tracked_homography` (unless ``pattern.distance`` gives it)."""
+
+    @property
+    def camera(self) -> Camera: ...
+
+    @property
+    def pattern(self) -> Pattern: ...
+
+    @property
+    def features(self) -> SceneFeatures:
+        """The local features of the reference view (orb, akaze, sift)."""
+        ...
+
+    @property
+    def last_reason(self) -> str | None: ...
+
+    def use(self, reference: SceneReference) -> None:
+        """Measure against ``reference`` from now on."""
+        ...
+
+    def tracked_homography(self, image: object) -> Match | None:
+        """The homography from the reference view to ``image``, or None (``last_reason``)."""
+        ...
+
+
 class SceneSensor:
     """The pose of the scene frame S in the camera, against a :class:`SceneReference` (a
     :class:`~cableref.vision.sensor.PoseSource`).
@@ -575,7 +605,7 @@ class SceneSensor:
         """Forget the last pose: the next frame is matched afresh."""
         self._last_T = None
 
-    def region_hint(self) -> None:
+    def region_hint(self) -> tuple[int, int, int, int] | None:
         """None: the features and corners are searched in the whole frame."""
         return None
 

@@ -14,41 +14,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, Protocol, runtime_checkable
 
-from cableref.base.domain import SceneFeatures
 from cableref.vision.camera_model import Camera
+from cableref.vision.measurement import PoseMeasurement
 from cableref.vision.pattern import Pattern
-from cableref.vision.pose import PoseMeasurement, PoseSensor
-from cableref.vision.scene import Match, SceneReference, SceneSensor
-
-
-@runtime_checkable
-class ReferenceRecorder(Protocol):
-    """What recording a reference view needs of a sensor that measures against one (a scene):
-    :func:`cableref.procedure.scene.record_scene_reference` builds the view from frames of
-    ``camera`` with ``features``, has the sensor :meth:`use` it, and measures the plane by a probe
-    move through :meth:`tracked_homography` (unless ``pattern.distance`` gives it)."""
-
-    @property
-    def camera(self) -> Camera: ...
-
-    @property
-    def pattern(self) -> Pattern: ...
-
-    @property
-    def features(self) -> SceneFeatures:
-        """The local features of the reference view (orb, akaze, sift)."""
-        ...
-
-    @property
-    def last_reason(self) -> str | None: ...
-
-    def use(self, reference: SceneReference) -> None:
-        """Measure against ``reference`` from now on."""
-        ...
-
-    def tracked_homography(self, image: object) -> Match | None:
-        """The homography from the reference view to ``image``, or None (``last_reason``)."""
-        ...
+from cableref.vision.pose import PoseSensor
+from cableref.vision.scene import ReferenceRecorder, SceneSensor
 
 
 @runtime_checkable
@@ -132,4 +102,4 @@ def make_sensor(camera: Camera, pattern: Pattern | str) -> PoseSource:
     return PoseSensor(camera, pat)
 
 
-__all__ = ["PoseSource", "ReferenceRecorder", "make_sensor"]
+__all__ = ["PoseSource", "make_sensor"]
