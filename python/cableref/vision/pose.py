@@ -12,13 +12,7 @@ from numpy.typing import NDArray
 from cableref.base.errors import CameraError, VisionError
 from cableref.vision._image import as_gray, is_gray_frame
 from cableref.vision.camera_model import Camera
-from cableref.vision.measurement import (
-    PoseMeasurement,
-    left_jacobian_so3,
-    pose_matrix,
-    pose_measurement,
-    skew,
-)
+from cableref.vision.measurement import PoseMeasurement, pose_measurement
 from cableref.vision.pattern import Corners, Detector, Pattern, auto_subpix_window
 from cableref.vision.scene import ReferenceRecorder
 from cableref.vision.tracking import Track, max_rms_px, start_track, track_corners
@@ -228,13 +222,4 @@ class PoseSensor:
         return m
 
 
-__all__ = [
-    "PnPMethod",
-    "PoseMeasurement",
-    "PoseSensor",
-    "left_jacobian_so3",
-    "pose_matrix",
-    "pose_measurement",
-    "skew",
-    "solve_pose",
-]
+__all__ = ["PnPMethod", "PoseMeasurement", "PoseSensor", "solve_pose"]
