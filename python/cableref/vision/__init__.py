@@ -1,4 +1,5 @@
-"""Vision: patterns, camera calibration, the PnP pose sensor and the measurement filters."""
+"""Vision: patterns, camera calibration, the pose sensors (the :class:`PoseSource` protocol, the
+PnP board sensor and the scene sensor) and the measurement filters."""
 
 from cableref.vision._image import load_gray
 from cableref.vision.calibrate import CalibrationResult, calibrate
@@ -12,9 +13,11 @@ from cableref.vision.filters import (
     procedure_pose,
     wma,
 )
+from cableref.vision.measurement import PoseMeasurement
 from cableref.vision.pattern import Corners, Pattern
-from cableref.vision.pose import PoseMeasurement, PoseSensor, solve_pose
-from cableref.vision.scene import SceneReference, SceneSensor, make_sensor
+from cableref.vision.pose import PoseSensor, solve_pose
+from cableref.vision.scene import ReferenceRecorder, SceneReference, SceneSensor
+from cableref.vision.sensor import PoseSource, make_sensor
 
 __all__ = [
     "CalibrationResult",
@@ -24,6 +27,8 @@ __all__ = [
     "PoseEstimate",
     "PoseMeasurement",
     "PoseSensor",
+    "PoseSource",
+    "ReferenceRecorder",
     "SceneReference",
     "SceneSensor",
     "WMAFilter",

@@ -26,13 +26,13 @@ Measuring one frame:
 4. refine: the corners of the reference are predicted by that pose, tracked with sub-pixel
    Lucas-Kanade (near the prediction, with a small residual), and the pose is fitted to them
    (``solvePnPRefineLM``, robust to outliers); its covariance comes from the fit's residuals, as
-   the board's does (:func:`cableref.vision.pose.pose_measurement`).
+   the board's does (:func:`cableref.vision.measurement.pose_measurement`).
 
 Within a measurement window (the platform still) a frame is first tracked from the last pose
 without features; it is kept when most corners track and the fit is good, else the frame goes
 through the whole chain above.
 
-The output is a :class:`~cableref.vision.pose.PoseMeasurement` of S in the camera: the same
+The output is a :class:`~cableref.vision.measurement.PoseMeasurement` of S in the camera: the same
 windows, filters, thresholds and strategies as a board's. The metric scale is ``d``: given by the
 user (``scene:orb:400``) or measured when the target is recorded by a probe move of known length
 (:func:`distance_from_probe`); an error in it changes the loop's gain, not where it converges
@@ -46,7 +46,7 @@ import io
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any, Protocol, cast, runtime_checkable
 
 import cv2
 import numpy as np
@@ -56,8 +56,8 @@ from cableref.base.domain import SceneFeatures
 from cableref.base.errors import VisionError
 from cableref.vision._image import as_gray
 from cableref.vision.camera_model import Camera
+from cableref.vision.measurement import PoseMeasurement, pose_measurement
 from cableref.vision.pattern import Corners, Pattern
-from cableref.vision.pose import PoseMeasurement, PoseSensor, pose_measurement
 
 F64 = NDArray[np.float64]
 
@@ -519,27 +519,78 @@ class Match:
     n_inliers: int
 
 
-class SceneSensor(PoseSensor):
-    """The pose of the scene frame S in the camera, against a :class:`SceneReference`.
+@runtime_checkable
+class ReferenceRecorder(Protocol):
+    """What recording a reference view needs of a sensor that measures against one (a scene):
+    :func:`cableref.procedure.scene.record_scene_reference` builds the view from frames of
+    ``camera`` with ``features``, has the sensor :meth:`use` it, and measures the plane by a probe
+    move through :meth:`tracked_homography` (unless ``pattern.distance`` gives it)."""
+
+    @property
+    def camera(self) -> Camera: ...
+
+    @property
+    def pattern(self) -> Pattern: ...
+
+    @property
+    def features(self) -> SceneFeatures:
+        """The local features of the reference view (orb, akaze, sift)."""
+        ...
+
+    @property
+    def last_reason(self) -> str | None: ...
+
+    def use(self, reference: SceneReference) -> None:
+        """Measure against ``reference`` from now on."""
+        ...
+
+    def tracked_homography(self, image: object) -> Match | None:
+        """The homography from the reference view to ``image``, or None (``last_reason``)."""
+        ...
+
+
+class SceneSensor:
+    """The pose of the scene frame S in the camera, against a :class:`SceneReference` (a
+    :class:`~cableref.vision.sensor.PoseSource`).
 
     Built from a ``scene`` pattern; :meth:`with_reference` binds it to a target's reference.
     Without one, :meth:`measure` raises VisionError. ``last_reason`` says why the last frame gave
-    no pose."""
+    no pose. ``tracking`` (default on): a frame is first tracked from the last pose, without
+    features (:meth:`measure`); off, every frame is matched afresh."""
 
     def __init__(
-        self, camera: Camera, pattern: Pattern | str, reference: SceneReference | None = None
+        self,
+        camera: Camera,
+        pattern: Pattern | str,
+        reference: SceneReference | None = None,
+        *,
+        tracking: bool = True,
     ) -> None:
-        super().__init__(camera, pattern)
+        self.camera = camera
+        self.pattern = Pattern.parse(pattern) if isinstance(pattern, str) else pattern
         if self.pattern.kind != "scene":
             raise VisionError(f"pattern {self.pattern}: a SceneSensor needs a 'scene' pattern")
+        self.tracking = tracking
         self.features: SceneFeatures = self.pattern.features or "orb"
         self._detector = feature_detector(self.features)
         self._matcher = cv2.BFMatcher(_norm(self.features))
         self.reference = None if reference is None else reference.bind(camera)
         self._last_T: F64 | None = None
         self.last_corners: Corners | None = None
+        #: Why the last :meth:`measure` found no pose (None after a pose).
+        self.last_reason: str | None = None
 
-    def with_reference(self, reference: Mapping[str, Any] | None) -> PoseSensor:
+    @property
+    def needs_reference(self) -> bool:
+        """True: a scene is measured against the reference view recorded with its target."""
+        return True
+
+    def reference_recorder(self) -> SceneSensor:
+        """This sensor: recording a target's reference view builds it, :meth:`use` s it and
+        measures the plane through :meth:`tracked_homography`."""
+        return self
+
+    def with_reference(self, reference: Mapping[str, Any] | None) -> SceneSensor:
         if reference is None:
             raise VisionError(
                 "scene target: it has no reference view (extra.scene); record it again with "
@@ -548,7 +599,15 @@ class SceneSensor(PoseSensor):
         ref = SceneReference.from_dict(reference)
         if ref.image.shape[::-1] != tuple(self.camera.image_size):
             raise VisionError("scene target: its reference view is not of this camera's size")
-        return SceneSensor(self.camera, self.pattern, ref)
+        return SceneSensor(self.camera, self.pattern, ref, tracking=self.tracking)
+
+    def reset_tracking(self) -> None:
+        """Forget the last pose: the next frame is matched afresh."""
+        self._last_T = None
+
+    def region_hint(self) -> tuple[int, int, int, int] | None:
+        """None: the features and corners are searched in the whole frame."""
+        return None
 
     def use(self, reference: SceneReference) -> None:
         """Measure against ``reference`` from now on."""
@@ -683,7 +742,7 @@ class SceneSensor(PoseSensor):
         gray = as_gray(image)
         self.camera.check_image(gray)
         ref = self._ref()
-        if self._last_T is not None:
+        if self.tracking and self._last_T is not None:
             # Tracking: the corners from the last pose, no features; kept only when most of
             # them track and the pose explains them (else the full match below decides).
             pm = self._refine(gray, self._last_T, strict=True)
@@ -756,12 +815,3 @@ class SceneSensor(PoseSensor):
         self.last_reason = None
         self.last_corners = Corners(p, o, ids)
         return pm
-
-
-def make_sensor(camera: Camera, pattern: Pattern | str) -> PoseSensor:
-    """The pose sensor of a pattern: a :class:`SceneSensor` for ``scene``, else a
-    :class:`~cableref.vision.pose.PoseSensor`."""
-    pat = Pattern.parse(pattern) if isinstance(pattern, str) else pattern
-    if pat.kind == "scene":
-        return SceneSensor(camera, pat)
-    return PoseSensor(camera, pat)
