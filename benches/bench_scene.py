@@ -34,7 +34,8 @@ from cableref.app.cell import default_cell, load_cell
 from cableref.base.clock import VirtualClock
 from cableref.sim.cell import SimCell
 from cableref.vision import Pattern, SceneSensor
-from cableref.vision.scene import build_reference, detect_features
+from cableref.vision.features import detect_features
+from cableref.vision.scene import build_reference
 
 
 def _median_ms(f: Any, frames: list[np.ndarray]) -> float:

@@ -22,12 +22,8 @@ from cableref.sim.render import render_texture
 from cableref.sim.texture import PlaneTexture, natural_texture, scene_texture
 from cableref.ui import LiveView, ghost_points
 from cableref.vision import Camera, Pattern, SceneReference, SceneSensor, make_sensor
-from cableref.vision.scene import (
-    build_reference,
-    decompose_homography,
-    distance_from_probe,
-    scene_frame,
-)
+from cableref.vision.homography import decompose_homography, distance_from_probe, scene_frame
+from cableref.vision.scene import build_reference
 
 CENTRE = np.array([0.1, 0.065, 0.0])  # where the cells' cameras look on the scene's plane
 

@@ -7,7 +7,7 @@ translation of ``probe_m`` along x of H_O and back. For a pure translation the h
 the reference view and the probe view is ``I + t n^T / d`` with ``|t|`` the length the robot
 moved (the sensor part on the platform translates by it, whichever it is), so
 ``d = probe_m / |t / d|`` and the plane's normal ``n`` come out of it
-(:func:`cableref.vision.scene.distance_from_probe`). The median over the probe frames is kept.
+(:func:`cableref.vision.homography.distance_from_probe`). The median over the probe frames is kept.
 """
 
 from __future__ import annotations
@@ -20,7 +20,8 @@ from cableref.camera.base import FrameSource
 from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.controller import Controller, move_to
 from cableref.robot.trajectory import MotionLimits
-from cableref.vision.scene import SceneReference, build_reference, distance_from_probe
+from cableref.vision.homography import distance_from_probe
+from cableref.vision.scene import SceneReference, build_reference
 from cableref.vision.sensor import ReferenceRecorder
 
 #: Frames averaged into the reference image, and measured at the probe pose.

@@ -56,13 +56,25 @@ from cableref.base.domain import SceneFeatures
 from cableref.base.errors import VisionError
 from cableref.vision._image import as_gray
 from cableref.vision.camera_model import Camera
+from cableref.vision.features import (
+    descriptor_norm,
+    detect_features,
+    feature_detector,
+    twin_fraction,
+)
+from cableref.vision.homography import (
+    back_project,
+    decompose_homography,
+    distort,
+    normalise_homography,
+    scene_frame,
+    undistort,
+)
 from cableref.vision.measurement import PoseMeasurement, pose_measurement
 from cableref.vision.pattern import Corners, Pattern
 
 F64 = NDArray[np.float64]
 
-#: Features detected per frame (ORB, SIFT) and kept in a reference.
-MAX_FEATURES = 1500
 #: Lowe's ratio: a match is kept when its nearest neighbour is clearly nearer than the second.
 RATIO = 0.8
 #: The fewest ratio-tested matches, homography inliers and tracked corners for a pose.
@@ -75,8 +87,6 @@ MIN_INLIER_FRACTION = 0.25
 #: A homography whose singular values spread more than this is degenerate for a rigid motion
 #: before a plane (a view almost edge-on, a collapse of the matches onto a line).
 MAX_CONDITION = 12.0
-#: Below this ``|t / d|`` a homography is "almost no motion" (see :func:`decompose_homography`).
-SMALL_MOTION = 0.02
 #: Homography inlier threshold (px, in undistorted pixels).
 INLIER_PX = 2.5
 #: Corners tracked per reference, and their Lucas-Kanade window and pyramid levels.
@@ -90,239 +100,6 @@ PREDICT_MAX_PX = 8.0
 #: A reference with more than this fraction of features that have a twin elsewhere in the view
 #: (a repeated texture: tiles, bricks, a printed grid) is refused: it would match one period off.
 MAX_TWIN_FRACTION = 0.2
-
-
-def feature_detector(kind: SceneFeatures) -> Any:
-    """OpenCV's detector and descriptor of ``kind``."""
-    if kind == "orb":
-        return cv2.ORB_create(  # type: ignore[attr-defined]
-            nfeatures=MAX_FEATURES, scaleFactor=1.2, nlevels=8, fastThreshold=12
-        )
-    if kind == "akaze":
-        create = getattr(cv2, "AKAZE_create", None)
-        if create is None:
-            raise VisionError(
-                f"scene features 'akaze': not in this OpenCV build ({cv2.__version__}; OpenCV 5 "
-                "moved AKAZE to opencv-contrib); use 'orb' or 'sift'"
-            )
-        return create(threshold=0.0008)
-    if kind == "sift":
-        return cv2.SIFT_create(nfeatures=MAX_FEATURES)  # type: ignore[attr-defined]
-    raise VisionError(f"scene features {kind!r}: not one of orb, akaze, sift")
-
-
-def _norm(kind: SceneFeatures) -> int:
-    return cv2.NORM_L2 if kind == "sift" else cv2.NORM_HAMMING
-
-
-def _twin_distance(kind: SceneFeatures, descriptors: NDArray[Any]) -> float:
-    """A descriptor distance below which two features are twins (the same texture twice)."""
-    if kind == "sift":
-        return 0.15 * float(np.median(np.linalg.norm(descriptors.astype(np.float64), axis=1)))
-    return 0.08 * 8 * float(descriptors.shape[1])  # Hamming: 8 % of the bits
-
-
-def detect_features(
-    gray: NDArray[np.uint8], kind: SceneFeatures, detector: Any = None
-) -> tuple[F64, NDArray[Any]]:
-    """Keypoints ``(N, 2)`` px and descriptors ``(N, D)`` of one image."""
-    det = detector if detector is not None else feature_detector(kind)
-    kps, desc = det.detectAndCompute(gray, None)
-    if desc is None or len(kps) == 0:
-        return np.zeros((0, 2)), np.zeros((0, 32), np.uint8)
-    pts = np.array([k.pt for k in kps], dtype=np.float64).reshape(-1, 2)
-    return pts, np.asarray(desc)
-
-
-def undistort(camera: Camera, pts: F64) -> F64:
-    """Normalised undistorted coordinates ``(N, 2)`` of pixels ``(N, 2)``."""
-    if len(pts) == 0:
-        return np.zeros((0, 2))
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-9)
-    und = cv2.undistortPoints(
-        pts.reshape(-1, 1, 2).astype(np.float64),
-        camera.camera_matrix,
-        camera.dist_coeffs,
-        None,
-        None,
-        None,
-        crit,
-    )
-    return np.asarray(und, dtype=np.float64).reshape(-1, 2)
-
-
-def distort(camera: Camera, m: F64) -> F64:
-    """Pixels ``(N, 2)`` of normalised coordinates ``(N, 2)`` (the camera's distortion)."""
-    pts = np.c_[m, np.ones(len(m))]
-    img, _ = cv2.projectPoints(
-        pts, np.zeros(3), np.zeros(3), camera.camera_matrix, camera.dist_coeffs
-    )
-    return np.asarray(img, dtype=np.float64).reshape(-1, 2)
-
-
-def _angle(a: F64, b: F64) -> float:
-    c = float(np.dot(a, b) / max(np.linalg.norm(a) * np.linalg.norm(b), 1e-300))
-    return math.acos(max(-1.0, min(1.0, c)))
-
-
-def rotation_angle(R: F64) -> float:
-    return math.acos(max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0)))
-
-
-@dataclass(frozen=True)
-class Decomposition:
-    """One solution of a homography ``H = R + t n^T / d`` (reference camera 1 to camera 2):
-    ``X2 = R X1 + t``; ``t_over_d`` is ``t / d``; ``normal`` the plane's unit normal in camera 1
-    (pointing away from it). ``margin`` is how much better it scored than the runner-up
-    (rad; large: unambiguous); ``n_valid`` how many solutions were physically valid."""
-
-    R: F64
-    t_over_d: F64
-    normal: F64
-    margin: float
-    n_valid: int
-
-
-def normalise_homography(H: F64, m1: F64) -> F64:
-    """``H`` scaled to unit middle singular value, with the sign that puts the reference points in
-    front of camera 2 (``(H m1)_z > 0``); ``m1`` ``(N, 2)`` normalised reference coordinates."""
-    Hn: F64 = np.asarray(H, dtype=np.float64) / float(np.linalg.svd(H, compute_uv=False)[1])
-    z = (np.c_[m1, np.ones(len(m1))] @ Hn.T)[:, 2]
-    if np.median(z) < 0:
-        Hn = -Hn
-    return Hn
-
-
-def decompose_homography(
-    H: F64,
-    m1: F64,
-    *,
-    normal: F64 | None = None,
-    R_prior: F64 | None = None,
-    t_prior: F64 | None = None,
-) -> Decomposition:
-    """The physically valid solution of the homography ``H`` (normalised coordinates: ``K = I``,
-    ``m2 ~ H m1``) nearest the priors.
-
-    Valid: every reference point (``m1``, ``(N, 2)``) is in front of camera 1 (``n . m1 > 0``);
-    this leaves two of OpenCV's four. Of those, the one whose normal is nearest ``normal`` (the
-    known plane); and with ``R_prior`` (a known or the last rotation) and ``t_prior`` (the last
-    ``t / d``) the one nearest them too (continuity). With no prior at all, the one facing
-    camera 1 most squarely. Raises VisionError when no solution is valid."""
-    Hn = normalise_homography(H, m1)
-    n_sol, Rs, ts, ns = cv2.decomposeHomographyMat(Hn, np.eye(3))
-    rays = np.c_[m1, np.ones(len(m1))]
-    cands: list[tuple[float, F64, F64, F64]] = []
-    for i in range(int(n_sol)):
-        n = np.asarray(ns[i], dtype=np.float64).reshape(3)
-        if not np.linalg.norm(n) > 1e-9:  # a pure rotation: the plane is not seen
-            n = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, np.float64)
-        R = np.asarray(Rs[i], dtype=np.float64)
-        t = np.asarray(ts[i], dtype=np.float64).reshape(3)
-        front = rays @ n
-        # the points in front of camera 1 (allowing a stray outlier); with no translation to
-        # speak of, the normal is undetermined and every solution is the same motion
-        if np.mean(front > 0) < 0.95 and np.linalg.norm(t) > 1e-3:
-            continue
-        score = 0.0
-        if normal is not None:
-            score += _angle(n, np.asarray(normal, dtype=np.float64))
-        if R_prior is not None:
-            score += rotation_angle(R @ np.asarray(R_prior, dtype=np.float64).T)
-        if t_prior is not None:
-            score += float(np.linalg.norm(t - np.asarray(t_prior, dtype=np.float64)))
-        if normal is None and R_prior is None and t_prior is None:
-            score = _angle(n, np.array([0.0, 0.0, 1.0]))
-        cands.append((score, R, t, n))
-    if not cands:
-        # Almost no motion (|t/d| at the noise floor): the normal is noise and may fail the
-        # visibility test, yet every solution is nearly the same motion; the priors pick one and
-        # the refinement on the tracked corners does the rest.
-        small = [i for i in range(int(n_sol)) if np.linalg.norm(ts[i]) < SMALL_MOTION]
-        for i in small:
-            R = np.asarray(Rs[i], dtype=np.float64)
-            t = np.asarray(ts[i], dtype=np.float64).reshape(3)
-            n = np.asarray(normal if normal is not None else [0.0, 0.0, 1.0], dtype=np.float64)
-            score = 0.0 if R_prior is None else rotation_angle(R @ np.asarray(R_prior).T)
-            cands.append((score + float(np.linalg.norm(t)), R, t, n))
-    if not cands:
-        raise VisionError("homography: no physically valid decomposition (points behind a camera)")
-    cands.sort(key=lambda c: c[0])
-    # solutions that are one and the same (t parallel to n) are no ambiguity
-    distinct = [
-        c
-        for c in cands[1:]
-        if rotation_angle(c[1] @ cands[0][1].T) > 1e-6 or _angle(c[3], cands[0][3]) > 1e-6
-    ]
-    margin = distinct[0][0] - cands[0][0] if distinct else math.inf
-    s, R, t, n = cands[0]
-    return Decomposition(
-        R=R, t_over_d=t, normal=n / np.linalg.norm(n), margin=margin, n_valid=len(cands)
-    )
-
-
-def distance_from_probe(H: F64, m1: F64, probe_length_m: float) -> tuple[float, F64, Decomposition]:
-    """The plane's distance ``d`` (m) and normal at the reference view, from the homography of a
-    probe move: the sensor part on the platform translated by ``probe_length_m`` (the robot
-    knows how far it moved), without rotating. The solution is the one whose rotation is nearest
-    the identity; ``|t / d|`` then gives ``d = L / |t / d|``."""
-    if not (math.isfinite(probe_length_m) and probe_length_m > 0):
-        raise VisionError(f"probe length: must be > 0 m, got {probe_length_m}")
-    dec = decompose_homography(H, m1, R_prior=np.eye(3))
-    k = float(np.linalg.norm(dec.t_over_d))
-    if k < 1e-4:
-        raise VisionError(
-            "probe move: the view did not change (|t/d| below 1e-4); is the platform moving?"
-        )
-    return probe_length_m / k, dec.normal, dec
-
-
-def scene_frame(normal: F64, distance: float) -> F64:
-    """``T_cs`` (scene to reference camera) of the plane ``n . X = d`` (see the module)."""
-    n = np.asarray(normal, dtype=np.float64) / np.linalg.norm(normal)
-    if n[2] <= 0.05:
-        raise VisionError(
-            f"scene plane: its normal {n.round(3).tolist()} does not face the camera (the optical "
-            "axis must meet the plane in front of it)"
-        )
-    x = np.array([1.0, 0.0, 0.0]) - n[0] * n
-    x /= np.linalg.norm(x)
-    y = np.cross(n, x)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, y, n])
-    T[:3, 3] = np.array([0.0, 0.0, distance / n[2]])
-    return T
-
-
-def back_project(m: F64, normal: F64, distance: float, T_cs: F64) -> F64:
-    """Scene-frame points ``(N, 3)`` of normalised reference coordinates on the plane."""
-    rays = np.c_[m, np.ones(len(m))]
-    s = distance / (rays @ normal)
-    X = rays * s[:, None]
-    return np.asarray((X - T_cs[:3, 3]) @ T_cs[:3, :3], dtype=np.float64)
-
-
-def twin_fraction(kind: SceneFeatures, keypoints: F64, descriptors: NDArray[Any]) -> float:
-    """The fraction of features with a twin elsewhere in the same view (a descriptor nearer
-    than :func:`_twin_distance`, more than 10 px away): about 0 for a natural texture, large for
-    a repeated one."""
-    n = len(keypoints)
-    if n < 2:
-        return 0.0
-    bf = cv2.BFMatcher(_norm(kind))
-    knn = bf.knnMatch(descriptors, descriptors, k=min(4, n))
-    limit = _twin_distance(kind, descriptors)
-    twins = 0
-    for i, ms in enumerate(knn):
-        for m in ms:
-            if m.trainIdx == i:
-                continue
-            if np.linalg.norm(keypoints[m.trainIdx] - keypoints[i]) < 10.0:
-                continue  # the same spot at another scale
-            if m.distance < limit:
-                twins += 1
-            break
-    return twins / n
 
 
 def _b64(a: NDArray[Any]) -> str:
@@ -573,7 +350,7 @@ class SceneSensor:
         self.tracking = tracking
         self.features: SceneFeatures = self.pattern.features or "orb"
         self._detector = feature_detector(self.features)
-        self._matcher = cv2.BFMatcher(_norm(self.features))
+        self._matcher = cv2.BFMatcher(descriptor_norm(self.features))
         self.reference = None if reference is None else reference.bind(camera)
         self._last_T: F64 | None = None
         self.last_corners: Corners | None = None
