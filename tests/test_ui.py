@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import re
 import signal
@@ -161,6 +162,62 @@ def test_loopback_by_default_needs_no_token() -> None:
         assert page.status_code == 200 and "HALT" in page.text
         js = httpx.get(srv.url + "static/live.js", timeout=10.0)
         assert js.status_code == 200 and "EventSource" in js.text
+
+
+def test_a_foreign_host_header_is_refused_against_dns_rebinding() -> None:
+    # A page of evil.example whose name is rebound to 127.0.0.1 sends Host: evil.example: it
+    # must read nothing and press nothing, though loopback needs no token.
+    view = LiveView()
+    ctl = CountingController()
+    view.controller = ctl  # type: ignore[assignment]
+    with LiveServer(view, port=0, linger_s=0.0) as srv:
+        srv.start()
+        base = f"http://127.0.0.1:{srv.port}/"
+        evil = {"Host": f"evil.example:{srv.port}"}
+        for path in ("", "api/state", "events", "stream.mjpg", "snapshot.jpg"):
+            r = httpx.get(base + path, headers=evil, timeout=10.0)
+            assert r.status_code == 421 and "evil.example" in r.text, path
+        r = httpx.post(base + "api/halt", headers={**evil, "X-Cableref-Halt": "1"}, timeout=10.0)
+        assert r.status_code == 421 and ctl.halts == 0 and not view.stop.requested
+        # the names and addresses it is reached by are served
+        for host in (f"localhost:{srv.port}", f"127.0.0.1:{srv.port}", "LOCALHOST"):
+            r = httpx.get(base + "api/state", headers={"Host": host}, timeout=10.0)
+            assert r.status_code == 200, host
+
+
+def test_the_streams_are_bounded_with_a_clear_refusal() -> None:
+    from cableref.ui.server import MAX_EVENT_CLIENTS, MAX_STREAM_CLIENTS
+
+    view = LiveView()
+    with (
+        LiveServer(view, port=0, linger_s=0.0) as srv,
+        httpx.Client(timeout=10.0) as client,
+        contextlib.ExitStack() as open_streams,
+    ):
+        srv.start()
+        base = f"http://127.0.0.1:{srv.port}/"
+
+        def hold(path: str) -> httpx.Response:
+            return open_streams.enter_context(client.stream("GET", base + path))
+
+        pages = [hold("events") for _ in range(MAX_EVENT_CLIENTS)]
+        assert all(r.status_code == 200 for r in pages)
+        extra = httpx.get(base + "events", timeout=10.0)
+        assert extra.status_code == 503 and "event streams" in extra.text
+        cams = [hold("stream.mjpg") for _ in range(MAX_STREAM_CLIENTS)]
+        assert all(r.status_code == 200 for r in cams)
+        extra = httpx.get(base + "stream.mjpg", timeout=10.0)
+        assert extra.status_code == 503 and "camera streams" in extra.text
+        # the page itself and the state are still served, and a page closed gives its slot back
+        assert httpx.get(base + "api/state", timeout=10.0).status_code == 200
+        pages[0].close()
+        deadline = time.monotonic() + 10.0
+        while True:
+            with httpx.stream("GET", base + "events", timeout=10.0) as again:
+                if again.status_code == 200:
+                    break
+            assert time.monotonic() < deadline, "the closed page's slot never came back"
+            time.sleep(0.1)
 
 
 def test_another_address_needs_the_token_and_refuses_without_it() -> None:

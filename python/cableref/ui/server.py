@@ -14,13 +14,19 @@ Endpoints (all of them behind the token when there is one):
 Security: the server binds ``127.0.0.1`` unless told otherwise. On any other address a random
 token is made, printed in the page's URL, and every request must carry it (``?token=``, the header
 ``X-Cableref-Token`` or ``Authorization: Bearer``); without it the answer is 401 and nothing
-changes. The page has no command that moves the robot.
+changes. Every request's ``Host`` must name this server (:class:`HostGuard`): an IP address, or a
+name it may be reached by (``localhost``, this machine's name, the bound name); any other is 421,
+so a web page that rebinds its own domain name to 127.0.0.1 (DNS rebinding) reads nothing and
+cannot press HALT. The streams are bounded (:data:`MAX_EVENT_CLIENTS` server-sent-event clients,
+:data:`MAX_STREAM_CLIENTS` camera streams): one more is refused with 503 and says why. The page
+has no command that moves the robot.
 """
 
 from __future__ import annotations
 
 import asyncio
 import hmac
+import ipaddress
 import json
 import secrets
 import socket
@@ -45,6 +51,10 @@ DEFAULT_HOST = "127.0.0.1"
 _POLL_S = 0.05  # how often a stream looks for a newer state or frame
 _HEARTBEAT_S = 5.0
 _BOUNDARY = "cablerefframe"
+#: The most server-sent-event clients (pages) and camera streams served at once: viewers must not
+#: take the measurement's CPU or the process's file descriptors.
+MAX_EVENT_CLIENTS = 16
+MAX_STREAM_CLIENTS = 4
 
 
 class LiveViewError(CablerefError):
@@ -90,8 +100,126 @@ class TokenGuard:
         await self.app(scope, receive, send)
 
 
-def create_app(view: LiveView, token: str | None = None) -> ASGIApp:
-    """The ASGI app of ``view``; with ``token``, every request must carry it."""
+def _host_name(value: str) -> str:
+    """The host of a ``Host`` header, without its port and brackets, lower case."""
+    v = value.strip().lower()
+    if v.startswith("["):  # [::1]:8080
+        return v[1 : v.find("]")] if "]" in v else v
+    return v.rsplit(":", 1)[0] if v.count(":") == 1 else v
+
+
+def _is_ip(host: str) -> bool:
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        return False
+    return True
+
+
+def allowed_host_names(bound: str) -> frozenset[str]:
+    """The names (besides IP addresses) a server bound to ``bound`` may be reached by."""
+    names = {"localhost", "localhost.localdomain"}
+    for name in (socket.gethostname(), socket.getfqdn()):
+        if name:
+            names.add(name.lower())
+    if bound and not _is_ip(bound):
+        names.add(bound.lower())
+    return frozenset(names)
+
+
+class HostGuard:
+    """ASGI middleware: 421 for a request whose ``Host`` names another server (DNS rebinding:
+    a page of another domain that resolves to this address), 400 for one without a Host.
+
+    An IP address in ``Host`` is accepted (a rebinding needs a domain name); a name must be one
+    of ``names``."""
+
+    def __init__(self, app: ASGIApp, names: frozenset[str]) -> None:
+        self.app = app
+        self.names = names
+
+    def allows(self, host_header: str | None) -> bool:
+        if host_header is None:
+            return False
+        host = _host_name(host_header)
+        return _is_ip(host) or host in self.names
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http":
+            host = next(
+                (v.decode("latin-1") for k, v in scope.get("headers", []) if k == b"host"), None
+            )
+            if not self.allows(host):
+                code = 400 if host is None else 421
+                resp = PlainTextResponse(
+                    f"{code}: this live view answers only requests to its own address "
+                    f"(Host {host!r} names another server)\n"
+                    if host is not None
+                    else "400: a request without a Host header\n",
+                    status_code=code,
+                )
+                await resp(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
+class _Slots:
+    """A bounded count of open streams of one kind (the app's event loop is one thread)."""
+
+    def __init__(self, limit: int, what: str) -> None:
+        self.limit = limit
+        self.what = what
+        self.used = 0
+
+    def refusal(self) -> Response | None:
+        if self.used < self.limit:
+            return None
+        return PlainTextResponse(
+            f"503: {self.used} {self.what} are open already, the most this live view serves; "
+            "close one and reload\n",
+            status_code=503,
+            headers={"Retry-After": "5"},
+        )
+
+
+class _Held:
+    """The body of one open stream, holding its slot until the stream ends however it ends:
+    exhausted, closed (the client went away, the server closes) or never started and dropped."""
+
+    def __init__(self, slots: _Slots, body: AsyncIterator[Any]) -> None:
+        self._slots = slots
+        self._body = body
+        self._held = True
+        slots.used += 1
+
+    def _release(self) -> None:
+        if self._held:
+            self._held = False
+            self._slots.used -= 1
+
+    def __aiter__(self) -> _Held:
+        return self
+
+    async def __anext__(self) -> Any:
+        try:
+            return await self._body.__anext__()
+        except BaseException:
+            self._release()
+            raise
+
+    async def aclose(self) -> None:
+        self._release()
+        aclose = getattr(self._body, "aclose", None)
+        if aclose is not None:
+            await aclose()
+
+    def __del__(self) -> None:
+        self._release()
+
+
+def create_app(view: LiveView, token: str | None = None, *, host: str = DEFAULT_HOST) -> ASGIApp:
+    """The ASGI app of ``view`` bound to ``host``; with ``token``, every request must carry it.
+    Requests naming another server in ``Host`` are refused (:class:`HostGuard`)."""
     page = _static("index.html")
     script = _static("live.js")
     style = _static("live.css")
@@ -110,7 +238,14 @@ def create_app(view: LiveView, token: str | None = None) -> ASGIApp:
         version, st = view.snapshot()
         return JSONResponse({**st, "version": version}, headers=no_cache)
 
+    event_slots = _Slots(MAX_EVENT_CLIENTS, "live pages (event streams)")
+    stream_slots = _Slots(MAX_STREAM_CLIENTS, "camera streams")
+
     async def events(request: Request) -> Response:
+        refused = event_slots.refusal()
+        if refused is not None:
+            return refused
+
         async def gen() -> AsyncIterator[str]:
             sent = -1
             last = time.monotonic()
@@ -133,12 +268,16 @@ def create_app(view: LiveView, token: str | None = None) -> ASGIApp:
                 yield f"data: {json.dumps({**st, 'version': version})}\n\n"
 
         return StreamingResponse(
-            gen(),
+            _Held(event_slots, gen()),
             media_type="text/event-stream",
             headers={**no_cache, "X-Accel-Buffering": "no"},
         )
 
     async def stream(request: Request) -> Response:
+        refused = stream_slots.refusal()
+        if refused is not None:
+            return refused
+
         async def gen() -> AsyncIterator[bytes]:
             view.viewer(+1)
             try:
@@ -160,7 +299,7 @@ def create_app(view: LiveView, token: str | None = None) -> ASGIApp:
                 view.viewer(-1)
 
         return StreamingResponse(
-            gen(),
+            _Held(stream_slots, gen()),
             media_type=f"multipart/x-mixed-replace; boundary={_BOUNDARY}",
             headers=no_cache,
         )
@@ -198,7 +337,7 @@ def create_app(view: LiveView, token: str | None = None) -> ASGIApp:
             Route("/api/halt", halt, methods=["POST"]),
         ]
     )
-    return TokenGuard(app, token)
+    return HostGuard(TokenGuard(app, token), allowed_host_names(host))
 
 
 class LiveServer:
@@ -231,7 +370,7 @@ class LiveServer:
         import uvicorn
 
         config = uvicorn.Config(
-            create_app(self.view, self.token),
+            create_app(self.view, self.token, host=self.host),
             host=self.host,
             port=self._requested_port,
             log_level="warning",
@@ -289,4 +428,14 @@ def _token() -> str:
     return secrets.token_urlsafe(18)
 
 
-__all__ = ["DEFAULT_HOST", "LiveServer", "LiveViewError", "TokenGuard", "create_app"]
+__all__ = [
+    "DEFAULT_HOST",
+    "MAX_EVENT_CLIENTS",
+    "MAX_STREAM_CLIENTS",
+    "HostGuard",
+    "LiveServer",
+    "LiveViewError",
+    "TokenGuard",
+    "allowed_host_names",
+    "create_app",
+]
