@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from cableref.app.cell import default_cell, load_cell
-from cableref.app.demo import run_demo
+from cableref.app.demo import DemoOptions, run_demo
 from cableref.reports import TIME_PHASES
 
 
@@ -36,12 +36,14 @@ def one_config(preset: str, quick: bool, seeds: int, fast: bool) -> dict[str, An
         for seed in range(seeds):
             out = Path(tmp) / f"run{seed}"
             s = run_demo(
-                "homing",
-                seed=seed,
-                out=out,
-                fast=fast,
-                quick_measure=quick,
-                camera_preset=None if preset == "default" else preset,
+                DemoOptions(
+                    "homing",
+                    seed=seed,
+                    out=out,
+                    fast=fast,
+                    quick_measure=quick,
+                    camera_preset=None if preset == "default" else preset,
+                )
             )
             converged += bool(s["converged"])
             js = json.loads((out / "summary.json").read_text(encoding="utf-8"))

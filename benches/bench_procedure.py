@@ -28,21 +28,23 @@ Task = tuple[str, str, int, bool, list[float] | None, str | None, str | None, fl
 
 
 def one(args: Task) -> dict[str, Any]:
-    from cableref.app.demo import run_demo
+    from cableref.app.demo import DemoOptions, run_demo
 
     scenario, strategy, seed, quick, rog, preset, pattern, occlusion = args
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
         s = run_demo(
-            scenario,
-            seed=seed,
-            strategy=strategy,
-            out=d,
-            quick_measure=quick,
-            rog_error_deg=rog,
-            camera_preset=preset,
-            pattern=pattern,
-            occlusion_fraction=occlusion,
+            DemoOptions(
+                scenario,
+                seed=seed,
+                strategy=strategy,
+                out=d,
+                quick_measure=quick,
+                rog_error_deg=rog,
+                camera_preset=preset,
+                pattern=pattern,
+                occlusion_fraction=occlusion,
+            )
         )
         s["wall_s"] = time.perf_counter() - t0
     return s

@@ -58,22 +58,24 @@ def latency(cell: Path, preset: str) -> dict[str, Any]:
 
 
 def one(task: Task) -> dict[str, Any]:
-    from cableref.app.demo import run_demo
+    from cableref.app.demo import DemoOptions, run_demo
 
     cell, preset, seed, strategy, mode = task
     still = mode != "stamped"
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
         s = run_demo(
-            "homing",
-            cell_file=cell,
-            seed=seed,
-            strategy=strategy,
-            out=d,
-            quick_measure=True,
-            camera_preset=preset,
-            settle="still" if still else None,
-            capture_stamps=False if still else None,
+            DemoOptions(
+                "homing",
+                cell_file=cell,
+                seed=seed,
+                strategy=strategy,
+                out=d,
+                quick_measure=True,
+                camera_preset=preset,
+                settle="still" if still else None,
+                capture_stamps=False if still else None,
+            )
         )
         s["wall_s"] = time.perf_counter() - t0
     s["mode"] = mode

@@ -28,16 +28,7 @@ def fast_cfg(path: Path = HOMING, tmp: Path | None = None, **proc: object):  # t
 
 
 def record(rt: CellRuntime, name: str = "home") -> Target:
-    return record_target(
-        name,
-        rt.source,
-        rt.sensor,
-        rt.clock,
-        rt.controller,
-        proc=rt.config.procedure,
-        mounting=rt.config.mounting,
-        limits=rt.config.limits,
-    )
+    return record_target(name, rt.rig)
 
 
 def reference(rt: CellRuntime, target: Target, tmp: Path, R_og: object = None):  # type: ignore[no-untyped-def]

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cableref.app.cell import load_cell
-from cableref.app.demo import eq16_norms, run_demo
+from cableref.app.demo import DemoOptions, eq16_norms, run_demo
 from cableref.app.repeatability import measure_repeatability
 from cableref.base.clock import VirtualClock
 from cableref.base.errors import ConfigError
@@ -128,7 +128,9 @@ def test_vibration_after_a_move_dies_out_within_settle() -> None:
 @pytest.mark.parametrize("quick", [False, True], ids=["fixed-settle", "timestamps"])
 def test_homing_with_the_paper_camera(quick: bool) -> None:
     with tempfile.TemporaryDirectory() as d:
-        s = run_demo("homing", seed=0, out=d, camera_preset="paper", quick_measure=quick)
+        s = run_demo(
+            DemoOptions("homing", seed=0, out=d, camera_preset="paper", quick_measure=quick)
+        )
     assert s["camera_preset"] == "paper"
     assert s["status"] == "converged", s["message"]
     assert s["iterations"] <= 15

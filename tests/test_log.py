@@ -24,18 +24,20 @@ def test_every_event_has_its_fields() -> None:
 
 
 def test_a_simulated_run_logs_by_the_schema(tmp_path: Path) -> None:
-    from cableref.app.demo import run_demo
+    from cableref.app.demo import DemoOptions, run_demo
 
     # a small drift keeps it short: the demo's events around one or two corrections, with the
     # R_og estimate's probe moves before them
     run_demo(
-        "homing",
-        cell_file=HOMING,
-        seed=3,
-        out=tmp_path,
-        drift_mm=[0, 0, 0.5],
-        drift_deg=[0, 0, 0.02],
-        estimate_rog=True,
+        DemoOptions(
+            "homing",
+            cell_file=HOMING,
+            seed=3,
+            out=tmp_path,
+            drift_mm=[0, 0, 0.5],
+            drift_deg=[0, 0, 0.02],
+            estimate_rog=True,
+        )
     )
     recs = read_log(tmp_path / "log.jsonl")
     events = [check_record(r) for r in recs]  # every record, read back, against the schema

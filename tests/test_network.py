@@ -45,13 +45,13 @@ def short_cell(tmp_path: Path, scenario: str) -> Path:
 
 
 def test_network_homing_demo_converges_like_the_in_process_one(tmp_path: Path) -> None:
-    from cableref.app.demo import run_demo
+    from cableref.app.demo import DemoOptions, run_demo
 
     cell = short_cell(tmp_path, "homing")
     t0 = time.monotonic()
-    net = run_demo("homing", cell_file=cell, network=True, out=tmp_path / "net")
+    net = run_demo(DemoOptions("homing", cell_file=cell, network=True, out=tmp_path / "net"))
     wall = time.monotonic() - t0
-    local = run_demo("homing", cell_file=cell, fast=True, out=tmp_path / "local")
+    local = run_demo(DemoOptions("homing", cell_file=cell, fast=True, out=tmp_path / "local"))
     assert set(net) == set(local)
     assert net["converged"], net["message"]
     assert net["status"] == "converged" and net["iterations"] >= 1
@@ -67,10 +67,12 @@ def test_network_homing_demo_converges_like_the_in_process_one(tmp_path: Path) -
 
 
 def test_network_facade_demo_in_cables_mode(tmp_path: Path) -> None:
-    from cableref.app.demo import run_demo
+    from cableref.app.demo import DemoOptions, run_demo
 
     cell = short_cell(tmp_path, "facade")
-    s = run_demo("facade", cell_file=cell, network=True, ads_mode="cables", out=tmp_path / "f")
+    s = run_demo(
+        DemoOptions("facade", cell_file=cell, network=True, ads_mode="cables", out=tmp_path / "f")
+    )
     assert s["converged"], s["message"]
     assert np.linalg.norm(s["error_after"]["position_mm"]) < 0.2
 

@@ -154,9 +154,9 @@ def test_rog_error_of_five_degrees(tmp_path: Path) -> None:
 
 
 def test_facade_converges(tmp_path: Path) -> None:
-    from cableref.app.demo import run_demo
+    from cableref.app.demo import DemoOptions, run_demo
 
-    s = run_demo("facade", seed=3, out=tmp_path)
+    s = run_demo(DemoOptions("facade", seed=3, out=tmp_path))
     assert s["converged"], s
     assert np.linalg.norm(s["error_before"]["position_mm"]) > 5.0
     assert np.linalg.norm(s["error_after"]["position_mm"]) < 0.3

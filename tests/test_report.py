@@ -367,10 +367,14 @@ def test_cli_report(tmp_path: Path) -> None:
 
 
 def test_demo_writes_its_report(tmp_path: Path) -> None:
-    from cableref.app.demo import run_demo
+    from cableref.app.demo import DemoOptions, run_demo
 
     # a small drift: one correction, so that the test stays fast
-    s = run_demo("homing", seed=3, out=tmp_path / "demo", drift_mm=[0, 0, 0.5], drift_deg=[0, 0, 0])
+    s = run_demo(
+        DemoOptions(
+            "homing", seed=3, out=tmp_path / "demo", drift_mm=[0, 0, 0.5], drift_deg=[0, 0, 0]
+        )
+    )
     report = Path(s["report"])
     assert report == tmp_path / "demo" / "report.html" and report.is_file()
     _check_png(tmp_path / "demo" / "convergence.png")

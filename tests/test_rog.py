@@ -12,10 +12,11 @@ import pytest
 
 import cableref as cr
 from cableref.app.cell import CellConfig, load_cell
-from cableref.app.demo import run_demo
+from cableref.app.demo import DemoOptions, run_demo
 from cableref.base.clock import VirtualClock
 from cableref.base.errors import ProcedureError, TrajectoryError
 from cableref.procedure.controller import move_to
+from cableref.procedure.rig import Rig
 from cableref.procedure.rog import estimate_rog, kabsch
 from cableref.robot.rotation import angle_between, exp, matrix_from_euler
 from cableref.sim.cell import SimCell
@@ -54,19 +55,21 @@ def installed_cell(cfg: CellConfig) -> tuple[SimCell, VirtualClock]:
     return cell, clock
 
 
+def rig_of(cfg: CellConfig, cell: SimCell, clock: VirtualClock, **kw: Any) -> Rig:
+    """The simulated cell's rig (``kw``: fields instead of the cell's)."""
+    parts: dict[str, Any] = {
+        "proc": cfg.procedure,
+        "limits": cfg.limits,
+        "mounting": cfg.mounting,
+        **kw,
+    }
+    return Rig(cell.controller, cell.camera, PoseSensor(cfg.camera, cfg.pattern), clock, **parts)
+
+
 def run_estimate(cfg: CellConfig, **kw: Any) -> tuple[SimCell, Any, np.ndarray]:
     cell, clock = installed_cell(cfg)
     start = cell.controller.commanded_pose()
-    est = estimate_rog(
-        cell.controller,
-        cell.camera,
-        PoseSensor(cfg.camera, cfg.pattern),
-        clock,
-        proc=cfg.procedure,
-        limits=cfg.limits,
-        mounting=cfg.mounting,
-        **kw,
-    )
+    est = estimate_rog(rig_of(cfg, cell, clock), **kw)
     return cell, est, start
 
 
@@ -181,17 +184,10 @@ def test_bad_input_refused_before_moving(kw: dict[str, Any], match: str) -> None
     cfg = cell_config("homing")
     clock = VirtualClock()
     cell = SimCell(cfg, clock)
-    args: dict[str, Any] = {"mounting": cfg.mounting, **kw}
+    kw = dict(kw)
+    mounting = {k: kw.pop(k) for k in ("mounting",) if k in kw}
     with pytest.raises(cr.CablerefError, match=match):
-        estimate_rog(
-            cell.controller,
-            cell.camera,
-            PoseSensor(cfg.camera, cfg.pattern),
-            clock,
-            proc=cfg.procedure,
-            limits=cfg.limits,
-            **args,
-        )
+        estimate_rog(rig_of(cfg, cell, clock, **mounting), **kw)
     assert cell.controller.moves == 0 and cell.camera.frames == 0
 
 
@@ -210,15 +206,7 @@ def test_refused_probe_returns_to_start(monkeypatch: pytest.MonkeyPatch) -> None
 
     monkeypatch.setattr(cell.controller, "move_along", move_along)
     with pytest.raises(ProcedureError, match=r"probe \+y"):
-        estimate_rog(
-            cell.controller,
-            cell.camera,
-            PoseSensor(cfg.camera, cfg.pattern),
-            clock,
-            proc=cfg.procedure,
-            limits=cfg.limits,
-            mounting=cfg.mounting,
-        )
+        estimate_rog(rig_of(cfg, cell, clock))
     np.testing.assert_allclose(cell.controller.commanded_pose(), start, atol=1e-12)
 
 
@@ -233,11 +221,13 @@ def test_demo_with_estimated_rog_converges(tmp_path: Path) -> None:
     assert load_cell(cell_file).procedure.window_s == 0.5
 
     s = run_demo(
-        "homing",
-        cell_file=cell_file,
-        rog_error_deg=list(ROG_ERROR["homing"]),
-        estimate_rog=True,
-        out=tmp_path / "run",
+        DemoOptions(
+            "homing",
+            cell_file=cell_file,
+            rog_error_deg=list(ROG_ERROR["homing"]),
+            estimate_rog=True,
+            out=tmp_path / "run",
+        )
     )
     assert s["converged"], s
     assert s["rog_estimate_error_deg"] < 0.5

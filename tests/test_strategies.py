@@ -13,7 +13,7 @@ import pytest
 import cableref as cr
 from _procedure_common import HOMING, drifted, fast_cfg, reference
 from cableref import _core
-from cableref.app.demo import run_demo
+from cableref.app.demo import DemoOptions, run_demo
 from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.correction import CorrectionParams, Strategy, measurement_noise
 from cableref.procedure.log import read_log
@@ -32,7 +32,14 @@ def test_jacobian_with_rog_sixty_degrees_off(tmp_path: Path, axis: int) -> None:
     rog = [0.0, 0.0, 0.0]
     rog[axis] = 60.0
     s = run_demo(
-        "homing", seed=3, strategy="jacobian", rog_error_deg=rog, quick_measure=True, out=tmp_path
+        DemoOptions(
+            "homing",
+            seed=3,
+            strategy="jacobian",
+            rog_error_deg=rog,
+            quick_measure=True,
+            out=tmp_path,
+        )
     )
     assert s["converged"], s["message"]
     assert s["iterations"] <= 8
@@ -64,12 +71,14 @@ def test_jacobian_with_the_paper_camera(tmp_path: Path) -> None:
     # Seed 3 with the paper's noisy wireless camera (and vibration): a rank-one update from the
     # small, noisy last moves used to corrupt the sensitivity and make this run diverge.
     s = run_demo(
-        "homing",
-        seed=3,
-        strategy="jacobian",
-        camera_preset="paper",
-        quick_measure=True,
-        out=tmp_path,
+        DemoOptions(
+            "homing",
+            seed=3,
+            strategy="jacobian",
+            camera_preset="paper",
+            quick_measure=True,
+            out=tmp_path,
+        )
     )
     assert s["converged"], s["message"]
     assert s["iterations"] <= 8
@@ -83,7 +92,9 @@ def test_jacobian_with_the_paper_camera(tmp_path: Path) -> None:
 
 def test_geodesic_and_jacobian_need_fewer_iterations(tmp_path: Path) -> None:
     runs = {
-        st: run_demo("homing", seed=1, strategy=st, quick_measure=True, out=tmp_path / st)
+        st: run_demo(
+            DemoOptions("homing", seed=1, strategy=st, quick_measure=True, out=tmp_path / st)
+        )
         for st in ("paper", "geodesic", "jacobian")
     }
     for st, s in runs.items():
@@ -102,8 +113,10 @@ def test_geodesic_and_jacobian_need_fewer_iterations(tmp_path: Path) -> None:
 
 
 def test_quick_measure_waits_for_fresh_frames_only(tmp_path: Path) -> None:
-    fixed = run_demo("homing", seed=2, strategy="jacobian", out=tmp_path / "fixed")
-    quick = run_demo("homing", seed=2, strategy="jacobian", quick_measure=True, out=tmp_path / "q")
+    fixed = run_demo(DemoOptions("homing", seed=2, strategy="jacobian", out=tmp_path / "fixed"))
+    quick = run_demo(
+        DemoOptions("homing", seed=2, strategy="jacobian", quick_measure=True, out=tmp_path / "q")
+    )
     assert fixed["converged"] and quick["converged"]
     assert quick["sim_time_s"] < 0.6 * fixed["sim_time_s"]
     recs = read_log(tmp_path / "q" / "log.jsonl")
@@ -239,7 +252,9 @@ def test_demo_keeps_the_cells_strategy(tmp_path: Path) -> None:
     cell = tmp_path / "cell.toml"
     text = HOMING.read_text().replace('"../robots/', f'"{HOMING.parents[1]}/robots/')
     cell.write_text(text.replace('strategy = "paper"', 'strategy = "geodesic"'))
-    s = run_demo("homing", cell_file=cell, seed=1, quick_measure=True, out=tmp_path / "run")
+    s = run_demo(
+        DemoOptions("homing", cell_file=cell, seed=1, quick_measure=True, out=tmp_path / "run")
+    )
     assert s["strategy"] == "geodesic" and s["converged"]
     with pytest.raises(cr.CablerefError, match="--strategy"):
-        run_demo("homing", cell_file=cell, strategy="newton", out=tmp_path / "bad")
+        run_demo(DemoOptions("homing", cell_file=cell, strategy="newton", out=tmp_path / "bad"))

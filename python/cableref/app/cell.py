@@ -16,14 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from cableref.base.arrays import F64
-from cableref.base.domain import (
-    CONTROLLER_KINDS,
-    MOUNTINGS,
-    SETTLE_MODES,
-    STRATEGIES,
-    ControllerKind,
-    Mounting,
-)
+from cableref.base.domain import CONTROLLER_KINDS, MOUNTINGS, ControllerKind, Mounting
 from cableref.base.errors import CablerefError, ConfigError
 from cableref.base.files import atomic_write_text, loads_toml, read_input_text
 from cableref.procedure.config import ProcedureConfig
@@ -85,21 +78,15 @@ class CellConfig:
         fixed settle (unless ``settle`` says otherwise), and windows ended once the standard
         error is a quarter of the thresholds; ``settle``: the settle mode (``--settle``), None
         keeps the file's (or quick_measure's)."""
+        check = ProcedureConfig.checked  # the option named in an error, not the field
         proc = self.procedure
         if strategy is not None:
-            if strategy not in STRATEGIES:
-                raise ConfigError(
-                    f"--strategy: unknown strategy {strategy!r} (have: {', '.join(STRATEGIES)})"
-                )
-            proc = replace(proc, strategy=strategy)
-        if settle is not None and settle not in SETTLE_MODES:
-            raise ConfigError(
-                f"--settle: unknown settle mode {settle!r} (have: {', '.join(SETTLE_MODES)})"
-            )
+            proc = replace(proc, strategy=check("strategy", strategy, "--strategy"))
+        mode = None if settle is None else check("settle_mode", settle, "--settle")
         if quick_measure:
             proc = replace(proc, settle_mode="timestamps", early_stop_fraction=0.25)
-        if settle is not None:
-            proc = replace(proc, settle_mode=settle)
+        if mode is not None:
+            proc = replace(proc, settle_mode=mode)
         return replace(self, procedure=proc)
 
 
@@ -111,26 +98,11 @@ def default_cell(name: str) -> Path:
     return p
 
 
-#: Upper (and, for the motion limits, lower) bounds of every duration, rate and count a cell
-#: takes: far beyond any real cell, near enough that no accepted value makes a run hang, spin or
-#: exhaust memory (``settle_s = 1e308``, ``fps = 1e6`` and ``window_s = 1e9`` did). A motion
-#: limit near zero is a move that never ends, hence the lower bounds there.
-PROCEDURE_BOUNDS: dict[str, tuple[float, float]] = {
-    "settle_s": (0.0, 600.0),
-    "window_s": (0.0, 600.0),
-    "min_frames": (1, 10_000),
-    "max_iterations": (1, 1000),
-    "timeout_s": (0.0, 86_400.0),
-    "divergence_iterations": (1, 1000),
-    "stall_iterations": (1, 1000),
-    "min_move_s": (0.0, 600.0),
-    "frame_timeout_s": (0.0, 600.0),
-    "vibration_settle_s": (0.0, 600.0),
-    "still_frames": (2, 1000),
-    "still_timeout_s": (0.0, 600.0),
-    "max_total_correction_mm": (0.0, 10_000.0),
-    "max_total_correction_deg": (0.0, 180.0),
-}
+#: Upper (and, for the motion limits, lower) bounds of every duration, rate and count of
+#: ``[sim]`` and ``[limits]`` (``[procedure]``'s are :class:`ProcedureConfig`'s own): far beyond
+#: any real cell, near enough that no accepted value makes a run hang, spin or exhaust memory
+#: (``fps = 1e6`` did). A motion limit near zero is a move that never ends, hence the lower
+#: bounds there.
 SIM_BOUNDS: dict[str, tuple[float, float]] = {
     "seed": (0, 2**32 - 1),  # numpy's seeds are >= 0; 32 bits are plenty
     "fps": (0.0, 240.0),
@@ -391,29 +363,7 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
         raise ConfigError("mounting.R_og_deg: missing (orientation of G in O, Euler a, b, c deg)")
     r_og = _triple("mounting.R_og_deg", mnt["R_og_deg"])
 
-    proc = ProcedureConfig(
-        **_section(
-            ProcedureConfig,
-            "procedure",
-            raw.get("procedure"),
-            positive={f.name for f in fields(ProcedureConfig)}
-            - {"strategy", "settle_mode", "early_stop_fraction"},
-        )
-    )
-    _bounded("procedure", vars(proc), PROCEDURE_BOUNDS)
-    if proc.settle_mode not in SETTLE_MODES:
-        raise ConfigError(
-            f"procedure.settle_mode: must be one of {', '.join(SETTLE_MODES)}, "
-            f"got {proc.settle_mode!r}"
-        )
-    if not 0.0 <= proc.early_stop_fraction < 1.0:
-        raise ConfigError(
-            f"procedure.early_stop_fraction: must be in [0, 1), got {proc.early_stop_fraction}"
-        )
-    if proc.strategy not in STRATEGIES:
-        raise ConfigError(
-            f"procedure.strategy: must be one of {', '.join(STRATEGIES)}, got {proc.strategy!r}"
-        )
+    proc = ProcedureConfig.from_table(raw.get("procedure"))
     lim = MotionLimits(
         **_section(
             MotionLimits,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,7 @@ from numpy.typing import ArrayLike
 
 from cableref.app.cell import default_cell, load_cell
 from cableref.app.runtime import CellRuntime, default_perturbation, perturb
-from cableref.app.workflow import RunWatcher, referencing_run
+from cableref.app.workflow import RunWatcher, check_dry_run, referencing_run
 from cableref.base.clock import RealClock, VirtualClock
 from cableref.base.errors import InputError
 from cableref.camera.base import FrameSource
@@ -42,43 +43,25 @@ def error_entry(x: ArrayLike, x_ref: ArrayLike) -> dict[str, list[float]]:
     return {"position_mm": (dp * 1000).tolist(), "orientation_deg": np.degrees(de).tolist()}
 
 
-def run_demo(
-    scenario: str,
-    *,
-    cell_file: str | Path | None = None,
-    seed: int | None = None,
-    fast: bool = True,
-    strategy: str | None = None,
-    drift_mm: Sequence[float] | None = None,
-    drift_deg: Sequence[float] | None = None,
-    rog_error_deg: Sequence[float] | None = None,
-    out: str | Path | None = None,
-    progress: Progress | None = None,
-    network: bool = False,
-    ads_mode: str = "pose",
-    estimate_rog: bool = False,
-    quick_measure: bool = False,
-    camera_preset: str | None = None,
-    watcher: RunWatcher | None = None,
-    dry_run: bool = False,
-    confirm: Confirm | None = None,
-    settle: str | None = None,
-    capture_stamps: bool | None = None,
-    pattern: str | None = None,
-    occlusion_fraction: float | None = None,
-) -> dict[str, Any]:
-    """Run one demo; returns the JSON object the CLI prints.
+@dataclass(frozen=True)
+class DemoOptions:
+    """What a demo run is asked for (``cableref demo homing|facade``'s options); checked when
+    built. None keeps the cell's value.
+
+    ``scenario``: ``homing`` or ``facade``. ``cell_file``: the cell (default: the scenario's
+    built-in one). ``seed``, ``drift_mm``, ``drift_deg``, ``rog_error_deg``,
+    ``capture_stamps``, ``occlusion_fraction``: over the cell's ``[sim]`` (``capture_stamps``
+    False makes the simulated camera withhold its capture stamps; ``occlusion_fraction`` hides
+    that fraction of the board the whole run). ``fast``: the virtual clock (not with
+    ``network``). ``out``: the run directory (default under the cell's ``data_dir/runs``).
 
     ``estimate_rog``: before the procedure, estimate R_og from probe moves
     (:func:`cableref.procedure.rog.estimate_rog`) and use it instead of the configured one; the
     summary then reports ``rog_estimate_error_deg`` (against the simulator's truth) and
     ``rog_estimate_spread_deg``.
 
-    ``quick_measure``: skip stale frames by their capture stamps instead of a fixed settle, and
-    end each measurement window once the standard error is a quarter of the thresholds.
-    ``settle``: the settle mode (``fixed``, ``timestamps``, ``still``) over the cell's and
-    quick_measure's. ``capture_stamps``: False makes the simulated camera withhold its capture
-    stamps (``[sim] capture_stamps = false``); None keeps the cell's.
+    ``strategy``, ``quick_measure``, ``settle``: as the command line's ``--strategy``,
+    ``--quick-measure`` and ``--settle`` (:meth:`~cableref.app.cell.CellConfig.with_procedure`).
 
     ``camera_preset``: ``"default"`` or ``"paper"`` instead of the cell's ``[sim] camera``
     (:mod:`cableref.sim.camera_presets`: the paper's wireless camera, with vibration).
@@ -87,86 +70,136 @@ def run_demo(
     (:mod:`cableref.sim.network`) and run the same procedure through an ``AdsController``
     (``ads_mode`` ``"pose"`` or ``"cables"``) and an ``MjpegSource``, on the wall clock.
 
-    ``watcher`` (the live view of :mod:`cableref.ui`): attached once the cell is perturbed, before
-    the procedure; its stop request ends the run with status ``halted``.
-
     ``dry_run``: the procedure plans and checks its first correction and sends nothing (status
-    ``dry_run``; the summary's ``planned``); ``confirm``: asked before every move of the
-    procedure, False ends it with status ``declined``.
+    ``dry_run``; the summary's ``planned``); it cannot go with ``estimate_rog``, which moves.
 
     ``pattern``: a pattern spec instead of the cell's, e.g. ``"scene"`` (the simulated cell then
     shows a textured plane where the board was, and the scene sensor references against it) or
-    a ChArUco board. ``occlusion_fraction``: that fraction of the board hidden the whole run
-    (``[sim] occlusion_fraction``).
+    a ChArUco board.
     """
-    if scenario not in SCENARIOS:
-        raise InputError(f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
-    if dry_run and estimate_rog:
-        raise InputError("--dry-run: sends nothing, and --estimate-rog moves the platform")
+
+    scenario: str
+    cell_file: Path | None = None
+    seed: int | None = None
+    fast: bool = True
+    strategy: str | None = None
+    drift_mm: tuple[float, float, float] | None = None
+    drift_deg: tuple[float, float, float] | None = None
+    rog_error_deg: tuple[float, float, float] | None = None
+    out: Path | None = None
+    network: bool = False
+    ads_mode: str = "pose"
+    estimate_rog: bool = False
+    quick_measure: bool = False
+    camera_preset: str | None = None
+    dry_run: bool = False
+    settle: str | None = None
+    capture_stamps: bool | None = None
+    pattern: str | None = None
+    occlusion_fraction: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.scenario not in SCENARIOS:
+            raise InputError(
+                f"scenario must be one of {', '.join(SCENARIOS)}, got {self.scenario!r}"
+            )
+        check_dry_run(self.dry_run, self.estimate_rog)
+        for name in ("cell_file", "out"):
+            v = getattr(self, name)
+            if v is not None:
+                object.__setattr__(self, name, Path(v))
+        for name in ("drift_mm", "drift_deg", "rog_error_deg"):
+            v = getattr(self, name)
+            if v is not None:
+                object.__setattr__(self, name, _triple(name, v))
+        if self.occlusion_fraction is not None and not 0.0 <= self.occlusion_fraction <= 0.9:
+            raise InputError(f"--occlusion: must be in [0, 0.9], got {self.occlusion_fraction}")
+
+    def sim_overrides(self) -> dict[str, Any]:
+        """The options that go into the cell's ``[sim]``."""
+        given = {
+            "seed": None if self.seed is None else int(self.seed),
+            "rog_error_deg": self.rog_error_deg,
+            "drift_mm": self.drift_mm,
+            "drift_deg": self.drift_deg,
+            "capture_stamps": None if self.capture_stamps is None else bool(self.capture_stamps),
+            "occlusion_fraction": None
+            if self.occlusion_fraction is None
+            else float(self.occlusion_fraction),
+        }
+        return {k: v for k, v in given.items() if v is not None}
+
+
+def _triple(name: str, v: Sequence[float]) -> tuple[float, float, float]:
+    try:
+        a, b, c = (float(x) for x in v)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected 3 numbers, got {v!r}") from None
+    return (a, b, c)
+
+
+def run_demo(
+    options: DemoOptions,
+    *,
+    progress: Progress | None = None,
+    watcher: RunWatcher | None = None,
+    confirm: Confirm | None = None,
+) -> dict[str, Any]:
+    """Run one demo as ``options`` say; returns the JSON object the CLI prints (the run's
+    :meth:`~cableref.app.workflow.ReferencingRun.summary` with the demo's fields).
+
+    ``progress`` sees every measurement and the end (the CLI's lines). ``watcher`` (the live view
+    of :mod:`cableref.ui`): attached once the cell is perturbed, before the procedure; its stop
+    request ends the run with status ``halted``. ``confirm``: asked before every move of the
+    procedure, False ends it with status ``declined``.
+    """
+    o = options
+    scenario = o.scenario
     cfg = load_cell(
-        cell_file if cell_file is not None else default_cell(scenario), camera_preset=camera_preset
+        o.cell_file if o.cell_file is not None else default_cell(scenario),
+        camera_preset=o.camera_preset,
     )
-    sim = cfg.sim
-    if seed is not None:
-        sim = type(sim)(**{**sim.__dict__, "seed": int(seed)})
-    if rog_error_deg is not None:
-        sim = type(sim)(**{**sim.__dict__, "rog_error_deg": tuple(float(v) for v in rog_error_deg)})
-    if drift_mm is not None:
-        sim = type(sim)(**{**sim.__dict__, "drift_mm": tuple(float(v) for v in drift_mm)})
-    if drift_deg is not None:
-        sim = type(sim)(**{**sim.__dict__, "drift_deg": tuple(float(v) for v in drift_deg)})
-    if capture_stamps is not None:
-        sim = type(sim)(**{**sim.__dict__, "capture_stamps": bool(capture_stamps)})
-    if occlusion_fraction is not None:
-        if not 0.0 <= occlusion_fraction <= 0.9:
-            raise InputError(f"--occlusion: must be in [0, 0.9], got {occlusion_fraction}")
-        sim = type(sim)(**{**sim.__dict__, "occlusion_fraction": float(occlusion_fraction)})
+    sim = replace(cfg.sim, **o.sim_overrides())
     cfg = cfg.with_overrides(sim=sim).with_procedure(
-        strategy=strategy, quick_measure=quick_measure, settle=settle
+        strategy=o.strategy, quick_measure=o.quick_measure, settle=o.settle
     )
-    if pattern is not None:
-        cfg = cfg.with_overrides(pattern=Pattern.parse(pattern))
-    clock = VirtualClock() if fast and not network else RealClock()
+    if o.pattern is not None:
+        cfg = cfg.with_overrides(pattern=Pattern.parse(o.pattern))
+    clock = VirtualClock() if o.fast and not o.network else RealClock()
     cell = SimCell(cfg, clock)
 
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%f")
     run_dir = (
-        Path(out) if out is not None else cfg.data_dir / "runs" / f"{stamp}-{scenario}-s{sim.seed}"
+        o.out if o.out is not None else cfg.data_dir / "runs" / f"{stamp}-{scenario}-s{sim.seed}"
     )
     store = TargetStore(run_dir / "targets")
     sensor = make_sensor(cfg.camera, cfg.pattern)
 
     with referencing_run(run_dir, clock) as run, contextlib.ExitStack() as stack:
         log = run.log
-        log.write(Event.DEMO, scenario=scenario, seed=sim.seed, cell=str(cfg.path), fast=fast)
+        log.write(Event.DEMO, scenario=scenario, seed=sim.seed, cell=str(cfg.path), fast=o.fast)
         # 1. The manual installation: the true platform exactly at the target, then record.
         target_pose = np.r_[sim.target_position_m, np.radians(sim.target_orientation_deg)]
         cell.place_true(target_pose)
         controller: Controller = cell.controller
         camera: FrameSource = cell.camera
         drift = cell.drift
-        if network:
+        if o.network:
             net = stack.enter_context(serve_cell(cell))
-            controller, camera = net.connect(mode=ads_mode)
+            controller, camera = net.connect(mode=o.ads_mode)
             stack.callback(controller.close)
             stack.callback(camera.close)
             drift = net.drift  # under the plant's lock (the PLC cycle runs in a thread)
-            log.write(Event.NETWORK, **net.info(), ads_mode=ads_mode)
+            log.write(Event.NETWORK, **net.info(), ads_mode=o.ads_mode)
         elif not clock.virtual:
             # The first frame renders the pattern's texture (seconds on a loaded machine): on the
             # wall clock it would eat the first measurement window (serve_cell waits likewise).
             camera.latest(timeout=60.0)
         clock.sleep(cfg.procedure.settle_s)
+        # The configured R_og is off the truth by [sim] rog_error_deg.
+        rt = CellRuntime(cfg, controller, camera, clock, sensor, sim=cell, R_og=cell.R_og_given)
         target = record_target(
-            "home" if scenario == "homing" else "bracket",
-            camera,
-            sensor,
-            clock,
-            controller,
-            proc=cfg.procedure,
-            mounting=cfg.mounting,
-            cell=str(cfg.path),
-            limits=cfg.limits,
+            "home" if scenario == "homing" else "bracket", rt.rig, cell=str(cfg.path)
         )
         store.save(target, force=True)  # a reused --out: this demo's own target
         truth = cell.truth.target_pose
@@ -186,14 +219,12 @@ def run_demo(
             error_before=before,
         )
 
-        # The configured R_og is off the truth by [sim] rog_error_deg.
-        rt = CellRuntime(cfg, controller, camera, clock, sensor, sim=cell, R_og=cell.R_og_given)
         if watcher is not None:
             rt = watcher.attach(rt, target, log)
 
         # 2b. Optionally, R_og from probe moves instead of the configured (laser tracker) one.
         rog_estimate: dict[str, float] = {}
-        if estimate_rog:
+        if o.estimate_rog:
 
             def against_truth(est: RogEstimate) -> dict[str, float]:
                 err = math.degrees(angle_between(est.R_og, cell.T_OG[:3, :3]))
@@ -206,48 +237,30 @@ def run_demo(
 
         # 3. The procedure.
         t_run = clock.now()
-        res = run.reference(
+        run.reference(
             rt,
             target,
             progress=progress,
             stop=watcher.stop if watcher is not None else None,
-            dry_run=dry_run,
+            dry_run=o.dry_run,
             confirm=confirm,
         )
-        after = error_entry(cell.true_pose, truth)
-        summary = {
+        demo = {
             "scenario": scenario,
             "strategy": cfg.procedure.strategy,
-            "converged": res.converged,
-            "status": res.status,
-            "iterations": res.iterations,
             "sim_time_s": clock.now() - t_run,
-            "run_dir": str(run_dir),
             "seed": sim.seed,
             "camera_preset": sim.camera,
             "settle_mode": cfg.procedure.settle_mode,
             "capture_stamps": sim.capture_stamps,
             "pattern": cfg.pattern.canonical_spec,
             "error_before": before,
-            "error_after": after,
+            "error_after": error_entry(cell.true_pose, truth),
             "rog_error_deg": list(sim.rog_error_deg),
-            "message": res.message,
-            "dry_run": res.dry_run,
-            "moves_sent": res.iterations,
-            **({"planned": res.planned} if res.planned is not None else {}),
             **rog_estimate,
-            **(
-                {"learned_rog_error_deg": res.learned_rog_error_deg}
-                if res.learned_rog_error_deg is not None
-                else {}
-            ),
         }
-        log.write(Event.SUMMARY, **summary)
-    html = run.report.get("report_html")  # absent when it could not be written
-    summary["report"] = None if html is None else str(html)
-    if run.report_error is not None:
-        summary["report_error"] = run.report_error
-    return summary
+        log.write(Event.SUMMARY, **run.summary(**demo))
+    return run.summary(**demo)
 
 
 def eq16_norms(entry: dict[str, list[float]]) -> tuple[float, float]:
@@ -257,4 +270,4 @@ def eq16_norms(entry: dict[str, list[float]]) -> tuple[float, float]:
     )
 
 
-__all__ = ["SCENARIOS", "eq16_norms", "run_demo"]
+__all__ = ["SCENARIOS", "DemoOptions", "eq16_norms", "run_demo"]

@@ -31,13 +31,7 @@ def cell_latency(
     written (None without ``write``)."""
     with open_cell(cfg, fast=fast) as rt, halting_on_error(rt.controller):
         res = measure_latency(
-            rt.controller,
-            rt.source,
-            rt.sensor,
-            rt.clock,
-            proc=cfg.procedure,
-            limits=cfg.limits,
-            mounting=cfg.mounting,
+            rt.rig,
             probe_mm=probe_mm,
             axis=axis,
             repeats=repeats,

@@ -12,6 +12,7 @@ from cableref.app.cell import default_cell, load_cell
 from cableref.base.clock import VirtualClock
 from cableref.base.errors import VisionError
 from cableref.procedure.measure import measure_window
+from cableref.procedure.rig import Rig
 from cableref.procedure.scene import record_scene_reference
 from cableref.robot.rotation import euler_from_matrix
 from cableref.sim.cell import SimCell
@@ -53,7 +54,16 @@ def measure_repeatability(
     cell = SimCell(cfg, clock)
     sensor = make_sensor(cfg.camera, cfg.pattern)
     if isinstance(sensor, SceneSensor):
-        record_scene_reference(cell.camera, sensor, clock, cell.controller, proc=cfg.procedure)
+        rig = Rig(
+            cell.controller,
+            cell.camera,
+            sensor,
+            clock,
+            proc=cfg.procedure,
+            limits=cfg.limits,
+            mounting=cfg.mounting,
+        )
+        record_scene_reference(rig)  # the plane's distance is given: no probe move
 
     def spread(cs: list[Any], Rs: list[Any]) -> dict[str, list[float]]:
         c = np.array(cs) * 1000.0

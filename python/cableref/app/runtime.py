@@ -23,6 +23,7 @@ from cableref.camera import open_source
 from cableref.camera.base import FrameSource
 from cableref.plc import AdsController, PlcErrorId, State
 from cableref.procedure.controller import Controller, move_to
+from cableref.procedure.rig import Rig
 from cableref.robot.rotation import euler_from_matrix, matrix_from_euler
 from cableref.robot.trajectory import MotionLimits
 from cableref.sim.cell import SimCell
@@ -42,6 +43,22 @@ class CellRuntime:
     R_og: F64
     sim: SimCell | None = None  # the SimCell when simulated: its ground truth
     closers: list[Callable[[], None]] = field(default_factory=list)
+
+    @property
+    def rig(self) -> Rig:
+        """What the procedure's entry points are given: this cell's controller, camera, pose
+        sensor and clock, with its ``[procedure]``, ``[limits]``, mounting and camera latency."""
+        cfg = self.config
+        return Rig(
+            self.controller,
+            self.source,
+            self.sensor,
+            self.clock,
+            proc=cfg.procedure,
+            limits=cfg.limits,
+            mounting=cfg.mounting,
+            camera_latency_s=cfg.camera_latency_s,
+        )
 
     def close(self) -> None:
         while self.closers:

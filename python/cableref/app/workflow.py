@@ -15,11 +15,12 @@ from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 from cableref.app.runtime import CellRuntime
 from cableref.base.arrays import F64
 from cableref.base.clock import Clock
+from cableref.base.errors import InputError, ProcedureError
 from cableref.base.signals import deferred_signals
 from cableref.procedure.log import Event, RunLog
 from cableref.procedure.rog import RogEstimate, estimate_rog
@@ -58,6 +59,30 @@ class ReferencingRun:
     report: dict[str, Path] = field(default_factory=dict)
     #: Why the report could not be written (a full disk), or None: the run's outcome stands.
     report_error: str | None = None
+    #: The run's block has ended (and the report been written, or tried).
+    ended: bool = False
+
+    def summary(self, **fields: Any) -> dict[str, Any]:
+        """The run's JSON object (what ``reference``, ``home`` and ``demo`` print with
+        ``--json``; the demo's ``summary`` record): how it ended
+        (:meth:`~cableref.procedure.run.ReferenceResult.to_dict`), the run directory, the
+        R_og estimate when one was made, then ``fields`` (a demo's: against the ground truth);
+        once the run's block has ended, ``report`` (the HTML report, None when it could not be
+        written) and ``report_error`` (why, when it could not)."""
+        if self.result is None:
+            raise ProcedureError(f"{self.run_dir}: no result yet (the procedure has not run)")
+        out: dict[str, Any] = {
+            **self.result.to_dict(),
+            "run_dir": str(self.run_dir),
+            **({"rog_estimate": self.rog_estimate.to_dict()} if self.rog_estimate else {}),
+            **fields,
+        }
+        if self.ended:
+            html = self.report.get("report_html")
+            out["report"] = None if html is None else str(html)
+            if self.report_error is not None:
+                out["report_error"] = self.report_error
+        return out
 
     def estimate_rog(
         self,
@@ -66,18 +91,8 @@ class ReferencingRun:
     ) -> RogEstimate:
         """``R_og`` from probe moves (Kabsch) at the current pose, logged as ``rog_estimate``
         with the fields ``extra`` gives (the demo adds its error against the simulator's truth)."""
-        cfg = rt.config
         with halting_on_error(rt.controller, self.log, clock=rt.clock, phase="rog_estimate"):
-            est = estimate_rog(
-                rt.controller,
-                rt.source,
-                rt.sensor,
-                rt.clock,
-                proc=cfg.procedure,
-                limits=cfg.limits,
-                mounting=cfg.mounting,
-                log=self.log,
-            )
+            est = estimate_rog(rt.rig, log=self.log)
         self.rog_estimate = est
         self.log.write(Event.ROG_ESTIMATE, **est.to_dict(), **(extra(est) if extra else {}))
         return est
@@ -96,25 +111,17 @@ class ReferencingRun:
         """Run the procedure to ``target`` with ``R_og`` (default: the estimate when there is one,
         else the runtime's); ``stop`` ends it with status ``halted`` once requested; ``dry_run``
         and ``confirm`` as for :func:`~cableref.procedure.run.run_reference`."""
-        cfg = rt.config
         if R_og is None:
             R_og = self.rog_estimate.R_og if self.rog_estimate is not None else rt.R_og
         self.result = run_reference(
             target,
-            rt.controller,
-            rt.source,
-            rt.sensor,
-            rt.clock,
-            proc=cfg.procedure,
-            limits=cfg.limits,
+            rt.rig,
             R_og=R_og,
-            mounting=cfg.mounting,
             log=self.log,
             progress=progress,
             stop=stop,
             dry_run=dry_run,
             confirm=confirm,
-            camera_latency_s=cfg.camera_latency_s,
         )
         return self.result
 
@@ -132,12 +139,14 @@ def referencing_run(
             yield run
         except BaseException:
             log.close()
+            run.ended = True
             if report and log.records:
                 # The record of a run that failed still matters; a report that cannot be drawn
                 # must not hide why the run failed, and a second Ctrl-C must not skip it.
                 with deferred_signals(), contextlib.suppress(Exception):
                     run.report = write_report(run_dir)
             raise
+    run.ended = True
     if report:
         # The log (flushed as written) is the record; a report that does not fit on the disk
         # must not turn a converged run into a failure: a warning for the caller to print.
@@ -145,6 +154,12 @@ def referencing_run(
             run.report = write_report(run_dir)
         except Exception as exc:  # noqa: BLE001 (whatever broke the report, the run stands)
             run.report_error = f"report not written in {run_dir}: {type(exc).__name__}: {exc}"
+
+
+def check_dry_run(dry_run: bool, estimate_rog: bool) -> None:
+    """A dry run sends nothing: it cannot go with ``--estimate-rog``, whose probes move."""
+    if dry_run and estimate_rog:
+        raise InputError("--dry-run: sends nothing, and --estimate-rog moves the platform")
 
 
 def reference_cell(
@@ -163,6 +178,7 @@ def reference_cell(
     """Reference ``runtime``'s cell to ``target`` in ``run_dir``: optionally estimate ``R_og``
     first (``on_estimate`` sees it before the procedure starts), then run the procedure, then
     write the report. ``watcher`` (the live view) is attached before anything moves."""
+    check_dry_run(dry_run, estimate)
     if runtime.sensor.pattern.kind == "scene" and target.pattern.startswith("scene"):
         # the probe moves of --estimate-rog measure against the target's reference view too
         bound = runtime.sensor.with_reference(target.extra.get("scene"))
@@ -182,4 +198,4 @@ def reference_cell(
     return run
 
 
-__all__ = ["ReferencingRun", "RunWatcher", "reference_cell", "referencing_run"]
+__all__ = ["ReferencingRun", "RunWatcher", "check_dry_run", "reference_cell", "referencing_run"]

@@ -1,12 +1,16 @@
-"""What every command shares: the consoles, the JSON contract, number parsing."""
+"""What every command shares: the consoles, the JSON contract, the options every command group
+declares alike (``--cell``, ``--json``, ``--fast``, ``--quiet``), the exit codes of a run, number
+parsing."""
 
 from __future__ import annotations
 
 import json
 import math
 import sys
-from typing import Any
+from pathlib import Path
+from typing import Annotated, Any
 
+import typer
 from rich.console import Console
 
 from cableref.base.errors import InputError
@@ -15,6 +19,32 @@ console = Console(stderr=True)
 
 
 out = Console()
+
+CellOpt = Annotated[Path, typer.Option("--cell", help="Cell config (TOML).")]
+#: ``--cell`` where a command has a cell of its own without it (the demos' built-in ones).
+CellOrNoneOpt = Annotated[Path | None, typer.Option("--cell", help="Cell config (TOML).")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
+FastOpt = Annotated[
+    bool,
+    typer.Option("--fast/--real-time", help="Virtual clock (seconds) or wall clock (simulator)."),
+]
+QuietOpt = Annotated[bool, typer.Option("--quiet", help="No per-iteration progress.")]
+
+#: The exit code of a referencing run that ended otherwise than converged (or a dry run).
+EXIT_NOT_CONVERGED = 3
+#: The exit code of a run that the live view's HALT button ended (status ``halted``).
+EXIT_HALTED = 4
+
+
+def exit_code(status: str) -> int:
+    """The exit code of a referencing run (``reference``, ``home``, ``demo``) by its status:
+    0 converged or a dry run, :data:`EXIT_HALTED` halted from the live view,
+    :data:`EXIT_NOT_CONVERGED` every other end (a safety stop, declined)."""
+    if status in ("converged", "dry_run"):
+        return 0
+    if status == "halted":
+        return EXIT_HALTED
+    return EXIT_NOT_CONVERGED
 
 
 def print_json(obj: Any) -> None:

@@ -8,7 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from cableref.base.errors import InputError
-from cableref.cli._common import print_json
+from cableref.cli._common import CellOpt, FastOpt, JsonOpt, print_json
 
 camera_app = typer.Typer(
     help="Camera sources: probe an MJPEG URL, a device, a video file or a recorded folder.",
@@ -39,7 +39,7 @@ def probe_cmd(
     timeout: Annotated[
         float, typer.Option(help="Seconds to wait for a frame / before a stall counts.")
     ] = 5.0,
-    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    json_out: JsonOpt = False,
 ) -> None:
     """Measure a camera: fps, a latency estimate, resolution, reconnects, dropped parts.
 
@@ -88,7 +88,7 @@ def probe_cmd(
 
 @camera_app.command("latency")
 def latency_cmd(
-    cell: Annotated[Path, typer.Option("--cell", help="Cell config (TOML); written to.")],
+    cell: CellOpt,
     probe_mm: Annotated[
         float,
         typer.Option(
@@ -113,13 +113,8 @@ def latency_cmd(
             "of the file unchanged).",
         ),
     ] = True,
-    fast: Annotated[
-        bool,
-        typer.Option(
-            "--fast/--real-time", help="Virtual clock (seconds) or wall clock (simulator)."
-        ),
-    ] = True,
-    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    fast: FastOpt = True,
+    json_out: JsonOpt = False,
 ) -> None:
     r"""Measure how long the camera's image lags behind the platform, and store it in the cell.
 

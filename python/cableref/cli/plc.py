@@ -8,20 +8,15 @@ names ``cableref plc reset --cell FILE``.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
 import typer
 
-from cableref.cli._common import console, print_json
+from cableref.cli._common import CellOpt, JsonOpt, console, print_json
 
 plc_app = typer.Typer(
     help="The PLC of an ADS cell: its state, and RESET after an error.", no_args_is_help=True
 )
-
-CellOpt = Annotated[
-    Path, typer.Option("--cell", help='Cell config (TOML) with controller = "ads".')
-]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 
 
 def _status_dict(controller: Any) -> dict[str, Any]:

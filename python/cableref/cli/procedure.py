@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
@@ -16,8 +16,22 @@ from rich.table import Table
 
 from cableref.base.errors import CablerefError, InputError
 from cableref.base.signals import Interrupted
-from cableref.cli._common import parse_floats, print_json
-from cableref.cli.ui import EXIT_HALTED, UiHostOpt, UiOpt, UiPortOpt, live_view
+from cableref.cli._common import (
+    EXIT_HALTED,
+    EXIT_NOT_CONVERGED,
+    CellOpt,
+    CellOrNoneOpt,
+    FastOpt,
+    JsonOpt,
+    QuietOpt,
+    exit_code,
+    parse_floats,
+    print_json,
+)
+from cableref.cli.ui import UiHostOpt, UiOpt, UiPortOpt, live_view
+
+if TYPE_CHECKING:
+    from cableref.app.demo import DemoOptions
 
 console = Console(stderr=True)
 target_app = typer.Typer(help="Record, list, show and delete stored targets.", no_args_is_help=True)
@@ -25,13 +39,6 @@ demo_app = typer.Typer(
     help="The main job on the simulated cell: record, perturb, reference, compare with the truth.",
     no_args_is_help=True,
 )
-
-CellOpt = Annotated[Path, typer.Option("--cell", help="Cell config (TOML).")]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
-FastOpt = Annotated[
-    bool,
-    typer.Option("--fast/--real-time", help="Virtual clock (seconds) or wall clock (simulator)."),
-]
 
 
 #: End statuses of a run that an exception ended whose line the command line prints at exit.
@@ -145,16 +152,16 @@ def target_record(
     json_out: JsonOpt = False,
 ) -> None:
     """Run a full measurement phase at the current pose and store it as target NAME."""
-    from cableref.app.cell import PROCEDURE_BOUNDS, load_cell
+    from cableref.app.cell import load_cell
     from cableref.app.runtime import open_cell
     from cableref.base.errors import StorageError
+    from cableref.procedure.config import ProcedureConfig
     from cableref.procedure.run import record_target
     from cableref.procedure.targets import check_name
 
     check_name(name)
-    hi = PROCEDURE_BOUNDS["window_s"][1]
-    if window_s is not None and not 0.0 < window_s <= hi:
-        raise InputError(f"--window-s: must be in (0, {hi:g}], got {window_s:g}")
+    if window_s is not None:
+        window_s = ProcedureConfig.checked("window_s", window_s, "--window-s")
     cfg = load_cell(cell)
     # Claimed before measuring: an existing target without --force, or a second record of the
     # same name at once, is refused now rather than after a whole window.
@@ -162,18 +169,7 @@ def target_record(
         with open_cell(cfg, fast=fast) as rt:
             w = cfg.procedure.window_s if window_s is None else window_s
             console.print(f"recording target {escape(repr(name))} ({w} s window)...")
-            t = record_target(
-                name,
-                rt.source,
-                rt.sensor,
-                rt.clock,
-                rt.controller,
-                proc=cfg.procedure,
-                mounting=cfg.mounting,
-                cell=str(cfg.path),
-                window_s=window_s,
-                limits=cfg.limits,
-            )
+            t = record_target(name, rt.rig, cell=str(cfg.path), window_s=window_s)
         try:
             path = rec.save(t)
         except StorageError:
@@ -363,19 +359,24 @@ def _print_planned(planned: dict[str, Any] | None) -> None:
     )
 
 
-def _check_dry_run(dry_run: bool, estimate_rog: bool) -> None:
-    if dry_run and estimate_rog:
-        raise InputError("--dry-run: sends nothing, and --estimate-rog moves the platform")
+OutOpt = Annotated[
+    Path | None, typer.Option("--out", help="Run directory (default under data_dir/runs).")
+]
+
+
+def _exit_for(status: str) -> None:
+    """End the command with the exit code of a run that ended with ``status``."""
+    code = exit_code(status)
+    if code:
+        raise typer.Exit(code)
 
 
 def reference_cmd(
     name: Annotated[str, typer.Argument(help="The stored target to bring the platform back to.")],
     cell: CellOpt,
     fast: FastOpt = True,
-    out: Annotated[
-        Path | None, typer.Option(help="Run directory (default under data_dir/runs).")
-    ] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", help="No per-iteration progress.")] = False,
+    out: OutOpt = None,
+    quiet: QuietOpt = False,
     json_out: JsonOpt = False,
     estimate_rog: EstimateRogOpt = False,
     strategy: StrategyOpt = None,
@@ -391,10 +392,11 @@ def reference_cmd(
 
     Exit code 0 when converged (or a dry run), 3 when stopped otherwise (declined too), 4 when
     halted from the live view."""
-    _check_dry_run(dry_run, estimate_rog)
     from cableref.app.cell import load_cell
     from cableref.app.runtime import open_cell
-    from cableref.app.workflow import reference_cell
+    from cableref.app.workflow import check_dry_run, reference_cell
+
+    check_dry_run(dry_run, estimate_rog)
 
     cfg = load_cell(cell).with_procedure(
         strategy=strategy, quick_measure=quick_measure, settle=settle
@@ -432,36 +434,26 @@ def reference_cmd(
             dry_run=dry_run,
             confirm=_confirm(confirm),
         )
-    res = run.result
-    assert res is not None  # reference_cell returns only once the procedure has ended
     # convergence.png, summary.json, report.html; absent when they could not be written (the
     # log is the record that matters: a converged run still succeeds, with a warning).
-    report = run.report.get("report_html")
+    summary = run.summary(target=name)
     if run.report_error is not None:
         console.print(f"warning: {run.report_error}", markup=False, highlight=False)
-    summary = {
-        **res.to_dict(),
-        "run_dir": str(run_dir),
-        "target": name,
-        **({"rog_estimate": run.rog_estimate.to_dict()} if run.rog_estimate else {}),
-        "report": None if report is None else str(report),
-    }
     if json_out:
         print_json(summary)
     elif not quiet:
-        _print_planned(res.planned)
-        console.print(f"run directory: {run_dir}  report: {report}", markup=False, highlight=False)
-    if res.status == "halted":
-        raise typer.Exit(EXIT_HALTED)
-    if not res.converged and res.status != "dry_run":
-        raise typer.Exit(3)
+        _print_planned(summary.get("planned"))
+        console.print(
+            f"run directory: {run_dir}  report: {summary['report']}", markup=False, highlight=False
+        )
+    _exit_for(summary["status"])
 
 
 def home_cmd(
     cell: CellOpt,
     fast: FastOpt = True,
-    out: Annotated[Path | None, typer.Option(help="Run directory.")] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", help="No per-iteration progress.")] = False,
+    out: OutOpt = None,
+    quiet: QuietOpt = False,
     json_out: JsonOpt = False,
     estimate_rog: EstimateRogOpt = False,
     strategy: StrategyOpt = None,
@@ -497,54 +489,54 @@ def home_cmd(
 MAX_REPEAT = 1000
 
 
-def _floats(text: str | None, what: str) -> list[float] | None:
+def _floats(text: str | None, what: str) -> tuple[float, float, float] | None:
     if text is None:
         return None
-    return parse_floats(text, 3, what)
+    a, b, c = parse_floats(text, 3, what)
+    return (a, b, c)
 
 
-def _demo(scenario: str, **kw: Any) -> None:
+def _demo(
+    options: DemoOptions,
+    *,
+    repeat: int,
+    quiet: bool,
+    json_out: bool,
+    ui: bool,
+    ui_host: str | None,
+    ui_port: int,
+    confirm: bool,
+) -> None:
+    """Run the demo of ``options`` (a :class:`~cableref.app.demo.DemoOptions`) for ``repeat``
+    seeds from ``options.seed``, and print its summary or the seeds' table."""
+    from dataclasses import replace
+
     from cableref.app.demo import run_demo
 
-    json_out = kw.pop("json_out")
-    repeat = kw.pop("repeat")
-    quiet = kw.pop("quiet")
     if not 1 <= repeat <= MAX_REPEAT:
         raise InputError(f"--repeat: must be in 1..{MAX_REPEAT}, got {repeat}")
+    seed0 = options.seed if options.seed is not None else 0
     # The seeds of all runs, seed .. seed + repeat - 1, are the cell's [sim] seed's range.
-    if not 0 <= kw["seed"] <= 2**32 - repeat:
+    if not 0 <= seed0 <= 2**32 - repeat:
         raise InputError(
-            f"--seed: must be in 0..{2**32 - repeat} (with --repeat {repeat}), got {kw['seed']}"
+            f"--seed: must be in 0..{2**32 - repeat} (with --repeat {repeat}), got {seed0}"
         )
-    for key, what in (
-        ("drift_mm", "--drift-mm"),
-        ("drift_deg", "--drift-deg"),
-        ("rog_error_deg", "--rog-error-deg"),
-    ):
-        kw[key] = _floats(kw[key], what)
-    seed0 = kw.pop("seed")
-    out = kw.pop("out")
-    ui, ui_host, ui_port = kw.pop("ui"), kw.pop("ui_host"), kw.pop("ui_port")
     if repeat > 1 and (ui or ui_host is not None):
         raise InputError("--ui: one run at a time (leave out --repeat)")
-    _check_dry_run(kw["dry_run"], kw["estimate_rog"])
-    kw["confirm"] = _confirm(kw["confirm"])
+    ask = _confirm(confirm)
+    out = options.out
     summaries = []
     for k in range(repeat):
         seed = seed0 + k
         run_out = out if (out is None or repeat == 1) else out / f"seed{seed}"
         progress = _progress(quiet or json_out or repeat > 1)
-        with (
-            _said_once(progress),
-            live_view(ui, ui_host, ui_port, f"cableref demo {scenario}, seed {seed}") as view,
-        ):
+        title = f"cableref demo {options.scenario}, seed {seed}"
+        with _said_once(progress), live_view(ui, ui_host, ui_port, title) as view:
             s = run_demo(
-                scenario,
-                seed=seed,
-                out=run_out,
+                replace(options, seed=seed, out=run_out),
                 progress=progress,
                 watcher=view,
-                **kw,
+                confirm=ask,
             )
         summaries.append(s)
         if repeat > 1 and not json_out:
@@ -561,13 +553,10 @@ def _demo(scenario: str, **kw: Any) -> None:
             _print_eq16([s])
         if s.get("report_error"):
             console.print(f"warning: {s['report_error']}", markup=False, highlight=False)
-        if s["status"] == "halted":
-            raise typer.Exit(EXIT_HALTED)
-        if not s["converged"] and s["status"] != "dry_run":
-            raise typer.Exit(3)
+        _exit_for(s["status"])
         return
     if json_out:
-        print_json({"scenario": scenario, "runs": summaries})
+        print_json({"scenario": options.scenario, "runs": summaries})
     else:
         _print_eq16(summaries)
 
@@ -602,12 +591,10 @@ def _demo_command(scenario: str) -> Any:
             str | None,
             typer.Option("--rog-error-deg", help="Error of the configured R_og a,b,c (deg)."),
         ] = None,
-        cell: Annotated[
-            Path | None, typer.Option("--cell", help="Cell config (default: built in).")
-        ] = None,
-        out: Annotated[Path | None, typer.Option("--out", help="Run directory.")] = None,
+        cell: CellOrNoneOpt = None,
+        out: OutOpt = None,
         repeat: Annotated[int, typer.Option(help="Run this many seeds (seed, seed+1, ...).")] = 1,
-        quiet: Annotated[bool, typer.Option("--quiet", help="No per-iteration progress.")] = False,
+        quiet: QuietOpt = False,
         json_out: JsonOpt = False,
         network: Annotated[
             bool,
@@ -663,39 +650,47 @@ def _demo_command(scenario: str) -> Any:
             ),
         ] = False,
     ) -> None:
-        _demo(
+        from cableref.app.demo import DemoOptions
+
+        options = DemoOptions(
             scenario,
+            cell_file=cell,
             seed=seed,
             fast=fast,
             strategy=strategy,
-            drift_mm=drift_mm,
-            drift_deg=drift_deg,
-            rog_error_deg=rog_error_deg,
-            cell_file=cell,
+            drift_mm=_floats(drift_mm, "--drift-mm"),
+            drift_deg=_floats(drift_deg, "--drift-deg"),
+            rog_error_deg=_floats(rog_error_deg, "--rog-error-deg"),
             out=out,
-            repeat=repeat,
-            quiet=quiet,
-            json_out=json_out,
             network=network,
             ads_mode=ads_mode,
             estimate_rog=estimate_rog,
             quick_measure=quick_measure,
             camera_preset=camera_preset,
+            dry_run=dry_run,
+            settle=settle,
+            capture_stamps=False if no_capture_stamps else None,
             pattern=pattern,
             occlusion_fraction=occlusion,
+        )
+        _demo(
+            options,
+            repeat=repeat,
+            quiet=quiet,
+            json_out=json_out,
             ui=ui,
             ui_host=ui_host,
             ui_port=ui_port,
-            dry_run=dry_run,
             confirm=confirm,
-            settle=settle,
-            capture_stamps=False if no_capture_stamps else None,
         )
 
     cmd.__doc__ = {
         "homing": "Homing demo: camera on the ground; the home drifts like the paper's eps_b.",
         "facade": "Facade demo: camera on the platform; arrive ~10 mm and 1 deg off a bracket.",
-    }[scenario] + f" Exit code 3 when not converged, {EXIT_HALTED} when halted from the live view."
+    }[scenario] + (
+        f" Exit code {EXIT_NOT_CONVERGED} when not converged, {EXIT_HALTED} when halted from the "
+        "live view."
+    )
     return cmd
 
 

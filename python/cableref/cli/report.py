@@ -7,14 +7,14 @@ from typing import Annotated
 
 import typer
 
-from cableref.cli._common import print_json
+from cableref.cli._common import JsonOpt, print_json
 
 
 def report(
     run_dir: Annotated[
         Path, typer.Argument(help="Run directory (the one with log.jsonl).", show_default=False)
     ],
-    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    json_out: JsonOpt = False,
 ) -> None:
     """Render a run's report again: convergence.png, summary.json and report.html."""
     import json

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from cableref.cli._common import console, out, parse_floats, print_json
+from cableref.cli._common import JsonOpt, console, out, parse_floats, print_json
 from cableref.robot import Robot
 
 
@@ -21,7 +21,7 @@ def ik_cmd(
     ] = "0,0,0,0,0,0",
     deg: Annotated[bool, typer.Option("--deg", help="Angles a,b,c are in degrees.")] = False,
     mm: Annotated[bool, typer.Option("--mm", help="Position x,y,z is in millimetres.")] = False,
-    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    json_out: JsonOpt = False,
 ) -> None:
     """Inverse kinematics: cable lengths, swivel and wrap angles of one pose."""
     robot = Robot.from_toml(robot_file)

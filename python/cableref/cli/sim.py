@@ -10,7 +10,7 @@ import typer
 
 from cableref.base.errors import InputError
 from cableref.base.signals import Interrupted
-from cableref.cli._common import print_json
+from cableref.cli._common import CellOrNoneOpt, JsonOpt, print_json
 
 #: The camera port of ``sim serve --cell``: fixed, so that the ``camera.source`` URL of a cell
 #: file written against it stays valid across restarts (a free port changed at every start).
@@ -30,14 +30,7 @@ def serve_cmd(
     robot_file: Annotated[
         Path | None, typer.Option("--robot", help="Robot file (TOML) of the nominal robot.")
     ] = None,
-    cell_file: Annotated[
-        Path | None,
-        typer.Option(
-            "--cell",
-            help="Cell config (TOML): serve the simulated cell (true robot, camera) over ADS "
-            "and MJPEG instead of a recording plant.",
-        ),
-    ] = None,
+    cell_file: CellOrNoneOpt = None,
     perturbed: Annotated[
         bool,
         typer.Option(
@@ -58,7 +51,7 @@ def serve_cmd(
         float | None, typer.Option(help="Stop after this many seconds (default: until Ctrl-C).")
     ] = None,
     ip: Annotated[str, typer.Option(help="IP address to listen on.")] = "127.0.0.1",
-    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    json_out: JsonOpt = False,
 ) -> None:
     r"""Run the simulated PLC (ADS port 48898); print its address.
 

@@ -5,19 +5,15 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from cableref.base.errors import InputError
-from cableref.cli._common import console
+from cableref.cli._common import EXIT_HALTED, CellOpt, FastOpt, console
 
 if TYPE_CHECKING:
     from cableref.ui import LiveView
-
-#: The exit code of a run that the live view's HALT button ended (status ``halted``).
-EXIT_HALTED = 4
 
 UiOpt = Annotated[
     bool,
@@ -68,15 +64,12 @@ def live_view(enabled: bool, host: str | None, port: int, title: str) -> Iterato
 
 
 def view_cmd(
-    cell: Annotated[Path, typer.Option("--cell", help="Cell config (TOML).")],
+    cell: CellOpt,
     target: Annotated[
         str | None,
         typer.Option(help="Stored target whose ghost to show (default: home, when stored)."),
     ] = None,
-    fast: Annotated[
-        bool,
-        typer.Option("--fast/--real-time", help="Simulated cells: virtual or wall clock."),
-    ] = False,
+    fast: FastOpt = False,
     seconds: Annotated[
         float | None,
         typer.Option("--seconds", help="Stop after this many seconds (default: at Ctrl-C)."),

@@ -10,7 +10,7 @@ import numpy as np
 import typer
 
 from cableref.base.errors import VisionError
-from cableref.cli._common import console, out, print_json
+from cableref.cli._common import JsonOpt, console, out, print_json
 
 
 def _finite(x: float | None) -> float | None:
@@ -45,7 +45,7 @@ def calibrate(
             "-o", "--output", help="Camera file to write: .toml (cableref) or .yaml (ROS)."
         ),
     ] = Path("camera.toml"),
-    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    json_out: JsonOpt = False,
     plot: Annotated[
         Path | None, typer.Option("--plot", help="Write a PNG of per-view errors and coverage.")
     ] = None,
@@ -278,7 +278,7 @@ def pose(
     method: Annotated[
         str, typer.Option(help="PnP: 'iterative' or 'ippe' (IPPE refined by LM).")
     ] = "iterative",
-    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    json_out: JsonOpt = False,
 ) -> None:
     """Pose of the pattern in each image (pattern to camera, T_cw); found false if absent."""
     from rich.table import Table

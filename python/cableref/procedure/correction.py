@@ -10,15 +10,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from cableref import _core
 from cableref.base.arrays import F64, pose6
-from cableref.base.domain import Mounting
-from cableref.base.errors import InputError
+from cableref.base.domain import Mounting, StrategyName
+from cableref.base.errors import ConfigError, InputError
 from cableref.robot.rotation import PoseError, angle_between
 from cableref.vision.filters import PoseEstimate
 
@@ -142,14 +142,20 @@ _STRATEGY = {s.label: s for s in _core.Strategy.variants()}
 STRATEGIES = tuple(_STRATEGY)
 
 
+def strategy_name(name: object, key: str = "strategy") -> StrategyName:
+    """``name`` as a correction strategy's name (the core's), or a ``ConfigError`` naming
+    ``key``: the one check of a strategy's name (``procedure.strategy``, ``--strategy``)."""
+    if not isinstance(name, str) or name not in _STRATEGY:
+        raise ConfigError(f"{key}: must be one of {', '.join(STRATEGIES)}, got {name!r}")
+    return cast(StrategyName, name)
+
+
 class Strategy:
     """A correction strategy: ``decide(err)`` gives the next step; ``cancel()`` forgets a step
     that was not executed (refused before sending)."""
 
     def __init__(self, name: str, params: CorrectionParams, lever_m: ArrayLike = (0.0, 0.0, 0.0)):
-        if name not in _STRATEGY:
-            raise InputError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {name!r}")
-        self.name = name
+        self.name = strategy_name(name)
         self.kind = _STRATEGY[name]
         self.params = params
         self._broyden = (

@@ -30,7 +30,8 @@ from cableref.camera.base import FrameSource
 from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.controller import Controller, plan_move
 from cableref.procedure.measure import arrival
-from cableref.robot.trajectory import MotionLimits, Trajectory, septic
+from cableref.procedure.rig import Rig
+from cableref.robot.trajectory import Trajectory, septic
 from cableref.vision import PoseSensor
 from cableref.vision.filters import procedure_pose
 
@@ -209,14 +210,8 @@ class _Prober:
 
 
 def measure_latency(
-    controller: Controller,
-    source: FrameSource,
-    sensor: PoseSensor,
-    clock: Clock,
+    rig: Rig,
     *,
-    proc: ProcedureConfig,
-    limits: MotionLimits,
-    mounting: Mounting,
     probe_mm: float = 2.0,
     axis: str = "x",
     repeats: int = 3,
@@ -224,13 +219,14 @@ def measure_latency(
     max_latency_s: float = 10.0,
     progress: Callable[[str], None] | None = None,
 ) -> LatencyResult:
-    """The camera's latency from ``repeats`` probe moves of ``probe_mm`` along ``axis`` of H_O
-    and back (each lasting at least ``probe_s``), from the commanded pose, which the platform is
-    back at in the end. Both moves are planned and checked before anything moves; the size is
-    saturated at ``proc.saturation_position_mm`` and must be inside the envelope. The caller
-    halts the controller on an exception (:func:`~cableref.procedure.run.halting_on_error`); a
-    probe move the image does not show is followed by the move back before
-    :class:`LatencyError` is raised."""
+    """The camera's latency of ``rig`` from ``repeats`` probe moves of ``probe_mm`` along
+    ``axis`` of H_O and back (each lasting at least ``probe_s``), from the commanded pose, which
+    the platform is back at in the end. Both moves are planned and checked (``rig.limits``)
+    before anything moves; the size is saturated at ``proc.saturation_position_mm`` and must be
+    inside the envelope. The caller halts the controller on an exception
+    (:func:`~cableref.procedure.run.halting_on_error`); a probe move the image does not show is
+    followed by the move back before :class:`LatencyError` is raised."""
+    controller, proc, limits = rig.controller, rig.proc, rig.limits
     if axis not in AXES:
         raise InputError(f"--axis: must be one of {', '.join(AXES)}, got {axis!r}")
     if not (math.isfinite(probe_mm) and probe_mm > 0):
@@ -254,7 +250,9 @@ def measure_latency(
     out = plan_move(controller, probe, limits=limits, min_duration=min_s)
     back = Trajectory(controller.robot, probe, start, limits=limits, min_duration=min_s)
     back.check(0.001)
-    prober = _Prober(controller, source, sensor, clock, proc, mounting, max_latency_s, progress)
+    prober = _Prober(
+        controller, rig.source, rig.sensor, rig.clock, proc, rig.mounting, max_latency_s, progress
+    )
     result = LatencyResult(
         samples_s=[], probe_mm=size, axis=axis, move_s=out.duration, saturated=size < probe_mm
     )

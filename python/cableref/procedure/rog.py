@@ -34,18 +34,13 @@ from numpy.typing import ArrayLike
 
 from cableref import _core
 from cableref.base.arrays import F64
-from cableref.base.clock import Clock
-from cableref.base.domain import MOUNTINGS, Mounting
 from cableref.base.errors import CablerefError, InputError, ProcedureError
-from cableref.camera.base import FrameSource
-from cableref.procedure.config import ProcedureConfig
-from cableref.procedure.controller import Controller, move_to
+from cableref.procedure.controller import move_to
 from cableref.procedure.log import RunLog
 from cableref.procedure.measure import Measurement
+from cableref.procedure.rig import Rig
 from cableref.procedure.run import halting_on_error, measure
 from cableref.robot.rotation import angle_between, euler_from_matrix, exp, log, matrix_from_euler
-from cableref.robot.trajectory import MotionLimits
-from cableref.vision import PoseSensor
 
 MAX_STEP_M = 0.05  # a probe is a small move: refuse anything larger
 MAX_STEP_DEG = 5.0
@@ -162,15 +157,9 @@ def _solve(groups: list[_Group], step_m: float, step_rad: float) -> tuple[F64, F
     return kabsch(B, A), A, B, n_params
 
 
-def _measure(
-    source: FrameSource,
-    sensor: PoseSensor,
-    clock: Clock,
-    proc: ProcedureConfig,
-    mounting: Mounting,
-) -> Measurement:
-    clock.sleep(proc.settle_s)
-    return measure(source, sensor, clock, proc, mounting)
+def _measure(rig: Rig) -> Measurement:
+    rig.clock.sleep(rig.proc.settle_s)
+    return measure(rig)
 
 
 def _probe_repeat(
@@ -211,21 +200,15 @@ def _probe_repeat(
 
 
 def estimate_rog(
-    controller: Controller,
-    source: FrameSource,
-    sensor: PoseSensor,
-    clock: Clock,
+    rig: Rig,
     *,
-    proc: ProcedureConfig,
-    limits: MotionLimits,
-    mounting: Mounting,
     step_m: float = 0.005,
     repeats: int = 1,
     rotate_probes: bool = False,
     step_deg: float = 0.5,
     log: RunLog | None = None,
 ) -> RogEstimate:
-    """Estimate ``R_og`` from probe moves about the current commanded pose.
+    """Estimate ``R_og`` from probe moves of ``rig`` about the current commanded pose.
 
     Per repeat: measure at the start pose, then translate the commanded pose by ``+-step_m``
     along x, y and z of H_O (and, with ``rotate_probes``, turn it by ``+-step_deg`` about the same
@@ -246,15 +229,14 @@ def estimate_rog(
         raise InputError(f"step_deg: must be a number, got {step_deg!r}")
     if not (math.isfinite(step_deg) and 0 < step_deg <= MAX_STEP_DEG):
         raise InputError(f"step_deg: must be > 0 and <= {MAX_STEP_DEG} deg, got {step_deg}")
-    if mounting not in MOUNTINGS:
-        raise InputError(f"mounting: must be one of {', '.join(MOUNTINGS)}, got {mounting!r}")
+    controller, clock, proc, limits = rig.controller, rig.clock, rig.proc, rig.limits
     step_m = float(step_m)
     step_rad = math.radians(step_deg)
     t0 = clock.now()
     start = controller.commanded_pose()
 
     def measure() -> Measurement:
-        return _measure(source, sensor, clock, proc, mounting)
+        return _measure(rig)
 
     def go(pose: F64, what: str) -> None:
         if np.allclose(controller.commanded_pose(), pose, rtol=0.0, atol=1e-12):

@@ -43,6 +43,7 @@ from cableref.procedure.measure import (
     StillSettle,
     measure_window,
 )
+from cableref.procedure.rig import Rig
 from cableref.procedure.scene import record_scene_reference
 from cableref.procedure.stop import StopRequest
 from cableref.procedure.targets import Target
@@ -142,25 +143,23 @@ def error_dict(err: PoseError) -> dict[str, list[float]]:
 
 
 def measure(
-    source: FrameSource,
-    sensor: PoseSensor,
-    clock: Clock,
-    proc: ProcedureConfig,
-    mounting: Mounting,
+    rig: Rig,
+    *,
     fresh_after: float | None = None,
     still: StillSettle | None = None,
     stop_requested: Callable[[], bool] | None = None,
 ) -> Measurement:
-    """One measurement phase with the cell's procedure settings; settle_mode "timestamps"
+    """One measurement phase of ``rig`` with its procedure settings; settle_mode "timestamps"
     refuses frames without capture stamps (``ConfigError``), and ``still`` (settle_mode
     "still") starts the window once the pose holds still."""
+    proc = rig.proc
     f = proc.early_stop_fraction
     return measure_window(
-        source,
-        sensor,
-        clock,
+        rig.source,
+        rig.sensor,
+        rig.clock,
         window_s=proc.window_s,
-        mounting=mounting,
+        mounting=rig.mounting,
         min_frames=proc.min_frames,
         max_reprojection_px=proc.max_reprojection_px,
         frame_timeout_s=proc.frame_timeout_s,
@@ -177,24 +176,17 @@ def measure(
 
 def run_reference(
     target: Target,
-    controller: Controller,
-    source: FrameSource,
-    sensor: PoseSensor,
-    clock: Clock,
+    rig: Rig,
     *,
-    proc: ProcedureConfig,
-    limits: MotionLimits,
     R_og: ArrayLike,
-    mounting: Mounting,
     log: RunLog,
     progress: Progress | None = None,
     stop: StopRequest | None = None,
     dry_run: bool = False,
     confirm: Confirm | None = None,
-    camera_latency_s: float | None = None,
 ) -> ReferenceResult:
-    """Bring the measured relative pose back to ``target`` (the paper's procedure, or the
-    strategy of ``proc``).
+    """Bring the measured relative pose back to ``target`` on ``rig`` (the paper's procedure,
+    or the strategy of ``rig.proc``).
 
     Every way the run ends writes the log's ``end`` record: the stops the supervisor decides, and
     any exception inside the loop (a lost link, a camera failure, Ctrl-C), which first halts the
@@ -207,11 +199,12 @@ def run_reference(
     the envelope), log it as a ``command`` record and end with status ``dry_run``; nothing is
     sent. ``confirm``: asked before every move; False ends the run with status ``declined``.
 
-    ``camera_latency_s`` (settle_mode "still"): how long the camera's image lags behind the
+    ``rig.camera_latency_s`` (settle_mode "still"): how long the camera's image lags behind the
     platform (``cableref camera latency``); None (not measured): ``proc.settle_s``, the time the
     fixed settle trusts to be longer than the camera's delay. A settle_mode "timestamps" with a
     camera whose frames carry no capture stamps is refused (``ConfigError``) at the first frame,
     before anything moves."""
+    sensor, mounting, proc = rig.sensor, rig.mounting, rig.proc
     if target.mounting != mounting:
         raise InputError(
             f"target {target.name!r} was recorded with mounting {target.mounting!r}, "
@@ -224,14 +217,15 @@ def run_reference(
             f"has {sensor.pattern.canonical_spec!r}"
         )
     R = np.asarray(R_og, dtype=np.float64)
+    latency_s = rig.camera_latency_s
     return _Referencing(
         target,
-        controller,
-        source,
+        rig.controller,
+        rig.source,
         sensor.with_reference(target.extra.get("scene")) if scene_target else sensor,
-        clock,
+        rig.clock,
         proc,
-        limits,
+        rig.limits,
         R,
         mounting,
         log,
@@ -239,7 +233,7 @@ def run_reference(
         stop,
         dry_run=dry_run,
         confirm=confirm,
-        latency_s=proc.settle_s if camera_latency_s is None else float(camera_latency_s),
+        latency_s=proc.settle_s if latency_s is None else float(latency_s),
     ).run()
 
 
@@ -373,6 +367,10 @@ class _Referencing:
         )
         # The commanded pose as last confirmed: the end record's when the link is gone.
         self.last_commanded = self.start.copy()
+        # What each measurement phase runs on (the sensor bound to the target's reference).
+        self.rig = Rig(
+            self.controller, self.source, self.sensor, self.clock, proc, self.limits, self.mounting
+        )
 
     def run(self) -> ReferenceResult:
         self.log.write(
@@ -416,12 +414,8 @@ class _Referencing:
             return self._stop("timeout", f"not converged within timeout_s = {proc.timeout_s} s")
         try:
             m = measure(
-                self.source,
-                self.sensor,
-                self.clock,
-                proc,
-                self.mounting,
-                self.fresh_after,
+                self.rig,
+                fresh_after=self.fresh_after,
                 still=self._still(),
                 stop_requested=self._stop_requested if self.stop is not None else None,
             )
@@ -667,27 +661,25 @@ def _return_to(
 
 def record_target(
     name: str,
-    source: FrameSource,
-    sensor: PoseSensor,
-    clock: Clock,
-    controller: Controller,
+    rig: Rig,
     *,
-    proc: ProcedureConfig,
-    mounting: Mounting,
     cell: str = "",
     window_s: float | None = None,
-    limits: MotionLimits | None = None,
 ) -> Target:
-    """A full measurement phase at the current pose, as a :class:`Target` (not yet stored).
+    """A full measurement phase of ``rig`` at the current pose, as a :class:`Target` (not yet
+    stored).
 
     With a scene sensor (``pattern = "scene"``) the reference view is recorded first, with the
-    plane's distance from a probe move (with ``limits``; :mod:`cableref.procedure.scene`) unless
-    the pattern gives it; the target's ``c*``, ``R_gp*`` are then measured against it and the
-    reference is stored in its ``extra["scene"]``. ``sensor`` measures against it afterwards."""
+    plane's distance from a probe move (within ``rig.limits``; :mod:`cableref.procedure.scene`)
+    unless the pattern gives it; the target's ``c*``, ``R_gp*`` are then measured against it and
+    the reference is stored in its ``extra["scene"]``. ``rig.sensor`` measures against it
+    afterwards."""
+    source, sensor, clock, controller = rig.source, rig.sensor, rig.clock, rig.controller
+    proc, mounting = rig.proc, rig.mounting
     w = proc.window_s if window_s is None else window_s
     extra: dict[str, Any] = {}
     if isinstance(sensor, SceneSensor):
-        ref = record_scene_reference(source, sensor, clock, controller, proc=proc, limits=limits)
+        ref = record_scene_reference(rig)
         extra["scene"] = ref.to_dict()
     m = measure_window(
         source,

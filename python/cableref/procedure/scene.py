@@ -14,12 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from cableref.base.clock import Clock
-from cableref.base.errors import ProcedureError, VisionError
+from cableref.base.errors import InputError, ProcedureError, VisionError
 from cableref.camera.base import FrameSource
-from cableref.procedure.config import ProcedureConfig
-from cableref.procedure.controller import Controller, move_to
-from cableref.robot.trajectory import MotionLimits
+from cableref.procedure.controller import move_to
+from cableref.procedure.rig import Rig
 from cableref.vision.scene import SceneReference, SceneSensor, build_reference, distance_from_probe
 
 #: Frames averaged into the reference image, and measured at the probe pose.
@@ -39,19 +37,18 @@ def _frames(source: FrameSource, n: int, timeout_s: float) -> list[np.ndarray]:
     return out
 
 
-def record_scene_reference(
-    source: FrameSource,
-    sensor: SceneSensor,
-    clock: Clock,
-    controller: Controller,
-    *,
-    proc: ProcedureConfig,
-    limits: MotionLimits | None = None,
-    probe_m: float = PROBE_M,
-) -> SceneReference:
-    """The reference view at the current pose, with its plane; ``sensor`` measures against it
-    from then on. Raises VisionError for a scene that cannot be a reference (too little or a
-    repeated texture) and ProcedureError ("pattern lost") when the probe view does not match."""
+def record_scene_reference(rig: Rig, *, probe_m: float = PROBE_M) -> SceneReference:
+    """The reference view at the current pose of ``rig``, with its plane (the probe move within
+    ``rig.limits``); ``rig.sensor``, a scene sensor, measures against it from then on. Raises
+    VisionError for a scene that cannot be a reference (too little or a repeated texture) and
+    ProcedureError ("pattern lost") when the probe view does not match."""
+    source, sensor, clock, controller = rig.source, rig.sensor, rig.clock, rig.controller
+    proc, limits = rig.proc, rig.limits
+    if not isinstance(sensor, SceneSensor):
+        raise InputError(
+            f"pattern: a scene reference needs the scene sensor (pattern = 'scene'), this rig "
+            f"measures {sensor.pattern.canonical_spec!r}"
+        )
     frames = _frames(source, REFERENCE_FRAMES, proc.frame_timeout_s)
     mean = np.clip(np.rint(np.mean(np.asarray(frames, dtype=np.float32), axis=0)), 0, 255)
     ref = build_reference(sensor.camera, mean.astype(np.uint8), sensor.features)
