@@ -180,3 +180,27 @@ def test_errors_exported_and_options_declared_once() -> None:
     for opt in ('"--json"', '"--cell"', '"--fast/--real-time"', '"--quiet"'):
         where = [p.name for p in sorted(cli.glob("*.py")) if opt in p.read_text(encoding="utf-8")]
         assert where == ["_common.py"], (opt, where)
+
+
+def test_sim_config_checks_itself(tmp_path: Path) -> None:
+    from cableref.sim.config import SimConfig
+
+    for kw, match in [
+        ({"fps": 0.0}, r"sim\.fps: must be > 0"),
+        ({"fps": 1e6}, r"sim\.fps: must be in \(0, 240\]"),
+        ({"seed": -1}, r"sim\.seed: must be >= 0"),
+        ({"jpeg_quality": 101}, r"sim\.jpeg_quality: must be in \[1, 100\]"),
+        ({"noise_std": -0.1}, r"sim\.noise_std: must be >= 0"),
+        ({"vibration_decay_s": 0.0}, r"sim\.vibration_decay_s: must be > 0"),
+        ({"capture_stamps": 1}, r"sim\.capture_stamps: must be true or false"),
+        ({"drift_mm": (1.0, 2.0)}, r"sim\.drift_mm: must be a list of 3 numbers"),
+    ]:
+        with pytest.raises(cr.ConfigError, match=match):
+            SimConfig(**kw)
+    assert SimConfig(drift_mm=[1, 2, 3]).drift_mm == (1.0, 2.0, 3.0)  # type: ignore[arg-type]
+    assert SimConfig().drift_mm is None
+    # through a cell file, before a camera preset's values could hide the file's own
+    text = _cell(tmp_path, "").read_text(encoding="utf-8").replace("fps = 30.0", "fps = 1e6")
+    (tmp_path / "cell.toml").write_text(text, encoding="utf-8")
+    with pytest.raises(cr.ConfigError, match=r"cell\.toml: sim\.fps: must be in"):
+        load_cell(tmp_path / "cell.toml", camera_preset="paper")

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from cableref.base.arrays import F64
+from cableref.base.checks import from_table
 from cableref.base.domain import CONTROLLER_KINDS, MOUNTINGS, ControllerKind, Mounting
 from cableref.base.errors import CablerefError, ConfigError
 from cableref.base.files import atomic_write_text, loads_toml, read_input_text
@@ -98,21 +99,9 @@ def default_cell(name: str) -> Path:
     return p
 
 
-#: Upper (and, for the motion limits, lower) bounds of every duration, rate and count of
-#: ``[sim]`` and ``[limits]`` (``[procedure]``'s are :class:`ProcedureConfig`'s own): far beyond
-#: any real cell, near enough that no accepted value makes a run hang, spin or exhaust memory
-#: (``fps = 1e6`` did). A motion limit near zero is a move that never ends, hence the lower
-#: bounds there.
-SIM_BOUNDS: dict[str, tuple[float, float]] = {
-    "seed": (0, 2**32 - 1),  # numpy's seeds are >= 0; 32 bits are plenty
-    "fps": (0.0, 240.0),
-    "delay_s": (0.0, 60.0),
-    "vibration_hz": (0.0, 1000.0),
-    "vibration_decay_s": (0.0, 60.0),
-    "occlusion_fraction": (0.0, 0.9),
-    "occluder_width": (0.0, 0.9),
-    "occluder_period_s": (0.1, 3600.0),
-}
+#: Lower and upper bounds of the motion limits (``[procedure]``'s and ``[sim]``'s bounds are
+#: :class:`ProcedureConfig`'s and :class:`SimConfig`'s own): far beyond any real cell, near enough
+#: that no accepted value makes a run hang; a motion limit near zero is a move that never ends.
 LIMITS_BOUNDS: dict[str, tuple[float, float]] = {
     "linear_velocity_m_s": (1e-4, 10.0),
     "linear_acceleration_m_s2": (1e-4, 100.0),
@@ -261,12 +250,6 @@ def _camera_preset(
     name = override if override is not None else simd.get("camera", "default")
     if name not in CAMERA_PRESETS:
         raise ConfigError(f"sim.camera: must be one of {', '.join(CAMERA_PRESETS)}, got {name!r}")
-    for k in ("jitter_px", "jitter_roll_deg", "vibration_mm"):
-        if k in simd and simd[k] < 0:
-            raise ConfigError(f"sim.{k}: must be >= 0, got {simd[k]}")
-    for k in ("vibration_hz", "vibration_decay_s"):
-        if k in simd and simd[k] <= 0:
-            raise ConfigError(f"sim.{k}: must be > 0, got {simd[k]}")
     cam = preset_camera(name)
     if cam is None:
         return camera, {**simd, "camera": name}
@@ -373,23 +356,8 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
         )
     )
     _bounded("limits", vars(lim), LIMITS_BOUNDS)
-    simd = _section(SimConfig, "sim", raw.get("sim"))
-    _bounded("sim", simd, SIM_BOUNDS)
-    for k in (
-        "noise_std",
-        "blur_px",
-        "delay_s",
-        "anchor_sigma_mm",
-        "pulley_radius_sigma_mm",
-        "length_offset_sigma_mm",
-        "stretch_strain",
-    ):
-        if k in simd and simd[k] < 0:
-            raise ConfigError(f"sim.{k}: must be >= 0, got {simd[k]}")
-    if "fps" in simd and simd["fps"] <= 0:
-        raise ConfigError(f"sim.fps: must be > 0, got {simd['fps']}")
-    if "jpeg_quality" in simd and not 1 <= simd["jpeg_quality"] <= 100:
-        raise ConfigError(f"sim.jpeg_quality: must be in 1..100, got {simd['jpeg_quality']}")
+    from_table(SimConfig, "sim", raw.get("sim"))  # the file's own values, before a preset's
+    simd = dict(raw.get("sim") or {})
     camera, simd = _camera_preset(camera, source, simd, camera_preset)
     sim = SimConfig(**simd)
 

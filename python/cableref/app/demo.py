@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike
 from cableref.app.cell import default_cell, load_cell
 from cableref.app.runtime import CellRuntime, default_perturbation, perturb
 from cableref.app.workflow import RunWatcher, check_dry_run, referencing_run
+from cableref.base.checks import checked
 from cableref.base.clock import RealClock, VirtualClock
 from cableref.base.errors import InputError
 from cableref.camera.base import FrameSource
@@ -32,6 +33,7 @@ from cableref.procedure.run import Confirm, Progress, halting_on_error, record_t
 from cableref.procedure.targets import TargetStore
 from cableref.robot.rotation import angle_between
 from cableref.sim.cell import SimCell, pose_difference
+from cableref.sim.config import SimConfig
 from cableref.sim.network import serve_cell
 from cableref.vision import Pattern, make_sensor
 
@@ -112,8 +114,9 @@ class DemoOptions:
             v = getattr(self, name)
             if v is not None:
                 object.__setattr__(self, name, _triple(name, v))
-        if self.occlusion_fraction is not None and not 0.0 <= self.occlusion_fraction <= 0.9:
-            raise InputError(f"--occlusion: must be in [0, 0.9], got {self.occlusion_fraction}")
+        if self.occlusion_fraction is not None:  # [sim] occlusion_fraction's bounds
+            v = checked(SimConfig, "occlusion_fraction", self.occlusion_fraction, "--occlusion")
+            object.__setattr__(self, "occlusion_fraction", v)
 
     def sim_overrides(self) -> dict[str, Any]:
         """The options that go into the cell's ``[sim]``."""
@@ -123,9 +126,7 @@ class DemoOptions:
             "drift_mm": self.drift_mm,
             "drift_deg": self.drift_deg,
             "capture_stamps": None if self.capture_stamps is None else bool(self.capture_stamps),
-            "occlusion_fraction": None
-            if self.occlusion_fraction is None
-            else float(self.occlusion_fraction),
+            "occlusion_fraction": self.occlusion_fraction,
         }
         return {k: v for k, v in given.items() if v is not None}
 

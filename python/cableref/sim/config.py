@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
+from cableref.base.checks import bounded, check_fields
 from cableref.base.domain import Mounting
 from cableref.robot import Robot
 from cableref.vision import Camera, Pattern
@@ -13,26 +14,31 @@ from cableref.vision import Camera, Pattern
 
 @dataclass(frozen=True)
 class SimConfig:
-    """``[sim]``: the simulated cell (its ground truth plays the paper's laser tracker)."""
+    """``[sim]``: the simulated cell (its ground truth plays the paper's laser tracker).
 
-    seed: int = 0
+    It checks itself when built (:mod:`cableref.base.checks`): every field's default and bounds
+    are written here once; a value outside them is a ``ConfigError`` naming ``sim.FIELD``. The
+    upper bounds are far beyond any real camera, near enough that no accepted value makes a run
+    hang or exhaust memory (``fps = 1e6`` did)."""
+
+    seed: int = bounded(0, 0, 2**32 - 1, lo_closed=True)  # numpy's seeds are >= 0
     target_position_m: tuple[float, float, float] = (0.0, 0.0, 1.0)
     target_orientation_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     drift_mm: tuple[float, float, float] | None = None
     drift_deg: tuple[float, float, float] | None = None
-    anchor_sigma_mm: float = 3.0
-    pulley_radius_sigma_mm: float = 2.0
-    length_offset_sigma_mm: float = 2.0
-    stretch_strain: float = 3e-4
+    anchor_sigma_mm: float = bounded(3.0, lo_closed=True)
+    pulley_radius_sigma_mm: float = bounded(2.0, lo_closed=True)
+    length_offset_sigma_mm: float = bounded(2.0, lo_closed=True)
+    stretch_strain: float = bounded(3e-4, lo_closed=True)
     rog_error_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     ground_part_position_m: tuple[float, float, float] = (0.0, 0.0, 0.2)
     platform_part_position_m: tuple[float, float, float] = (-0.1044, -0.06525, -0.3)
     platform_part_orientation_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    noise_std: float = 1.5
-    blur_px: float = 0.8
-    jpeg_quality: int = 85
-    delay_s: float = 1.5
-    fps: float = 30.0
+    noise_std: float = bounded(1.5, lo_closed=True)
+    blur_px: float = bounded(0.8, lo_closed=True)
+    jpeg_quality: int = bounded(85, 1, 100, lo_closed=True)
+    delay_s: float = bounded(1.5, 0.0, 60.0, lo_closed=True)
+    fps: float = bounded(30.0, hi=240.0)
     #: Whether the camera stamps each frame with its capture time (``Frame.captured``); false:
     #: frames carry none (None), as most USB and IP cameras' do.
     capture_stamps: bool = True
@@ -40,21 +46,24 @@ class SimConfig:
     #: (the paper's wireless camera: 640 x 480, JPEG, noise, blur, wobble, vibration).
     camera: str = "default"
     #: Per-frame wobble of the image: a random shift (px) and roll (deg), 1 sigma.
-    jitter_px: float = 0.0
-    jitter_roll_deg: float = 0.0
+    jitter_px: float = bounded(0.0, lo_closed=True)
+    jitter_roll_deg: float = bounded(0.0, lo_closed=True)
     #: After every move, the pose the camera sees oscillates about the settled one (elastic
     #: cables): amplitude (mm) along the last motion, frequency, envelope time constant.
-    vibration_mm: float = 0.0
-    vibration_hz: float = 3.0
-    vibration_decay_s: float = 0.15
+    vibration_mm: float = bounded(0.0, lo_closed=True)
+    vibration_hz: float = bounded(3.0, hi=1000.0)
+    vibration_decay_s: float = bounded(0.15, hi=60.0)
     #: The fraction of the pattern hidden for the whole run (0 to 0.9): a grey sheet on the
     #: board covers it along the board's x axis from its -x edge (a ChArUco board still gives
     #: the corners it shows; a chessboard is then lost).
-    occlusion_fraction: float = 0.0
+    occlusion_fraction: float = bounded(0.0, 0.0, 0.9, lo_closed=True)
     #: A moving occluder between the camera and the scene: a dark vertical bar this fraction of
     #: the image wide (0: none), crossing the image left to right every ``occluder_period_s``.
-    occluder_width: float = 0.0
-    occluder_period_s: float = 8.0
+    occluder_width: float = bounded(0.0, 0.0, 0.9, lo_closed=True)
+    occluder_period_s: float = bounded(8.0, 0.1, 3600.0, lo_closed=True)
+
+    def __post_init__(self) -> None:
+        check_fields(self, "sim")
 
 
 class SimSetup(Protocol):
