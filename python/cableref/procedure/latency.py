@@ -23,16 +23,11 @@ from typing import Any
 import numpy as np
 
 from cableref.base.arrays import F64
-from cableref.base.clock import Clock
-from cableref.base.domain import Mounting
 from cableref.base.errors import CablerefError, InputError, ProcedureError
-from cableref.camera.base import FrameSource
-from cableref.procedure.config import ProcedureConfig
-from cableref.procedure.controller import Controller, plan_move
+from cableref.procedure.controller import plan_move
 from cableref.procedure.measure import arrival
 from cableref.procedure.rig import Rig
 from cableref.robot.trajectory import Trajectory, septic
-from cableref.vision import PoseSensor
 from cableref.vision.filters import procedure_pose
 
 AXES = ("x", "y", "z")
@@ -103,35 +98,30 @@ def _septic_inverse(f: float) -> float:
 
 @dataclass
 class _Prober:
-    controller: Controller
-    source: FrameSource
-    sensor: PoseSensor
-    clock: Clock
-    proc: ProcedureConfig
-    mounting: Mounting
+    rig: Rig
     max_latency_s: float
     progress: Callable[[str], None] | None = None
 
     def _pose_mm(self, timeout: float) -> tuple[float, F64 | None]:
         """One frame: when it arrived and the position c (mm) it shows (None: no pattern)."""
         try:
-            frame = self.source.latest(timeout)
+            frame = self.rig.source.latest(timeout)
         except CablerefError as exc:
             raise ProcedureError(f"camera: {exc}") from exc
-        t = arrival(frame, self.clock)
-        m = self.sensor.measure(frame.gray)
-        if m is None or m.reprojection_rms_px > self.proc.max_reprojection_px:
+        t = arrival(frame, self.rig.clock)
+        m = self.rig.sensor.measure(frame.gray)
+        if m is None or m.reprojection_rms_px > self.rig.proc.max_reprojection_px:
             return t, None
-        c, _ = procedure_pose(m.T_cw, self.mounting)
+        c, _ = procedure_pose(m.T_cw, self.rig.mounting)
         return t, np.asarray(c, np.float64) * 1000.0
 
     def rest(self) -> list[F64]:
         """The frames of the rest before the first move."""
         out: list[F64] = []
-        t0 = self.clock.now()
+        t0 = self.rig.clock.now()
         misses = 0
-        while len(out) < REST_FRAMES or self.clock.now() - t0 < REST_S:
-            _, c = self._pose_mm(self.proc.frame_timeout_s)
+        while len(out) < REST_FRAMES or self.rig.clock.now() - t0 < REST_S:
+            _, c = self._pose_mm(self.rig.proc.frame_timeout_s)
             if c is None:
                 misses += 1
                 if misses > 10 * REST_FRAMES:
@@ -147,14 +137,14 @@ class _Prober:
         it, how far it showed (mm) and the frames' noise along it (mm)."""
         c0 = np.median(np.array(before), axis=0)
         T = traj.duration
-        t_start = self.clock.now()
-        self.controller.move_along(traj)
+        t_start = self.rig.clock.now()
+        self.rig.controller.move_along(traj)
         frames: list[tuple[float, F64]] = []
         crossed: float | None = None
         deadline = t_start + T + self.max_latency_s
         misses = 0
         while True:
-            t, c = self._pose_mm(self.proc.frame_timeout_s)
+            t, c = self._pose_mm(self.rig.proc.frame_timeout_s)
             if t > deadline + T + RING_S + REST_S + 2.0:
                 raise LatencyError(
                     f"camera latency: the pattern was not found in {misses} frames during the "
@@ -177,7 +167,7 @@ class _Prober:
                 n_rest = sum(tt >= crossed + T / 2 + RING_S for tt, _ in frames)
                 if n_rest >= REST_FRAMES:
                     break
-        self.controller.wait_idle(T + self.proc.frame_timeout_s)
+        self.rig.controller.wait_idle(T + self.rig.proc.frame_timeout_s)
         assert crossed is not None
         rest_from = crossed + T / 2 + RING_S
         after = [c for tt, c in frames if tt >= rest_from]
@@ -250,9 +240,7 @@ def measure_latency(
     out = plan_move(controller, probe, limits=limits, min_duration=min_s)
     back = Trajectory(controller.robot, probe, start, limits=limits, min_duration=min_s)
     back.check(0.001)
-    prober = _Prober(
-        controller, rig.source, rig.sensor, rig.clock, proc, rig.mounting, max_latency_s, progress
-    )
+    prober = _Prober(rig, max_latency_s, progress)
     result = LatencyResult(
         samples_s=[], probe_mm=size, axis=axis, move_s=out.duration, saturated=size < probe_mm
     )
