@@ -155,9 +155,11 @@ def test_demo_options_check_themselves() -> None:
         DemoOptions("garage")
     with pytest.raises(InputError, match="--dry-run: sends nothing, and --estimate-rog"):
         DemoOptions("homing", dry_run=True, estimate_rog=True)
-    with pytest.raises(InputError, match="--occlusion: must be in"):
+    with pytest.raises(InputError, match=r"--occlusion: must be in \[0, 0.9\], got 0.95"):
         DemoOptions("facade", occlusion_fraction=0.95)
-    with pytest.raises(InputError, match="drift_deg: expected 3 numbers"):
+    with pytest.raises(InputError, match="--seed: must be >= 0"):
+        DemoOptions("facade", seed=-1)
+    with pytest.raises(InputError, match="--drift-deg: must be a list of 3 numbers"):
         DemoOptions("homing", drift_deg=(1.0, 2.0))  # type: ignore[arg-type]
 
 

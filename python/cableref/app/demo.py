@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -110,33 +109,25 @@ class DemoOptions:
             v = getattr(self, name)
             if v is not None:
                 object.__setattr__(self, name, Path(v))
-        for name in ("drift_mm", "drift_deg", "rog_error_deg"):
+        for name, key in _SIM_OPTIONS.items():  # checked by [sim]'s own rules and bounds
             v = getattr(self, name)
             if v is not None:
-                object.__setattr__(self, name, _triple(name, v))
-        if self.occlusion_fraction is not None:  # [sim] occlusion_fraction's bounds
-            v = checked(SimConfig, "occlusion_fraction", self.occlusion_fraction, "--occlusion")
-            object.__setattr__(self, "occlusion_fraction", v)
+                object.__setattr__(self, name, checked(SimConfig, name, v, key))
 
     def sim_overrides(self) -> dict[str, Any]:
-        """The options that go into the cell's ``[sim]``."""
-        given = {
-            "seed": None if self.seed is None else int(self.seed),
-            "rog_error_deg": self.rog_error_deg,
-            "drift_mm": self.drift_mm,
-            "drift_deg": self.drift_deg,
-            "capture_stamps": None if self.capture_stamps is None else bool(self.capture_stamps),
-            "occlusion_fraction": self.occlusion_fraction,
-        }
-        return {k: v for k, v in given.items() if v is not None}
+        """The options that go into the cell's ``[sim]`` (those given)."""
+        return {k: getattr(self, k) for k in _SIM_OPTIONS if getattr(self, k) is not None}
 
 
-def _triple(name: str, v: Sequence[float]) -> tuple[float, float, float]:
-    try:
-        a, b, c = (float(x) for x in v)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}: expected 3 numbers, got {v!r}") from None
-    return (a, b, c)
+#: The options over the cell's ``[sim]``, by the name an error gives them (the CLI's).
+_SIM_OPTIONS = {
+    "seed": "--seed",
+    "rog_error_deg": "--rog-error-deg",
+    "drift_mm": "--drift-mm",
+    "drift_deg": "--drift-deg",
+    "capture_stamps": "capture_stamps",
+    "occlusion_fraction": "--occlusion",
+}
 
 
 def run_demo(
