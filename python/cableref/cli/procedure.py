@@ -688,8 +688,8 @@ def _demo_command(scenario: str) -> Any:
         "homing": "Homing demo: camera on the ground; the home drifts like the paper's eps_b.",
         "facade": "Facade demo: camera on the platform; arrive ~10 mm and 1 deg off a bracket.",
     }[scenario] + (
-        f" Exit code {EXIT_NOT_CONVERGED} when not converged, {EXIT_HALTED} when halted from the "
-        "live view."
+        " Without --cell, the scenario's built-in cell. Exit code "
+        f"{EXIT_NOT_CONVERGED} when not converged, {EXIT_HALTED} when halted from the live view."
     )
     return cmd
 
