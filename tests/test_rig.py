@@ -206,3 +206,23 @@ def test_sim_config_checks_itself(tmp_path: Path) -> None:
     (tmp_path / "cell.toml").write_text(text, encoding="utf-8")
     with pytest.raises(cr.ConfigError, match=r"cell\.toml: sim\.fps: must be in"):
         load_cell(tmp_path / "cell.toml", camera_preset="paper")
+
+
+def test_one_summary_of_a_run(tmp_path: Path) -> None:
+    import numpy as np
+
+    from cableref.app.workflow import referencing_run
+    from cableref.base.clock import VirtualClock
+    from cableref.procedure.run import ReferenceResult
+
+    with referencing_run(tmp_path / "run", VirtualClock(), report=False) as run:
+        with pytest.raises(cr.ProcedureError, match="no result yet"):
+            run.summary()
+        run.result = ReferenceResult("stalled", 2, "no progress", np.zeros(6), np.ones(6), 1.5)
+        inside = run.summary(scenario="homing")
+    assert "report" not in inside  # the report comes once the run's block has ended
+    assert inside["scenario"] == "homing" and inside["run_dir"] == str(tmp_path / "run")
+    after = run.summary()
+    assert after["report"] is None and "report_error" not in after
+    assert {k: after[k] for k in run.result.to_dict()} == run.result.to_dict()
+    assert exit_code(after["status"]) == EXIT_NOT_CONVERGED
