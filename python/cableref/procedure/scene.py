@@ -14,12 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from cableref.base.clock import Clock
 from cableref.base.errors import ProcedureError, VisionError
 from cableref.camera.base import FrameSource
-from cableref.procedure.config import ProcedureConfig
-from cableref.procedure.controller import Controller, move_to
-from cableref.robot.trajectory import MotionLimits
+from cableref.procedure.controller import move_to
+from cableref.procedure.rig import Rig
 from cableref.vision.homography import distance_from_probe
 from cableref.vision.scene import SceneReference, build_reference
 from cableref.vision.sensor import ReferenceRecorder
@@ -42,19 +40,15 @@ def _frames(source: FrameSource, n: int, timeout_s: float) -> list[np.ndarray]:
 
 
 def record_scene_reference(
-    source: FrameSource,
-    sensor: ReferenceRecorder,
-    clock: Clock,
-    controller: Controller,
-    *,
-    proc: ProcedureConfig,
-    limits: MotionLimits | None = None,
-    probe_m: float = PROBE_M,
+    rig: Rig, sensor: ReferenceRecorder, *, probe_m: float = PROBE_M
 ) -> SceneReference:
-    """The reference view at the current pose, with its plane; ``sensor`` (a pose source's
+    """The reference view at the current pose of ``rig``, with its plane (the probe move within
+    ``rig.limits``); ``sensor`` (the rig's pose source's
     :meth:`~cableref.vision.sensor.PoseSource.reference_recorder`) measures against it from then
-    on. Raises VisionError for a scene that cannot be a reference (too little or a
-    repeated texture) and ProcedureError ("pattern lost") when the probe view does not match."""
+    on. Raises VisionError for a scene that cannot be a reference (too little or a repeated
+    texture) and ProcedureError ("pattern lost") when the probe view does not match."""
+    source, clock, controller = rig.source, rig.clock, rig.controller
+    proc, limits = rig.proc, rig.limits
     frames = _frames(source, REFERENCE_FRAMES, proc.frame_timeout_s)
     mean = np.clip(np.rint(np.mean(np.asarray(frames, dtype=np.float32), axis=0)), 0, 255)
     ref = build_reference(sensor.camera, mean.astype(np.uint8), sensor.features)
