@@ -274,16 +274,7 @@ def test_a_scene_target_is_recorded_through_the_watched_sensor(tmp_path: Path) -
     rt = open_cell(cfg, fast=True)
     seen: list[PoseMeasurement | None] = []
     watched = WatchedSensor(rt.sensor, seen.append)
-    target = record_target(
-        "t",
-        rt.source,
-        watched,
-        rt.clock,
-        rt.controller,
-        proc=cfg.procedure,
-        mounting=cfg.mounting,
-        limits=cfg.limits,
-    )
+    target = record_target("t", rt.rig.with_sensor(watched))
     assert target.extra["scene"]["scale_source"] == "given"
     assert len(seen) >= 5 and all(m is not None for m in seen)
     bound = watched.with_reference(target.extra["scene"])

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import typing
 from pathlib import Path
 from typing import Any
 
@@ -164,7 +163,7 @@ def test_demo_options_check_themselves() -> None:
 
 
 def test_one_exit_code_per_status() -> None:
-    statuses = typing.get_args(RunStatus)
+    statuses = [s.label for s in RunStatus.all()]
     codes = {s: exit_code(s) for s in statuses}
     assert codes["converged"] == codes["dry_run"] == 0
     assert codes["halted"] == EXIT_HALTED == 4
@@ -213,12 +212,14 @@ def test_one_summary_of_a_run(tmp_path: Path) -> None:
 
     from cableref.app.workflow import referencing_run
     from cableref.base.clock import VirtualClock
-    from cableref.procedure.run import ReferenceResult
+    from cableref.procedure.run import ReferenceResult, RunStatus
 
     with referencing_run(tmp_path / "run", VirtualClock(), report=False) as run:
         with pytest.raises(cr.ProcedureError, match="no result yet"):
             run.summary()
-        run.result = ReferenceResult("stalled", 2, "no progress", np.zeros(6), np.ones(6), 1.5)
+        run.result = ReferenceResult(
+            RunStatus.Stalled, 2, "no progress", np.zeros(6), np.ones(6), 1.5
+        )
         inside = run.summary(scenario="homing")
     assert "report" not in inside  # the report comes once the run's block has ended
     assert inside["scenario"] == "homing" and inside["run_dir"] == str(tmp_path / "run")
