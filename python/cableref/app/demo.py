@@ -27,6 +27,7 @@ from cableref.base.errors import InputError
 from cableref.camera.base import FrameSource
 from cableref.procedure.controller import Controller
 from cableref.procedure.log import Event
+from cableref.procedure.records import DemoRecord, PerturbedRecord, TargetRecord
 from cableref.procedure.rog import RogEstimate
 from cableref.procedure.run import Confirm, Progress, halting_on_error, record_target
 from cableref.procedure.targets import TargetStore
@@ -169,7 +170,9 @@ def run_demo(
 
     with referencing_run(run_dir, clock) as run, contextlib.ExitStack() as stack:
         log = run.log
-        log.write(Event.DEMO, scenario=scenario, seed=sim.seed, cell=str(cfg.path), fast=o.fast)
+        log.write(
+            DemoRecord(scenario=scenario, seed=int(sim.seed), cell=str(cfg.path), fast=o.fast)
+        )
         # 1. The manual installation: the true platform exactly at the target, then record.
         target_pose = np.r_[sim.target_position_m, np.radians(sim.target_orientation_deg)]
         cell.place_true(target_pose)
@@ -195,7 +198,9 @@ def run_demo(
         )
         store.save(target, force=True)  # a reused --out: this demo's own target
         truth = cell.truth.target_pose
-        log.write(Event.TARGET, name=target.name, c_m=target.c_m, true_pose=truth)
+        log.write(
+            TargetRecord(name=target.name, c_m=tuple(target.c_m), true_pose=tuple(truth.tolist()))
+        )
 
         # 2. The perturbation (drawn from the seed, or as given).
         d_mm, d_deg = default_perturbation(cfg)
@@ -204,11 +209,12 @@ def run_demo(
             clock.sleep(cfg.procedure.settle_s)
         before = error_entry(cell.true_pose, truth)
         log.write(
-            Event.PERTURBED,
-            drift_mm=list(d_mm),
-            drift_deg=list(d_deg),
-            true_pose=cell.true_pose,
-            error_before=before,
+            PerturbedRecord(
+                drift_mm=tuple(float(v) for v in d_mm),
+                drift_deg=tuple(float(v) for v in d_deg),
+                true_pose=tuple(cell.true_pose.tolist()),
+                error_before=before,
+            )
         )
 
         if watcher is not None:
