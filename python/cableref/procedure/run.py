@@ -10,9 +10,8 @@ when the pattern is lost.
 
 from __future__ import annotations
 
-import contextlib
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,9 +21,9 @@ from numpy.typing import ArrayLike
 from cableref import _core
 from cableref.base.arrays import F64
 from cableref.base.clock import Clock
-from cableref.base.domain import HALT_RESULTS, HaltResult, Mounting
+from cableref.base.domain import HaltResult, Mounting
 from cableref.base.errors import DeviceError, InputError, ProcedureError, TrajectoryError
-from cableref.base.signals import Interrupted, deferred_signals
+from cableref.base.signals import deferred_signals
 from cableref.camera.base import FrameSource
 from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.controller import Controller, MoveAfterStop, guarded, plan_move
@@ -43,6 +42,9 @@ from cableref.procedure.measure import (
     StillSettle,
     measure_window,
 )
+
+#: Called with the loop's measure and end records as they are written (the command line's
+from cableref.procedure.recording import record_target
 from cableref.procedure.records import (
     CommandRecord,
     DivergedRecord,
@@ -53,8 +55,16 @@ from cableref.procedure.records import (
     ReturnRefusedRecord,
     StartRecord,
 )
+from cableref.procedure.result import (
+    Incident,
+    ReferenceResult,
+    RunStatus,
+    error_dict,
+    halt_result,
+    halting_on_error,
+    incident_of,
+)
 from cableref.procedure.rig import Rig
-from cableref.procedure.scene import record_scene_reference
 from cableref.procedure.stop import StopRequest
 from cableref.procedure.targets import Target
 from cableref.robot.rotation import (
@@ -66,94 +76,11 @@ from cableref.robot.rotation import (
 from cableref.robot.trajectory import MotionLimits, Trajectory
 from cableref.vision import PoseSource
 
-#: Called with the loop's measure and end records as they are written (the command line's
 #: progress lines).
 Progress = Callable[[MeasureRecord | EndRecord], None]
 #: Asked before every move with the correction and its checked trajectory: True sends it, False
 #: ends the run with status ``declined`` (``--confirm``).
 Confirm = Callable[[Step, Trajectory], bool]
-
-#: How a run ended: the core's one list of statuses (``_core.RunStatus``; its ``label`` is what
-#: the log and the JSON say). The supervisor decides each (``procedure.run._Referencing``).
-RunStatus = _core.RunStatus
-#: What the loop reports to the supervisor: an event outside the per-iteration decision.
-Incident = _core.Incident
-
-
-@dataclass
-class ReferenceResult:
-    """How a referencing run ended."""
-
-    status: RunStatus
-    iterations: int
-    message: str
-    start_pose: F64
-    final_commanded: F64
-    elapsed_s: float
-    final_error: dict[str, list[float]] = field(default_factory=dict)
-    #: The measurements of the run, as logged.
-    history: list[MeasureRecord] = field(default_factory=list)
-    #: Strategy jacobian: the angle of the R_og error it learnt from the responses (deg).
-    learned_rog_error_deg: float | None = None
-    #: How the controller's halt at the end went (``not_needed`` when the run ended at rest).
-    halt: HaltResult = "not_needed"
-    #: A dry run: nothing was sent; ``planned`` is the correction it would have sent first.
-    dry_run: bool = False
-    planned: dict[str, Any] | None = None
-
-    @property
-    def converged(self) -> bool:
-        return self.status.converged
-
-    def end_record(self, *, phase: str = "", error: str | None = None) -> EndRecord:
-        """The log's end record of this result (``phase`` and ``error``: a run that an exception
-        ended outside the loop, and the exception's text)."""
-        d = self.to_dict()
-        return EndRecord(
-            halt=self.halt,
-            status=self.status,
-            converged=self.converged,
-            iterations=self.iterations,
-            message=self.message,
-            start_pose=tuple(d["start_pose"]),
-            final_commanded=tuple(d["final_commanded"]),
-            elapsed_s=float(self.elapsed_s),
-            final_error=self.final_error,
-            dry_run=self.dry_run,
-            moves_sent=self.iterations,
-            planned=self.planned,
-            learned_rog_error_deg=self.learned_rog_error_deg,
-            phase=phase,
-            error=error,
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "status": self.status.label,
-            "converged": self.converged,
-            "iterations": self.iterations,
-            "message": self.message,
-            "start_pose": self.start_pose.tolist(),
-            "final_commanded": self.final_commanded.tolist(),
-            "elapsed_s": self.elapsed_s,
-            "final_error": self.final_error,
-            "halt": self.halt,
-            "dry_run": self.dry_run,
-            "moves_sent": self.iterations,
-            **({"planned": self.planned} if self.planned is not None else {}),
-            **(
-                {"learned_rog_error_deg": self.learned_rog_error_deg}
-                if self.learned_rog_error_deg is not None
-                else {}
-            ),
-        }
-
-
-def error_dict(err: PoseError) -> dict[str, list[float]]:
-    return {
-        "euler_et_deg": [math.degrees(v) for v in err.euler_et],
-        "dc_o_mm": [v * 1000.0 for v in err.dc_o],
-    }
 
 
 def measure(
@@ -250,91 +177,6 @@ def run_reference(
     ).run()
 
 
-def halt_result(value: object) -> HaltResult:
-    """A controller's ``halt()`` return as a :data:`HaltResult`; a controller written before
-    ``halt()`` reported anything (it returns None) stopped as far as it knows."""
-    if value is None:
-        return "acknowledged"
-    if value not in HALT_RESULTS:
-        raise ProcedureError(
-            f"controller.halt(): returned {value!r}, expected one of {', '.join(HALT_RESULTS)}"
-        )
-    return value
-
-
-@contextlib.contextmanager
-def halting_on_error(
-    controller: Controller,
-    log: RunLog | None = None,
-    *,
-    clock: Clock | None = None,
-    phase: str = "",
-) -> Iterator[None]:
-    """Moves outside the loop (probe moves, a demo's perturbation) end like the loop's: an
-    exception halts the controller (shielded from a second Ctrl-C or SIGTERM) before it
-    propagates, and with ``log`` the run's ``end`` record says how (its status by the exception,
-    ``halt``, ``phase``: what the run was doing), unless the log has one already."""
-    start: F64 | None = None
-    t0 = 0.0
-    if log is not None:
-        start = np.asarray(controller.commanded_pose(), dtype=np.float64).copy()
-        t0 = clock.now() if clock is not None else 0.0
-    try:
-        yield
-    except BaseException as exc:
-        with deferred_signals():
-            halt: HaltResult = "timed_out"
-            try:
-                halt = halt_result(controller.halt())
-            except Exception as halt_exc:  # noqa: BLE001 - exc is what matters
-                exc.add_note(f"halting the controller failed too: {halt_exc}")
-            if log is not None and start is not None:
-                try:
-                    _end_outside_the_loop(log, controller, clock, exc, halt, phase, start, t0)
-                except Exception as log_exc:  # noqa: BLE001
-                    exc.add_note(f"writing the end record failed too: {log_exc}")
-        raise
-
-
-def _end_outside_the_loop(
-    log: RunLog,
-    controller: Controller,
-    clock: Clock | None,
-    exc: BaseException,
-    halt: HaltResult,
-    phase: str,
-    start: F64,
-    t0: float,
-) -> None:
-    if any(isinstance(r, EndRecord) for r in log.records):
-        return  # the loop (or an inner phase) wrote it
-    try:
-        final = np.asarray(controller.commanded_pose(), dtype=np.float64)
-    except DeviceError:
-        final = start  # a lost link must not cost the end record
-    res = ReferenceResult(
-        status=_incident_of(exc).status,
-        iterations=0,
-        message=f"{phase + ': ' if phase else ''}{type(exc).__name__}: {exc}",
-        start_pose=start,
-        final_commanded=final,
-        elapsed_s=(clock.now() - t0) if clock is not None else 0.0,
-        halt=halt,
-    )
-    log.write(res.end_record(phase=phase, error=str(exc)))
-
-
-def _incident_of(exc: BaseException) -> _core.Incident:
-    """What ended a run that ``exc`` ended, by the exception's class (no message is read)."""
-    if isinstance(exc, MoveAfterStop):
-        return Incident.StopRequested
-    if isinstance(exc, Interrupted | KeyboardInterrupt | SystemExit):
-        return Incident.Interrupted
-    if isinstance(exc, DeviceError):
-        return Incident.LinkLost
-    return Incident.Error
-
-
 @dataclass
 class _Referencing:
     """One referencing run: the loop orchestrates (measure, decide, move, settle); the decisions
@@ -421,7 +263,7 @@ class _Referencing:
             except Exception as halt_exc:  # noqa: BLE001 - the halt is attempted; exc matters
                 exc.add_note(f"halting the controller failed too: {halt_exc}")
             try:
-                status = self.supervisor.on_incident(_incident_of(exc))
+                status = self.supervisor.on_incident(incident_of(exc))
                 self._finish(status, f"{type(exc).__name__}: {exc}", halt=halt, error=str(exc))
             except Exception as log_exc:  # noqa: BLE001
                 exc.add_note(f"writing the end record failed too: {log_exc}")
@@ -707,53 +549,16 @@ def _return_to(
     log.write(ReturnedRecord(pose=tuple(np.asarray(pose, np.float64).tolist())))
 
 
-def record_target(
-    name: str,
-    rig: Rig,
-    *,
-    cell: str = "",
-    window_s: float | None = None,
-) -> Target:
-    """A full measurement phase of ``rig`` at the current pose, as a :class:`Target` (not yet
-    stored).
-
-    With a scene sensor (``pattern = "scene"``) the reference view is recorded first, with the
-    plane's distance from a probe move (within ``rig.limits``; :mod:`cableref.procedure.scene`)
-    unless the pattern gives it; the target's ``c*``, ``R_gp*`` are then measured against it and
-    the reference is stored in its ``extra["scene"]``. ``rig.sensor`` measures against it
-    afterwards."""
-    source, sensor, clock, controller = rig.source, rig.sensor, rig.clock, rig.controller
-    proc, mounting = rig.proc, rig.mounting
-    w = proc.window_s if window_s is None else window_s
-    extra: dict[str, Any] = {}
-    recorder = sensor.reference_recorder()
-    if recorder is not None:
-        ref = record_scene_reference(rig, recorder)
-        extra["scene"] = ref.to_dict()
-    m = measure_window(
-        source,
-        sensor,
-        clock,
-        window_s=w,
-        mounting=mounting,
-        min_frames=proc.min_frames,
-        max_reprojection_px=proc.max_reprojection_px,
-        frame_timeout_s=proc.frame_timeout_s,
-    )
-    return Target(
-        name=name,
-        c_m=m.c.tolist(),
-        R_gp=m.R_gp.tolist(),
-        commanded_pose=controller.commanded_pose().tolist(),
-        mounting=mounting,
-        pattern=sensor.pattern.canonical_spec,
-        camera=sensor.camera.to_dict(),
-        spread={
-            "std_mm": m.estimate.std_mm.tolist(),
-            "std_deg": m.estimate.std_deg.tolist(),
-            "reprojection_rms_px": m.estimate.reprojection_rms_px,
-        },
-        n_frames=m.estimate.n_frames,
-        cell=cell,
-        extra=extra,
-    )
+__all__ = [
+    "Confirm",
+    "Incident",
+    "Progress",
+    "ReferenceResult",
+    "RunStatus",
+    "error_dict",
+    "halt_result",
+    "halting_on_error",
+    "measure",
+    "record_target",
+    "run_reference",
+]
