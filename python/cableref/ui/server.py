@@ -217,124 +217,139 @@ class _Held:
         self._release()
 
 
-def create_app(view: LiveView, token: str | None = None, *, host: str = DEFAULT_HOST) -> ASGIApp:
-    """The ASGI app of ``view`` bound to ``host``; with ``token``, every request must carry it.
-    Requests naming another server in ``Host`` are refused (:class:`HostGuard`)."""
-    page = _static("index.html")
-    script = _static("live.js")
-    style = _static("live.css")
-    no_cache = {"Cache-Control": "no-store"}
+_NO_CACHE = {"Cache-Control": "no-store"}
 
-    async def index(request: Request) -> Response:
-        return Response(page, media_type="text/html; charset=utf-8", headers=no_cache)
 
-    async def js(request: Request) -> Response:
-        return Response(script, media_type="text/javascript; charset=utf-8", headers=no_cache)
+def _sse(st: dict[str, Any], version: int) -> str:
+    return f"data: {json.dumps({**st, 'version': version})}\n\n"
 
-    async def css(request: Request) -> Response:
-        return Response(style, media_type="text/css; charset=utf-8", headers=no_cache)
 
-    async def state(request: Request) -> Response:
-        version, st = view.snapshot()
-        return JSONResponse({**st, "version": version}, headers=no_cache)
+def _part(seq: int, jpeg: bytes) -> bytes:
+    head = (
+        f"--{_BOUNDARY}\r\nContent-Type: image/jpeg\r\n"
+        f"Content-Length: {len(jpeg)}\r\nX-Frame-Seq: {seq}\r\n\r\n"
+    )
+    return head.encode() + jpeg + b"\r\n"
 
-    event_slots = _Slots(MAX_EVENT_CLIENTS, "live pages (event streams)")
-    stream_slots = _Slots(MAX_STREAM_CLIENTS, "camera streams")
 
-    async def events(request: Request) -> Response:
-        refused = event_slots.refusal()
-        if refused is not None:
-            return refused
+class _Endpoints:
+    """The live view's endpoints (see the module's docstring), one method each."""
 
-        async def gen() -> AsyncIterator[str]:
-            sent = -1
-            last = time.monotonic()
-            while not view.closed:
-                version = view.version()
-                if version != sent:
-                    version, st = view.snapshot()
-                    sent = version
-                    last = time.monotonic()
-                    yield f"data: {json.dumps({**st, 'version': version})}\n\n"
-                elif time.monotonic() - last > _HEARTBEAT_S:
-                    last = time.monotonic()
-                    yield ": alive\n\n"
-                if await request.is_disconnected():
-                    return
-                await asyncio.sleep(_POLL_S)
-            # the last state, once the view closes (the run's end)
-            version, st = view.snapshot()
+    def __init__(self, view: LiveView) -> None:
+        self.view = view
+        self.page = _static("index.html")
+        self.script = _static("live.js")
+        self.style = _static("live.css")
+        self.event_slots = _Slots(MAX_EVENT_CLIENTS, "live pages (event streams)")
+        self.stream_slots = _Slots(MAX_STREAM_CLIENTS, "camera streams")
+
+    async def index(self, request: Request) -> Response:
+        return Response(self.page, media_type="text/html; charset=utf-8", headers=_NO_CACHE)
+
+    async def js(self, request: Request) -> Response:
+        return Response(self.script, media_type="text/javascript; charset=utf-8", headers=_NO_CACHE)
+
+    async def css(self, request: Request) -> Response:
+        return Response(self.style, media_type="text/css; charset=utf-8", headers=_NO_CACHE)
+
+    async def state(self, request: Request) -> Response:
+        version, st = self.view.snapshot()
+        return JSONResponse({**st, "version": version}, headers=_NO_CACHE)
+
+    async def _states(self, request: Request) -> AsyncIterator[str]:
+        """Every new state (a slow client gets the newest, not a queue), a heartbeat meanwhile,
+        and the last state once the view closes (the run's end)."""
+        view = self.view
+        sent = -1
+        last = time.monotonic()
+        while not view.closed:
+            version = view.version()
             if version != sent:
-                yield f"data: {json.dumps({**st, 'version': version})}\n\n"
+                version, st = view.snapshot()
+                sent = version
+                last = time.monotonic()
+                yield _sse(st, version)
+            elif time.monotonic() - last > _HEARTBEAT_S:
+                last = time.monotonic()
+                yield ": alive\n\n"
+            if await request.is_disconnected():
+                return
+            await asyncio.sleep(_POLL_S)
+        version, st = view.snapshot()
+        if version != sent:
+            yield _sse(st, version)
 
-        return StreamingResponse(
-            _Held(event_slots, gen()),
-            media_type="text/event-stream",
-            headers={**no_cache, "X-Accel-Buffering": "no"},
-        )
-
-    async def stream(request: Request) -> Response:
-        refused = stream_slots.refusal()
+    async def events(self, request: Request) -> Response:
+        refused = self.event_slots.refusal()
         if refused is not None:
             return refused
-
-        async def gen() -> AsyncIterator[bytes]:
-            view.viewer(+1)
-            try:
-                sent = 0
-                while not view.closed:
-                    seq, jpeg = view.jpeg()
-                    if seq != sent and jpeg:
-                        sent = seq
-                        yield (
-                            (
-                                f"--{_BOUNDARY}\r\nContent-Type: image/jpeg\r\n"
-                                f"Content-Length: {len(jpeg)}\r\nX-Frame-Seq: {seq}\r\n\r\n"
-                            ).encode()
-                            + jpeg
-                            + b"\r\n"
-                        )
-                    await asyncio.sleep(_POLL_S)
-            finally:
-                view.viewer(-1)
-
         return StreamingResponse(
-            _Held(stream_slots, gen()),
-            media_type=f"multipart/x-mixed-replace; boundary={_BOUNDARY}",
-            headers=no_cache,
+            _Held(self.event_slots, self._states(request)),
+            media_type="text/event-stream",
+            headers={**_NO_CACHE, "X-Accel-Buffering": "no"},
         )
 
-    async def snapshot(request: Request) -> Response:
+    async def _frames(self) -> AsyncIterator[bytes]:
+        view = self.view
+        view.viewer(+1)
+        try:
+            sent = 0
+            while not view.closed:
+                seq, jpeg = view.jpeg()
+                if seq != sent and jpeg:
+                    sent = seq
+                    yield _part(seq, jpeg)
+                await asyncio.sleep(_POLL_S)
+        finally:
+            view.viewer(-1)
+
+    async def stream(self, request: Request) -> Response:
+        refused = self.stream_slots.refusal()
+        if refused is not None:
+            return refused
+        return StreamingResponse(
+            _Held(self.stream_slots, self._frames()),
+            media_type=f"multipart/x-mixed-replace; boundary={_BOUNDARY}",
+            headers=_NO_CACHE,
+        )
+
+    async def snapshot(self, request: Request) -> Response:
+        view = self.view
         view.viewer(+1)
         try:
             for _ in range(40):  # a first frame may still be on its way
                 seq, jpeg = view.jpeg()
                 if jpeg:
-                    return Response(jpeg, media_type="image/jpeg", headers=no_cache)
+                    return Response(jpeg, media_type="image/jpeg", headers=_NO_CACHE)
                 await asyncio.sleep(_POLL_S)
         finally:
             view.viewer(-1)
         return PlainTextResponse("no frame yet\n", status_code=503)
 
-    async def halt(request: Request) -> Response:
+    async def halt(self, request: Request) -> Response:
         if request.headers.get("x-cableref-halt") != "1":
             return PlainTextResponse(
                 "HALT needs the header X-Cableref-Halt: 1 (the page's button sends it)\n",
                 status_code=400,
             )
-        result = await asyncio.to_thread(view.halt, "HALT from the live view")
-        return JSONResponse(result, headers=no_cache)
+        result = await asyncio.to_thread(self.view.halt, "HALT from the live view")
+        return JSONResponse(result, headers=_NO_CACHE)
 
+
+def create_app(view: LiveView, token: str | None = None, *, host: str = DEFAULT_HOST) -> ASGIApp:
+    """The ASGI app of ``view`` bound to ``host``; with ``token``, every request must carry it.
+    Requests naming another server in ``Host`` are refused (:class:`HostGuard`)."""
+    e = _Endpoints(view)
     app = Starlette(
         routes=[
-            Route("/", index),
-            Route("/static/live.js", js),
-            Route("/static/live.css", css),
-            Route("/api/state", state),
-            Route("/events", events),
-            Route("/stream.mjpg", stream),
-            Route("/snapshot.jpg", snapshot),
-            Route("/api/halt", halt, methods=["POST"]),
+            Route("/", e.index),
+            Route("/static/live.js", e.js),
+            Route("/static/live.css", e.css),
+            Route("/api/state", e.state),
+            Route("/events", e.events),
+            Route("/stream.mjpg", e.stream),
+            Route("/snapshot.jpg", e.snapshot),
+            Route("/api/halt", e.halt, methods=["POST"]),
         ]
     )
     return HostGuard(TokenGuard(app, token), allowed_host_names(host))
