@@ -115,59 +115,82 @@ class MultipartParser:
             del self._buf[:n]
 
     def _step(self, out: list[tuple[bytes, dict[str, str]]]) -> bool:
-        buf = self._buf
+        """One step of the parser in its state; False when it needs more data."""
         if self._state == self._SEEK:
-            if self._delim is None:
-                m = _SNIFF_BOUNDARY.search(buf)
-                if m is None:
-                    keep = 200
-                    if len(buf) > keep:
-                        self._skip(len(buf) - keep)
-                    return False
-                self._set_boundary(m.group(1))
-            assert self._delim is not None
-            i = buf.find(self._delim)
-            if i < 0:
-                keep = len(self._delim) - 1
+            return self._seek()
+        if self._state == self._HEADERS:
+            return self._read_headers()
+        return self._read_body(out)
+
+    def _seek(self) -> bool:
+        """Find the next delimiter (sniffing the boundary first when it is not known)."""
+        buf = self._buf
+        if self._delim is None:
+            m = _SNIFF_BOUNDARY.search(buf)
+            if m is None:
+                keep = 200
                 if len(buf) > keep:
                     self._skip(len(buf) - keep)
                 return False
-            junk = bytes(buf[:i]).strip()
-            self.junk_bytes += len(junk)
-            del buf[: i + len(self._delim)]
-            self._state = self._HEADERS
+            self._set_boundary(m.group(1))
+        assert self._delim is not None
+        i = buf.find(self._delim)
+        if i < 0:
+            keep = len(self._delim) - 1
+            if len(buf) > keep:
+                self._skip(len(buf) - keep)
+            return False
+        junk = bytes(buf[:i]).strip()
+        self.junk_bytes += len(junk)
+        del buf[: i + len(self._delim)]
+        self._state = self._HEADERS
+        return True
+
+    def _read_headers(self) -> bool:
+        """A part's headers, and its length when it gives one."""
+        buf = self._buf
+        if buf[:2] == b"--":  # closing delimiter "--token--": the stream is over
+            del buf[:2]
+            self._state = self._SEEK
             return True
-        if self._state == self._HEADERS:
-            if buf[:2] == b"--":  # closing delimiter "--token--": the stream is over
-                del buf[:2]
+        m = _HEADER_END.search(buf, 0, _HEADER_LIMIT + 4)
+        if m is None:
+            if len(buf) > _HEADER_LIMIT:
+                self.dropped += 1
                 self._state = self._SEEK
                 return True
-            m = _HEADER_END.search(buf, 0, _HEADER_LIMIT + 4)
-            if m is None:
-                if len(buf) > _HEADER_LIMIT:
-                    self.dropped += 1
-                    self._state = self._SEEK
-                    return True
-                return False
-            self._headers = _parse_headers(bytes(buf[: m.start()]))
-            del buf[: m.end()]
-            self._length = None
-            cl = self._headers.get("content-length")
-            if cl is not None:
-                try:
-                    self._length = int(cl.strip())
-                except ValueError:
-                    self._length = None
-                if self._length is not None and self._length < 0:
-                    self._length = None
-            if self._length is not None and self._length > self._max:
-                self.dropped += 1  # skip it by seeking the next delimiter, never buffer it
-                self._state = self._SEEK
-                return True
-            self._state = self._BODY
-            self._scan = 0
+            return False
+        self._headers = _parse_headers(bytes(buf[: m.start()]))
+        del buf[: m.end()]
+        self._length = _content_length(self._headers)
+        if self._length is not None and self._length > self._max:
+            self.dropped += 1  # skip it by seeking the next delimiter, never buffer it
+            self._state = self._SEEK
             return True
-        # body
+        self._state = self._BODY
+        self._scan = 0
+        return True
+
+    def _emit(self, out: list[tuple[bytes, dict[str, str]]], n: int, cut: int) -> bool:
+        """The body is the first ``n`` bytes; the buffer is cut at ``cut``; seek the next part."""
+        body = _copy(self._buf, n)
+        del self._buf[:cut]
+        self._state = self._SEEK
+        self.parts += 1
+        out.append((body, self._headers))
+        return True
+
+    def _drop(self, cut: int | None = None) -> bool:
+        """A part dropped (truncated or too large): cut the buffer there and seek the next."""
+        self.dropped += 1
+        if cut is not None:
+            del self._buf[:cut]
+        self._state = self._SEEK
+        return True
+
+    def _read_body(self, out: list[tuple[bytes, dict[str, str]]]) -> bool:
+        """A part's body: by its length when it gave one, else up to the next delimiter."""
+        buf = self._buf
         assert self._delim is not None
         d = self._delim
         length = self._length
@@ -175,17 +198,9 @@ class MultipartParser:
         j = buf.find(d, self._scan, limit)
         if length is not None:
             if 0 <= j < length:  # the next part starts before this one is complete: truncated
-                self.dropped += 1
-                del buf[:j]
-                self._state = self._SEEK
-                return True
+                return self._drop(j)
             if len(buf) >= length:
-                body = _copy(buf, length)
-                del buf[:length]
-                self._state = self._SEEK
-                self.parts += 1
-                out.append((body, self._headers))
-                return True
+                return self._emit(out, length, length)
             self._scan = max(0, len(buf) - len(d) + 1)
             return False
         if j >= 0:
@@ -193,22 +208,24 @@ class MultipartParser:
             while end > 0 and buf[end - 1] in b"\r\n":
                 end -= 1
             if end > self._max:  # arrived in one chunk, so not caught below: dropped all the same
-                self.dropped += 1
-                del buf[:j]
-                self._state = self._SEEK
-                return True
-            body = _copy(buf, end)
-            del buf[:j]
-            self._state = self._SEEK
-            self.parts += 1
-            out.append((body, self._headers))
-            return True
+                return self._drop(j)
+            return self._emit(out, end, j)
         if len(buf) > self._max + len(d):
-            self.dropped += 1
-            self._state = self._SEEK
-            return True
+            return self._drop()
         self._scan = max(0, len(buf) - len(d) + 1)
         return False
+
+
+def _content_length(headers: dict[str, str]) -> int | None:
+    """A part's Content-Length, None when it has none or one that is no length."""
+    cl = headers.get("content-length")
+    if cl is None:
+        return None
+    try:
+        n = int(cl.strip())
+    except ValueError:
+        return None
+    return n if n >= 0 else None
 
 
 def _copy(buf: bytearray, n: int) -> bytes:
