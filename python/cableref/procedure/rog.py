@@ -199,6 +199,57 @@ def _probe_repeat(
     return g
 
 
+def _check_probe_args(step_m: object, repeats: object, step_deg: object) -> None:
+    if isinstance(step_m, bool) or not isinstance(step_m, int | float):
+        raise InputError(f"step_m: must be a number, got {step_m!r}")
+    if not (math.isfinite(step_m) and 0 < step_m <= MAX_STEP_M):
+        raise InputError(f"step_m: must be > 0 and <= {MAX_STEP_M} m, got {step_m}")
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
+        raise InputError(f"repeats: must be an integer >= 1, got {repeats!r}")
+    if isinstance(step_deg, bool) or not isinstance(step_deg, int | float):
+        raise InputError(f"step_deg: must be a number, got {step_deg!r}")
+    if not (math.isfinite(step_deg) and 0 < step_deg <= MAX_STEP_DEG):
+        raise InputError(f"step_deg: must be > 0 and <= {MAX_STEP_DEG} deg, got {step_deg}")
+
+
+def _fit(
+    groups: list[_Group], step_m: float, step_rad: float, rotate_probes: bool
+) -> tuple[F64, float, float, float, float]:
+    """The Kabsch fit of the probes' responses: ``R_og``, the translation and rotation
+    residuals (mm, rad), the observed scale and the spread of ``R_og`` (rad); ProcedureError
+    when they do not fit a rotation."""
+    R_og, A, B, n_params = _solve(groups, step_m, step_rad)
+    E = B @ R_og.T - A  # residuals in H_O, in steps
+    n_t = 1 + 6  # translation points per repeat, start included
+    mask = np.zeros(len(A), dtype=bool)
+    k = 0
+    for g in groups:
+        mask[k : k + n_t] = True
+        k += n_t + len(g.w_cmd)
+    residual_mm = float(np.sqrt(np.mean(np.sum(E[mask] ** 2, axis=1)))) * step_m * 1000.0
+    residual_rad = (
+        float(np.sqrt(np.mean(np.sum(E[~mask] ** 2, axis=1)))) * step_rad if rotate_probes else 0.0
+    )
+    BR = B @ R_og.T
+    scale = float(np.sum(A[mask] * BR[mask]) / np.sum(A[mask] * A[mask]))
+    spread = _propagated_spread(A, E, n_params)
+    if len(groups) > 1:
+        each = [_solve([g], step_m, step_rad)[0] for g in groups]
+        ang = np.array([angle_between(R, R_og) for R in each])
+        spread = max(spread, float(np.sqrt(np.sum(ang**2) / (len(groups) - 1) / len(groups))))
+    if residual_mm > 1000.0 * step_m / 3.0:
+        raise ProcedureError(
+            f"R_og probes do not fit a rotation: residual {residual_mm:.2f} mm for steps of "
+            f"{1000.0 * step_m:.1f} mm (wrong mounting, pattern lost, or the platform did not move)"
+        )
+    if not 0.8 < scale < 1.25:
+        raise ProcedureError(
+            f"R_og probes: observed displacements are {scale:.2f} times the commanded ones "
+            "(camera calibration or pattern size wrong?)"
+        )
+    return R_og, residual_mm, residual_rad, scale, spread
+
+
 def estimate_rog(
     rig: Rig,
     *,
@@ -219,16 +270,7 @@ def estimate_rog(
     An exception during the probes (Ctrl-C, SIGTERM, a lost link) halts the controller; with
     ``log`` the run's ``end`` record (phase ``rog_estimate``) says so and how the halt went.
     """
-    if isinstance(step_m, bool) or not isinstance(step_m, int | float):
-        raise InputError(f"step_m: must be a number, got {step_m!r}")
-    if not (math.isfinite(step_m) and 0 < step_m <= MAX_STEP_M):
-        raise InputError(f"step_m: must be > 0 and <= {MAX_STEP_M} m, got {step_m}")
-    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
-        raise InputError(f"repeats: must be an integer >= 1, got {repeats!r}")
-    if isinstance(step_deg, bool) or not isinstance(step_deg, int | float):
-        raise InputError(f"step_deg: must be a number, got {step_deg!r}")
-    if not (math.isfinite(step_deg) and 0 < step_deg <= MAX_STEP_DEG):
-        raise InputError(f"step_deg: must be > 0 and <= {MAX_STEP_DEG} deg, got {step_deg}")
+    _check_probe_args(step_m, repeats, step_deg)
     controller, clock, proc, limits = rig.controller, rig.clock, rig.proc, rig.limits
     step_m = float(step_m)
     step_rad = math.radians(step_deg)
@@ -261,35 +303,7 @@ def estimate_rog(
             raise
         go(start, "return to the start pose")
 
-    R_og, A, B, n_params = _solve(groups, step_m, step_rad)
-    E = B @ R_og.T - A  # residuals in H_O, in steps
-    n_t = 1 + 6  # translation points per repeat, start included
-    mask = np.zeros(len(A), dtype=bool)
-    k = 0
-    for g in groups:
-        mask[k : k + n_t] = True
-        k += n_t + len(g.w_cmd)
-    residual_mm = float(np.sqrt(np.mean(np.sum(E[mask] ** 2, axis=1)))) * step_m * 1000.0
-    residual_rad = (
-        float(np.sqrt(np.mean(np.sum(E[~mask] ** 2, axis=1)))) * step_rad if rotate_probes else 0.0
-    )
-    BR = B @ R_og.T
-    scale = float(np.sum(A[mask] * BR[mask]) / np.sum(A[mask] * A[mask]))
-    spread = _propagated_spread(A, E, n_params)
-    if repeats > 1:
-        each = [_solve([g], step_m, step_rad)[0] for g in groups]
-        ang = np.array([angle_between(R, R_og) for R in each])
-        spread = max(spread, float(np.sqrt(np.sum(ang**2) / (repeats - 1) / repeats)))
-    if residual_mm > 1000.0 * step_m / 3.0:
-        raise ProcedureError(
-            f"R_og probes do not fit a rotation: residual {residual_mm:.2f} mm for steps of "
-            f"{1000.0 * step_m:.1f} mm (wrong mounting, pattern lost, or the platform did not move)"
-        )
-    if not 0.8 < scale < 1.25:
-        raise ProcedureError(
-            f"R_og probes: observed displacements are {scale:.2f} times the commanded ones "
-            "(camera calibration or pattern size wrong?)"
-        )
+    R_og, residual_mm, residual_rad, scale, spread = _fit(groups, step_m, step_rad, rotate_probes)
     probes = [(d, c - g.c[0]) for g in groups for d, c in zip(g.d_cmd[1:], g.c[1:], strict=True)]
     rprobes = [(a, b) for g in groups for a, b in zip(g.w_cmd, g.w_obs, strict=True)]
     return RogEstimate(
