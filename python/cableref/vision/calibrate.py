@@ -92,26 +92,7 @@ def calibrate(
     if fix_aspect_ratio:
         flags |= cv2.CALIB_FIX_ASPECT_RATIO
 
-    size: tuple[int, int] | None = None
-    size_from = ""
-    found: dict[str, Corners] = {}
-    missing: list[str] = []
-    for img, name in zip(images, names, strict=True):
-        gray = _load(img, name)
-        h, w = gray.shape
-        if size is None:
-            size, size_from = (w, h), name
-        elif (w, h) != size:
-            raise VisionError(
-                f"{name}: image is {w}x{h} px but {size_from} is {size[0]}x{size[1]} px; "
-                "all views must come from the same camera mode"
-            )
-        c = pat.detect(gray, detector=detector, subpix_window=subpix_window)
-        if c is None:
-            missing.append(name)
-        else:
-            found[name] = c
-    assert size is not None
+    size, found, missing = _detect_all(images, names, pat, detector, subpix_window)
     if len(found) < min_views:
         raise VisionError(
             f"calibrate: the pattern {pat} was found in {len(found)} of {len(images)} images, "
@@ -128,14 +109,11 @@ def calibrate(
         )
         if outlier_factor is None:
             break
-        med = float(np.median(per_view))
-        threshold = max(outlier_factor * med, outlier_min_px)
-        bad = [n for n, e in zip(used, per_view, strict=True) if e > threshold]
+        threshold = max(outlier_factor * float(np.median(per_view)), outlier_min_px)
+        bad = {n: float(e) for n, e in zip(used, per_view, strict=True) if e > threshold}
         if not bad or len(used) - len(bad) < min_views:
             break
-        for n, e in zip(used, per_view, strict=True):
-            if e > threshold:
-                outliers[n] = float(e)
+        outliers.update(bad)
         used = [n for n in used if n not in bad]
 
     per_view_d = {n: float(e) for n, e in zip(used, per_view, strict=True)}
@@ -163,6 +141,38 @@ def calibrate(
     if plot is not None:
         plot_calibration(result, plot)
     return result
+
+
+def _detect_all(
+    images: Sequence[ImageInput],
+    names: Sequence[str],
+    pat: Pattern,
+    detector: Detector | None,
+    subpix_window: int | None,
+) -> tuple[tuple[int, int], dict[str, Corners], list[str]]:
+    """The image size and the pattern's corners in every view where it is found (by name), and
+    the names of those where it is not; every view must have the first one's size."""
+    size: tuple[int, int] | None = None
+    size_from = ""
+    found: dict[str, Corners] = {}
+    missing: list[str] = []
+    for img, name in zip(images, names, strict=True):
+        gray = _load(img, name)
+        h, w = gray.shape
+        if size is None:
+            size, size_from = (w, h), name
+        elif (w, h) != size:
+            raise VisionError(
+                f"{name}: image is {w}x{h} px but {size_from} is {size[0]}x{size[1]} px; "
+                "all views must come from the same camera mode"
+            )
+        c = pat.detect(gray, detector=detector, subpix_window=subpix_window)
+        if c is None:
+            missing.append(name)
+        else:
+            found[name] = c
+    assert size is not None
+    return size, found, missing
 
 
 def _run(
