@@ -331,6 +331,45 @@ def test_view_and_home_with_the_live_view_through_the_cli(tmp_path: Path) -> Non
     assert home.wait(timeout=300) == 0
 
 
+def test_the_end_record_says_how_the_views_own_halt_went(tmp_path: Path) -> None:
+    # A PLC answers the view's HALT during a move "acknowledged", and the loop's halt after it
+    # "not_needed" (nothing moves any more): the end record must say the first.
+    rt, target = drifted(fast_cfg(tmp=tmp_path))
+    answers: list[str] = []
+    inner_halt = rt.controller.halt
+
+    def plc_like_halt() -> str:
+        inner_halt()
+        answers.append("acknowledged" if not answers else "not_needed")
+        return answers[-1]
+
+    rt.controller.halt = plc_like_halt  # type: ignore[method-assign,assignment]
+    view = LiveView()
+    view.start()
+    try:
+        with referencing_run(tmp_path / "run", rt.clock, report=False) as run:
+            watched = view.attach(rt, target, run.log)
+
+            def progress(d: MeasureRecord | EndRecord) -> None:
+                if isinstance(d, MeasureRecord) and d.iteration == 1:
+                    view.halt("pressed during a move")
+
+            res = run.reference(watched, target, progress=progress, stop=view.stop)
+    finally:
+        view.close()
+    assert res.status == RunStatus.Halted and answers == ["acknowledged", "not_needed"]
+    assert res.halt == "acknowledged"
+    end = [r for r in read_log(tmp_path / "run" / "log.jsonl") if r["event"] == Event.END]
+    assert [e["halt"] for e in end] == ["acknowledged"]
+    # the stop request keeps a halt that stopped something over a later "not needed"
+    stop = StopRequest()
+    assert stop.halt is None
+    stop.record_halt("not_needed")
+    stop.record_halt("timed_out")
+    stop.record_halt("not_needed")
+    assert stop.halt == "timed_out"
+
+
 def test_the_view_follows_the_log_and_nothing_moves_after_its_halt(tmp_path: Path) -> None:
     rt, target = drifted(fast_cfg(tmp=tmp_path))
     view = LiveView()

@@ -259,7 +259,7 @@ class _Referencing:
         with deferred_signals():
             halt: HaltResult = "timed_out"
             try:
-                halt = halt_result(self.controller.halt())
+                halt = self._halt()
             except Exception as halt_exc:  # noqa: BLE001 - the halt is attempted; exc matters
                 exc.add_note(f"halting the controller failed too: {halt_exc}")
             try:
@@ -476,7 +476,15 @@ class _Referencing:
 
     def _stop(self, status: RunStatus, message: str) -> ReferenceResult:
         """A safety stop: halt the controller, then end the run."""
-        return self._finish(status, message, halt=halt_result(self.controller.halt()))
+        return self._finish(status, message, halt=self._halt())
+
+    def _halt(self) -> HaltResult:
+        """Halt the controller; after a stop request whose requester halted it already (the
+        live view's HALT), the end record says how that halt went, not this one's
+        ``not_needed``."""
+        halt = halt_result(self.controller.halt())
+        earlier = self.stop.halt if self.stop is not None else None
+        return earlier if halt == "not_needed" and earlier is not None else halt
 
     def _final_commanded(self) -> F64:
         try:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import threading
 
 from cableref.base.clock import Clock
+from cableref.base.domain import HaltResult
 
 
 class StopRequest:
@@ -22,6 +23,7 @@ class StopRequest:
         self._event = threading.Event()
         self._lock = threading.Lock()
         self._reason = ""
+        self._halt: HaltResult | None = None
 
     def request(self, reason: str = "stop requested") -> bool:
         """Ask the loop to stop; True for the first request (later ones keep the first reason)."""
@@ -31,6 +33,20 @@ class StopRequest:
             self._reason = str(reason) or "stop requested"
             self._event.set()
             return True
+
+    def record_halt(self, result: HaltResult) -> None:
+        """How the requester's own halt of the controller went: the run's end record says it
+        (the loop's later halt finds the platform stopped already, ``not_needed``). A halt that
+        stopped something (``acknowledged``, ``timed_out``) is kept over ``not_needed``."""
+        with self._lock:
+            if self._halt is None or self._halt == "not_needed":
+                self._halt = result
+
+    @property
+    def halt(self) -> HaltResult | None:
+        """The requester's halt result, None when it recorded none."""
+        with self._lock:
+            return self._halt
 
     @property
     def requested(self) -> bool:

@@ -44,6 +44,7 @@ from cableref.procedure.records import (
     Record,
     StartRecord,
 )
+from cableref.procedure.result import halt_result
 from cableref.procedure.stop import StopRequest
 from cableref.procedure.targets import Target
 from cableref.robot.rotation import euler_from_matrix, pose_error
@@ -330,7 +331,7 @@ class LiveView:
         error = None
         if self.controller is not None:
             try:
-                self.controller.halt()
+                self._stop.record_halt(halt_result(self.controller.halt()))
                 self.halts += 1
             except Exception as exc:  # noqa: BLE001 - reported to the page, the stop stays
                 error = f"{type(exc).__name__}: {exc}"
