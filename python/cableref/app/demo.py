@@ -193,6 +193,7 @@ def run_demo(
         clock.sleep(cfg.procedure.settle_s)
         # The configured R_og is off the truth by [sim] rog_error_deg.
         rt = CellRuntime(cfg, controller, camera, clock, sensor, sim=cell, R_og=cell.R_og_given)
+        run.controller, run.phase = controller, "recording"  # a scene's probe move moves
         target = record_target(
             "home" if scenario == "homing" else "bracket", rt.rig, cell=str(cfg.path)
         )
@@ -217,8 +218,10 @@ def run_demo(
             )
         )
 
+        run.phase = "referencing"
         if watcher is not None:
             rt = watcher.attach(rt, target, log)
+            run.controller = rt.controller
 
         # 2b. Optionally, R_og from probe moves instead of the configured (laser tracker) one.
         rog_estimate: dict[str, float] = {}

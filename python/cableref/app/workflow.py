@@ -22,7 +22,9 @@ from cableref.base.arrays import F64
 from cableref.base.clock import Clock
 from cableref.base.errors import InputError, ProcedureError
 from cableref.base.signals import deferred_signals
+from cableref.procedure.controller import Controller
 from cableref.procedure.log import Event, RunLog
+from cableref.procedure.result import end_after
 from cableref.procedure.rog import RogEstimate, estimate_rog
 from cableref.procedure.run import (
     Confirm,
@@ -61,6 +63,10 @@ class ReferencingRun:
     report_error: str | None = None
     #: The run's block has ended (and the report been written, or tried).
     ended: bool = False
+    #: What the run is doing (the end record's ``phase`` when an exception ends it outside the
+    #: loop), and the controller that such an end halts (None: nothing that moves yet).
+    phase: str = "start-up"
+    controller: Controller | None = None
 
     def summary(self, **fields: Any) -> dict[str, Any]:
         """The run's JSON object (what ``reference``, ``home`` and ``demo`` print with
@@ -137,7 +143,10 @@ def referencing_run(
         run = ReferencingRun(run_dir, log)
         try:
             yield run
-        except BaseException:
+        except BaseException as exc:
+            # Every way a run ends writes its end record once the log exists: a signal during
+            # the start-up or the recording too (the loop and the probes write their own).
+            end_after(exc, log, controller=run.controller, clock=clock, phase=run.phase)
             log.close()
             run.ended = True
             if report and log.records:
@@ -186,10 +195,12 @@ def reference_cell(
         bound = runtime.sensor.with_reference(reference)
         runtime = dataclasses.replace(runtime, sensor=bound)
     with referencing_run(run_dir, runtime.clock, report=report) as run:
+        run.controller = runtime.controller
         stop = None
         if watcher is not None:
             runtime = watcher.attach(runtime, target, run.log)
             stop = watcher.stop
+            run.controller = runtime.controller
         if estimate:
             est = run.estimate_rog(runtime)
             if on_estimate is not None:

@@ -140,46 +140,63 @@ def halting_on_error(
     try:
         yield
     except BaseException as exc:
-        with deferred_signals():
-            halt: HaltResult = "timed_out"
+        end_after(exc, log, controller=controller, clock=clock, phase=phase, start=start, t0=t0)
+        raise
+
+
+def end_after(
+    exc: BaseException,
+    log: RunLog | None,
+    *,
+    controller: Controller | None = None,
+    clock: Clock | None = None,
+    phase: str = "",
+    start: F64 | None = None,
+    t0: float | None = None,
+) -> None:
+    """The end of a run that ``exc`` ends outside the loop: halt ``controller`` (when there is
+    one) and write the log's ``end`` record unless it has one (its status by the exception,
+    ``halt``, ``phase``; ``start``: the commanded pose when the phase began, else the current
+    one). Shielded from a second Ctrl-C or SIGTERM; a failure of either is a note on ``exc``,
+    never hiding it."""
+    if log is not None and any(isinstance(r, EndRecord) for r in log.records):
+        return  # the loop (or an inner phase) ended the run: halted, and said so
+    with deferred_signals():
+        halt: HaltResult = "not_needed"
+        if controller is not None:
+            halt = "timed_out"
             try:
                 halt = halt_result(controller.halt())
             except Exception as halt_exc:  # noqa: BLE001 - exc is what matters
                 exc.add_note(f"halting the controller failed too: {halt_exc}")
-            if log is not None and start is not None:
-                try:
-                    _end_outside_the_loop(log, controller, clock, exc, halt, phase, start, t0)
-                except Exception as log_exc:  # noqa: BLE001
-                    exc.add_note(f"writing the end record failed too: {log_exc}")
-        raise
+        if log is None:
+            return
+        try:
+            final = _commanded(controller, start)
+            res = ReferenceResult(
+                status=incident_of(exc).status,
+                iterations=0,
+                message=f"{phase + ': ' if phase else ''}{type(exc).__name__}: {exc}",
+                start_pose=final if start is None else start,
+                final_commanded=final,
+                elapsed_s=(clock.now() - t0) if clock is not None and t0 is not None else 0.0,
+                halt=halt,
+            )
+            log.write(res.end_record(phase=phase, error=str(exc)))
+        except Exception as log_exc:  # noqa: BLE001
+            exc.add_note(f"writing the end record failed too: {log_exc}")
 
 
-def _end_outside_the_loop(
-    log: RunLog,
-    controller: Controller,
-    clock: Clock | None,
-    exc: BaseException,
-    halt: HaltResult,
-    phase: str,
-    start: F64,
-    t0: float,
-) -> None:
-    if any(isinstance(r, EndRecord) for r in log.records):
-        return  # the loop (or an inner phase) wrote it
+def _commanded(controller: Controller | None, start: F64 | None) -> F64:
+    """The controller's commanded pose; a lost link (or no controller) must not cost the end
+    record: then the start pose, or zeros when that is unknown too."""
+    fallback = np.zeros(6) if start is None else start
+    if controller is None:
+        return fallback
     try:
-        final = np.asarray(controller.commanded_pose(), dtype=np.float64)
+        return np.asarray(controller.commanded_pose(), dtype=np.float64)
     except DeviceError:
-        final = start  # a lost link must not cost the end record
-    res = ReferenceResult(
-        status=incident_of(exc).status,
-        iterations=0,
-        message=f"{phase + ': ' if phase else ''}{type(exc).__name__}: {exc}",
-        start_pose=start,
-        final_commanded=final,
-        elapsed_s=(clock.now() - t0) if clock is not None else 0.0,
-        halt=halt,
-    )
-    log.write(res.end_record(phase=phase, error=str(exc)))
+        return fallback
 
 
 def incident_of(exc: BaseException) -> _core.Incident:
@@ -199,6 +216,7 @@ __all__ = [
     "RunStatus",
     "error_dict",
     "halt_result",
+    "end_after",
     "halting_on_error",
     "incident_of",
 ]
