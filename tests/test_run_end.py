@@ -1,5 +1,6 @@
 """Every way a run ends writes its end record once the log exists: a signal before the loop
-(during the demo's target recording) too, through the real command."""
+(during the demo's target recording), a disk that fills during the run, through the real
+command."""
 
 from __future__ import annotations
 
@@ -8,10 +9,12 @@ from pathlib import Path
 
 import pytest
 
-from cableref.procedure.records import EndRecord, read_records
+from cableref.procedure.records import EndRecord, Record, iter_log, read_records
+from test_inputs import _fill, small_disk
 from test_stop_path import cli, finish, records, wait_for
 
 pytestmark = [pytest.mark.cli, pytest.mark.slow]
+__all__ = ["small_disk"]  # the fixture, used by name
 
 
 @pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
@@ -35,3 +38,28 @@ def test_a_signal_during_the_demos_recording_writes_the_end_record(
     assert f"{end.phase}: " in end.message
     assert end.halt in ("acknowledged", "not_needed") and end.iterations == 0
     assert (run_dir / "report.html").exists()  # the report of the stopped run, not "incomplete"
+
+
+def test_a_disk_that_fills_during_a_run_keeps_the_log_and_its_end_record(
+    tmp_path: Path, small_disk: Path
+) -> None:
+    # The run's directory is on a real 64 KB tmpfs, filled once the run has sent its first
+    # move: the run stops (exit 2, one line naming where its log went on), halted, and its log,
+    # end record included, is whole in the temporary folder.
+    run_dir = small_disk / "run"
+    proc = cli(["demo", "homing", "--seed", "2", "--out", str(run_dir)], cwd=tmp_path)
+    wait_for(lambda: bool(records(run_dir, "command")), 120.0, "the run's first move")
+    _fill(small_disk)
+    rc, _, err = finish(proc)
+    errors = [x for x in err.splitlines() if x.startswith("error:")]
+    assert rc == 2 and len(errors) == 1, err[-3000:]
+    assert "Traceback" not in err and "No space left" in errors[0]
+    moved = Path(errors[0].split("its log goes on in ")[-1].split()[0])
+    lines = list(iter_log(moved))
+    recs = [r for r in lines if isinstance(r, Record)]
+    assert len(recs) == len(lines)  # every line whole: nothing torn, nothing lost
+    kinds = [r.event.value for r in recs]
+    assert kinds[0] == "demo" and "start" in kinds and "command" in kinds and kinds[-1] == "end"
+    end = recs[-1]
+    assert isinstance(end, EndRecord) and end.status.label == "error"
+    assert "No space left" in (end.error or "")

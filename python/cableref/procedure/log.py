@@ -13,16 +13,18 @@ reads a log back into them.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
 from cableref.base.clock import Clock
-from cableref.base.errors import InputError
+from cableref.base.errors import InputError, StorageError
 from cableref.base.jsonsafe import plain_json
 from cableref.procedure.records import RECORD_TYPES, Event, Record, read_records
 
@@ -53,6 +55,8 @@ class RunLog:
         self._clock = clock
         self._fsync = fsync
         self.records: list[Record] = []
+        #: Where the log goes on after a write to ``path`` failed (a full disk): None until then.
+        self.moved_to: Path | None = None
         #: Called with every record once it is written (the live view reads the run this way);
         #: a listener must return at once and must not raise (it runs in the writer's thread).
         self.listeners: list[Callable[[Record], None]] = []
@@ -69,14 +73,44 @@ class RunLog:
             rec = make_record(record, **fields)
         if self._clock is not None:
             rec = dataclasses.replace(rec, t=float(self._clock.now()))
-        self._f.write(json.dumps(rec.to_json(), allow_nan=False) + "\n")
-        self._f.flush()
-        if self._fsync:
-            os.fsync(self._f.fileno())
+        line = json.dumps(rec.to_json(), allow_nan=False) + "\n"
+        try:
+            self._append(line)
+        except OSError as exc:
+            self._move_on(exc, line)
+            self.records.append(rec)
+            raise StorageError(
+                f"{self.path}: the run log cannot be written ({exc.strerror or exc}); the run "
+                f"stops, its log goes on in {self.moved_to}"
+            ) from None
         self.records.append(rec)
         for listener in list(self.listeners):
             listener(rec)
         return rec
+
+    def _append(self, line: str) -> None:
+        self._f.write(line)
+        self._f.flush()
+        if self._fsync:
+            os.fsync(self._f.fileno())
+
+    def _move_on(self, exc: OSError, line: str) -> None:
+        """A write failed (a full disk, a lost mount): the log goes on in a file of the
+        temporary folder, holding every record so far and ``line``, so that nothing logged is
+        lost and the end record can still be written. A second failure there is final."""
+        if self.moved_to is not None:
+            raise StorageError(
+                f"{self.moved_to}: the run log cannot be written there either "
+                f"({exc.strerror or exc})"
+            ) from exc
+        with contextlib.suppress(OSError):
+            self._f.close()  # what it buffered is lost with the disk; the records are here
+        folder = Path(tempfile.mkdtemp(prefix="cableref-run-"))
+        self.moved_to = folder / self.path.name
+        self._f = self.moved_to.open("a", encoding="utf-8")
+        for r in self.records:
+            self._f.write(json.dumps(r.to_json(), allow_nan=False) + "\n")
+        self._append(line)
 
     def close(self) -> None:
         if not self._f.closed:
