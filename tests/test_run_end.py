@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from cableref.procedure.records import EndRecord, Record, iter_log, read_records
-from test_inputs import _fill, small_disk
+from test_inputs import _fill, one_line_error, run_cli, small_disk, write_cell
 from test_stop_path import cli, finish, records, wait_for
 
 pytestmark = [pytest.mark.cli, pytest.mark.slow]
@@ -63,3 +63,13 @@ def test_a_disk_that_fills_during_a_run_keeps_the_log_and_its_end_record(
     end = recs[-1]
     assert isinstance(end, EndRecord) and end.status.label == "error"
     assert "No space left" in (end.error or "")
+
+
+@pytest.mark.parametrize("source", ["http://junk.invalid/x.mjpg", "http://127.0.0.1:9/", "7"])
+def test_a_simulated_cell_refuses_a_camera_it_would_not_use(tmp_path: Path, source: str) -> None:
+    # controller = "sim" renders its own camera: a real source would be silently ignored, and
+    # `camera latency` / `target record` would measure the simulator instead
+    cell = write_cell(tmp_path, ('source = "sim"', f'source = "{source}"'))
+    for args in (["target", "record", "home"], ["camera", "latency"]):
+        r = run_cli(*args, "--cell", str(cell), cwd=tmp_path)
+        one_line_error(r, "camera.source", source, "controller = 'ads'")

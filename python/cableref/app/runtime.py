@@ -124,6 +124,12 @@ def open_cell(cfg: CellConfig, *, fast: bool = True, perturbed: bool = False) ->
     """Build the runtime of a cell; with the simulator, ``perturbed`` applies its perturbation."""
     sensor = make_sensor(cfg.camera, cfg.pattern)
     if cfg.controller == "sim":
+        if cfg.camera_source != "sim":
+            # the simulated robot renders its own camera: a real one would be silently unused
+            raise ConfigError(
+                f"camera.source: {cfg.camera_source!r} needs controller = 'ads' (a simulated "
+                "robot renders its own camera: source = 'sim'); set one or the other"
+            )
         clock: Clock = VirtualClock() if fast else RealClock()
         sim = SimCell(cfg, clock)
         sim.place_true(np.r_[cfg.sim.target_position_m, np.radians(cfg.sim.target_orientation_deg)])
