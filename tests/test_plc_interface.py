@@ -15,7 +15,7 @@ import pytest
 
 from cableref.plc import interface as itf
 from cableref.plc.project import default_project
-from cableref.plc.stexec import ArrayT, EnumT, Sources, StructT, load_sources, type_name
+from cableref.plc.st import ArrayT, EnumT, Sources, StructT, load_sources, type_name
 
 #: INTERFACE_VERSION -> fingerprint of every interface declaration. A change of a declaration
 #: without a new version fails here: bump GVL_CableRefParams.INTERFACE_VERSION and the mirror's,

@@ -11,7 +11,8 @@ import pytest
 from blark.parse import parse as blark_parse
 
 from cableref.plc import project
-from cableref.plc.stexec import ItfT, _var_blocks, load_sources, type_name
+from cableref.plc.st import ItfT, load_sources, type_name
+from cableref.plc.st.expressions import var_blocks
 
 ROOT = Path(__file__).resolve().parents[1]
 PLCPROJ = ROOT / "plc" / "CableRef" / "CableRef.plcproj"
@@ -68,7 +69,7 @@ def test_cnc_skeleton_implements_the_interface() -> None:
     assert set(fb.methods) == set(itf.methods)
     for name, meth in itf.methods.items():
         decl, body = fb.methods[name]
-        blocks = _var_blocks(src, decl.declarations, fb.path)
+        blocks = var_blocks(src, decl.declarations, fb.path)
         ins = [(n, type_name(t)) for k, n, t, _ in blocks if k == "input"]
         outs = [(n, type_name(t)) for k, n, t, _ in blocks if k == "output"]
         assert ins == [(n, type_name(t)) for n, t in meth.inputs], name

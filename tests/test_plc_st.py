@@ -25,7 +25,7 @@ from cableref.plc.interface import (
     client_name,
 )
 from cableref.plc.project import default_project
-from cableref.plc.stexec import StTranslationError
+from cableref.plc.st import StTranslationError
 
 FB_FILE = Path("POUs") / "FB_CableRefBridge.TcPOU"
 

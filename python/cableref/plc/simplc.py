@@ -1,6 +1,6 @@
 """The simulated PLC: the ADS symbols of ``GVL_CableRef`` on a pyads test server, and the shipped
 ``FB_CableRefBridge`` (``plc/CableRef``, translated from its Structured Text once at start-up by
-:mod:`cableref.plc.stexec`) called once per 1 ms cycle, driving a pluggable :class:`Plant`. The
+:mod:`cableref.plc.st`) called once per 1 ms cycle, driving a pluggable :class:`Plant`. The
 CNC behind ``I_CableRefCnc`` is :class:`TrajectoryCnc` (the nominal robot's ``Trajectory``).
 There is one implementation of the PLC logic: the Structured Text.
 
@@ -22,7 +22,6 @@ from __future__ import annotations
 import collections
 import ctypes
 import errno
-import functools
 import math
 import random
 import socket
@@ -61,7 +60,7 @@ from cableref.plc.interface import (
     PlcErrorId,
 )
 from cableref.plc.project import default_project
-from cableref.plc.stexec import Sources, StRuntimeError, build, load_sources
+from cableref.plc.st import StRuntimeError, build, load_sources
 from cableref.robot import Robot
 from cableref.robot.trajectory import Trajectory
 
@@ -219,12 +218,6 @@ class TrajectoryCnc:
         self._k = len(self._poses)
 
 
-@functools.lru_cache(maxsize=4)
-def _sources(plcproj: Path) -> Sources:
-    # blark parses the project in seconds: once per process, each SimulatedPlc translates anew
-    return load_sources(plcproj)
-
-
 def port_is_free(ip_address: str, port: int) -> bool:
     """Whether a server could listen on ``ip_address:port`` now.
 
@@ -324,7 +317,7 @@ class SimulatedPlc:
                 f"simulated PLC: no TwinCAT project at {self.project}; pass project= the "
                 "CableRef.plcproj of a cableref checkout"
             )
-        self.fb = build(_sources(self.project), FB_NAME, {"ipCnc": self.cnc}, constants)
+        self.fb = build(load_sources(self.project), FB_NAME, {"ipCnc": self.cnc}, constants)
         self._gvl = self.fb.gvl["GVL_CableRef"]
         fbv = self.fb.vars
         fbv.nCables = robot.n_cables

@@ -1,0 +1,170 @@
+"""blark's parse of one TwinCAT object file, cached.
+
+blark's Earley parser takes seconds per POU (about 10 s for the shipped bridge FB), so what it
+derives from a file (the transformed items of each part, with their comments) is kept twice:
+in this process (each unchanged file is parsed once per process) and on disk, in
+``$XDG_CACHE_HOME/cableref/st-parse`` (``~/.cache/...`` without it), one entry per file keyed by
+a hash of the file's bytes, its suffix, the cableref and blark versions and the entry format.
+An entry is written to a temporary file and renamed into place (concurrent starts are safe);
+one that cannot be read (corrupt, truncated, from an incompatible version) is ignored and
+rebuilt. A cache directory that cannot be written only costs the next start its parse.
+
+The entries are pickles: the cache directory is trusted as the user's own (as ``~/.cache``
+is); one that another user can write is not used.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import pickle
+import stat
+import tempfile
+import threading
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+from blark.parse import parse as blark_parse
+
+from cableref.plc.st.types import Node, StTranslationError
+
+_log = logging.getLogger(__name__)
+
+#: Bumped whenever :class:`ParsedPart` or what goes into it changes.
+CACHE_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class ParsedPart:
+    """One part of an object file as blark identifies it (``FB_X/declaration``,
+    ``FB_X.M_Method/implementation``): its comments and pragmas, and its transformed items."""
+
+    identifier: str
+    comments: tuple[str, ...]
+    items: tuple[Node, ...]
+
+
+@dataclass
+class CacheStats:
+    """What :func:`parse_file` did in this process: answered from memory, from disk, or parsed."""
+
+    memory_hits: int = 0
+    disk_hits: int = 0
+    parses: int = 0
+
+
+STATS = CacheStats()
+_MEMORY: dict[str, tuple[ParsedPart, ...]] = {}
+_LOCK = threading.Lock()
+
+
+def _version(dist: str) -> str:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def cache_dir() -> Path:
+    """Where the parses are kept on disk."""
+    base = os.environ.get("XDG_CACHE_HOME") or ""
+    root = Path(base) if os.path.isabs(base) else Path.home() / ".cache"
+    return root / "cableref" / "st-parse"
+
+
+def cache_key(path: Path, data: bytes) -> str:
+    """The entry of a file: its bytes and suffix, the cableref and blark versions, the format."""
+    h = hashlib.sha256()
+    for part in (f"format {CACHE_FORMAT}", _version("cableref"), _version("blark"), path.suffix):
+        h.update(part.encode() + b"\0")
+    h.update(data)
+    return h.hexdigest()
+
+
+def clear_memory() -> None:
+    """Forget the parses of this process (the disk cache stays)."""
+    with _LOCK:
+        _MEMORY.clear()
+
+
+def parse_file(path: Path) -> tuple[ParsedPart, ...]:
+    """The parts of one ``.TcPOU`` / ``.TcDUT`` / ``.TcGVL`` / ``.TcIO`` file, from the cache
+    when the file is unchanged; StTranslationError when blark cannot parse it."""
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise StTranslationError(f"{path}: cannot read it ({exc})") from exc
+    key = cache_key(path, data)
+    with _LOCK:
+        parts = _MEMORY.get(key)
+        if parts is not None:
+            STATS.memory_hits += 1
+            return parts
+    entry = cache_dir() / f"{key}.pickle"
+    parts = _read_entry(entry)
+    if parts is not None:
+        STATS.disk_hits += 1
+    else:
+        parts = _parse(path)
+        STATS.parses += 1
+        _write_entry(entry, parts)
+    with _LOCK:
+        _MEMORY[key] = parts
+    return parts
+
+
+def _parse(path: Path) -> tuple[ParsedPart, ...]:
+    parts = []
+    for res in blark_parse(path):
+        if res.exception is not None:
+            name = Path(res.filename).name if res.filename else path.name
+            raise StTranslationError(f"{name}: blark cannot parse it: {res.exception}")
+        items = tuple(res.transform().items)
+        comments = tuple(str(c) for c in res.comments)
+        parts.append(ParsedPart(res.identifier or "", comments, items))
+    return tuple(parts)
+
+
+def _trusted(directory: Path) -> bool:
+    """The cache directory is this user's and no one else may write it."""
+    try:
+        st = directory.stat()
+    except OSError:
+        return False
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        return False
+    return not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH)
+
+
+def _read_entry(entry: Path) -> tuple[ParsedPart, ...] | None:
+    if not _trusted(entry.parent):
+        return None
+    try:
+        with entry.open("rb") as f:
+            parts = pickle.load(f)  # noqa: S301 - the user's own cache directory
+    except FileNotFoundError:
+        return None
+    except Exception as exc:  # noqa: BLE001 - a corrupt entry is rebuilt, whatever is wrong
+        _log.debug("ignoring the corrupt parse cache entry %s (%s)", entry, exc)
+        return None
+    if not isinstance(parts, tuple) or not all(isinstance(p, ParsedPart) for p in parts):
+        _log.debug("ignoring the parse cache entry %s: not a parse", entry)
+        return None
+    return parts
+
+
+def _write_entry(entry: Path, parts: tuple[ParsedPart, ...]) -> None:
+    try:
+        entry.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=entry.parent, prefix=entry.stem[:16], suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                pickle.dump(parts, f, protocol=pickle.HIGHEST_PROTOCOL)
+            os.replace(tmp, entry)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    except (OSError, pickle.PicklingError, RecursionError) as exc:
+        _log.debug("parse cache entry %s not written (%s)", entry, exc)

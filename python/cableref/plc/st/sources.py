@@ -1,0 +1,163 @@
+""":func:`load_sources`: every object of a ``.plcproj``, parsed by blark (one file at a time,
+through :mod:`cableref.plc.st.parse_cache`), and the type model of its DUTs and GVLs: enums,
+packed structures as ``ctypes`` structures, global variables and constants."""
+
+from __future__ import annotations
+
+import ctypes
+from pathlib import Path
+from typing import TypeAlias
+
+from blark import transform as tf
+
+from cableref.plc.project import CODE_SUFFIXES, compiled_files
+from cableref.plc.st.expressions import const_eval, spec_type, var_blocks
+from cableref.plc.st.parse_cache import parse_file
+from cableref.plc.st.types import (
+    EnumT,
+    ItfMethod,
+    ItfT,
+    Node,
+    Pou,
+    Sources,
+    StructT,
+    StType,
+    ctype_of,
+    int_literal,
+    unsupported,
+)
+
+#: A declaration outside the POUs: its object's name, file and node (a DUT or a GVL).
+_Decl: TypeAlias = tuple[str, Path, Node]
+
+
+def load_sources(plcproj: Path) -> Sources:
+    """Parse every object of ``plcproj`` with blark; StTranslationError on a parse failure."""
+    pous: dict[str, Pou] = {}
+    decls: list[_Decl] = []
+    comments: dict[str, list[str]] = {}
+    paths: dict[str, Path] = {}
+    for path in compiled_files(plcproj):
+        if path.suffix not in CODE_SUFFIXES:
+            continue  # the task object (.TcTTO) carries no code
+        for part in parse_file(path):
+            obj = part.identifier.partition("/")[0]
+            top, _, meth = obj.partition(".")
+            paths.setdefault(top, path)
+            comments.setdefault(top, []).extend(part.comments)
+            for item in part.items:
+                if not _add_to_pou(pous, top, meth, path, item):
+                    decls.append((top, path, item))
+    src = Sources(pous, {}, {}, {}, paths, comments)
+    _build_enums(src, decls)
+    _build_structures(src, decls)
+    _build_gvls(src, decls)
+    _build_interfaces(src)
+    return src
+
+
+def _add_to_pou(pous: dict[str, Pou], top: str, meth: str, path: Path, item: Node) -> bool:
+    """Put a POU's declaration, method or body in place; False for anything else."""
+    if isinstance(item, tf.FunctionBlock | tf.Program | tf.Interface):
+        pous[top] = Pou(top, path, item, None)
+    elif isinstance(item, tf.Method):
+        pou = pous[top]
+        pou.methods[meth] = (item, pou.methods.get(meth, (None, None))[1])
+    elif isinstance(item, tf.StatementList):
+        pou = pous[top]
+        if meth:
+            pou.methods[meth] = (pou.methods[meth][0], item)
+        else:
+            pou.body = item
+    else:
+        return False
+    return True
+
+
+def _data_types(decls: list[_Decl]) -> list[_Decl]:
+    return [(n, p, d) for n, p, d in decls if isinstance(d, tf.DataTypeDeclaration)]
+
+
+def _build_enums(src: Sources, decls: list[_Decl]) -> None:
+    # enums first: structures use them
+    for _name, path, d in _data_types(decls):
+        dd = d.declaration
+        if not isinstance(dd, tf.EnumeratedTypeDeclaration):
+            continue
+        spec = dd.init.spec
+        values = []
+        nxt = 0
+        for v in spec.values or []:
+            if v.value is not None:
+                if not isinstance(v.value, tf.Integer):
+                    raise unsupported(v, path, "enum values must be integer literals")
+                nxt = int_literal(v.value)
+            values.append((str(v.name), nxt))
+            nxt += 1
+        base = str(spec.type_name) if spec.type_name else "INT"
+        src.types[str(dd.name)] = EnumT(str(dd.name), base, tuple(values))
+
+
+def _build_structures(src: Sources, decls: list[_Decl]) -> None:
+    for name, path, d in _data_types(decls):
+        dd = d.declaration
+        if isinstance(dd, tf.EnumeratedTypeDeclaration):
+            continue
+        if not isinstance(dd, tf.StructureTypeDeclaration):
+            raise unsupported(dd, path)
+        if dd.extends is not None:
+            raise unsupported(dd, path, "EXTENDS")
+        packed = any("'pack_mode' := '1'" in c for c in src.comments.get(name, []))
+        fields: list[tuple[str, StType]] = []
+        for el in dd.declarations:
+            t = spec_type(src, el.init, path)
+            if getattr(el.init, "value", None) is not None:
+                raise unsupported(el, path, "initial values in structures")
+            for dv in el.variables:
+                fields.append((str(dv.variable.name), t))
+        st = StructT(str(dd.name), fields, packed)
+        st.ctype = type(
+            str(dd.name),
+            (ctypes.LittleEndianStructure,),
+            {
+                "_pack_": 1 if packed else 8,
+                "_fields_": [(f, ctype_of(t)) for f, t in fields],
+            },
+        )
+        src.types[st.name] = st
+
+
+def _build_gvls(src: Sources, decls: list[_Decl]) -> None:
+    for name, path, d in decls:
+        if isinstance(d, tf.DataTypeDeclaration):
+            continue
+        if not isinstance(d, tf.GlobalVariableDeclarations):
+            raise unsupported(d, path)
+        const = d.attrs is not None and "constant" in str(d.attrs).lower()
+        for gv in d.items:
+            t = spec_type(src, gv.init, path)
+            value = getattr(gv.init, "value", None)
+            for var in gv.spec.variables:
+                if const:
+                    v = const_eval(src, value, t, path)
+                    src.constants.setdefault(name, {})[str(var)] = (t, v)
+                else:
+                    src.gvl_vars.setdefault(name, []).append((str(var), t, value))
+
+
+def _build_interfaces(src: Sources) -> None:
+    itfs = [pou for pou in src.pous.values() if pou.is_interface]
+    for pou in itfs:
+        src.types[pou.name] = ItfT(pou.name, {})
+    for pou in itfs:
+        itf = src.types[pou.name]
+        assert isinstance(itf, ItfT)
+        for mname, (m, _) in pou.methods.items():
+            blocks = var_blocks(src, m.declarations, pou.path)
+            ret = spec_type(src, m.return_type, pou.path) if m.return_type else None
+            itf.methods[mname] = ItfMethod(
+                mname,
+                [(n, t) for k, n, t, _ in blocks if k == "input"],
+                [(n, t) for k, n, t, _ in blocks if k == "output"],
+                ret,
+            )
