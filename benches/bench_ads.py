@@ -24,14 +24,13 @@ ROBOT = Path(__file__).resolve().parents[1] / "examples" / "robots" / "ipanema3.
 def _stream(robot: cr.Robot, speed: float, duration: float) -> dict[str, float]:
     plant = RecordingPlant(robot.ik(np.zeros(6)))
     with SimulatedPlc(robot, plant, speed=speed, heartbeat_timeout_s=2.0) as plc:
-        with AdsController(robot, **plc.address, mode="cables") as ctrl:
+        with AdsController.connect(robot, **plc.address, mode="cables") as ctrl:
             end = [0.05, -0.04, 0.02, 0.0, 0.0, 0.01]
             traj = cr.Trajectory(robot, np.zeros(6), end, duration=duration)
             n = len(traj.sample(0.001).t)
             t0 = time.perf_counter()
             ctrl.move_along(traj)
-            if ctrl._streamer is not None:  # noqa: SLF001 - the bench times the stream itself
-                ctrl._streamer.join(60.0)  # noqa: SLF001
+            ctrl._streaming.join(60.0)  # noqa: SLF001 - the bench times the stream itself
             t_stream = time.perf_counter() - t0
             ctrl.wait_idle(120.0)
             t_done = time.perf_counter() - t0
@@ -57,7 +56,7 @@ def _percentiles(x: list[float]) -> dict[str, float]:
 
 def _round_trip(robot: cr.Robot, n: int) -> dict[str, object]:
     with SimulatedPlc(robot) as plc:
-        with AdsController(robot, **plc.address, mode="pose") as ctrl:
+        with AdsController.connect(robot, **plc.address, mode="pose") as ctrl:
 
             def halt(c: CableRefCommand) -> None:
                 c.command = Command.HALT

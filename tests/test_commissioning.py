@@ -103,7 +103,7 @@ def test_the_guide_example_cell_loads(tmp_path: Path, monkeypatch: pytest.Monkey
     monkeypatch.chdir(tmp_path)
     cfg = load_cell(tmp_path / "cell.toml")
     assert cfg.controller == "ads" and cfg.procedure.settle_mode == "still"
-    assert cfg.ads["local_ams_net_id"] == "192.168.0.10.1.1"
+    assert cfg.ads.local_ams_net_id == "192.168.0.10.1.1"
     assert cfg.procedure.max_total_correction_mm == 20.0
     bad = cell.replace('local_ams_net_id = "192.168.0.10.1.1"', 'local_ams_net_id = "192.168.0.10"')
     (tmp_path / "bad.toml").write_text(bad)

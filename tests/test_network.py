@@ -142,7 +142,7 @@ def test_sim_serve_cell_subprocess_serves_ads_and_mjpeg(tmp_path: Path) -> None:
         info = json.loads(line)
         assert info["tcp_port"] == 48898 and info["camera_url"].startswith("http://127.0.0.1:")
         ads = dict(info["ads"])
-        controller = AdsController(cfg.robot, **ads, timeout_s=5.0)
+        controller = AdsController.connect(cfg.robot, **ads, timeout_s=5.0)
         camera = MjpegSource(info["camera_url"], timeout=5.0)
         with controller, camera:
             frame = camera.latest(timeout=10.0)

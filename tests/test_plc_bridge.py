@@ -36,7 +36,7 @@ def plant(plc: SimulatedPlc) -> RecordingPlant:
 
 
 def _controller(robot: cr.Robot, plc: SimulatedPlc, mode: str) -> AdsController:
-    ctrl = AdsController(robot, **plc.address, mode=mode, timeout_s=2.0)
+    ctrl = AdsController.connect(robot, **plc.address, mode=mode, timeout_s=2.0)
     if ctrl.status().state == State.ERROR:
         ctrl.reset()
     return ctrl
@@ -235,7 +235,9 @@ def test_plc_rejects_bad_chunk(cables_ctrl: AdsController, plc: SimulatedPlc) ->
 def test_unreachable_plc_fails_in_time(robot: cr.Robot) -> None:
     t0 = time.monotonic()
     with pytest.raises(cr.PlcError, match=r"127\.0\.0\.2") as info:
-        AdsController(robot, "127.0.0.2.1.1", 851, "127.0.0.2", timeout_s=0.5)
+        AdsController.connect(
+            robot, ams_net_id="127.0.0.2.1.1", ams_port=851, ip_address="127.0.0.2", timeout_s=0.5
+        )
     assert time.monotonic() - t0 < 3.0
     assert "connecting" in str(info.value)
 

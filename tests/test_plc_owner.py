@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import cableref as cr
-from cableref.plc import AdsController, PlcErrorId, RecordingPlant, SimulatedPlc, State
+from cableref.plc import AdsController, AdsSettings, PlcErrorId, RecordingPlant, SimulatedPlc, State
 from cableref.plc.interface import (
     OWNER_TIMEOUT_MS,
     CableRefCommand,
@@ -57,7 +57,7 @@ def _refused(robot: cr.Robot, plc: SimulatedPlc, owner: AdsController) -> str:
     """Connect a second controller; it must be refused naming ``owner``. Its message."""
     n_latched = len(plc.latched)
     with pytest.raises(cr.PlcError) as info:
-        AdsController(robot, **plc.address, client_name="second pc pid 2")
+        AdsController.connect(robot, **plc.address, client_name="second pc pid 2")
     msg = str(info.value)
     assert f"{owner.client_name!r}" in msg and f"{owner.client_id:#010x}" in msg, msg
     assert "driven by another client" in msg and "NOT_OWNER" in msg, msg
@@ -70,7 +70,9 @@ def test_second_client_refused_naming_the_owner_and_the_move_goes_on(
     robot: cr.Robot, plc: SimulatedPlc
 ) -> None:
     assert isinstance(plc.plant, RecordingPlant)
-    with AdsController(robot, **plc.address, mode="cables", client_name="first pc pid 1") as a:
+    with AdsController.connect(
+        robot, **plc.address, mode="cables", client_name="first pc pid 1"
+    ) as a:
         st = a.status()
         assert st.owner_id == a.client_id and client_name(st.owner_name) == "first pc pid 1"
         plc.plant.take_history()
@@ -83,7 +85,7 @@ def test_second_client_refused_naming_the_owner_and_the_move_goes_on(
         print(msg)
         # a client that writes the mailbox anyway (no look at the status first): the PLC
         # refuses its HALT and changes nothing; A's stream, whose next number it took, goes on
-        with AdsController(robot, **plc.address, claim=False) as observer:
+        with AdsController.connect(robot, **plc.address, claim=False) as observer:
             rogue = CableRefCommand()
             rogue.command = Command.HALT
             rogue.n_cables = robot.n_cables
@@ -108,7 +110,7 @@ def test_second_client_refused_naming_the_owner_and_the_move_goes_on(
         np.testing.assert_allclose(a.commanded_pose(), traj.end, atol=1e-12)
     # closed: released, and the next client claims at once
     assert plc.status().owner_id == 0 and plc.latched[-1].command == Command.RELEASE
-    with AdsController(robot, **plc.address, client_name="second pc pid 2") as b:
+    with AdsController.connect(robot, **plc.address, client_name="second pc pid 2") as b:
         st = b.status()
         assert st.owner_id == b.client_id and client_name(st.owner_name) == "second pc pid 2"
         b.move_along(cr.Trajectory(robot, b.commanded_pose(), np.zeros(6), duration=0.3))
@@ -116,13 +118,13 @@ def test_second_client_refused_naming_the_owner_and_the_move_goes_on(
 
 
 def test_claim_freed_once_the_owners_heartbeat_stops(robot: cr.Robot, plc: SimulatedPlc) -> None:
-    a = AdsController(robot, **plc.address)
+    a = AdsController.connect(robot, **plc.address)
     try:
         a.pause_heartbeat()  # a client that hangs (or died without closing)
         _refused(robot, plc, a)  # within the owner timeout (0.5 s here): still refused
         wait_for(lambda: plc.status().owner_id == 0, 2.0, "the claim freed")
         assert plc.status().owner_age == 0
-        with AdsController(robot, **plc.address) as b:
+        with AdsController.connect(robot, **plc.address) as b:
             assert b.status().owner_id == b.client_id
             # the old owner wakes up: it is refused now, naming the new one
             a.pause_heartbeat(False)
@@ -138,7 +140,9 @@ def test_the_owner_keeps_its_claim_across_a_server_restart(
     robot: cr.Robot, plc: SimulatedPlc
 ) -> None:
     # the claim outlives an outage shorter than OWNER_TIMEOUT_MS (here 0.5 s of PLC time)
-    with AdsController(robot, **plc.address, reconnect_window_s=3.0, ads_timeout_s=0.3) as a:
+    with AdsController.connect(
+        robot, **plc.address, reconnect_window_s=3.0, ads_timeout_s=0.3
+    ) as a:
         plc.restart_server(downtime_s=0.2)  # every connection dropped, the PLC keeps running
         wait_for(lambda: a.reconnects >= 1, 5.0, "the owner reconnected")
         assert plc.status().owner_id == a.client_id
@@ -151,8 +155,8 @@ def test_the_owner_keeps_its_claim_across_a_server_restart(
 
 
 def test_observer_reads_a_claimed_plc_and_sends_nothing(robot: cr.Robot, plc: SimulatedPlc) -> None:
-    with AdsController(robot, **plc.address) as a:
-        with AdsController(robot, **plc.address, claim=False) as watcher:
+    with AdsController.connect(robot, **plc.address) as a:
+        with AdsController.connect(robot, **plc.address, claim=False) as watcher:
             time.sleep(0.2)  # its heartbeat thread runs, and writes nothing
             st = watcher.status()
             assert st.owner_id == a.client_id and client_name(st.owner_name) == a.client_name
@@ -165,7 +169,7 @@ def test_observer_reads_a_claimed_plc_and_sends_nothing(robot: cr.Robot, plc: Si
 def test_owner_timeout_is_longer_than_the_reconnect_window() -> None:
     import inspect
 
-    window = inspect.signature(AdsController).parameters["reconnect_window_s"].default
+    window = inspect.signature(AdsSettings).parameters["reconnect_window_s"].default
     assert OWNER_TIMEOUT_MS / 1000 > window
 
 
@@ -183,7 +187,7 @@ def test_cli_second_home_is_refused_in_one_line_and_sends_nothing(
     served = Served(tmp_path, recorded, port)
     try:
         robot = load_cell(cell).robot
-        with AdsController(robot, client_name="operator pc pid 7") as holder:
+        with AdsController.connect(robot, client_name="operator pc pid 7") as holder:
             before = holder.status()
             run_dir = tmp_path / "run"
             t0 = time.monotonic()

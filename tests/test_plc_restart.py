@@ -24,7 +24,7 @@ def _plant(robot: cr.Robot) -> RecordingPlant:
 def test_router_restart_mid_stream_resumes(robot: cr.Robot) -> None:
     plant = _plant(robot)
     with SimulatedPlc(robot, plant, heartbeat_timeout_s=1.0) as plc:
-        ctrl = AdsController(
+        ctrl = AdsController.connect(
             robot, **plc.address, mode="cables", reconnect_window_s=3.0, ads_timeout_s=0.3
         )
         try:
@@ -51,7 +51,7 @@ def test_router_restart_mid_stream_resumes(robot: cr.Robot) -> None:
 def test_plc_reboot_mid_move_is_a_clean_error(robot: cr.Robot) -> None:
     plant = _plant(robot)
     plc = SimulatedPlc(robot, plant).start()
-    ctrl = AdsController(robot, **plc.address, mode="pose", reconnect_window_s=3.0)
+    ctrl = AdsController.connect(robot, **plc.address, mode="pose", reconnect_window_s=3.0)
     try:
         traj = cr.Trajectory(robot, np.zeros(6), [0.05, 0, 0, 0, 0, 0], duration=1.0)
         ctrl.move_along(traj)
@@ -76,7 +76,7 @@ def test_plc_reboot_mid_move_is_a_clean_error(robot: cr.Robot) -> None:
 
 def test_server_gone_for_good_fails_cleanly(robot: cr.Robot) -> None:
     plc = SimulatedPlc(robot, _plant(robot)).start()
-    ctrl = AdsController(
+    ctrl = AdsController.connect(
         robot, **plc.address, mode="cables", reconnect_window_s=0.5, ads_timeout_s=0.3
     )
     try:
@@ -98,7 +98,7 @@ def test_wrong_interface_version_is_refused_naming_both(robot: cr.Robot) -> None
     old = INTERFACE_VERSION - 1  # the same sizes: only the version tells the layouts apart
     with SimulatedPlc(robot, _plant(robot), interface_version=old) as plc:
         with pytest.raises(cr.PlcError) as info:
-            AdsController(robot, **plc.address, timeout_s=1.0)
+            AdsController.connect(robot, **plc.address, timeout_s=1.0)
         msg = str(info.value)
         assert f"interface version {old}" in msg and f"version {INTERFACE_VERSION}" in msg
         assert plc.latched == []  # nothing was written
@@ -131,7 +131,7 @@ def test_a_new_boot_waits_for_a_port_freed_a_moment_later(robot: cr.Robot) -> No
     timer.start()
     try:
         with SimulatedPlc(robot, _plant(robot), bind_timeout_s=2.0) as plc:
-            ctrl = AdsController(robot, **plc.address, timeout_s=1.0)
+            ctrl = AdsController.connect(robot, **plc.address, timeout_s=1.0)
             try:
                 assert ctrl.status().state == State.IDLE
             finally:

@@ -437,7 +437,7 @@ def test_cli_signal_during_the_rog_probe_moves_halts_and_writes_the_record(
     try:
         run_dir = tmp_path / "run"
         robot = load_cell(cell).robot
-        with AdsController(robot, claim=False) as observer:
+        with AdsController.connect(robot, claim=False) as observer:
             proc = cli(
                 ["home", "--cell", str(cell), "--estimate-rog", "--out", str(run_dir)], tmp_path
             )
@@ -480,7 +480,7 @@ def test_cli_signal_during_the_demo_perturbation_halts_and_writes_the_record(
             "the demo's network",
         )
         assert proc.poll() is None, proc.communicate()
-        with AdsController(load_cell(cell).robot, claim=False) as observer:
+        with AdsController.connect(load_cell(cell).robot, claim=False) as observer:
             assert _signal_in_a_move(proc, observer, signal.SIGTERM, margin=100)
     finally:
         rc, _out, err = finish(proc)
@@ -500,7 +500,7 @@ def test_cli_plc_in_error_is_refused_before_measuring_then_reset(tmp_path: Path)
     cfg = load_cell(cell)
     wait_port_free()
     with SimulatedPlc(cfg.robot) as plc:
-        with AdsController(cfg.robot, **plc.address) as ctrl:
+        with AdsController.connect(cfg.robot, **plc.address) as ctrl:
 
             def gap(c: CableRefCommand) -> None:  # a chunk without a move: CHUNK_GAP
                 c.command = Command.MOVE_CABLES
@@ -611,7 +611,7 @@ def test_ads_halt_says_how_it_went(tmp_path: Path) -> None:
     wait_port_free()
     plc = SimulatedPlc(robot).start()
     try:
-        ctrl = AdsController(robot, **plc.address, mode="pose", reconnect_window_s=1.0)
+        ctrl = AdsController.connect(robot, **plc.address, mode="pose", reconnect_window_s=1.0)
         with ctrl:
             assert ctrl.halt() == "not_needed"  # at rest: nothing sent
             assert [c.command for c in plc.latched] == [Command.CLAIM]  # at connect

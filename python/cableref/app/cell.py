@@ -26,6 +26,7 @@ from cableref.base.domain import (
 )
 from cableref.base.errors import CablerefError, ConfigError
 from cableref.base.files import atomic_write_text, loads_toml, read_input_text
+from cableref.plc.ads.settings import AdsSettings
 from cableref.procedure.config import ProcedureConfig
 from cableref.robot import Robot
 from cableref.robot.rotation import matrix_from_euler
@@ -53,7 +54,7 @@ class CellConfig:
     procedure: ProcedureConfig
     limits: MotionLimits
     controller: ControllerKind
-    ads: dict[str, Any]
+    ads: AdsSettings
     data_dir: Path
     sim: SimConfig = field(default_factory=SimConfig)
     #: ``[camera] latency_ms``: how long the camera's image lags behind the platform, as
@@ -149,11 +150,6 @@ LIMITS_BOUNDS: dict[str, tuple[float, float]] = {
     "angular_acceleration_rad_s2": (1e-4, 100.0),
     "angular_jerk_rad_s3": (1e-4, 10_000.0),
 }
-#: ``[ads]``: the keys of :class:`cableref.plc.AdsController` a cell may set
-#: (``local_ams_net_id``: on Linux, this PC's AMS net id, the one the PLC's route names).
-ADS_KEYS = ("ams_net_id", "ams_port", "ip_address", "mode", "timeout_s", "local_ams_net_id")
-ADS_TIMEOUT_MAX_S = 600.0
-_AMS_NET_ID = re.compile(r"^\d{1,3}(\.\d{1,3}){5}$")
 #: The largest camera image side accepted (px): beyond any sensor, a bound on frame buffers.
 MAX_IMAGE_SIDE = 20_000
 #: The largest ``[camera] latency_ms`` accepted: a minute, far beyond any camera.
@@ -164,30 +160,6 @@ def _bounded(section: str, d: dict[str, Any], bounds: dict[str, tuple[float, flo
     for k, (lo, hi) in bounds.items():
         if k in d and not lo <= d[k] <= hi:
             raise ConfigError(f"{section}.{k}: must be in [{lo:g}, {hi:g}], got {d[k]:g}")
-
-
-def _ads(d: Any) -> dict[str, Any]:
-    """``[ads]`` checked when the cell loads, not on connect: a typo is one line at once."""
-    if not isinstance(d, dict):
-        raise ConfigError("ads: must be a table")
-    _reject_unknown("ads", d, set(ADS_KEYS))
-    for k in ("ams_net_id", "ip_address", "mode", "local_ams_net_id"):
-        if k in d and not isinstance(d[k], str):
-            raise ConfigError(f"ads.{k}: must be a string, got {d[k]!r}")
-    for k in ("ams_net_id", "local_ams_net_id"):
-        if k in d and not _AMS_NET_ID.match(d[k]):
-            raise ConfigError(f"ads.{k}: six numbers with dots (a.b.c.d.1.1), got {d[k]!r}")
-    if "mode" in d and d["mode"] not in ("pose", "cables"):
-        raise ConfigError(f"ads.mode: must be one of pose, cables, got {d['mode']!r}")
-    if "ams_port" in d:
-        port = d["ams_port"]
-        if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
-            raise ConfigError(f"ads.ams_port: must be an integer in 1..65535, got {port!r}")
-    if "timeout_s" in d:
-        t = _number("ads.timeout_s", d["timeout_s"], positive=True)
-        if t > ADS_TIMEOUT_MAX_S:
-            raise ConfigError(f"ads.timeout_s: must be <= {ADS_TIMEOUT_MAX_S:g}, got {t:g}")
-    return dict(d)
 
 
 def _image_size(v: Any) -> tuple[int, int]:
@@ -448,7 +420,7 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
         raise ConfigError(
             f"controller: must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}"
         )
-    ads = _ads(raw.get("ads", {}))
+    ads = AdsSettings.from_table(raw.get("ads", {}))  # [ads] checked now, not on connect
     data_dir = raw.get("data_dir", "cableref-data")
     if not isinstance(data_dir, str) or not data_dir or "\x00" in data_dir:
         raise ConfigError("data_dir: must be a string (a directory)")

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cableref.app.cell import ADS_KEYS, CellConfig
+from cableref.app.cell import CellConfig
 from cableref.base.arrays import F64
 from cableref.base.clock import Clock, RealClock, VirtualClock
 from cableref.base.errors import ConfigError, PlcError
@@ -146,12 +146,7 @@ def connect_plc(cfg: CellConfig, *, claim: bool = True) -> AdsController:
             f"controller: {cfg.controller!r} in {cfg.path}: the PLC commands need a cell with "
             'controller = "ads" and an [ads] table'
         )
-    # load_cell has checked the table; a config built in code (with_overrides) may not have been.
-    ads = dict(cfg.ads)
-    unknown = sorted(set(ads) - set(ADS_KEYS))
-    if unknown:
-        raise ConfigError(f"ads.{unknown[0]}: unknown key (allowed: {', '.join(sorted(ADS_KEYS))})")
-    return AdsController(cfg.robot, **ads, claim=claim)
+    return AdsController.connect(cfg.robot, cfg.ads, claim=claim)
 
 
 def plc_error_text(error_id: int) -> str:

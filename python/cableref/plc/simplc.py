@@ -256,7 +256,7 @@ def _self_connection_state(port: int) -> str | None:
 class SimulatedPlc:
     """A simulated TwinCAT PLC on the pyads test server, driving ``plant``.
 
-    ``with SimulatedPlc(robot, plant) as plc: AdsController(robot, **plc.address)``.
+    ``with SimulatedPlc(robot, plant) as plc: AdsController.connect(robot, **plc.address)``.
     """
 
     def __init__(
@@ -330,7 +330,7 @@ class SimulatedPlc:
         self._moves: list[tuple[int, int]] = []
         self._halt_request = False
         self._handler = _Handler()
-        sizes = {n: ctypes.sizeof(t) for n, t in type(self._gvl)._fields_}
+        sizes = {f[0]: ctypes.sizeof(f[1]) for f in type(self._gvl)._fields_}
         self._cmd_var = _make_variable(SYM_COMMAND, sizes["stCommand"], "ST_CableRefCommand")
         self._status_var = _make_variable(SYM_STATUS, sizes["stStatus"], "ST_CableRefStatus")
         self._hb_var = _make_variable(
@@ -352,7 +352,7 @@ class SimulatedPlc:
     # --- lifecycle
     @property
     def address(self) -> dict[str, Any]:
-        """Keyword arguments for :class:`~cableref.plc.bridge.AdsController`."""
+        """Keyword arguments for :meth:`cableref.plc.AdsController.connect`."""
         return {
             "ams_net_id": self.ams_net_id,
             "ams_port": self.ams_port,

@@ -37,7 +37,7 @@ from cableref.base.arrays import F64
 from cableref.base.errors import CameraError, InputError
 from cableref.camera.mjpeg import MjpegSource
 from cableref.camera.server import MjpegServer
-from cableref.plc.bridge import AdsController
+from cableref.plc.ads import AdsController
 from cableref.plc.simplc import SimulatedPlc
 from cableref.robot import Robot
 from cableref.sim.cell import PoseHistory, SimCell
@@ -277,7 +277,7 @@ def connect(
     **controller_kw: Any,
 ) -> tuple[AdsController, MjpegSource]:
     """The real I/O path to a (served or real) cell: ``(AdsController, MjpegSource)``."""
-    controller = AdsController(robot, **address, mode=mode, **controller_kw)
+    controller = AdsController.connect(robot, **address, mode=mode, **controller_kw)
     try:
         source = MjpegSource(camera_url, timeout=camera_timeout_s)
     except BaseException:
