@@ -60,7 +60,7 @@ from cableref.plc.interface import (
     PlcErrorId,
 )
 from cableref.plc.project import default_project
-from cableref.plc.st import StRuntimeError, build, load_sources
+from cableref.plc.st import StInstance, StRuntimeError, build, load_sources
 from cableref.robot import Robot
 from cableref.robot.trajectory import Trajectory
 
@@ -299,25 +299,8 @@ class SimulatedPlc:
         self.dropped_cycles = 0
         self.fault: StRuntimeError | None = None
         self.cnc = TrajectoryCnc(robot, pose)
-        # The PLC logic is the shipped FB, translated once; the heartbeat timeout (a count of
-        # cycles on the PLC) is heartbeat_timeout_s of wall time at this speed; so is the owner's.
-        constants = {
-            "GVL_CableRefParams.HEARTBEAT_TIMEOUT_MS": max(
-                round(self.heartbeat_timeout_s * self.speed / CYCLE_S), 1
-            ),
-            "GVL_CableRefParams.OWNER_TIMEOUT_MS": max(
-                round(self.owner_timeout_s * self.speed / CYCLE_S), 1
-            ),
-            "GVL_CableRefParams.INTERFACE_VERSION": int(interface_version),
-        }
         self.project = project or default_project()
-        if not self.project.is_file():
-            # the project ships in the source tree (plc/), not inside the wheel
-            raise ConfigError(
-                f"simulated PLC: no TwinCAT project at {self.project}; pass project= the "
-                "CableRef.plcproj of a cableref checkout"
-            )
-        self.fb = build(load_sources(self.project), FB_NAME, {"ipCnc": self.cnc}, constants)
+        self.fb = self._translate_fb(int(interface_version))
         self._gvl = self.fb.gvl["GVL_CableRef"]
         fbv = self.fb.vars
         fbv.nCables = robot.n_cables
@@ -330,6 +313,38 @@ class SimulatedPlc:
         self._moves: list[tuple[int, int]] = []
         self._halt_request = False
         self._handler = _Handler()
+        self._add_variables()
+        self._cmd_seen: bytes = b""
+        self._hb_seen: bytes = b""
+        self._lock = threading.Lock()
+        self._run_cycles(1)  # the first cycle (GetPose): a client never sees an empty status
+        self._publish()
+        self._server: AdsTestServer | None = None
+        self._thread: threading.Thread | None = None
+        self._run = threading.Event()
+
+    def _translate_fb(self, interface_version: int) -> StInstance:
+        """The shipped FB, translated once; the heartbeat timeout (a count of cycles on the PLC)
+        is ``heartbeat_timeout_s`` of wall time at this speed; so is the owner's."""
+        constants = {
+            "GVL_CableRefParams.HEARTBEAT_TIMEOUT_MS": max(
+                round(self.heartbeat_timeout_s * self.speed / CYCLE_S), 1
+            ),
+            "GVL_CableRefParams.OWNER_TIMEOUT_MS": max(
+                round(self.owner_timeout_s * self.speed / CYCLE_S), 1
+            ),
+            "GVL_CableRefParams.INTERFACE_VERSION": interface_version,
+        }
+        if not self.project.is_file():
+            # the project ships in the source tree (plc/), not inside the wheel
+            raise ConfigError(
+                f"simulated PLC: no TwinCAT project at {self.project}; pass project= the "
+                "CableRef.plcproj of a cableref checkout"
+            )
+        return build(load_sources(self.project), FB_NAME, {"ipCnc": self.cnc}, constants)
+
+    def _add_variables(self) -> None:
+        """The ADS symbols the test server serves, created up front."""
         sizes = {f[0]: ctypes.sizeof(f[1]) for f in type(self._gvl)._fields_}
         self._cmd_var = _make_variable(SYM_COMMAND, sizes["stCommand"], "ST_CableRefCommand")
         self._status_var = _make_variable(SYM_STATUS, sizes["stStatus"], "ST_CableRefStatus")
@@ -340,14 +355,6 @@ class SimulatedPlc:
         self._version_var.value = struct.pack("<I", self._gvl.nInterfaceVersion)
         for v in (self._cmd_var, self._status_var, self._hb_var, self._version_var):
             self._handler.add_variable(v)
-        self._cmd_seen: bytes = b""
-        self._hb_seen: bytes = b""
-        self._lock = threading.Lock()
-        self._run_cycles(1)  # the first cycle (GetPose): a client never sees an empty status
-        self._publish()
-        self._server: AdsTestServer | None = None
-        self._thread: threading.Thread | None = None
-        self._run = threading.Event()
 
     # --- lifecycle
     @property
