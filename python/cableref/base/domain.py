@@ -29,6 +29,11 @@ SETTLE_MODES: tuple[SettleMode, ...] = get_args(SettleMode)
 ControllerKind = Literal["sim", "ads"]
 CONTROLLER_KINDS: tuple[ControllerKind, ...] = get_args(ControllerKind)
 
+#: What the ADS bridge sends: target poses (MOVE_POSE: the PLC interpolates, as a CNC does) or
+#: the 1 ms cable set-points of the trajectory (MOVE_CABLES).
+AdsMode = Literal["pose", "cables"]
+ADS_MODES: tuple[AdsMode, ...] = get_args(AdsMode)
+
 #: How a controller's ``halt()`` went: the controller confirmed the stop ("acknowledged": on ADS,
 #: the PLC latched the HALT), the stop could not be confirmed in time ("timed_out": on ADS, the
 #: link was gone; the PLC then stops on its heartbeat watchdog), or nothing was moving

@@ -13,12 +13,11 @@ import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal, get_args
+from typing import Any
 
+from cableref.base.domain import ADS_MODES, AdsMode
 from cableref.base.errors import ConfigError
 
-AdsMode = Literal["pose", "cables"]
-ADS_MODES: tuple[str, ...] = get_args(AdsMode)
 #: The largest ``timeout_s`` accepted (s).
 TIMEOUT_MAX_S = 600.0
 #: The keys a cell's ``[ads]`` table may set (``local_ams_net_id``: on Linux, this PC's AMS net
@@ -143,4 +142,4 @@ def _number(name: str, v: object, *, positive: bool = False) -> float:
     return float(v)
 
 
-__all__ = ["ADS_MODES", "CELL_KEYS", "TIMEOUT_MAX_S", "AdsMode", "AdsSettings"]
+__all__ = ["CELL_KEYS", "TIMEOUT_MAX_S", "AdsSettings"]
