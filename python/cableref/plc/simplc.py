@@ -1,6 +1,6 @@
 """The simulated PLC: the ADS symbols of ``GVL_CableRef`` on a pyads test server, and the shipped
 ``FB_CableRefBridge`` (``plc/CableRef``, translated from its Structured Text once at start-up by
-:mod:`cableref.plc.stexec`) called once per 1 ms cycle, driving a pluggable :class:`Plant`. The
+:mod:`cableref.plc.st`) called once per 1 ms cycle, driving a pluggable :class:`Plant`. The
 CNC behind ``I_CableRefCnc`` is :class:`TrajectoryCnc` (the nominal robot's ``Trajectory``).
 There is one implementation of the PLC logic: the Structured Text.
 
@@ -22,7 +22,6 @@ from __future__ import annotations
 import collections
 import ctypes
 import errno
-import functools
 import math
 import random
 import socket
@@ -61,7 +60,7 @@ from cableref.plc.interface import (
     PlcErrorId,
 )
 from cableref.plc.project import default_project
-from cableref.plc.stexec import Sources, StRuntimeError, build, load_sources
+from cableref.plc.st import StInstance, StRuntimeError, build, load_sources
 from cableref.robot import Robot
 from cableref.robot.trajectory import Trajectory
 
@@ -219,12 +218,6 @@ class TrajectoryCnc:
         self._k = len(self._poses)
 
 
-@functools.lru_cache(maxsize=4)
-def _sources(plcproj: Path) -> Sources:
-    # blark parses the project in seconds: once per process, each SimulatedPlc translates anew
-    return load_sources(plcproj)
-
-
 def port_is_free(ip_address: str, port: int) -> bool:
     """Whether a server could listen on ``ip_address:port`` now.
 
@@ -263,7 +256,7 @@ def _self_connection_state(port: int) -> str | None:
 class SimulatedPlc:
     """A simulated TwinCAT PLC on the pyads test server, driving ``plant``.
 
-    ``with SimulatedPlc(robot, plant) as plc: AdsController(robot, **plc.address)``.
+    ``with SimulatedPlc(robot, plant) as plc: AdsController.connect(robot, **plc.address)``.
     """
 
     def __init__(
@@ -306,25 +299,8 @@ class SimulatedPlc:
         self.dropped_cycles = 0
         self.fault: StRuntimeError | None = None
         self.cnc = TrajectoryCnc(robot, pose)
-        # The PLC logic is the shipped FB, translated once; the heartbeat timeout (a count of
-        # cycles on the PLC) is heartbeat_timeout_s of wall time at this speed; so is the owner's.
-        constants = {
-            "GVL_CableRefParams.HEARTBEAT_TIMEOUT_MS": max(
-                round(self.heartbeat_timeout_s * self.speed / CYCLE_S), 1
-            ),
-            "GVL_CableRefParams.OWNER_TIMEOUT_MS": max(
-                round(self.owner_timeout_s * self.speed / CYCLE_S), 1
-            ),
-            "GVL_CableRefParams.INTERFACE_VERSION": int(interface_version),
-        }
         self.project = project or default_project()
-        if not self.project.is_file():
-            # the project ships in the source tree (plc/), not inside the wheel
-            raise ConfigError(
-                f"simulated PLC: no TwinCAT project at {self.project}; pass project= the "
-                "CableRef.plcproj of a cableref checkout"
-            )
-        self.fb = build(_sources(self.project), FB_NAME, {"ipCnc": self.cnc}, constants)
+        self.fb = self._translate_fb(int(interface_version))
         self._gvl = self.fb.gvl["GVL_CableRef"]
         fbv = self.fb.vars
         fbv.nCables = robot.n_cables
@@ -337,16 +313,7 @@ class SimulatedPlc:
         self._moves: list[tuple[int, int]] = []
         self._halt_request = False
         self._handler = _Handler()
-        sizes = {n: ctypes.sizeof(t) for n, t in type(self._gvl)._fields_}
-        self._cmd_var = _make_variable(SYM_COMMAND, sizes["stCommand"], "ST_CableRefCommand")
-        self._status_var = _make_variable(SYM_STATUS, sizes["stStatus"], "ST_CableRefStatus")
-        self._hb_var = _make_variable(
-            SYM_PC_HEARTBEAT, ctypes.sizeof(CableRefHeartbeat), "ST_CableRefHeartbeat"
-        )
-        self._version_var = _make_variable(SYM_INTERFACE_VERSION, 4, "UDINT")
-        self._version_var.value = struct.pack("<I", self._gvl.nInterfaceVersion)
-        for v in (self._cmd_var, self._status_var, self._hb_var, self._version_var):
-            self._handler.add_variable(v)
+        self._add_variables()
         self._cmd_seen: bytes = b""
         self._hb_seen: bytes = b""
         self._lock = threading.Lock()
@@ -356,10 +323,43 @@ class SimulatedPlc:
         self._thread: threading.Thread | None = None
         self._run = threading.Event()
 
+    def _translate_fb(self, interface_version: int) -> StInstance:
+        """The shipped FB, translated once; the heartbeat timeout (a count of cycles on the PLC)
+        is ``heartbeat_timeout_s`` of wall time at this speed; so is the owner's."""
+        constants = {
+            "GVL_CableRefParams.HEARTBEAT_TIMEOUT_MS": max(
+                round(self.heartbeat_timeout_s * self.speed / CYCLE_S), 1
+            ),
+            "GVL_CableRefParams.OWNER_TIMEOUT_MS": max(
+                round(self.owner_timeout_s * self.speed / CYCLE_S), 1
+            ),
+            "GVL_CableRefParams.INTERFACE_VERSION": interface_version,
+        }
+        if not self.project.is_file():
+            # the project ships in the source tree (plc/), not inside the wheel
+            raise ConfigError(
+                f"simulated PLC: no TwinCAT project at {self.project}; pass project= the "
+                "CableRef.plcproj of a cableref checkout"
+            )
+        return build(load_sources(self.project), FB_NAME, {"ipCnc": self.cnc}, constants)
+
+    def _add_variables(self) -> None:
+        """The ADS symbols the test server serves, created up front."""
+        sizes = {f[0]: ctypes.sizeof(f[1]) for f in type(self._gvl)._fields_}
+        self._cmd_var = _make_variable(SYM_COMMAND, sizes["stCommand"], "ST_CableRefCommand")
+        self._status_var = _make_variable(SYM_STATUS, sizes["stStatus"], "ST_CableRefStatus")
+        self._hb_var = _make_variable(
+            SYM_PC_HEARTBEAT, ctypes.sizeof(CableRefHeartbeat), "ST_CableRefHeartbeat"
+        )
+        self._version_var = _make_variable(SYM_INTERFACE_VERSION, 4, "UDINT")
+        self._version_var.value = struct.pack("<I", self._gvl.nInterfaceVersion)
+        for v in (self._cmd_var, self._status_var, self._hb_var, self._version_var):
+            self._handler.add_variable(v)
+
     # --- lifecycle
     @property
     def address(self) -> dict[str, Any]:
-        """Keyword arguments for :class:`~cableref.plc.bridge.AdsController`."""
+        """Keyword arguments for :meth:`cableref.plc.AdsController.connect`."""
         return {
             "ams_net_id": self.ams_net_id,
             "ams_port": self.ams_port,
