@@ -242,31 +242,8 @@ def load_cell(path: str | Path, *, camera_preset: str | None = None) -> CellConf
         raise ConfigError(f"{p}: {exc}") from None
 
 
-def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> CellConfig:
-    base = p.resolve().parent
-    _reject_unknown(
-        "",
-        raw,
-        {
-            "name",
-            "robot",
-            "controller",
-            "data_dir",
-            "camera",
-            "pattern",
-            "mounting",
-            "procedure",
-            "limits",
-            "ads",
-            "sim",
-        },
-    )
-    if "robot" not in raw or not isinstance(raw["robot"], str):
-        raise ConfigError("robot: missing (path of the robot file, relative to the cell file)")
-    robot_file = (base / raw["robot"]).resolve()
-    robot = Robot.from_toml(robot_file)
-
-    cam = raw.get("camera")
+def _camera_table(base: Path, cam: object) -> tuple[Camera, str, float | None]:
+    """``[camera]``: the camera model (inline or from ``intrinsics``), its source and latency."""
     if not isinstance(cam, dict):
         raise ConfigError("camera: missing table [camera]")
     _reject_unknown(
@@ -300,14 +277,11 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
     source = cam.get("source", "sim")
     if not isinstance(source, str):
         raise ConfigError("camera.source: must be a string ('sim', an MJPEG URL, a folder)")
+    return camera, source, latency_ms
 
-    pat = raw.get("pattern")
-    if not isinstance(pat, dict) or "spec" not in pat:
-        raise ConfigError("pattern.spec: missing (e.g. 'chessboard:9x6:26.1')")
-    _reject_unknown("pattern", pat, {"spec"})
-    pattern = Pattern.parse(str(pat["spec"]))
 
-    mnt = raw.get("mounting")
+def _mounting_table(mnt: object) -> tuple[Mounting, tuple[float, float, float]]:
+    """``[mounting]``: which sensor part is on the platform, and R_og (deg)."""
     if not isinstance(mnt, dict):
         raise ConfigError("mounting: missing table [mounting] (kind, R_og_deg)")
     _reject_unknown("mounting", mnt, {"kind", "R_og_deg"})
@@ -317,6 +291,53 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
     if "R_og_deg" not in mnt:
         raise ConfigError("mounting.R_og_deg: missing (orientation of G in O, Euler a, b, c deg)")
     r_og = _triple("mounting.R_og_deg", mnt["R_og_deg"])
+    return kind, r_og
+
+
+def _data_dir(data_dir: object) -> Path:
+    """``data_dir``: where targets and runs go (relative to where the command runs), checked."""
+    if not isinstance(data_dir, str) or not data_dir or "\x00" in data_dir:
+        raise ConfigError("data_dir: must be a string (a directory)")
+    ddir = Path(data_dir)
+    if not ddir.is_absolute():
+        ddir = Path.cwd() / ddir  # relative to where the command runs: the user's working data
+    check_data_dir(ddir)
+    return ddir
+
+
+def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> CellConfig:
+    base = p.resolve().parent
+    _reject_unknown(
+        "",
+        raw,
+        {
+            "name",
+            "robot",
+            "controller",
+            "data_dir",
+            "camera",
+            "pattern",
+            "mounting",
+            "procedure",
+            "limits",
+            "ads",
+            "sim",
+        },
+    )
+    if "robot" not in raw or not isinstance(raw["robot"], str):
+        raise ConfigError("robot: missing (path of the robot file, relative to the cell file)")
+    robot_file = (base / raw["robot"]).resolve()
+    robot = Robot.from_toml(robot_file)
+
+    camera, source, latency_ms = _camera_table(base, raw.get("camera"))
+
+    pat = raw.get("pattern")
+    if not isinstance(pat, dict) or "spec" not in pat:
+        raise ConfigError("pattern.spec: missing (e.g. 'chessboard:9x6:26.1')")
+    _reject_unknown("pattern", pat, {"spec"})
+    pattern = Pattern.parse(str(pat["spec"]))
+
+    kind, r_og = _mounting_table(raw.get("mounting"))
 
     proc = ProcedureConfig.from_table(raw.get("procedure"))
     lim = MotionLimits(
@@ -339,13 +360,7 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
             f"controller: must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}"
         )
     ads = AdsSettings.from_table(raw.get("ads", {}))  # [ads] checked now, not on connect
-    data_dir = raw.get("data_dir", "cableref-data")
-    if not isinstance(data_dir, str) or not data_dir or "\x00" in data_dir:
-        raise ConfigError("data_dir: must be a string (a directory)")
-    ddir = Path(data_dir)
-    if not ddir.is_absolute():
-        ddir = Path.cwd() / ddir  # relative to where the command runs: the user's working data
-    check_data_dir(ddir)
+    ddir = _data_dir(raw.get("data_dir", "cableref-data"))
     return CellConfig(
         path=p,
         name=str(raw.get("name", p.stem)),

@@ -5,9 +5,9 @@ AdsLib (the C++ library inside pyads) logs to ``std::cerr``, i.e. file descripto
 unreachable. ``contextlib.redirect_stderr`` cannot catch that (it swaps ``sys.stderr`` only), and
 AdsLib writes from the threads of every ADS call (the bridge's heartbeat thread too), so a capture
 around single calls would race. Instead one process-wide capture is held while any
-:class:`~cableref.plc.ads.controller.AdsController` is open: fd 2 goes into a pipe, a reader thread logs
-AdsLib's lines (recognised by their ``<ISO time> <Level>: `` prefix) at debug level on the
-``cableref.plc.adslib`` logger and forwards every other line unchanged to the original stderr,
+:class:`~cableref.plc.ads.controller.AdsController` is open: fd 2 goes into a pipe, a reader
+thread logs AdsLib's lines (recognised by their ``<ISO time> <Level>: `` prefix) at debug level on
+the ``cableref.plc.adslib`` logger and forwards every other line unchanged to the original stderr,
 so the program's own messages (progress lines, warnings, tracebacks) still reach the user.
 """
 
