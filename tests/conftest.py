@@ -4,8 +4,17 @@ from pathlib import Path
 
 import pytest
 
+import _lanes
+
+pytest_plugins = ["pytester"]  # tests/test_lanes.py
+
 ROOT = Path(__file__).resolve().parents[1]
 IPANEMA = ROOT / "examples" / "robots" / "ipanema3.toml"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # the lanes' check: a test that runs the command line, ADS or the browser is marked so
+    config.pluginmanager.register(_lanes, "cableref-lanes")
 
 
 @pytest.fixture(scope="session")
