@@ -35,6 +35,7 @@ def camera30() -> Iterator[MjpegServer]:
         yield srv
 
 
+@pytest.mark.slow
 def test_slow_consumer_stays_within_3_frames(camera30: MjpegServer) -> None:
     with MjpegSource(camera30.url, timeout=2.0) as cam:
         cam.latest(timeout=3.0)

@@ -76,6 +76,7 @@ def test_paper_preset_has_the_papers_repeatability(paper_500: dict) -> None:  # 
     assert ang.max() > 0.02, ang
 
 
+@pytest.mark.slow
 def test_default_preset_is_much_better(paper_500: dict) -> None:  # type: ignore[type-arg]
     d = measure_repeatability("default", 0.5, frames=30)
     for key in ("position_mm", "angle_deg"):
@@ -126,6 +127,7 @@ def test_vibration_after_a_move_dies_out_within_settle() -> None:
 
 
 @pytest.mark.parametrize("quick", [False, True], ids=["fixed-settle", "timestamps"])
+@pytest.mark.slow
 def test_homing_with_the_paper_camera(quick: bool) -> None:
     with tempfile.TemporaryDirectory() as d:
         s = run_demo("homing", seed=0, out=d, camera_preset="paper", quick_measure=quick)

@@ -127,6 +127,8 @@ def _run_cli(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_probe_json_and_snapshot(tmp_path: Path) -> None:
     snap = tmp_path / "snap.jpg"
     with MjpegServer(seq_image, fps=30.0) as srv:
@@ -145,6 +147,7 @@ def test_cli_probe_json_and_snapshot(tmp_path: Path) -> None:
     assert read_seq(decode_image(snap.read_bytes())) >= 1
 
 
+@pytest.mark.cli
 def test_cli_probe_errors_without_password() -> None:
     with MjpegServer(seq_image, fps=30.0, auth=("op", "right")) as srv:
         url = srv.url.replace("http://", "http://op:Wr0ngPassw0rd@")

@@ -8,9 +8,12 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import cableref as cr
 from conftest import IPANEMA
+
+pytestmark = pytest.mark.cli
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -30,6 +33,7 @@ def test_ik_json_units(ipanema: cr.Robot) -> None:
     assert out["within_limits"] is True
 
 
+@pytest.mark.slow
 def test_ik_table_and_errors() -> None:
     p = run("ik", str(IPANEMA), "--pose", "0,0,0,0,0,0")
     assert p.returncode == 0 and "IPAnema 3" in p.stdout and "swivel" in p.stdout

@@ -27,6 +27,8 @@ def _cli(*args: str, cwd: Path, stdin: str = "") -> subprocess.CompletedProcess[
     )
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_demo_dry_run_plans_the_first_correction_and_sends_nothing(tmp_path: Path) -> None:
     run = tmp_path / "run"
     p = _cli("demo", "homing", "--dry-run", "--json", "--out", str(run), cwd=tmp_path)
@@ -47,12 +49,15 @@ def test_demo_dry_run_plans_the_first_correction_and_sends_nothing(tmp_path: Pat
     assert len(end) == 1 and end[0]["status"] == "dry_run" and end[0]["moves_sent"] == 0
 
 
+@pytest.mark.cli
 def test_dry_run_refuses_the_probe_moves(tmp_path: Path) -> None:
     p = _cli("demo", "homing", "--dry-run", "--estimate-rog", "--json", cwd=tmp_path)
     assert p.returncode != 0
     assert "--dry-run" in p.stderr and "Traceback" not in p.stderr
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_confirm_no_ends_the_run_declined(tmp_path: Path) -> None:
     run = tmp_path / "run"
     p = _cli("demo", "homing", "--confirm", "--json", "--out", str(run), cwd=tmp_path, stdin="n\n")
@@ -79,6 +84,8 @@ def test_confirm_asks_before_every_move(tmp_path: Path) -> None:
     assert res.halt == "not_needed"
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_home_dry_run_through_the_cli(tmp_path: Path) -> None:
     from _procedure_common import HOMING, ROOT
 
@@ -101,6 +108,8 @@ def test_home_dry_run_through_the_cli(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("command", [("reference", "home"), ("home",)], ids=["reference", "home"])
+@pytest.mark.cli
+@pytest.mark.slow
 def test_confirm_no_on_reference_and_home_sends_nothing(
     tmp_path: Path, command: tuple[str, ...]
 ) -> None:

@@ -32,6 +32,7 @@ def _distance(a: object, b: object) -> tuple[float, float]:
         ("max_total_correction_deg", 0.1, (0.0, 0.0, 0.0), (0.2, -0.1, 0.3)),
     ],
 )
+@pytest.mark.slow
 def test_a_correction_past_the_envelope_is_refused_before_sending(
     tmp_path: Path,
     bound: str,
@@ -62,6 +63,7 @@ def test_a_correction_past_the_envelope_is_refused_before_sending(
     assert len(end) == 1 and end[0]["status"] == "envelope"
 
 
+@pytest.mark.slow
 def test_the_default_envelope_lets_the_demo_drift_converge(tmp_path: Path) -> None:
     cfg = fast_cfg(tmp=tmp_path)
     assert cfg.procedure.max_total_correction_mm == 50.0

@@ -115,6 +115,7 @@ def mutated(draw: st.DrawFn, text: str) -> str:
 
 @settings(FUZZ, max_examples=150)
 @given(st.one_of(mutated(ROBOT_TEXT), st.text(max_size=300)))
+@pytest.mark.slow
 def test_robot_files(text: str) -> None:
     r = bounded(lambda: cr.Robot.from_toml_str(text))
     if isinstance(r, cr.Robot):
@@ -241,6 +242,7 @@ def mjpeg_stream(draw: st.DrawFn) -> tuple[bytes | None, bytes, list[int]]:
 
 @settings(FUZZ, max_examples=300)
 @given(mjpeg_stream(), st.sampled_from([64, 2048, 1 << 20]))
+@pytest.mark.slow
 def test_mjpeg_streams(stream: tuple[bytes | None, bytes, list[int]], max_part: int) -> None:
     boundary, data, cuts = stream
 

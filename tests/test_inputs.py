@@ -97,11 +97,14 @@ def test_cell_errors_name_the_key(tmp_path: Path, edit: tuple[str, str], key: st
     [CELL_CASES[0], CELL_CASES[2], CELL_CASES[4], CELL_CASES[7], CELL_CASES[8]],
     ids=["image_size", "settle_s", "fps", "ams_port", "timeout_s"],
 )
+@pytest.mark.cli
 def test_cli_cell_errors_are_one_line(tmp_path: Path, edit: tuple[str, str], key: str) -> None:
     cell = write_cell(tmp_path, edit)
     one_line_error(run_cli("target", "list", "--cell", str(cell), cwd=tmp_path), key)
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_huge_and_deep_toml_are_one_line(tmp_path: Path) -> None:
     deep = tmp_path / "deep.toml"
     deep.write_text("a = " + "[" * 100_000 + "]" * 100_000)
@@ -114,6 +117,8 @@ def test_cli_huge_and_deep_toml_are_one_line(tmp_path: Path) -> None:
     one_line_error(run_cli("ik", str(robot), cwd=tmp_path), "invalid TOML at line 1")
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_data_dir_on_a_file(tmp_path: Path) -> None:
     (tmp_path / "data").write_text("not a folder")
     cell = write_cell(tmp_path)
@@ -130,12 +135,15 @@ def test_data_dir_below_a_file_or_unwritable(tmp_path: Path) -> None:
     assert not (tmp_path / "data").exists()
 
 
+@pytest.mark.cli
 def test_cli_ik_refuses_overflowing_poses(tmp_path: Path) -> None:
     r = run_cli("ik", str(ROBOT), "--pose", "1e300,0,1,0,0,0", "--json", cwd=tmp_path)
     one_line_error(r, "cable 0", "out of range")
     assert r.stdout == ""
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_robot_files_pulley_radius_and_duplicate_anchors(tmp_path: Path) -> None:
     text = ROBOT.read_text()
     p = tmp_path / "robot.toml"
@@ -147,6 +155,7 @@ def test_cli_robot_files_pulley_radius_and_duplicate_anchors(tmp_path: Path) -> 
     one_line_error(run_cli("ik", str(p), cwd=tmp_path), "cables[2].base", "cables[0].base")
 
 
+@pytest.mark.cli
 def test_cli_markup_in_messages_shows_as_typed(tmp_path: Path) -> None:
     cell = write_cell(tmp_path)
     r = run_cli("target", "show", "[x]", "--cell", str(cell), cwd=tmp_path)
@@ -156,6 +165,9 @@ def test_cli_markup_in_messages_shows_as_typed(tmp_path: Path) -> None:
     assert "[bold]chess[/bold]" in line, line  # as typed, not eaten as markup
 
 
+@pytest.mark.cli
+@pytest.mark.ads
+@pytest.mark.slow
 def test_cli_bounds_on_flags(tmp_path: Path) -> None:
     cell = write_cell(tmp_path)
     r = run_cli("target", "record", "home", "--cell", str(cell), "--window-s", "1e9", cwd=tmp_path)
@@ -211,6 +223,7 @@ def test_store_serialises_records_of_one_name(tmp_path: Path) -> None:
     assert store.names() == ["home", "other"]
 
 
+@pytest.mark.cli
 def test_cli_second_record_of_one_name_is_refused_before_measuring(tmp_path: Path) -> None:
     cell = write_cell(tmp_path)
     store = TargetStore(tmp_path / "data" / "targets")
@@ -219,6 +232,8 @@ def test_cli_second_record_of_one_name_is_refused_before_measuring(tmp_path: Pat
     one_line_error(r, "'home'", "being recorded")
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_record_needs_force_and_keeps_the_old_target(tmp_path: Path) -> None:
     cell = write_cell(tmp_path)
     args = ("target", "record", "home", "--cell", str(cell), "--json")
@@ -253,6 +268,8 @@ def test_a_target_that_cannot_be_written_is_kept(
     assert Target.from_dict(json.loads(kept.read_text())).c_m == _target().c_m
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_corrupt_targets_are_listed_and_deletable(tmp_path: Path) -> None:
     cell = write_cell(tmp_path)
     tdir = tmp_path / "data" / "targets"
@@ -311,6 +328,7 @@ def html_server() -> Iterator[str]:
         srv.server_close()
 
 
+@pytest.mark.cli
 def test_cli_probe_of_a_web_page_says_what_it_got(tmp_path: Path, html_server: str) -> None:
     r = run_cli("camera", "probe", html_server, "--seconds", "1", "--timeout", "3", cwd=tmp_path)
     one_line_error(r, "got text/html, not an MJPEG stream")
@@ -344,6 +362,8 @@ def _fill(d: Path) -> Path:
     return filler
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_a_full_disk_through_the_cli_loses_no_target_and_no_run(
     tmp_path: Path, small_disk: Path
 ) -> None:

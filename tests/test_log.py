@@ -23,6 +23,7 @@ def test_every_event_has_its_fields() -> None:
     assert Event.MEASURE == "measure" and Event("return_refused") is Event.RETURN_REFUSED
 
 
+@pytest.mark.slow
 def test_a_simulated_run_logs_by_the_schema(tmp_path: Path) -> None:
     from cableref.app.demo import run_demo
 

@@ -30,6 +30,7 @@ def window(rt: CellRuntime, source: object = None, **kw: object):  # type: ignor
     return measure_window(source or rt.source, rt.sensor, rt.clock, **args)  # type: ignore[arg-type]
 
 
+@pytest.mark.slow
 def test_full_window_without_early_stop(rt: CellRuntime) -> None:
     m = window(rt)
     fps = rt.config.sim.fps
@@ -51,6 +52,7 @@ def test_early_stop_ends_the_window_once_precise(rt: CellRuntime) -> None:
     assert m.t_end - m.t_start == pytest.approx(2.5, abs=1.5 / rt.config.sim.fps)
 
 
+@pytest.mark.slow
 def test_stale_frames_are_skipped(rt: CellRuntime) -> None:
     # Frames captured before `fresh_after` show the platform still moving: the window starts with
     # the first frame captured after it (here 1 s ahead; the camera's delay is 1.5 s).
@@ -66,6 +68,7 @@ def test_stale_frames_are_skipped(rt: CellRuntime) -> None:
         window(rt, fresh_after=rt.clock.now() + 100.0, frame_timeout_s=3.0)
 
 
+@pytest.mark.slow
 def test_camera_without_capture_stamps_waits_instead(rt: CellRuntime, tmp_path: Path) -> None:
     # Image files carry no capture stamp: the window waits the fallback settle time first (on the
     # wall clock, as a real camera without stamps would run).

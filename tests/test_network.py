@@ -22,6 +22,8 @@ import pytest
 from cableref.app.cell import PACKAGE_DATA, default_cell
 from cableref.plc.interface import State
 
+pytestmark = pytest.mark.ads
+
 SHORT = {
     "settle_s = 2.0": "settle_s = 0.6",
     "window_s = 2.5": "window_s = 1.0",
@@ -44,6 +46,7 @@ def short_cell(tmp_path: Path, scenario: str) -> Path:
     return p
 
 
+@pytest.mark.slow
 def test_network_homing_demo_converges_like_the_in_process_one(tmp_path: Path) -> None:
     from cableref.app.demo import run_demo
 
@@ -66,6 +69,7 @@ def test_network_homing_demo_converges_like_the_in_process_one(tmp_path: Path) -
     assert '"network"' in log and "stream.mjpg" in log
 
 
+@pytest.mark.slow
 def test_network_facade_demo_in_cables_mode(tmp_path: Path) -> None:
     from cableref.app.demo import run_demo
 
@@ -120,6 +124,8 @@ def _read_line(proc: subprocess.Popen[str], timeout_s: float) -> str:
         return ""
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_sim_serve_cell_subprocess_serves_ads_and_mjpeg(tmp_path: Path) -> None:
     from cableref.app.cell import load_cell
     from cableref.camera.mjpeg import MjpegSource

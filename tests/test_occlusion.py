@@ -69,6 +69,7 @@ def test_occlusion_out_of_range_is_refused(bad: float) -> None:
 
 
 @pytest.mark.parametrize("cell", [HOMING, FACADE], ids=["homing", "facade"])
+@pytest.mark.slow
 def test_charuco_40_percent_hidden_converges(cell: Path, tmp_path: Path) -> None:
     cfg = fast_cfg(cell, strategy="jacobian", window_s=2.5)  # the paper's window
     sim = dataclasses.replace(cfg.sim, occlusion_fraction=0.4)
@@ -83,6 +84,7 @@ def test_charuco_40_percent_hidden_converges(cell: Path, tmp_path: Path) -> None
     assert np.degrees(np.abs(de)).max() < 0.02
 
 
+@pytest.mark.slow
 def test_a_moving_occluder_hides_corners_frame_by_frame(tmp_path: Path) -> None:
     cfg = fast_cfg(HOMING, strategy="jacobian", window_s=2.5)
     sim = dataclasses.replace(cfg.sim, occluder_width=0.3, occluder_period_s=2.0)

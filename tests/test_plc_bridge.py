@@ -15,6 +15,8 @@ import cableref as cr
 from cableref.plc import AdsController, PlcErrorId, RecordingPlant, SimulatedPlc, State
 from cableref.plc.interface import CableRefCommand, Command
 
+pytestmark = pytest.mark.ads
+
 
 @pytest.fixture(scope="module")
 def robot(ipanema: cr.Robot) -> cr.Robot:
@@ -99,6 +101,7 @@ def test_move_to_helper(pose_ctrl: AdsController) -> None:
     np.testing.assert_allclose(pose_ctrl.commanded_pose(), target, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_chunk_streaming_2s(
     cables_ctrl: AdsController, plc: SimulatedPlc, plant: RecordingPlant
 ) -> None:

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from typer.testing import CliRunner
 
 from cableref.cli import app
 from conftest import IPANEMA
+
+# sim serve in process: the simulated PLC on port 48898
+pytestmark = pytest.mark.ads
 
 
 def test_sim_serve_runs_for_seconds() -> None:

@@ -15,7 +15,7 @@ import pytest
 
 from cableref.plc import interface as itf
 from cableref.plc.project import default_project
-from cableref.plc.stexec import ArrayT, EnumT, Sources, StructT, load_sources, type_name
+from cableref.plc.stexec import ArrayT, EnumT, Sources, StructT, type_name
 
 #: INTERFACE_VERSION -> fingerprint of every interface declaration. A change of a declaration
 #: without a new version fails here: bump GVL_CableRefParams.INTERFACE_VERSION and the mirror's,
@@ -25,7 +25,10 @@ FINGERPRINTS = {2: "c077ef29fd017051", 3: "4f1b58760978545c"}
 
 @pytest.fixture(scope="module")
 def src() -> Sources:
-    return load_sources(default_project())
+    # the parse the simulated PLC keeps (once per process): not a second parse of the project
+    from cableref.plc.simplc import _sources
+
+    return _sources(default_project())
 
 
 def _elementary(t: object) -> tuple[str, int]:

@@ -36,6 +36,8 @@ from test_stop_path import (
     wait_port_free,
 )
 
+pytestmark = pytest.mark.ads
+
 
 @pytest.fixture(scope="module")
 def robot(ipanema: cr.Robot) -> cr.Robot:
@@ -172,6 +174,8 @@ def test_owner_timeout_is_longer_than_the_reconnect_window() -> None:
 # --- through the command line: a second `cableref home` -----------------------------------------
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_second_home_is_refused_in_one_line_and_sends_nothing(
     tmp_path: Path,
     recorded: Path,  # noqa: F811 - the fixture imported above
@@ -179,7 +183,7 @@ def test_cli_second_home_is_refused_in_one_line_and_sends_nothing(
     from cableref.app.cell import load_cell
 
     port = free_port()
-    cell = ads_cell(tmp_path, port)
+    cell = ads_cell(tmp_path, port, base=recorded)
     served = Served(tmp_path, recorded, port)
     try:
         robot = load_cell(cell).robot

@@ -25,7 +25,17 @@ def _all_plc_files() -> list[Path]:
     )
 
 
-@pytest.mark.parametrize("path", _all_plc_files(), ids=lambda p: p.relative_to(PLC).as_posix())
+def _parse_params() -> list[object]:
+    # the project (every file) and the bridge FB take seconds each to parse: the slow lane
+    return [
+        pytest.param(p, marks=pytest.mark.slow)
+        if p.suffix == ".plcproj" or p.stat().st_size > 8000
+        else p
+        for p in _all_plc_files()
+    ]
+
+
+@pytest.mark.parametrize("path", _parse_params(), ids=lambda p: p.relative_to(PLC).as_posix())
 def test_every_plc_file_parses_with_blark(path: Path) -> None:
     results = list(blark_parse(path))
     assert results, f"{path}: blark found no code"
@@ -59,6 +69,7 @@ def test_task_runs_main_every_millisecond() -> None:
     assert task.findtext("PouCall/Name") == "MAIN"
 
 
+@pytest.mark.slow
 def test_cnc_skeleton_implements_the_interface() -> None:
     src = load_sources(PLCPROJ)
     itf = src.types["I_CableRefCnc"]
@@ -74,7 +85,7 @@ def test_cnc_skeleton_implements_the_interface() -> None:
         assert ins == [(n, type_name(t)) for n, t in meth.inputs], name
         assert outs == [(n, type_name(t)) for n, t in meth.outputs], name
         assert body is not None and body.statements, f"{name}: the skeleton has a body"
-    main_vars = load_sources(PLCPROJ).pous["MAIN"].decl
+    main_vars = src.pous["MAIN"].decl
     assert "FB_CableRefCnc" in str(main_vars)  # MAIN instantiates a type that exists
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import inspect
 
 import pyads
+import pytest
 from packaging.version import Version
 from pyads.testserver import AdsTestServer, AdvancedHandler
 from pyads.testserver.advanced_handler import PLCVariable
@@ -45,6 +46,7 @@ def test_handler_answers_each_request_through_handle_request() -> None:
     assert {"state_flags", "error_code"} <= set(AmsHeader._fields), CHANGED + "AmsHeader"
 
 
+@pytest.mark.ads
 def test_server_socket_and_request_history() -> None:
     # SimulatedPlc listens on server.server before the thread runs (no refused first connect)
     # and bounds server.request_history (pyads keeps every request otherwise: a memory leak)

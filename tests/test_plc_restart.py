@@ -11,6 +11,8 @@ import pytest
 import cableref as cr
 from cableref.plc import AdsController, Command, RecordingPlant, SimulatedPlc, State
 
+pytestmark = pytest.mark.ads
+
 
 @pytest.fixture(scope="module")
 def robot(ipanema: cr.Robot) -> cr.Robot:
@@ -21,6 +23,7 @@ def _plant(robot: cr.Robot) -> RecordingPlant:
     return RecordingPlant(robot.ik(np.zeros(6)), keep_history=True)
 
 
+@pytest.mark.slow
 def test_router_restart_mid_stream_resumes(robot: cr.Robot) -> None:
     plant = _plant(robot)
     with SimulatedPlc(robot, plant, heartbeat_timeout_s=1.0) as plc:

@@ -338,6 +338,7 @@ def _mutated_project(tmp_path: Path, old: str, new: str) -> Path:
     return tmp_path / "CableRef" / default_project().name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("what", "old", "new"), MUTATIONS, ids=[m[0] for m in MUTATIONS])
 def test_mutation_is_killed(
     ipanema: cr.Robot, tmp_path: Path, what: str, old: str, new: str
@@ -352,6 +353,7 @@ def test_mutation_is_killed(
     assert killed_by, f"mutation of the {what} ({old!r} -> {new!r}) survived every scenario"
 
 
+@pytest.mark.slow
 def test_unsupported_construct_is_a_startup_error_naming_it(
     ipanema: cr.Robot, tmp_path: Path
 ) -> None:

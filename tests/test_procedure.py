@@ -84,6 +84,7 @@ def test_step_crosses_typed() -> None:
         apply_step(np.zeros(6), Step("jump"))
 
 
+@pytest.mark.slow
 def test_homing_converges_and_logs_everything(tmp_path: Path) -> None:
     rt, target = drifted(fast_cfg())
     truth = rt.sim.truth.target_pose
@@ -117,6 +118,7 @@ def test_limits_stop_before_sending(tmp_path: Path) -> None:
     assert rt.sim.controller.moves == len(ends)
 
 
+@pytest.mark.slow
 def test_divergence_returns_to_start(tmp_path: Path) -> None:
     rt, target = drifted(fast_cfg(), d_mm=(0, 0, -8.0), d_deg=(0.0, 0.0, 0.0))
     start = rt.controller.commanded_pose()
@@ -127,6 +129,7 @@ def test_divergence_returns_to_start(tmp_path: Path) -> None:
     np.testing.assert_allclose(rt.controller.commanded_pose(), start, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_timeout_and_max_iterations(tmp_path: Path) -> None:
     rt, target = drifted(fast_cfg(timeout_s=3.0))
     res = reference(rt, target, tmp_path)
@@ -144,6 +147,7 @@ def test_pattern_lost(tmp_path: Path) -> None:
     assert rt.sim.controller.moves == 0  # no correction was sent
 
 
+@pytest.mark.slow
 def test_rog_error_of_five_degrees(tmp_path: Path) -> None:
     cfg = fast_cfg()
     cfg = cfg.with_overrides(sim=dataclasses.replace(cfg.sim, rog_error_deg=(3.0, -3.0, 2.5)))
@@ -153,6 +157,7 @@ def test_rog_error_of_five_degrees(tmp_path: Path) -> None:
     assert np.linalg.norm((rt.sim.true_pose - rt.sim.truth.target_pose)[:3]) < 0.4e-3
 
 
+@pytest.mark.slow
 def test_facade_converges(tmp_path: Path) -> None:
     from cableref.app.demo import run_demo
 
@@ -163,6 +168,7 @@ def test_facade_converges(tmp_path: Path) -> None:
     assert max(abs(v) for v in s["error_after"]["orientation_deg"]) < 0.02
 
 
+@pytest.mark.slow
 def test_target_store_is_atomic(tmp_path: Path) -> None:
     store = TargetStore(tmp_path)
     t = Target(
@@ -243,6 +249,8 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_demo_cli_json(tmp_path: Path) -> None:
     p = run_cli(
         "demo", "homing", "--seed", "4", "--json", "--out", str(tmp_path / "run"), cwd=tmp_path
@@ -266,6 +274,8 @@ def test_demo_cli_json(tmp_path: Path) -> None:
     assert (tmp_path / "run" / "log.jsonl").exists()
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_target_and_reference_cli(tmp_path: Path) -> None:
     cell = tmp_path / "cell.toml"
     text = HOMING.read_text().replace('"../robots/', f'"{ROOT}/examples/robots/')

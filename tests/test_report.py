@@ -340,6 +340,8 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_report(tmp_path: Path) -> None:
     run = make_run(tmp_path / "run")
     r = _cli("report", str(run), "--json")
@@ -366,6 +368,7 @@ def test_cli_report(tmp_path: Path) -> None:
     assert isinstance(res.exception, CablerefError) and "no log.jsonl" in str(res.exception)
 
 
+@pytest.mark.slow
 def test_demo_writes_its_report(tmp_path: Path) -> None:
     from cableref.app.demo import run_demo
 

@@ -130,6 +130,7 @@ def test_kabsch_recovers_a_rotation() -> None:
 
 
 @pytest.mark.parametrize("scenario", ["homing", "facade"])
+@pytest.mark.slow
 def test_estimate_within_half_a_degree(scenario: str) -> None:
     cfg = cell_config(scenario)
     cell, est, start = run_estimate(cfg)
@@ -155,6 +156,7 @@ def test_estimate_within_half_a_degree(scenario: str) -> None:
     assert set(d) >= {"R_og", "euler_deg", "spread_deg", "probes", "residual_mm"}
 
 
+@pytest.mark.slow
 def test_estimate_with_rotation_probes_and_repeats() -> None:
     cfg = cell_config("facade", window_s=0.3)
     cell, est, start = run_estimate(cfg, rotate_probes=True, repeats=2, step_deg=1.0)
@@ -222,6 +224,7 @@ def test_refused_probe_returns_to_start(monkeypatch: pytest.MonkeyPatch) -> None
     np.testing.assert_allclose(cell.controller.commanded_pose(), start, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_demo_with_estimated_rog_converges(tmp_path: Path) -> None:
     # the homing cell with a shorter measurement window (a test cell file next to tmp_path)
     text = (CELLS / "homing.toml").read_text(encoding="utf-8")

@@ -169,6 +169,7 @@ def _moved(T: np.ndarray, dt: list[float], deg: list[float]) -> np.ndarray:
     return np.asarray(M @ T)
 
 
+@pytest.mark.slow
 def test_distance_from_rendered_probe_views() -> None:
     cam = _camera()
     T_ref = board_pose(8.0, -5.0, 3.0, 0.45, CENTRE)
@@ -201,6 +202,7 @@ def _reference(T_ref: np.ndarray, features: str = "orb") -> tuple[SceneSensor, S
 
 
 @pytest.mark.parametrize("features", ["orb", "sift"])
+@pytest.mark.slow
 def test_scene_pose_against_the_reference(features: str) -> None:
     T_ref = board_pose(8.0, -5.0, 3.0, 0.45, CENTRE)
     sensor, ref = _reference(T_ref, features)
@@ -233,6 +235,7 @@ def test_a_repeated_texture_is_refused() -> None:
     build_reference(_camera(), _render(T, 0), "orb")  # the natural texture is accepted
 
 
+@pytest.mark.slow
 def test_a_view_of_another_place_is_refused() -> None:
     T_ref = board_pose(8.0, -5.0, 3.0, 0.45, CENTRE)
     sensor, ref = _reference(T_ref)
@@ -296,6 +299,7 @@ def test_scene_specs() -> None:
     [(HOMING, 0.4), (FACADE, 0.4)],
     ids=["homing", "facade"],
 )
+@pytest.mark.slow
 def test_record_and_reference_a_scene(cell: Path, distance: float, tmp_path: Path) -> None:
     cfg = fast_cfg(cell, window_s=2.5, strategy="jacobian")
     cfg = cfg.with_overrides(pattern=Pattern.parse("scene"))
@@ -365,6 +369,7 @@ def test_almost_no_motion_is_not_refused() -> None:
     assert no_visible > 0  # some of them had no solution with every point in front
 
 
+@pytest.mark.slow
 def test_the_live_view_shows_and_watches_a_scene(tmp_path: Path) -> None:
     cfg = fast_cfg(FACADE, window_s=1.0, strategy="jacobian")
     cfg = cfg.with_overrides(pattern=Pattern.parse("scene:orb:400"))

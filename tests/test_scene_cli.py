@@ -9,6 +9,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.cli, pytest.mark.slow]
 
 CELLS = Path(__file__).resolve().parents[1] / "examples" / "cells"
 

@@ -57,6 +57,8 @@ def _moves_and_measures(run: Path) -> tuple[list[dict], list[dict]]:
     return moved, measures
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_demo_still_settle_converges_without_capture_stamps(tmp_path: Path) -> None:
     run = tmp_path / "run"
     p = _cli(
@@ -87,6 +89,8 @@ def test_demo_still_settle_converges_without_capture_stamps(tmp_path: Path) -> N
         assert m["settle"]["mode"] == "still"
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_home_still_settle_from_the_cell_file(tmp_path: Path) -> None:
     cell = _cell(
         tmp_path,
@@ -109,6 +113,8 @@ def test_home_still_settle_from_the_cell_file(tmp_path: Path) -> None:
         assert m["t_start"] >= mv["settled_at"] - 1e-9
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_stamped_settle_refuses_a_camera_without_stamps(tmp_path: Path) -> None:
     run = tmp_path / "run"
     p = _cli(
@@ -140,6 +146,8 @@ def test_stamped_settle_refuses_a_camera_without_stamps(tmp_path: Path) -> None:
     assert len(lines) == 1 and lines[0].startswith("error: procedure.settle_mode"), p.stderr
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_camera_latency_measures_the_simulated_delay_and_writes_it(tmp_path: Path) -> None:
     cell = _cell(tmp_path, sim="# the simulated wireless delay\n", camera="")
     text = cell.read_text().replace("delay_s = 1.5", "delay_s = 0.8")
@@ -196,6 +204,8 @@ def test_write_camera_latency_replaces_its_line_and_keeps_the_rest(tmp_path: Pat
         load_cell(bad)
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_never_still_ends_with_a_clear_status_within_the_timeout(tmp_path: Path) -> None:
     # A platform that rings for a minute after every change of its pose (an elastic cell): after
     # the first correction the pose never holds still within the camera's noise.
@@ -236,6 +246,8 @@ def test_mjpeg_server_withholds_the_stamps(stamps: bool) -> None:
     assert ("x-timestamp" in snap.headers) is stamps
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_camera_latency_refuses_a_probe_too_small_to_time(tmp_path: Path) -> None:
     cell = _cell(tmp_path)
     before = cell.read_text()

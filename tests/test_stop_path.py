@@ -180,6 +180,8 @@ def check_stopped_run(
 
 
 @pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_signal_on_the_simulated_cell_halts_and_writes_the_record(
     tmp_path: Path, signum: int, code: int
 ) -> None:
@@ -209,9 +211,12 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def ads_cell(tmp_path: Path, camera_port: int, mode: str = "pose") -> Path:
-    """The short homing cell as seen by a client of `sim serve --cell`: controller ads."""
-    text = short_cell(tmp_path, "homing").read_text(encoding="utf-8")
+def ads_cell(
+    tmp_path: Path, camera_port: int, mode: str = "pose", base: Path | None = None
+) -> Path:
+    """The short homing cell (``base``, with its data directory, else a new one) as seen by a
+    client of `sim serve --cell`: controller ads."""
+    text = (base or short_cell(tmp_path, "homing")).read_text(encoding="utf-8")
     text = text.replace('controller = "sim"', 'controller = "ads"')
     text = text.replace('source = "sim"', f'source = "http://127.0.0.1:{camera_port}/stream.mjpg"')
     text += (
@@ -270,12 +275,14 @@ def plc_status(cell: Path, cwd: Path) -> dict[str, Any]:
     return dict(json.loads(res.stdout))
 
 
-@pytest.fixture
-def recorded(tmp_path: Path) -> Path:
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A short homing cell with its home target recorded on the simulated cell (the same
-    scene `sim serve --cell` shows before the perturbation)."""
-    cell = short_cell(tmp_path, "homing")
-    res = cli_run(["target", "record", "home", "--cell", str(cell)], tmp_path)
+    scene `sim serve --cell` shows before the perturbation), once for the module: the runs
+    only read the target (``ads_cell(..., base=recorded)`` shares its data directory)."""
+    tmp = tmp_path_factory.mktemp("recorded")
+    cell = short_cell(tmp, "homing")
+    res = cli_run(["target", "record", "home", "--cell", str(cell)], tmp)
     assert res.returncode == 0, res.stderr
     return cell
 
@@ -288,11 +295,14 @@ def recorded(tmp_path: Path) -> Path:
         ("pose", (signal.SIGINT, signal.SIGINT), 130),  # the second one while it halts
     ],
 )
+@pytest.mark.ads
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_signal_over_ads_sends_halt_and_writes_the_record(
     tmp_path: Path, recorded: Path, mode: str, signals: tuple[int, ...], code: int
 ) -> None:
     port = free_port()
-    cell = ads_cell(tmp_path, port, mode)
+    cell = ads_cell(tmp_path, port, mode, base=recorded)
     served = Served(tmp_path, recorded, port)
     try:
         before = plc_status(cell, tmp_path)
@@ -334,9 +344,12 @@ def test_cli_signal_over_ads_sends_halt_and_writes_the_record(
         served.stop()
 
 
+@pytest.mark.ads
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_plc_killed_mid_move_is_link_lost_in_one_line(tmp_path: Path, recorded: Path) -> None:
     port = free_port()
-    cell = ads_cell(tmp_path, port, "pose")
+    cell = ads_cell(tmp_path, port, "pose", base=recorded)
     served = Served(tmp_path, recorded, port)
     try:
         run_dir = tmp_path / "run"
@@ -386,6 +399,9 @@ def test_cli_plc_killed_mid_move_is_link_lost_in_one_line(tmp_path: Path, record
 
 
 @pytest.mark.parametrize("command", [["plc", "status"], ["target", "record", "home"]])
+@pytest.mark.ads
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_unreachable_plc_is_one_line(tmp_path: Path, command: list[str]) -> None:
     wait_port_free()
     cell = ads_cell(tmp_path, free_port())
@@ -423,6 +439,9 @@ def _signal_in_a_move(
     return moving
 
 
+@pytest.mark.ads
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_signal_during_the_rog_probe_moves_halts_and_writes_the_record(
     tmp_path: Path, recorded: Path
 ) -> None:
@@ -432,7 +451,7 @@ def test_cli_signal_during_the_rog_probe_moves_halts_and_writes_the_record(
     from cableref.plc import AdsController
 
     port = free_port()
-    cell = ads_cell(tmp_path, port, "pose")
+    cell = ads_cell(tmp_path, port, "pose", base=recorded)
     served = Served(tmp_path, recorded, port)
     try:
         run_dir = tmp_path / "run"
@@ -458,6 +477,9 @@ def test_cli_signal_during_the_rog_probe_moves_halts_and_writes_the_record(
         served.stop()
 
 
+@pytest.mark.ads
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_signal_during_the_demo_perturbation_halts_and_writes_the_record(
     tmp_path: Path,
 ) -> None:
@@ -491,6 +513,9 @@ def test_cli_signal_during_the_demo_perturbation_halts_and_writes_the_record(
     assert end["phase"] == "perturbation" and end["iterations"] == 0, end
 
 
+@pytest.mark.ads
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_plc_in_error_is_refused_before_measuring_then_reset(tmp_path: Path) -> None:
     from cableref.app.cell import load_cell
     from cableref.plc import AdsController, PlcErrorId, SimulatedPlc
@@ -599,6 +624,7 @@ def test_adslib_lines_on_fd_2_are_captured_and_the_rest_forwarded(
     assert "after the capture" in capfd.readouterr().err
 
 
+@pytest.mark.ads
 def test_ads_halt_says_how_it_went(tmp_path: Path) -> None:
     import numpy as np
 

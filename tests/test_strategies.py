@@ -26,6 +26,7 @@ def largest_angle(entry: dict[str, list[float]]) -> float:
 
 
 @pytest.mark.parametrize("axis", [0, 2])
+@pytest.mark.slow
 def test_jacobian_with_rog_sixty_degrees_off(tmp_path: Path, axis: int) -> None:
     # The paper's strategy stalls in a limit cycle from about 60 deg; the jacobian strategy learns
     # the error of R_og from its first responses and converges in a few iterations.
@@ -47,6 +48,7 @@ def test_jacobian_with_rog_sixty_degrees_off(tmp_path: Path, axis: int) -> None:
     assert kinds == {"twist"}
 
 
+@pytest.mark.slow
 def test_paper_strategy_fails_with_rog_sixty_degrees_off(tmp_path: Path) -> None:
     # The same drift and R_og error as above, on a budget of 15 corrections: the paper's
     # strategy, one elementary rotation at a time through a wrong R_og, does not get there.
@@ -60,6 +62,7 @@ def test_paper_strategy_fails_with_rog_sixty_degrees_off(tmp_path: Path) -> None
     assert res.learned_rog_error_deg is None  # only the jacobian strategy learns
 
 
+@pytest.mark.slow
 def test_jacobian_with_the_paper_camera(tmp_path: Path) -> None:
     # Seed 3 with the paper's noisy wireless camera (and vibration): a rank-one update from the
     # small, noisy last moves used to corrupt the sensitivity and make this run diverge.
@@ -81,6 +84,7 @@ def test_jacobian_with_the_paper_camera(tmp_path: Path) -> None:
     assert s["learned_rog_error_deg"] < 2.5
 
 
+@pytest.mark.slow
 def test_geodesic_and_jacobian_need_fewer_iterations(tmp_path: Path) -> None:
     runs = {
         st: run_demo("homing", seed=1, strategy=st, quick_measure=True, out=tmp_path / st)
@@ -101,6 +105,7 @@ def test_geodesic_and_jacobian_need_fewer_iterations(tmp_path: Path) -> None:
     assert all(np.allclose(st["delta_mm"], 0.0) for st in steps if st["kind"] == "twist")
 
 
+@pytest.mark.slow
 def test_quick_measure_waits_for_fresh_frames_only(tmp_path: Path) -> None:
     fixed = run_demo("homing", seed=2, strategy="jacobian", out=tmp_path / "fixed")
     quick = run_demo("homing", seed=2, strategy="jacobian", quick_measure=True, out=tmp_path / "q")
@@ -234,6 +239,7 @@ def test_strategies_are_the_cores() -> None:
     assert Strategy("geodesic", CorrectionParams()).kind == _core.Strategy.Geodesic
 
 
+@pytest.mark.slow
 def test_demo_keeps_the_cells_strategy(tmp_path: Path) -> None:
     # No --strategy: the cell file's strategy, not the paper's by default
     cell = tmp_path / "cell.toml"

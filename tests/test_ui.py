@@ -47,6 +47,7 @@ def test_the_ghost_lies_on_the_detected_corners_at_the_target(cell: Path) -> Non
     assert np.median(np.linalg.norm(ghost2 - m2.image_points, axis=1)) > 2.0
 
 
+@pytest.mark.slow
 def test_a_stop_request_ends_the_run_halted_with_its_end_record(tmp_path: Path) -> None:
     rt, target = drifted(fast_cfg(tmp=tmp_path))
     stop = StopRequest()
@@ -195,6 +196,8 @@ def _url(proc: subprocess.Popen[str], timeout_s: float = 120.0) -> str:
         pytest.fail("no live view URL printed")
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_view_and_home_with_the_live_view_through_the_cli(tmp_path: Path) -> None:
     cell = tmp_path / "cell.toml"
     text = HOMING.read_text().replace('"../robots/', f'"{ROOT}/examples/robots/')
@@ -236,6 +239,7 @@ def test_view_and_home_with_the_live_view_through_the_cli(tmp_path: Path) -> Non
     assert home.wait(timeout=300) == 0
 
 
+@pytest.mark.slow
 def test_the_view_follows_the_log_and_nothing_moves_after_its_halt(tmp_path: Path) -> None:
     rt, target = drifted(fast_cfg(tmp=tmp_path))
     view = LiveView()

@@ -35,6 +35,8 @@ from selenium.common.exceptions import StaleElementReferenceException  # noqa: E
 from selenium.webdriver.common.by import By  # noqa: E402
 from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
 
+pytestmark = [pytest.mark.browser, pytest.mark.cli, pytest.mark.slow]
+
 
 @pytest.fixture
 def browser() -> Iterator[Any]:

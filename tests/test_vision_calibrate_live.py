@@ -79,6 +79,7 @@ def test_stillness() -> None:
     assert not still.push(None) and not still.push(base)  # lost: the count starts again
 
 
+@pytest.mark.slow
 def test_capture_stops_at_coverage_with_one_view_per_pause() -> None:
     sweep = BoardSweep(PAT, hold_frames=6, move_frames=4)
     cap = capture_views(sweep, PAT, LiveSettings(min_views=10))
@@ -127,6 +128,8 @@ def test_stations_fit_other_boards_and_cameras() -> None:
         assert len(poses) >= 15
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_calibrate_live_from_mjpeg_end_to_end(tmp_path: Path) -> None:
     """The real CLI in a subprocess calibrates from an MJPEG stream of a board moving and pausing
     in front of the TRUE camera, and recovers it.
@@ -195,6 +198,8 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_timeout_and_usage_errors(tmp_path: Path) -> None:
     out = tmp_path / "camera.toml"
     r = _cli("--source", "sim", "--pattern", str(PAT), "-o", str(out), "--timeout", "1")
@@ -208,6 +213,8 @@ def test_cli_timeout_and_usage_errors(tmp_path: Path) -> None:
     assert r.returncode == 2 and "--views: need at least 3" in r.stderr
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_cli_sim_views_to_toml(tmp_path: Path) -> None:
     out = tmp_path / "camera.toml"
     r = _cli("--source", "sim", "--pattern", str(PAT), "-o", str(out), "--views", "6", "--json")

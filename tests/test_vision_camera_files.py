@@ -177,6 +177,7 @@ def test_malformed_toml_binary_and_gzip(tmp_path: Path) -> None:
         Camera.from_file(x)
 
 
+@pytest.mark.cli
 def test_cli_names_the_format_without_traceback(tmp_path: Path) -> None:
     """issue 14: `cableref pose --camera` on a bad file: one line, exit 2, no OpenCV text."""
     p = tmp_path / "camera.yaml"

@@ -11,10 +11,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
 from _vision_common import CHESS, board_pose, pose_error
 from cableref.sim.render import render
 from cableref.vision import Camera, Pattern
+
+pytestmark = pytest.mark.cli
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -56,6 +59,7 @@ def test_calibrate_cli_json_and_file(tmp_path: Path) -> None:
     assert plot.exists()
 
 
+@pytest.mark.slow
 def test_pose_cli(tmp_path: Path) -> None:
     cam = Camera(
         camera_matrix=[[800.0, 0, 320.0], [0, 800.0, 240.0], [0, 0, 1]],

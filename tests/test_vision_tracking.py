@@ -49,6 +49,7 @@ def pose_diff(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return d_mm, d_deg
 
 
+@pytest.mark.slow
 def test_a_steady_stream_is_tracked_with_the_full_detections_accuracy() -> None:
     tracked, full = PoseSensor(CAM, PAT), PoseSensor(CAM, PAT, tracking=False)
     for i in range(12):
