@@ -68,6 +68,7 @@ def _refused(robot: cr.Robot, plc: SimulatedPlc, owner: AdsController) -> str:
     return msg
 
 
+@pytest.mark.slow
 def test_second_client_refused_naming_the_owner_and_the_move_goes_on(
     robot: cr.Robot, plc: SimulatedPlc
 ) -> None:
