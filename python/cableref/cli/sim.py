@@ -101,27 +101,18 @@ def serve_cmd(
         "boot_id": plc.boot_id,
     }
     with plc:
-        if not json_out:
+        # the address once it listens (a client waits for it), the counters when it stops
+        if json_out:
+            print_json(info)
+        else:
             typer.echo(
                 f"simulated PLC for {robot.name} on {plc.ip_address}:{plc.port} "
                 f"(AMS {plc.ams_net_id}:{plc.ams_port}); Ctrl-C to stop",
                 err=True,
             )
-        t0 = time.monotonic()
-        try:
-            while seconds is None or time.monotonic() - t0 < seconds:
-                time.sleep(min(0.1, seconds or 0.1))
-        except (KeyboardInterrupt, Interrupted):
-            pass
-        info["cycles"] = plc.cycles
-        info["set_points"] = plant.count
-        info["seconds"] = round(time.monotonic() - t0, 3)
-    if json_out:
-        print_json(info)
-    else:
+        spent = _wait(seconds)
         typer.echo(
-            f"stopped after {info['seconds']} s: {info['cycles']} cycles, "
-            f"{info['set_points']} set-points"
+            f"stopped after {spent} s: {plc.cycles} cycles, {plant.count} set-points", err=True
         )
 
 
