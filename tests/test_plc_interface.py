@@ -15,7 +15,7 @@ import pytest
 
 from cableref.plc import interface as itf
 from cableref.plc.project import default_project
-from cableref.plc.st import ArrayT, EnumT, Sources, StructT, type_name
+from cableref.plc.st import ArrayT, EnumT, Sources, StructT, load_sources, type_name
 
 #: INTERFACE_VERSION -> fingerprint of every interface declaration. A change of a declaration
 #: without a new version fails here: bump GVL_CableRefParams.INTERFACE_VERSION and the mirror's,
@@ -25,10 +25,8 @@ FINGERPRINTS = {2: "c077ef29fd017051", 3: "4f1b58760978545c"}
 
 @pytest.fixture(scope="module")
 def src() -> Sources:
-    # the parse the simulated PLC keeps (once per process): not a second parse of the project
-    from cableref.plc.simplc import _sources
-
-    return _sources(default_project())
+    # the parse is cached per file (plc/st/parse_cache.py): not a second parse of the project
+    return load_sources(default_project())
 
 
 def _elementary(t: object) -> tuple[str, int]:
