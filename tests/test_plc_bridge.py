@@ -5,6 +5,7 @@ One simulated PLC per module; every wait is bounded."""
 from __future__ import annotations
 
 import ctypes
+import gc
 import time
 from collections.abc import Iterator
 
@@ -25,9 +26,16 @@ def robot(ipanema: cr.Robot) -> cr.Robot:
 
 @pytest.fixture(scope="module")
 def plc(robot: cr.Robot) -> Iterator[SimulatedPlc]:
+    # the heartbeat timeout is 0.2 s: a full collection of the heap the tests before left
+    # (the fast lane's order) must not pause the heartbeat thread that long
+    gc.collect()
+    gc.freeze()
     plant = RecordingPlant(robot.ik(np.zeros(6)), keep_history=True)
-    with SimulatedPlc(robot, plant, heartbeat_timeout_s=0.2) as sim:
-        yield sim
+    try:
+        with SimulatedPlc(robot, plant, heartbeat_timeout_s=0.2) as sim:
+            yield sim
+    finally:
+        gc.unfreeze()
 
 
 @pytest.fixture
