@@ -33,3 +33,13 @@ def test_rust_core_raises_the_input_class(ipanema: cr.Robot) -> None:
     # The bindings map the core's input errors onto InputError (a ValueError).
     with pytest.raises(errors.InputError, match="pose"):
         ipanema.ik([0.0, 0.0])
+
+
+def test_an_error_is_one_line_whatever_it_quotes() -> None:
+    # a path with a newline in a cell file: the command line's one error line stays one line
+    from cableref.base.errors import ConfigError
+
+    e = ConfigError("cell.toml: /tmp/a\nb.toml: robot file not found\r")
+    assert str(e) == "cell.toml: /tmp/a\\nb.toml: robot file not found\\r"
+    assert e.args == ("cell.toml: /tmp/a\nb.toml: robot file not found\r",)  # kept as given
+    assert str(ConfigError("température: 3 °C")) == "température: 3 °C"  # printable stays

@@ -16,7 +16,22 @@ from __future__ import annotations
 
 
 class CablerefError(Exception):
-    """Base class of every error cableref raises on purpose."""
+    """Base class of every error cableref raises on purpose.
+
+    Its text is one line, whatever it quotes: a line break or another control character in a
+    quoted path or value (a file name with a newline) is shown escaped (``\\n``), so that the
+    command line's one error line stays one line and names what the user typed."""
+
+    def __str__(self) -> str:
+        return _one_line(super().__str__())
+
+
+def _one_line(text: str) -> str:
+    if text.isprintable():
+        return text
+    return "".join(
+        c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text
+    )
 
 
 class InputError(CablerefError, ValueError):
