@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import tempfile
 from pathlib import Path
 from typing import Any
 
-from cableref.base.errors import ConfigError
+from cableref.base.errors import CablerefError, ConfigError
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
@@ -42,28 +43,98 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 #: before parsing, so that a huge file (a 48 MB TOML array took 2.4 GB to parse) is refused at
 #: once instead of exhausting memory.
 MAX_INPUT_BYTES = 1_000_000
+#: The largest image file read (a view, a recorded frame): far beyond any camera's frame.
+MAX_IMAGE_BYTES = 256_000_000
 
 
-def read_input_text(path: str | Path, what: str, *, max_bytes: int = MAX_INPUT_BYTES) -> str:
-    """The text of an input file, refused with one ``ConfigError`` when it is missing,
-    unreadable, not UTF-8 or larger than ``max_bytes`` (checked before reading it whole: at most
-    ``max_bytes + 1`` bytes are read, so a FIFO or ``/dev/zero`` is bounded too)."""
+def _kind(mode: int) -> str:
+    """What a file that is no regular file is, in a user's words."""
+    if stat.S_ISDIR(mode):
+        return "a directory"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    return "not a regular file"
+
+
+def read_input_bytes(
+    path: str | Path,
+    what: str,
+    *,
+    max_bytes: int = MAX_INPUT_BYTES,
+    error: type[CablerefError] = ConfigError,
+) -> bytes:
+    """The one checked entry for every file cableref reads (cells, robots, targets, camera
+    files, images, run logs, recorded frames): the bytes of a *regular* file of at most
+    ``max_bytes``, or one ``error`` naming the path and what is wrong.
+
+    A FIFO, a socket, a device or a directory is refused by name and never opened for reading
+    (opening a FIFO blocks until a writer comes, forever in a cron job): the path is checked
+    with ``stat`` first, then opened non-blocking and checked again on the open file (a file
+    swapped in between is refused too). At most ``max_bytes + 1`` bytes are read."""
     p = Path(path)
     try:
-        with p.open("rb") as f:
-            data = f.read(max_bytes + 1)
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{p}: {what} not found") from exc
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise error(f"{p}: {what} not found") from None
     except OSError as exc:
-        raise ConfigError(f"{p}: cannot read {what} ({exc.strerror or exc})") from exc
+        raise error(f"{p}: cannot read {what} ({exc.strerror or exc})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{p}: {_kind(st.st_mode)}, not a {what}")
+    try:
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
+    except OSError as exc:
+        raise error(f"{p}: cannot read {what} ({exc.strerror or exc})") from None
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            raise error(f"{p}: {_kind(mode)}, not a {what}")
+        chunks: list[bytes] = []
+        left = max_bytes + 1
+        while left > 0:
+            chunk = os.read(fd, min(left, 1 << 20))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+    except OSError as exc:
+        raise error(f"{p}: cannot read {what} ({exc.strerror or exc})") from None
+    finally:
+        os.close(fd)
+    data = b"".join(chunks)
     if len(data) > max_bytes:
-        raise ConfigError(f"{p}: {what} larger than {max_bytes // 1_000_000} MB: not a {what}")
+        raise error(f"{p}: {what} larger than {_size(max_bytes)}: not a {what}")
+    return data
+
+
+def _size(n: int) -> str:
+    return f"{n // 1_000_000} MB" if n >= 1_000_000 else f"{n} bytes"
+
+
+def decode_utf8(data: bytes, where: str, what: str, *, error: type[CablerefError] = ConfigError) -> str:
+    """``data`` as UTF-8 text, or one ``error`` naming ``where`` and the decoding error."""
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"{p}: {what} is not UTF-8 text ({exc.reason} at byte {exc.start})"
-        ) from exc
+        raise error(
+            f"{where}: {what} is not UTF-8 text ({exc.reason} at byte {exc.start})"
+        ) from None
+
+
+def read_input_text(
+    path: str | Path,
+    what: str,
+    *,
+    max_bytes: int = MAX_INPUT_BYTES,
+    error: type[CablerefError] = ConfigError,
+) -> str:
+    """The UTF-8 text of an input file, through :func:`read_input_bytes` (a regular file, at
+    most ``max_bytes``); a file that is not UTF-8 is refused with the decoding error named."""
+    data = read_input_bytes(path, what, max_bytes=max_bytes, error=error)
+    return decode_utf8(data, str(path), what, error=error)
 
 
 def loads_toml(text: str, where: str) -> dict[str, Any]:

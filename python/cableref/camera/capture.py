@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from cableref.base.errors import CameraError
+from cableref.base.files import MAX_IMAGE_BYTES, read_input_bytes
 from cableref.camera.base import (
     EndOfStream,
     Frame,
@@ -42,6 +43,20 @@ IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".
 
 def _natural_key(path: str) -> list[Any]:
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", path)]
+
+
+def _check_video_path(path: str, display: str) -> None:
+    """A video file or a device node (``/dev/video0``): a FIFO or a socket is refused by name
+    (OpenCV would block on it forever), like every file cableref reads."""
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        raise CameraError(f"VideoCaptureSource: no such file or device {display!r}") from None
+    if stat.S_ISFIFO(mode) or stat.S_ISSOCK(mode) or stat.S_ISDIR(mode):
+        kind = "a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode) else "a directory"
+        raise CameraError(f"VideoCaptureSource: {display!r} is {kind}, not a video file or device")
 
 
 class VideoCaptureSource(SourceBase):
@@ -73,8 +88,8 @@ class VideoCaptureSource(SourceBase):
         self._spec = spec
         self._display = f"device {spec}" if isinstance(spec, int) else redact_url(spec)
         self._is_file = isinstance(spec, str) and "://" not in spec
-        if self._is_file and not os.path.exists(str(spec)):
-            raise CameraError(f"VideoCaptureSource: no such file or device {self._display!r}")
+        if self._is_file:
+            _check_video_path(str(spec), self._display)
         if not (timeout > 0.0 and timeout < float("inf")):
             raise CameraError(f"timeout: expected a positive number of seconds, got {timeout!r}")
         if fps is not None and not (0.0 < fps <= 1000.0):
@@ -246,10 +261,9 @@ class FolderSource(SourceBase):
                 self._loops += 1
             path = self._paths[self._index]
             self._index += 1
-            try:
-                data = Path(path).read_bytes()
-            except OSError as exc:
-                raise CameraError(f"FolderSource: cannot read {path}: {exc}") from exc
+            data = read_input_bytes(
+                path, "frame file", max_bytes=MAX_IMAGE_BYTES, error=CameraError
+            )
             image = decode_image(data, f"FolderSource: {path}")
             self._seq += 1
             now = time.monotonic()

@@ -19,10 +19,11 @@ def report(
     """Render a run's report again: convergence.png, summary.json and report.html."""
     import json
 
+    from cableref.base.files import read_input_text
     from cableref.reports import write_report
 
     files = write_report(run_dir)
-    summary = json.loads(files["summary_json"].read_text(encoding="utf-8"))
+    summary = json.loads(read_input_text(files["summary_json"], "run summary"))
     if json_out:
         print_json(
             {

@@ -24,7 +24,7 @@ from typing import Any
 from cableref.base.clock import Clock
 from cableref.base.errors import InputError
 from cableref.base.jsonsafe import plain_json
-from cableref.procedure.records import RECORD_TYPES, Event, Record, read_records
+from cableref.procedure.records import RECORD_TYPES, Event, Record, read_log_lines, read_records
 
 
 def as_event(event: str) -> Event:
@@ -95,10 +95,12 @@ def read_log(path: str | Path) -> list[dict[str, Any]]:
     """All records of a run log as JSON objects (a torn last line, from a crash mid-write, is
     skipped); :func:`~cableref.procedure.records.read_records` reads them typed."""
     out = []
-    for line in Path(path).read_text(encoding="utf-8").splitlines():
+    for line in read_log_lines(path):
+        if not isinstance(line, str):
+            continue
         try:
             out.append(json.loads(line))
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError):
             continue
     return out
 

@@ -29,6 +29,7 @@ from typing import Any, ClassVar, Self, TypeAlias
 
 from cableref import _core
 from cableref.base.errors import InputError
+from cableref.base.files import read_input_bytes
 from cableref.base.jsonsafe import plain_json
 from cableref.procedure.correction import Step
 
@@ -479,17 +480,42 @@ class Unreadable:
     reason: str
 
 
+#: The largest run log read (a long run's log is a few MB): a bound, not a limit of real runs.
+MAX_LOG_BYTES = 512_000_000
+
+
+def read_log_lines(path: str | Path) -> list[str | Unreadable]:
+    """The lines of a run log, through the checked file entry (a regular file, at most
+    :data:`MAX_LOG_BYTES`); a line that is not UTF-8 is an :class:`Unreadable` naming the
+    decoding error (a line number of 0: :func:`iter_log` numbers it), not the whole log lost."""
+    data = read_input_bytes(path, "run log", max_bytes=MAX_LOG_BYTES, error=InputError)
+    out: list[str | Unreadable] = []
+    for raw in data.split(b"\n"):
+        try:
+            out.append(raw.decode("utf-8"))
+        except UnicodeDecodeError as exc:
+            out.append(Unreadable(0, f"not UTF-8 text ({exc.reason} at byte {exc.start})"))
+    if out and out[-1] == "":
+        out.pop()
+    return out
+
+
 def iter_log(path: str | Path) -> Iterator[Record | Unreadable]:
     """Every line of a run log, as a record or as why it is none (a torn line from a crash
     mid-write, an older log's record)."""
-    text = Path(path).read_text(encoding="utf-8")
-    for i, line in enumerate(text.splitlines(), start=1):
+    for i, line in enumerate(read_log_lines(path), start=1):
+        if isinstance(line, Unreadable):
+            yield Unreadable(i, line.reason)
+            continue
         if not line.strip():
             continue
         try:
             raw = json.loads(line)
         except json.JSONDecodeError as exc:
             yield Unreadable(i, f"not JSON ({exc.msg})")
+            continue
+        except RecursionError:
+            yield Unreadable(i, "not JSON (nested too deeply)")
             continue
         try:
             yield parse_record(raw)

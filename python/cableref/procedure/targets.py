@@ -32,7 +32,7 @@ import numpy as np
 from cableref.base.arrays import F64
 from cableref.base.domain import Mounting
 from cableref.base.errors import CablerefError, ConfigError, InputError, StorageError
-from cableref.base.files import atomic_write_bytes, atomic_write_text
+from cableref.base.files import atomic_write_bytes, atomic_write_text, read_input_bytes
 
 #: Matched whole (``fullmatch``): ``$`` alone would accept a trailing newline (``home\n``).
 #: A target is a few KB; a file far larger is not one (read bounded, not parsed whole).
@@ -217,7 +217,7 @@ class TargetStore:
         p = self.path(name)
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ")
         b = p.with_name(f"{p.name}.{stamp}.bak")
-        atomic_write_bytes(b, p.read_bytes())
+        atomic_write_bytes(b, read_input_bytes(p, "target", max_bytes=MAX_TARGET_BYTES))
         return b
 
     def not_stored(self, target: Target, p: Path, exc: OSError) -> StorageError:
@@ -243,16 +243,11 @@ class TargetStore:
 
     def load(self, name: str) -> Target:
         p = self.path(name)
-        try:
-            with p.open("rb") as f:
-                data = f.read(MAX_TARGET_BYTES + 1)
-        except FileNotFoundError:
+        if not os.path.lexists(p):
             have = ", ".join(self.names()) or "none"
-            raise InputError(f"target {name!r} not found in {self.dir} (have: {have})") from None
-        except OSError as exc:
-            raise ConfigError(f"{p}: unreadable target ({exc.strerror or exc})") from None
-        if len(data) > MAX_TARGET_BYTES:
-            raise ConfigError(f"{p}: unreadable target (larger than 16 MB)")
+            raise InputError(f"target {name!r} not found in {self.dir} (have: {have})")
+        # A regular file of at most 16 MB: a FIFO named NAME.json is refused, never opened.
+        data = read_input_bytes(p, "target", max_bytes=MAX_TARGET_BYTES)
         try:
             d = json.loads(data.decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:

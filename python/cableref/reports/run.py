@@ -110,7 +110,13 @@ def load_run(run_dir: str | Path) -> RunData:
     lines = list(iter_log(log_path))
     records = [r for r in lines if isinstance(r, Record)]
     if not records:
-        raise InputError(f"RUN_DIR: {log_path} has no records (empty run log)")
+        bad = [x for x in lines if isinstance(x, Unreadable)]
+        why = (
+            f"{len(bad)} unreadable lines; line {bad[0].line}: {bad[0].reason}"
+            if bad
+            else "empty run log"
+        )
+        raise InputError(f"RUN_DIR: {log_path} has no records ({why})")
     run = RunData(
         run_dir=d, records=records, unreadable=[x for x in lines if isinstance(x, Unreadable)]
     )

@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cableref.base.errors import VisionError
+from cableref.base.files import MAX_IMAGE_BYTES, read_input_bytes
 
 GrayImage = NDArray[np.uint8]
 
@@ -77,6 +78,5 @@ def load_gray(path: str | Path) -> GrayImage:
     p = Path(path)
     if not p.exists():
         raise VisionError(f"{p}: no such image file")
-    if not p.is_file():
-        raise VisionError(f"{p}: not a file")
-    return decode_gray(p.read_bytes(), str(p))
+    data = read_input_bytes(p, "image file", max_bytes=MAX_IMAGE_BYTES, error=VisionError)
+    return decode_gray(data, str(p))

@@ -39,7 +39,7 @@ import numpy as np
 import yaml
 
 from cableref.base.errors import ConfigError
-from cableref.base.files import MAX_INPUT_BYTES, atomic_write_text
+from cableref.base.files import MAX_INPUT_BYTES, atomic_write_text, read_input_bytes
 
 if TYPE_CHECKING:  # the model imports this module to read its files; this one builds its class
     from cableref.vision.camera_model import Camera
@@ -82,13 +82,7 @@ def read_camera_file(path: str | Path, camera_type: type[Camera]) -> Camera:
     p = Path(path)
     if not p.exists():
         raise ConfigError(f"{p}: no such camera file")
-    if not p.is_file():
-        raise ConfigError(f"{p}: not a file")
-    try:
-        with p.open("rb") as f:
-            raw = f.read(MAX_INPUT_BYTES + 1)
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read the camera file ({exc.strerror})") from None
+    raw = read_input_bytes(p, "camera file")
     if raw[:2] == b"\x1f\x8b":  # OpenCV's FileStorage reads and writes ".yml.gz" and the like
         try:
             # Bounded: a small gzip file can inflate to gigabytes.
