@@ -11,8 +11,11 @@ Exit codes: 0 done, 2 an input error or a link / device failure, 3 a run that di
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import typer
+from typer.exceptions import TyperException
+from rich.console import Console
 from rich.markup import escape
 
 from cableref.base.errors import CablerefError
@@ -49,15 +52,46 @@ app.command("report")(report.report)
 app.command("view")(view_cmd)
 
 
+def _usage_line(exc: TyperException) -> str:
+    """A click usage error (an unknown option, a missing ``--cell``, ``--seed abc``) as one line:
+    the command, click's message, and where the help is."""
+    ctx: Any = getattr(exc, "ctx", None)
+    where = f"{ctx.command_path}: " if ctx is not None else ""
+    fmt = getattr(exc, "format_message", None)
+    text = " ".join((fmt() if callable(fmt) else str(exc)).split())
+    hint = f" (see {ctx.command_path} --help)" if ctx is not None else ""
+    return f"{where}{text}{hint}"
+
+
 def main() -> None:
     """Entry point: run the app, turning a CablerefError into one clear line and exit code 2,
-    and a stop signal into exit code 128 + its number once the stop path has run."""
+    a usage error (click's) into one line and exit code 2 too, and a stop signal into exit code
+    128 + its number once the stop path has run. ``--help`` prints as typer prints it."""
     # SIGINT and SIGTERM raise Interrupted wherever the main thread is, so that a run's stop
     # path (halt, end record, report) runs for both; click would turn a KeyboardInterrupt into
     # "Aborted!" and exit code 1 instead.
     stop_signals()
     try:
-        app()  # standalone: usage errors and --help are handled by typer
+        # Not standalone: click's errors come here instead of its five-line box. --help and
+        # typer.Exit end as an exit code returned.
+        code = app(standalone_mode=False)
+    except typer.Abort:
+        # A prompt's end of input that no command turned into its own answer.
+        console.print("[red]error:[/red] no answer (end of input)", markup=True, highlight=False)
+        sys.exit(2)
+    except TyperException as exc:  # click's errors, as typer vendors click
+        ctx: Any = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            # ``cableref`` or ``cableref demo`` alone: the help, as without a command.
+            Console().print(ctx.get_help(), markup=False, highlight=False)
+            sys.exit(2)
+        console.print(
+            f"[red]error:[/red] {escape(_usage_line(exc))}",
+            markup=True,
+            highlight=False,
+            soft_wrap=True,
+        )
+        sys.exit(2)
     except CablerefError as exc:
         # escape: a message quotes user text ("expected [[fx, 0, cx], ...]", a target name),
         # which rich would otherwise read as markup and eat.
@@ -69,3 +103,5 @@ def main() -> None:
     except Interrupted as exc:
         console.print(f"[yellow]{exc}[/yellow]", highlight=False, soft_wrap=True)
         sys.exit(exc.exit_code)
+    if isinstance(code, int) and code:
+        sys.exit(code)
