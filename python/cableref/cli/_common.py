@@ -47,6 +47,37 @@ def exit_code(status: str) -> int:
     return EXIT_NOT_CONVERGED
 
 
+#: The exit code of a question answered no (``target delete`` without ``--yes``): a run's
+#: ``--confirm`` answered no ends with status ``declined`` and :data:`EXIT_NOT_CONVERGED` too.
+EXIT_DECLINED = 3
+
+
+def ask(question: str, *, default: bool = False) -> bool | None:
+    """Ask a yes/no ``question`` on stderr (stdout stays the JSON) and read the answer from
+    stdin: True or False, or None at the end of input (no terminal: a cron job, ``< /dev/null``),
+    which the caller turns into a decline. An answer that is neither yes nor no asks again."""
+    suffix = " [Y/n]: " if default else " [y/N]: "
+    while True:
+        sys.stderr.write(question + suffix)
+        sys.stderr.flush()
+        try:
+            line = sys.stdin.readline()
+        except (OSError, ValueError):  # stdin closed
+            line = ""
+        if line == "":
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+            return None
+        value = line.strip().lower()
+        if value in ("y", "yes"):
+            return True
+        if value in ("n", "no"):
+            return False
+        if value == "":
+            return default
+        sys.stderr.write("answer y or n\n")
+
+
 def print_json(obj: Any) -> None:
     """Print one JSON object on stdout (the contract of every ``--json`` option)."""
     sys.stdout.write(json.dumps(obj, allow_nan=False) + "\n")

@@ -17,6 +17,7 @@ from rich.table import Table
 from cableref.base.errors import CablerefError, InputError
 from cableref.base.signals import Interrupted
 from cableref.cli._common import (
+    EXIT_DECLINED,
     EXIT_HALTED,
     EXIT_NOT_CONVERGED,
     CellOpt,
@@ -24,6 +25,7 @@ from cableref.cli._common import (
     FastOpt,
     JsonOpt,
     QuietOpt,
+    ask,
     exit_code,
     parse_floats,
     print_json,
@@ -274,8 +276,16 @@ def target_delete(
         if not store.path(name).exists():
             raise
         what = f" (corrupt: {exc})"
-    if not yes and not typer.confirm(f"delete target {name!r}{what}?"):
-        raise typer.Exit(1)
+    if not yes:
+        answer = ask(f"delete target {name!r}{what}?")
+        if answer is None:
+            raise InputError(
+                f"target delete {name!r}: no answer (end of input), not deleted; give --yes to "
+                "delete without asking"
+            )
+        if not answer:
+            console.print(f"not deleted: {name}", markup=False, highlight=False)
+            raise typer.Exit(EXIT_DECLINED)
     store.delete(name)
     console.print(f"deleted {name}", markup=False, highlight=False)
 
@@ -341,12 +351,16 @@ def _confirm(enabled: bool) -> Any:
     if not enabled:
         return None
 
-    def ask(step: Any, traj: Any) -> bool:
-        return typer.confirm(
-            f"send {step.describe()} ({traj.duration:.2f} s move)?", default=False, err=True
-        )
+    def confirm(step: Any, traj: Any) -> bool:
+        answer = ask(f"send {step.describe()} ({traj.duration:.2f} s move)?")
+        if answer is None:  # end of input (no terminal): nothing moves, the run is declined
+            console.print(
+                "no answer (end of input): the move is declined", markup=False, highlight=False
+            )
+            return False
+        return answer
 
-    return ask
+    return confirm
 
 
 def _print_planned(planned: dict[str, Any] | None) -> None:
