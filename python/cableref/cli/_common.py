@@ -12,10 +12,19 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from cableref.base.errors import InputError
 
 console = Console(stderr=True)
+
+
+def literal(value: object) -> str:
+    """``value`` as rich prints it, character for character, inside markup: the one way user
+    text (a name, a path, a message, a number of unknown kind) reaches rich's markup. rich reads
+    ``[...]`` as a tag: ``[/x]`` is a MarkupError, ``[bold]`` a style, ``[mm]`` nothing.
+    ``tests/test_cli_markup.py`` checks that every interpolation into markup goes through it."""
+    return escape(str(value))
 
 
 out = Console()

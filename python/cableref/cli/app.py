@@ -16,12 +16,11 @@ from typing import Any
 import typer
 from typer.exceptions import TyperException
 from rich.console import Console
-from rich.markup import escape
 
 from cableref.base.errors import CablerefError
 from cableref.base.signals import Interrupted, stop_signals
 from cableref.cli import camera, plc, procedure, report, robot, sim, vision
-from cableref.cli._common import console
+from cableref.cli._common import console, literal
 from cableref.cli.ui import view_cmd
 
 app = typer.Typer(
@@ -86,7 +85,7 @@ def main() -> None:
             Console().print(ctx.get_help(), markup=False, highlight=False)
             sys.exit(2)
         console.print(
-            f"[red]error:[/red] {escape(_usage_line(exc))}",
+            f"[red]error:[/red] {literal(_usage_line(exc))}",
             markup=True,
             highlight=False,
             soft_wrap=True,
@@ -97,11 +96,11 @@ def main() -> None:
         # which rich would otherwise read as markup and eat.
         # soft_wrap: one line however long the message and narrow the terminal.
         console.print(
-            f"[red]error:[/red] {escape(str(exc))}", markup=True, highlight=False, soft_wrap=True
+            f"[red]error:[/red] {literal(exc)}", markup=True, highlight=False, soft_wrap=True
         )
         sys.exit(2)
     except Interrupted as exc:
-        console.print(f"[yellow]{exc}[/yellow]", highlight=False, soft_wrap=True)
+        console.print(f"[yellow]{literal(exc)}[/yellow]", highlight=False, soft_wrap=True)
         sys.exit(exc.exit_code)
     if isinstance(code, int) and code:
         sys.exit(code)

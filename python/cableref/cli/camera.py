@@ -8,7 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from cableref.base.errors import InputError
-from cableref.cli._common import CellOpt, FastOpt, JsonOpt, print_json
+from cableref.cli._common import CellOpt, FastOpt, JsonOpt, literal, print_json
 
 camera_app = typer.Typer(
     help="Camera sources: probe an MJPEG URL, a device, a video file or a recorded folder.",
@@ -59,7 +59,7 @@ def probe_cmd(
     from rich.table import Table
 
     iv = result["interval_ms"]
-    table = Table(title=f"camera {result['source']}", show_header=False)
+    table = Table(title=f"camera {literal(result['source'])}", show_header=False)
     table.add_column("what")
     table.add_column("value", justify="right")
     rows = [
@@ -82,7 +82,7 @@ def probe_cmd(
     if result["last_error"]:
         rows.append(("last error", str(result["last_error"])))
     for name, value in rows:
-        table.add_row(name, value)
+        table.add_row(literal(name), literal(value))
     Console().print(table)
 
 

@@ -11,7 +11,6 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.markup import escape
 from rich.table import Table
 
 from cableref.base.errors import CablerefError, InputError
@@ -27,6 +26,7 @@ from cableref.cli._common import (
     QuietOpt,
     ask,
     exit_code,
+    literal,
     parse_floats,
     print_json,
 )
@@ -106,21 +106,22 @@ def _progress_line(rec: MeasureRecord | EndRecord, state: _Progress) -> None:
         e = ", ".join(f"{v:+.4f}" for v in rec.euler_et_deg)
         p = ", ".join(f"{v:+.3f}" for v in rec.dc_o_mm)
         console.print(
-            f"[bold]iter {rec.iteration:2d}[/bold]  E^T [{e}] deg  dc_O [{p}] mm  "
-            f"({rec.n_frames} frames) -> [cyan]{escape(rec.step_text)}[/cyan]",
+            f"[bold]iter {rec.iteration:2d}[/bold]  E^T [{literal(e)}] deg  dc_O [{literal(p)}] mm  "
+            f"({rec.n_frames:d} frames) -> [cyan]{literal(rec.step_text)}[/cyan]",
             highlight=False,
         )
     elif said:
         state.said_end = True
         # The exception's own text, as the command line says it at exit.
-        text = escape(rec.error if rec.error is not None else rec.message)
+        text = literal(rec.error if rec.error is not None else rec.message)
         interrupted = rec.status == RunStatus.Interrupted
         line = f"[yellow]{text}" if interrupted else f"[red]error:[/red] {text}"
-        console.print(line, highlight=False, soft_wrap=True)
+        console.print(line, highlight=False, soft_wrap=True)  # markup: ours
     else:
         colour = "green" if rec.converged else "red"
-        text = escape(rec.message)  # a message quotes user text: shown as it is
-        console.print(f"[{colour}]{rec.status.label}[/{colour}]: {text}", highlight=False)
+        text = literal(rec.message)  # a message quotes user text: shown as it is
+        label = literal(rec.status.label)
+        console.print(f"[{colour}]{label}[/{colour}]: {text}", highlight=False)  # markup: ours
         learned = rec.learned_rog_error_deg
         if learned is not None and learned > 1.0:
             # The jacobian strategy copes, but the paper's would not: worth fixing the cell.
@@ -172,7 +173,7 @@ def target_record(
     with _store(cfg).recording(name, force=force) as rec:
         with open_cell(cfg, fast=fast) as rt:
             w = cfg.procedure.window_s if window_s is None else window_s
-            console.print(f"recording target {escape(repr(name))} ({w} s window)...")
+            console.print(f"recording target {literal(repr(name))} ({literal(w)} s window)...")
             t = record_target(name, rt.rig, cell=str(cfg.path), window_s=window_s)
         try:
             path = rec.save(t)
@@ -215,17 +216,17 @@ def target_list(cell: CellOpt, json_out: JsonOpt = False) -> None:
             }
         )
         return
-    table = Table(title=escape(f"targets in {store.dir}"))
+    table = Table(title=f"targets in {literal(store.dir)}")
     for col in ("name", "recorded", "frames", "c [mm]"):
-        table.add_column(col)
+        table.add_column(literal(col))
     for n, t in scanned:
         if isinstance(t, Exception):
-            table.add_row(escape(n), "[red]corrupt[/red]", "", escape(str(t)))
+            table.add_row(literal(n), "[red]corrupt[/red]", "", literal(t))
         else:
             table.add_row(
-                escape(n),
-                escape(t.recorded_at),
-                str(t.n_frames),
+                literal(n),
+                literal(t.recorded_at),
+                f"{t.n_frames:d}",
                 ", ".join(f"{v * 1000:.2f}" for v in t.c_m),
             )
     Console().print(table)
@@ -248,9 +249,9 @@ def target_show(
 
     e = [math.degrees(v) for v in euler_from_matrix(t.R)]
     Console().print(
-        f"[bold]{escape(t.name)}[/bold] recorded {escape(t.recorded_at)} ({t.mounting}, "
-        f"{escape(t.pattern)})\n"
-        + escape(
+        f"[bold]{literal(t.name)}[/bold] recorded {literal(t.recorded_at)} "
+        f"({literal(t.mounting)}, {literal(t.pattern)})\n"
+        + literal(
             f"  c*      = [{', '.join(f'{v * 1000:.3f}' for v in t.c_m)}] mm\n"
             f"  R_gp*   = Euler [{', '.join(f'{v:.4f}' for v in e)}] deg\n"
             f"  spread  = {t.spread}\n  frames  = {t.n_frames}\n  command = {t.commanded_pose}"
@@ -428,8 +429,8 @@ def reference_cmd(
         if talk:
             e = ", ".join(f"{v:.3f}" for v in est.euler_deg)
             console.print(
-                f"R_og_deg = [{e}]  (1 sigma {est.spread_deg:.3f} deg; the cell file says "
-                f"{list(cfg.r_og_deg)})",
+                f"R_og_deg = [{literal(e)}]  (1 sigma {est.spread_deg:.3f} deg; the cell file "
+                f"says {literal(list(cfg.r_og_deg))})",
                 highlight=False,
             )
 
@@ -557,7 +558,7 @@ def _demo(
         summaries.append(s)
         if repeat > 1 and not json_out:
             console.print(
-                f"seed {seed}: {s['status']} in {s['iterations']} iterations, "
+                f"seed {seed:d}: {literal(s['status'])} in {literal(s['iterations'])} iterations, "
                 f"{s['sim_time_s']:.1f} s simulated"
             )
     if repeat == 1:

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from cableref.cli._common import JsonOpt, console, out, parse_floats, print_json
+from cableref.cli._common import JsonOpt, console, literal, out, parse_floats, print_json
 from cableref.robot import Robot
 
 
@@ -43,13 +43,14 @@ def ik_cmd(
             }
         )
         return
-    table = Table(title=f"{robot.name}: IK at pose {', '.join(f'{v:g}' for v in x)}")
+    pose_text = ", ".join(f"{v:g}" for v in x)
+    table = Table(title=f"{literal(robot.name)}: IK at pose {literal(pose_text)}")
     for col in ("cable", "length [m]", "swivel [deg]", "wrap [deg]", "limits [m]"):
-        table.add_column(col, justify="right")
+        table.add_column(literal(col), justify="right")
     for i in range(robot.n_cables):
         lo, hi = robot.length_limits[i]
         table.add_row(
-            str(i),
+            f"{i:d}",
             f"{d.lengths[i]:.6f}",
             f"{math.degrees(d.swivel_angles[i]):.3f}",
             f"{math.degrees(d.wrap_angles[i]):.3f}",

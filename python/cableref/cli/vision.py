@@ -10,7 +10,7 @@ import numpy as np
 import typer
 
 from cableref.base.errors import VisionError
-from cableref.cli._common import JsonOpt, console, out, print_json
+from cableref.cli._common import JsonOpt, console, literal, out, print_json
 
 
 def _finite(x: float | None) -> float | None:
@@ -192,7 +192,6 @@ def _display_source(source: str) -> str:
 def _capture_live(source: str, pat: Any, settings: Any) -> Any:
     """Open the source, take views with a live display on stderr (rich), close the source."""
     from rich.live import Live
-    from rich.markup import escape
 
     from cableref.app.calibrate_live import LiveState, capture_views
     from cableref.camera import open_source
@@ -203,7 +202,7 @@ def _capture_live(source: str, pat: Any, settings: Any) -> Any:
         src: Any = BoardSweep(pat)
     else:
         src = open_source(source, timeout=settings.frame_timeout_s)
-    shown = escape(_display_source(source))
+    shown = _display_source(source)
 
     def view(state: LiveState) -> Any:
         return _coverage_table(state, shown, settings.max_views)
@@ -253,7 +252,7 @@ def _coverage_table(state: Any, source: str, max_views: int | None) -> Any:
             complete_style="green" if done else "yellow",
             finished_style="green",
         )
-        table.add_row(name, bar, f"{value * 100:3.0f} %")
+        table.add_row(literal(name), bar, f"{value * 100:3.0f} %")
     if not state.found:
         board = "[red]board not found[/red]"
     elif state.still:
@@ -261,9 +260,11 @@ def _coverage_table(state: Any, source: str, max_views: int | None) -> Any:
     else:
         board = f"[yellow]moving ({state.motion_px:.1f} px)[/yellow]"
     count = f"{state.views}" + (f" / {max_views}" if max_views else "")
-    table.add_row("views", count, "")
-    table.add_row("board", board, "")
-    table.add_row("source", f"{source} ({state.frames} frames, {state.elapsed_s:.0f} s)", "")
+    table.add_row("views", literal(count), "")
+    table.add_row("board", board, "")  # markup: ours
+    table.add_row(
+        "source", f"{literal(source)} ({state.frames:d} frames, {state.elapsed_s:.0f} s)", ""
+    )
     return table
 
 
@@ -319,21 +320,21 @@ def pose(
     if json_out:
         print_json({"camera": str(camera), "pattern": str(pat), "images": results})
         return
-    table = Table(title=f"pose of {pat} (pattern in camera frame)")
+    table = Table(title=f"pose of {literal(pat)} (pattern in camera frame)")
     for col in ("image", "found", "x [mm]", "y [mm]", "z [mm]", "rms [px]", "corners"):
-        table.add_column(col, justify="right")
+        table.add_column(literal(col), justify="right")
     for r in results:
         if not r["found"]:
-            table.add_row(r["image"], "no", "", "", "", "", "")
+            table.add_row(literal(r["image"]), "no", "", "", "", "", "")
             continue
         x, y, z = r["t_mm"]
         table.add_row(
-            r["image"],
+            literal(r["image"]),
             "yes",
             f"{x:.2f}",
             f"{y:.2f}",
             f"{z:.2f}",
             f"{r['reprojection_rms_px']:.3f}",
-            str(r["n_corners"]),
+            literal(r["n_corners"]),
         )
     out.print(table)
