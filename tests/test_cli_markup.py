@@ -11,17 +11,12 @@ the commands are run as a user runs them.
 from __future__ import annotations
 
 import ast
-import os
-import subprocess
-import sys
 from pathlib import Path
 
-import pytest
 from rich.markup import _parse as parse_markup
 from rich.style import Style
 
 import cableref.cli
-from cableref.app.cell import PACKAGE_DATA
 
 CLI = Path(cableref.cli.__file__).parent
 UI = CLI.parent / "ui"

@@ -114,7 +114,9 @@ def _size(n: int) -> str:
     return f"{n // 1_000_000} MB" if n >= 1_000_000 else f"{n} bytes"
 
 
-def decode_utf8(data: bytes, where: str, what: str, *, error: type[CablerefError] = ConfigError) -> str:
+def decode_utf8(
+    data: bytes, where: str, what: str, *, error: type[CablerefError] = ConfigError
+) -> str:
     """``data`` as UTF-8 text, or one ``error`` naming ``where`` and the decoding error."""
     try:
         return data.decode("utf-8")

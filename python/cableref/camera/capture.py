@@ -55,7 +55,9 @@ def _check_video_path(path: str, display: str) -> None:
     except OSError:
         raise CameraError(f"VideoCaptureSource: no such file or device {display!r}") from None
     if stat.S_ISFIFO(mode) or stat.S_ISSOCK(mode) or stat.S_ISDIR(mode):
-        kind = "a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode) else "a directory"
+        kind = (
+            "a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode) else "a folder"
+        )
         raise CameraError(f"VideoCaptureSource: {display!r} is {kind}, not a video file or device")
 
 

@@ -14,8 +14,8 @@ import sys
 from typing import Any
 
 import typer
-from typer.exceptions import TyperException
 from rich.console import Console
+from typer.exceptions import TyperException
 
 from cableref.base.errors import CablerefError
 from cableref.base.signals import Interrupted, stop_signals

@@ -106,8 +106,9 @@ def _progress_line(rec: MeasureRecord | EndRecord, state: _Progress) -> None:
         e = ", ".join(f"{v:+.4f}" for v in rec.euler_et_deg)
         p = ", ".join(f"{v:+.3f}" for v in rec.dc_o_mm)
         console.print(
-            f"[bold]iter {rec.iteration:2d}[/bold]  E^T [{literal(e)}] deg  dc_O [{literal(p)}] mm  "
-            f"({rec.n_frames:d} frames) -> [cyan]{literal(rec.step_text)}[/cyan]",
+            f"[bold]iter {rec.iteration:2d}[/bold]  E^T [{literal(e)}] deg  "
+            f"dc_O [{literal(p)}] mm  ({rec.n_frames:d} frames) -> "
+            f"[cyan]{literal(rec.step_text)}[/cyan]",
             highlight=False,
         )
     elif said:
