@@ -106,6 +106,8 @@ class DemoOptions:
                 f"scenario must be one of {', '.join(SCENARIOS)}, got {self.scenario!r}"
             )
         check_dry_run(self.dry_run, self.estimate_rog)
+        if self.ads_mode not in ("pose", "cables"):
+            raise InputError(f"--ads-mode: must be pose or cables, got {self.ads_mode!r}")
         for name in ("cell_file", "out"):
             v = getattr(self, name)
             if v is not None:

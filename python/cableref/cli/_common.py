@@ -93,6 +93,19 @@ def print_json(obj: Any) -> None:
     sys.stdout.flush()
 
 
+def checked_number(
+    flag: str, value: float, lo: float, hi: float, *, lo_open: bool = False, unit: str = ""
+) -> float:
+    """A number option, finite and in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``), or one
+    ``InputError`` naming ``flag``: the one check of the command line's number options (nan,
+    inf, a negative duration, a window larger than any image)."""
+    ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
+    if not ok:
+        left = "(" if lo_open else "["
+        raise InputError(f"{flag}: must be in {left}{lo:g}, {hi:g}]{unit}, got {value!r}")
+    return value
+
+
 def parse_floats(text: str, n: int, what: str) -> list[float]:
     """Parse ``"1,2,3"`` into exactly ``n`` finite floats, naming ``what`` on error."""
     parts = [p.strip() for p in text.split(",") if p.strip() != ""]

@@ -30,7 +30,7 @@ from cableref.cli._common import (
     parse_floats,
     print_json,
 )
-from cableref.cli.ui import UiHostOpt, UiOpt, UiPortOpt, live_view
+from cableref.cli.ui import UiHostOpt, UiOpt, UiPortOpt, check_ui, live_view
 
 if TYPE_CHECKING:
     from cableref.app.demo import DemoOptions
@@ -401,7 +401,7 @@ def reference_cmd(
     quick_measure: QuickOpt = False,
     ui: UiOpt = False,
     ui_host: UiHostOpt = None,
-    ui_port: UiPortOpt = 0,
+    ui_port: UiPortOpt = None,
     dry_run: DryRunOpt = False,
     confirm: ConfirmOpt = False,
     settle: SettleOpt = None,
@@ -415,6 +415,7 @@ def reference_cmd(
     from cableref.app.workflow import check_dry_run, reference_cell
 
     check_dry_run(dry_run, estimate_rog)
+    check_ui(ui, ui_host, ui_port)
 
     cfg = load_cell(cell).with_procedure(
         strategy=strategy, quick_measure=quick_measure, settle=settle
@@ -478,7 +479,7 @@ def home_cmd(
     quick_measure: QuickOpt = False,
     ui: UiOpt = False,
     ui_host: UiHostOpt = None,
-    ui_port: UiPortOpt = 0,
+    ui_port: UiPortOpt = None,
     dry_run: DryRunOpt = False,
     confirm: ConfirmOpt = False,
     settle: SettleOpt = None,
@@ -522,7 +523,7 @@ def _demo(
     json_out: bool,
     ui: bool,
     ui_host: str | None,
-    ui_port: int,
+    ui_port: int | None,
     confirm: bool,
 ) -> None:
     """Run the demo of ``options`` (a :class:`~cableref.app.demo.DemoOptions`) for ``repeat``
@@ -541,6 +542,7 @@ def _demo(
         )
     if repeat > 1 and (ui or ui_host is not None):
         raise InputError("--ui: one run at a time (leave out --repeat)")
+    check_ui(ui, ui_host, ui_port)
     ask = _confirm(confirm)
     out = options.out
     summaries = []
@@ -623,8 +625,9 @@ def _demo_command(scenario: str) -> Any:
             ),
         ] = False,
         ads_mode: Annotated[
-            str, typer.Option("--ads-mode", help="With --network: ADS mode pose or cables.")
-        ] = "pose",
+            str | None,
+            typer.Option("--ads-mode", help="With --network: ADS mode pose (default) or cables."),
+        ] = None,
         estimate_rog: EstimateRogOpt = False,
         quick_measure: QuickOpt = False,
         camera_preset: Annotated[
@@ -654,7 +657,7 @@ def _demo_command(scenario: str) -> Any:
         ] = None,
         ui: UiOpt = False,
         ui_host: UiHostOpt = None,
-        ui_port: UiPortOpt = 0,
+        ui_port: UiPortOpt = None,
         dry_run: DryRunOpt = False,
         confirm: ConfirmOpt = False,
         settle: SettleOpt = None,
@@ -670,6 +673,8 @@ def _demo_command(scenario: str) -> Any:
     ) -> None:
         from cableref.app.demo import DemoOptions
 
+        if ads_mode is not None and not network:
+            raise InputError("--ads-mode: only with --network (the demo's ADS path)")
         options = DemoOptions(
             scenario,
             cell_file=cell,
@@ -681,7 +686,7 @@ def _demo_command(scenario: str) -> Any:
             rog_error_deg=_floats(rog_error_deg, "--rog-error-deg"),
             out=out,
             network=network,
-            ads_mode=ads_mode,
+            ads_mode="pose" if ads_mode is None else ads_mode,
             estimate_rog=estimate_rog,
             quick_measure=quick_measure,
             camera_preset=camera_preset,

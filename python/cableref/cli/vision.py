@@ -10,7 +10,16 @@ import numpy as np
 import typer
 
 from cableref.base.errors import VisionError
-from cableref.cli._common import JsonOpt, console, literal, out, print_json
+from cableref.cli._common import JsonOpt, checked_number, console, literal, out, print_json
+
+#: The largest ``--subpix-window``: cornerSubPix's window is a few squares' worth of pixels at
+#: most (OpenCV's tutorial: 11); larger ones fail inside OpenCV on any real image.
+MAX_SUBPIX_WINDOW = 99
+#: The largest ``--outlier-factor`` (a view that many times the median RMS is left out; 0 keeps
+#: every view, and below 1 would leave out most views).
+MAX_OUTLIER_FACTOR = 1000.0
+#: The largest ``--still-px``: a board that moves by more than this is not still.
+MAX_STILL_PX = 1000.0
 
 
 def _finite(x: float | None) -> float | None:
@@ -107,8 +116,16 @@ def calibrate(
     pat = Pattern.parse(pattern)
     if detector not in ("classic", "sb"):
         raise VisionError(f"--detector: {detector!r} is not 'classic' or 'sb'")
-    if subpix_window < 1:
-        raise VisionError(f"--subpix-window: must be >= 1, got {subpix_window}")
+    if not 1 <= subpix_window <= MAX_SUBPIX_WINDOW:
+        raise VisionError(
+            f"--subpix-window: must be in 1..{MAX_SUBPIX_WINDOW} (pixels), got {subpix_window}"
+        )
+    if outlier_factor != 0 and not 1.0 <= outlier_factor <= MAX_OUTLIER_FACTOR:  # nan too
+        raise VisionError(
+            f"--outlier-factor: must be 0 (keep every view) or in [1, {MAX_OUTLIER_FACTOR:g}], "
+            f"got {outlier_factor!r}"
+        )
+    checked_number("--still-px", still_px, 0.0, MAX_STILL_PX, lo_open=True, unit=" px")
     if bool(images) == (source is not None):
         raise VisionError("calibrate: give either image files or --source, not both or neither")
     det = None if pat.kind == "charuco" else detector

@@ -76,14 +76,28 @@ def _parse_int_pair(text: str, what: str, spec: str) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
-def _parse_mm(text: str, what: str, spec: str) -> float:
+#: The largest square or marker of a board (mm): a 10 m square is no printed pattern.
+MAX_SQUARE_MM = 10_000.0
+#: The largest distance of a scene's plane (mm): a kilometre, far beyond any camera's use here.
+MAX_DISTANCE_MM = 1_000_000.0
+
+
+def _parse_mm(text: str, what: str, spec: str, max_mm: float = MAX_SQUARE_MM) -> float:
     try:
         v = float(text)
     except ValueError:
         raise VisionError(f"pattern {spec!r}: {what} {text!r} is not a number (mm)") from None
     if not np.isfinite(v) or v <= 0:
         raise VisionError(f"pattern {spec!r}: {what} must be a positive size in mm, got {text!r}")
+    if v > max_mm:
+        raise VisionError(f"pattern {spec!r}: {what} must be at most {max_mm:g} mm, got {text!r}")
     return v
+
+
+def _dictionary_size(name: str) -> int:
+    """How many markers the predefined ArUco dictionary ``name`` has."""
+    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
+    return int(d.bytesList.shape[0])
 
 
 @dataclass(frozen=True)
@@ -158,6 +172,12 @@ class Pattern:
                     f"pattern {spec!r}: unknown ArUco dictionary {parts[4]!r}; known: "
                     + ", ".join(known)
                 )
+            need, have = (sx * sy) // 2, _dictionary_size(dictionary)
+            if need > have:
+                raise VisionError(
+                    f"pattern {spec!r}: a {sx}x{sy} ChArUco board needs {need} markers, "
+                    f"{dictionary} has {have}; use a larger dictionary or fewer squares"
+                )
             return cls("charuco", sx - 1, sy - 1, square, marker, dictionary, spec.strip())
         if kind == "scene":
             if len(parts) > 3:
@@ -171,7 +191,11 @@ class Pattern:
                     f"pattern {spec!r}: unknown features {parts[1]!r}; known: "
                     + ", ".join(SCENE_FEATURES)
                 )
-            dist = _parse_mm(parts[2], "plane distance", spec) / 1000.0 if len(parts) > 2 else None
+            dist = (
+                _parse_mm(parts[2], "plane distance", spec, MAX_DISTANCE_MM) / 1000.0
+                if len(parts) > 2
+                else None
+            )
             return cls(
                 "scene", 0, 0, 0.0, None, None, spec.strip(), cast(SceneFeatures, feat), dist
             )
