@@ -13,8 +13,6 @@ from cableref.base.errors import InputError
 from cableref.cli._common import JsonOpt, console, literal, out, parse_floats, print_json
 from cableref.robot import Robot
 
-#: The largest position of ``--pose`` (m): far beyond any cable robot's workspace.
-MAX_POSITION_M = 10_000.0
 #: The largest angle of ``--pose`` (rad): one turn.
 MAX_ANGLE_RAD = 2 * math.pi
 
@@ -32,15 +30,13 @@ def ik_cmd(
     """Inverse kinematics: cable lengths, swivel and wrap angles of one pose."""
     robot = Robot.from_toml(robot_file)
     x = parse_floats(pose, 6, "--pose")
-    # A position a robot could reach and an angle of at most a turn, in the units given: 1e300
-    # deg is finite, but its sine is noise, and the lengths of it no pose's.
-    bounds = (MAX_POSITION_M * (1000.0 if mm else 1.0), 360.0 if deg else MAX_ANGLE_RAD)
-    units = ("mm" if mm else "m", "deg" if deg else "rad")
-    for k, v in enumerate(x):
-        if abs(v) > bounds[k >= 3]:
+    # An angle of at most a turn, in the unit given: 1e300 deg is finite, but its sine is noise
+    # and the lengths of it no pose's (a position too far is refused by the core, by cable).
+    turn, unit = (360.0, "deg") if deg else (MAX_ANGLE_RAD, "rad")
+    for k in range(3, 6):
+        if abs(x[k]) > turn:
             raise InputError(
-                f"--pose: {'xyzabc'[k]} must be within +-{bounds[k >= 3]:g} {units[k >= 3]}, "
-                f"got {v:g}"
+                f"--pose: {'xyzabc'[k]} must be within +-{turn:g} {unit}, got {x[k]:g}"
             )
     if mm:
         x[:3] = [v / 1000.0 for v in x[:3]]
