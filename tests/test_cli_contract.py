@@ -123,6 +123,9 @@ def test_fifo_inputs_are_refused_by_name(tmp_path: Path) -> None:
         "chessboard:9x6:25",
     ]
     one_line_error(run_cli(*args, cwd=tmp_path, timeout=60), "FIFO", "camera file")
+    video = fifo(tmp_path / "stream.mjpeg")  # a video source: OpenCV would wait on it for ever
+    r = run_cli("camera", "probe", str(video), "--seconds", "1", cwd=tmp_path, timeout=60)
+    one_line_error(r, "stream.mjpeg", "FIFO")
 
 
 @needs_fifo
