@@ -258,6 +258,8 @@ OPTION_CASES = [
     (["ik", str(ROBOT), "--deg", "--json", "--pose", "0,0,1,1e300,0,0"], "--pose"),
     (["ik", str(ROBOT), "--json", "--pose", "0,0,1,0,0,7"], "--pose"),
     (["demo", "homing", "--pattern", "scene:orb:1e308"], "plane distance"),
+    (["demo", "homing", "--drift-mm", "1e308,0,0"], "--drift-mm"),
+    (["demo", "homing", "--rog-error-deg", "0,0,1e300"], "--rog-error-deg"),
     (["demo", "homing", "--pattern", "charuco:100x100:5:3:DICT_4X4_50"], "DICT_4X4_50"),
     (["calibrate", IMAGE, "--pattern", "chessboard:9x6:1e308"], "square size"),
 ]

@@ -108,6 +108,10 @@ class DemoOptions:
         check_dry_run(self.dry_run, self.estimate_rog)
         if self.ads_mode not in ("pose", "cables"):
             raise InputError(f"--ads-mode: must be pose or cables, got {self.ads_mode!r}")
+        for name, (flag, most, unit) in _PERTURBATION_BOUNDS.items():
+            v = getattr(self, name)
+            if v is not None and not all(abs(x) <= most for x in v):  # nan fails too
+                raise InputError(f"{flag}: each component within +-{most:g} {unit}, got {list(v)}")
         for name in ("cell_file", "out"):
             v = getattr(self, name)
             if v is not None:
@@ -122,6 +126,13 @@ class DemoOptions:
         return {k: getattr(self, k) for k in _SIM_OPTIONS if getattr(self, k) is not None}
 
 
+#: The demo's perturbations, bounded: a drift is millimetres (the envelope stops a run at 50 mm
+#: by default), an angle at most half a turn; 1e308 mm is finite but no pose's.
+_PERTURBATION_BOUNDS = {
+    "drift_mm": ("--drift-mm", 1000.0, "mm"),
+    "drift_deg": ("--drift-deg", 180.0, "deg"),
+    "rog_error_deg": ("--rog-error-deg", 180.0, "deg"),
+}
 #: The options over the cell's ``[sim]``, by the name an error gives them (the CLI's).
 _SIM_OPTIONS = {
     "seed": "--seed",
