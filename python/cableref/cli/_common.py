@@ -12,10 +12,19 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from cableref.base.errors import InputError
 
 console = Console(stderr=True)
+
+
+def literal(value: object) -> str:
+    """``value`` as rich prints it, character for character, inside markup: the one way user
+    text (a name, a path, a message, a number of unknown kind) reaches rich's markup. rich reads
+    ``[...]`` as a tag: ``[/x]`` is a MarkupError, ``[bold]`` a style, ``[mm]`` nothing.
+    ``tests/test_cli_markup.py`` checks that every interpolation into markup goes through it."""
+    return escape(str(value))
 
 
 out = Console()
@@ -47,10 +56,54 @@ def exit_code(status: str) -> int:
     return EXIT_NOT_CONVERGED
 
 
+#: The exit code of a question answered no (``target delete`` without ``--yes``): a run's
+#: ``--confirm`` answered no ends with status ``declined`` and :data:`EXIT_NOT_CONVERGED` too.
+EXIT_DECLINED = 3
+
+
+def ask(question: str, *, default: bool = False) -> bool | None:
+    """Ask a yes/no ``question`` on stderr (stdout stays the JSON) and read the answer from
+    stdin: True or False, or None at the end of input (no terminal: a cron job, ``< /dev/null``),
+    which the caller turns into a decline. An answer that is neither yes nor no asks again."""
+    suffix = " [Y/n]: " if default else " [y/N]: "
+    while True:
+        sys.stderr.write(question + suffix)
+        sys.stderr.flush()
+        try:
+            line = sys.stdin.readline()
+        except (OSError, ValueError):  # stdin closed
+            line = ""
+        if line == "":
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+            return None
+        value = line.strip().lower()
+        if value in ("y", "yes"):
+            return True
+        if value in ("n", "no"):
+            return False
+        if value == "":
+            return default
+        sys.stderr.write("answer y or n\n")
+
+
 def print_json(obj: Any) -> None:
     """Print one JSON object on stdout (the contract of every ``--json`` option)."""
     sys.stdout.write(json.dumps(obj, allow_nan=False) + "\n")
     sys.stdout.flush()
+
+
+def checked_number(
+    flag: str, value: float, lo: float, hi: float, *, lo_open: bool = False, unit: str = ""
+) -> float:
+    """A number option, finite and in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``), or one
+    ``InputError`` naming ``flag``: the one check of the command line's number options (nan,
+    inf, a negative duration, a window larger than any image)."""
+    ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
+    if not ok:
+        left = "(" if lo_open else "["
+        raise InputError(f"{flag}: must be in {left}{lo:g}, {hi:g}]{unit}, got {value!r}")
+    return value
 
 
 def parse_floats(text: str, n: int, what: str) -> list[float]:

@@ -11,12 +11,12 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.markup import escape
 from rich.table import Table
 
 from cableref.base.errors import CablerefError, InputError
 from cableref.base.signals import Interrupted
 from cableref.cli._common import (
+    EXIT_DECLINED,
     EXIT_HALTED,
     EXIT_NOT_CONVERGED,
     CellOpt,
@@ -24,11 +24,13 @@ from cableref.cli._common import (
     FastOpt,
     JsonOpt,
     QuietOpt,
+    ask,
     exit_code,
+    literal,
     parse_floats,
     print_json,
 )
-from cableref.cli.ui import UiHostOpt, UiOpt, UiPortOpt, live_view
+from cableref.cli.ui import UiHostOpt, UiOpt, UiPortOpt, check_ui, live_view
 
 if TYPE_CHECKING:
     from cableref.app.demo import DemoOptions
@@ -104,21 +106,23 @@ def _progress_line(rec: MeasureRecord | EndRecord, state: _Progress) -> None:
         e = ", ".join(f"{v:+.4f}" for v in rec.euler_et_deg)
         p = ", ".join(f"{v:+.3f}" for v in rec.dc_o_mm)
         console.print(
-            f"[bold]iter {rec.iteration:2d}[/bold]  E^T [{e}] deg  dc_O [{p}] mm  "
-            f"({rec.n_frames} frames) -> [cyan]{escape(rec.step_text)}[/cyan]",
+            f"[bold]iter {rec.iteration:2d}[/bold]  E^T [{literal(e)}] deg  "
+            f"dc_O [{literal(p)}] mm  ({rec.n_frames:d} frames) -> "
+            f"[cyan]{literal(rec.step_text)}[/cyan]",
             highlight=False,
         )
     elif said:
         state.said_end = True
         # The exception's own text, as the command line says it at exit.
-        text = escape(rec.error if rec.error is not None else rec.message)
+        text = literal(rec.error if rec.error is not None else rec.message)
         interrupted = rec.status == RunStatus.Interrupted
         line = f"[yellow]{text}" if interrupted else f"[red]error:[/red] {text}"
-        console.print(line, highlight=False, soft_wrap=True)
+        console.print(line, highlight=False, soft_wrap=True)  # markup: ours
     else:
         colour = "green" if rec.converged else "red"
-        text = escape(rec.message)  # a message quotes user text: shown as it is
-        console.print(f"[{colour}]{rec.status.label}[/{colour}]: {text}", highlight=False)
+        text = literal(rec.message)  # a message quotes user text: shown as it is
+        label = literal(rec.status.label)
+        console.print(f"[{colour}]{label}[/{colour}]: {text}", highlight=False)  # markup: ours
         learned = rec.learned_rog_error_deg
         if learned is not None and learned > 1.0:
             # The jacobian strategy copes, but the paper's would not: worth fixing the cell.
@@ -170,7 +174,7 @@ def target_record(
     with _store(cfg).recording(name, force=force) as rec:
         with open_cell(cfg, fast=fast) as rt:
             w = cfg.procedure.window_s if window_s is None else window_s
-            console.print(f"recording target {escape(repr(name))} ({w} s window)...")
+            console.print(f"recording target {literal(repr(name))} ({literal(w)} s window)...")
             t = record_target(name, rt.rig, cell=str(cfg.path), window_s=window_s)
         try:
             path = rec.save(t)
@@ -213,17 +217,17 @@ def target_list(cell: CellOpt, json_out: JsonOpt = False) -> None:
             }
         )
         return
-    table = Table(title=escape(f"targets in {store.dir}"))
+    table = Table(title=f"targets in {literal(store.dir)}")
     for col in ("name", "recorded", "frames", "c [mm]"):
-        table.add_column(col)
+        table.add_column(literal(col))
     for n, t in scanned:
         if isinstance(t, Exception):
-            table.add_row(escape(n), "[red]corrupt[/red]", "", escape(str(t)))
+            table.add_row(literal(n), "[red]corrupt[/red]", "", literal(t))
         else:
             table.add_row(
-                escape(n),
-                escape(t.recorded_at),
-                str(t.n_frames),
+                literal(n),
+                literal(t.recorded_at),
+                f"{t.n_frames:d}",
                 ", ".join(f"{v * 1000:.2f}" for v in t.c_m),
             )
     Console().print(table)
@@ -246,9 +250,9 @@ def target_show(
 
     e = [math.degrees(v) for v in euler_from_matrix(t.R)]
     Console().print(
-        f"[bold]{escape(t.name)}[/bold] recorded {escape(t.recorded_at)} ({t.mounting}, "
-        f"{escape(t.pattern)})\n"
-        + escape(
+        f"[bold]{literal(t.name)}[/bold] recorded {literal(t.recorded_at)} "
+        f"({literal(t.mounting)}, {literal(t.pattern)})\n"
+        + literal(
             f"  c*      = [{', '.join(f'{v * 1000:.3f}' for v in t.c_m)}] mm\n"
             f"  R_gp*   = Euler [{', '.join(f'{v:.4f}' for v in e)}] deg\n"
             f"  spread  = {t.spread}\n  frames  = {t.n_frames}\n  command = {t.commanded_pose}"
@@ -274,8 +278,16 @@ def target_delete(
         if not store.path(name).exists():
             raise
         what = f" (corrupt: {exc})"
-    if not yes and not typer.confirm(f"delete target {name!r}{what}?"):
-        raise typer.Exit(1)
+    if not yes:
+        answer = ask(f"delete target {name!r}{what}?")
+        if answer is None:
+            raise InputError(
+                f"target delete {name!r}: no answer (end of input), not deleted; give --yes to "
+                "delete without asking"
+            )
+        if not answer:
+            console.print(f"not deleted: {name}", markup=False, highlight=False)
+            raise typer.Exit(EXIT_DECLINED)
     store.delete(name)
     console.print(f"deleted {name}", markup=False, highlight=False)
 
@@ -341,12 +353,16 @@ def _confirm(enabled: bool) -> Any:
     if not enabled:
         return None
 
-    def ask(step: Any, traj: Any) -> bool:
-        return typer.confirm(
-            f"send {step.describe()} ({traj.duration:.2f} s move)?", default=False, err=True
-        )
+    def confirm(step: Any, traj: Any) -> bool:
+        answer = ask(f"send {step.describe()} ({traj.duration:.2f} s move)?")
+        if answer is None:  # end of input (no terminal): nothing moves, the run is declined
+            console.print(
+                "no answer (end of input): the move is declined", markup=False, highlight=False
+            )
+            return False
+        return answer
 
-    return ask
+    return confirm
 
 
 def _print_planned(planned: dict[str, Any] | None) -> None:
@@ -385,7 +401,7 @@ def reference_cmd(
     quick_measure: QuickOpt = False,
     ui: UiOpt = False,
     ui_host: UiHostOpt = None,
-    ui_port: UiPortOpt = 0,
+    ui_port: UiPortOpt = None,
     dry_run: DryRunOpt = False,
     confirm: ConfirmOpt = False,
     settle: SettleOpt = None,
@@ -399,6 +415,7 @@ def reference_cmd(
     from cableref.app.workflow import check_dry_run, reference_cell
 
     check_dry_run(dry_run, estimate_rog)
+    check_ui(ui, ui_host, ui_port)
 
     cfg = load_cell(cell).with_procedure(
         strategy=strategy, quick_measure=quick_measure, settle=settle
@@ -414,8 +431,8 @@ def reference_cmd(
         if talk:
             e = ", ".join(f"{v:.3f}" for v in est.euler_deg)
             console.print(
-                f"R_og_deg = [{e}]  (1 sigma {est.spread_deg:.3f} deg; the cell file says "
-                f"{list(cfg.r_og_deg)})",
+                f"R_og_deg = [{literal(e)}]  (1 sigma {est.spread_deg:.3f} deg; the cell file "
+                f"says {literal(list(cfg.r_og_deg))})",
                 highlight=False,
             )
 
@@ -462,7 +479,7 @@ def home_cmd(
     quick_measure: QuickOpt = False,
     ui: UiOpt = False,
     ui_host: UiHostOpt = None,
-    ui_port: UiPortOpt = 0,
+    ui_port: UiPortOpt = None,
     dry_run: DryRunOpt = False,
     confirm: ConfirmOpt = False,
     settle: SettleOpt = None,
@@ -506,7 +523,7 @@ def _demo(
     json_out: bool,
     ui: bool,
     ui_host: str | None,
-    ui_port: int,
+    ui_port: int | None,
     confirm: bool,
 ) -> None:
     """Run the demo of ``options`` (a :class:`~cableref.app.demo.DemoOptions`) for ``repeat``
@@ -525,6 +542,7 @@ def _demo(
         )
     if repeat > 1 and (ui or ui_host is not None):
         raise InputError("--ui: one run at a time (leave out --repeat)")
+    check_ui(ui, ui_host, ui_port)
     ask = _confirm(confirm)
     out = options.out
     summaries = []
@@ -543,7 +561,7 @@ def _demo(
         summaries.append(s)
         if repeat > 1 and not json_out:
             console.print(
-                f"seed {seed}: {s['status']} in {s['iterations']} iterations, "
+                f"seed {seed:d}: {literal(s['status'])} in {literal(s['iterations'])} iterations, "
                 f"{s['sim_time_s']:.1f} s simulated"
             )
     if repeat == 1:
@@ -607,8 +625,9 @@ def _demo_command(scenario: str) -> Any:
             ),
         ] = False,
         ads_mode: Annotated[
-            str, typer.Option("--ads-mode", help="With --network: ADS mode pose or cables.")
-        ] = "pose",
+            str | None,
+            typer.Option("--ads-mode", help="With --network: ADS mode pose (default) or cables."),
+        ] = None,
         estimate_rog: EstimateRogOpt = False,
         quick_measure: QuickOpt = False,
         camera_preset: Annotated[
@@ -638,7 +657,7 @@ def _demo_command(scenario: str) -> Any:
         ] = None,
         ui: UiOpt = False,
         ui_host: UiHostOpt = None,
-        ui_port: UiPortOpt = 0,
+        ui_port: UiPortOpt = None,
         dry_run: DryRunOpt = False,
         confirm: ConfirmOpt = False,
         settle: SettleOpt = None,
@@ -654,6 +673,8 @@ def _demo_command(scenario: str) -> Any:
     ) -> None:
         from cableref.app.demo import DemoOptions
 
+        if ads_mode is not None and not network:
+            raise InputError("--ads-mode: only with --network (the demo's ADS path)")
         options = DemoOptions(
             scenario,
             cell_file=cell,
@@ -665,7 +686,7 @@ def _demo_command(scenario: str) -> Any:
             rog_error_deg=_floats(rog_error_deg, "--rog-error-deg"),
             out=out,
             network=network,
-            ads_mode=ads_mode,
+            ads_mode="pose" if ads_mode is None else ads_mode,
             estimate_rog=estimate_rog,
             quick_measure=quick_measure,
             camera_preset=camera_preset,

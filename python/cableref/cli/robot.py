@@ -9,8 +9,12 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from cableref.cli._common import JsonOpt, console, out, parse_floats, print_json
+from cableref.base.errors import InputError
+from cableref.cli._common import JsonOpt, console, literal, out, parse_floats, print_json
 from cableref.robot import Robot
+
+#: The largest angle of ``--pose`` (rad): one turn.
+MAX_ANGLE_RAD = 2 * math.pi
 
 
 def ik_cmd(
@@ -26,6 +30,14 @@ def ik_cmd(
     """Inverse kinematics: cable lengths, swivel and wrap angles of one pose."""
     robot = Robot.from_toml(robot_file)
     x = parse_floats(pose, 6, "--pose")
+    # An angle of at most a turn, in the unit given: 1e300 deg is finite, but its sine is noise
+    # and the lengths of it no pose's (a position too far is refused by the core, by cable).
+    turn, unit = (360.0, "deg") if deg else (MAX_ANGLE_RAD, "rad")
+    for k in range(3, 6):
+        if abs(x[k]) > turn:
+            raise InputError(
+                f"--pose: {'xyzabc'[k]} must be within +-{turn:g} {unit}, got {x[k]:g}"
+            )
     if mm:
         x[:3] = [v / 1000.0 for v in x[:3]]
     if deg:
@@ -43,13 +55,14 @@ def ik_cmd(
             }
         )
         return
-    table = Table(title=f"{robot.name}: IK at pose {', '.join(f'{v:g}' for v in x)}")
+    pose_text = ", ".join(f"{v:g}" for v in x)
+    table = Table(title=f"{literal(robot.name)}: IK at pose {literal(pose_text)}")
     for col in ("cable", "length [m]", "swivel [deg]", "wrap [deg]", "limits [m]"):
-        table.add_column(col, justify="right")
+        table.add_column(literal(col), justify="right")
     for i in range(robot.n_cables):
         lo, hi = robot.length_limits[i]
         table.add_row(
-            str(i),
+            f"{i:d}",
             f"{d.lengths[i]:.6f}",
             f"{math.degrees(d.swivel_angles[i]):.3f}",
             f"{math.degrees(d.wrap_angles[i]):.3f}",

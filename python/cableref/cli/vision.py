@@ -10,7 +10,16 @@ import numpy as np
 import typer
 
 from cableref.base.errors import VisionError
-from cableref.cli._common import JsonOpt, console, out, print_json
+from cableref.cli._common import JsonOpt, checked_number, console, literal, out, print_json
+
+#: The largest ``--subpix-window``: cornerSubPix's window is a few squares' worth of pixels at
+#: most (OpenCV's tutorial: 11); larger ones fail inside OpenCV on any real image.
+MAX_SUBPIX_WINDOW = 99
+#: The largest ``--outlier-factor`` (a view that many times the median RMS is left out; 0 keeps
+#: every view, and below 1 would leave out most views).
+MAX_OUTLIER_FACTOR = 1000.0
+#: The largest ``--still-px``: a board that moves by more than this is not still.
+MAX_STILL_PX = 1000.0
 
 
 def _finite(x: float | None) -> float | None:
@@ -107,8 +116,16 @@ def calibrate(
     pat = Pattern.parse(pattern)
     if detector not in ("classic", "sb"):
         raise VisionError(f"--detector: {detector!r} is not 'classic' or 'sb'")
-    if subpix_window < 1:
-        raise VisionError(f"--subpix-window: must be >= 1, got {subpix_window}")
+    if not 1 <= subpix_window <= MAX_SUBPIX_WINDOW:
+        raise VisionError(
+            f"--subpix-window: must be in 1..{MAX_SUBPIX_WINDOW} (pixels), got {subpix_window}"
+        )
+    if outlier_factor != 0 and not 1.0 <= outlier_factor <= MAX_OUTLIER_FACTOR:  # nan too
+        raise VisionError(
+            f"--outlier-factor: must be 0 (keep every view) or in [1, {MAX_OUTLIER_FACTOR:g}], "
+            f"got {outlier_factor!r}"
+        )
+    checked_number("--still-px", still_px, 0.0, MAX_STILL_PX, lo_open=True, unit=" px")
     if bool(images) == (source is not None):
         raise VisionError("calibrate: give either image files or --source, not both or neither")
     det = None if pat.kind == "charuco" else detector
@@ -192,7 +209,6 @@ def _display_source(source: str) -> str:
 def _capture_live(source: str, pat: Any, settings: Any) -> Any:
     """Open the source, take views with a live display on stderr (rich), close the source."""
     from rich.live import Live
-    from rich.markup import escape
 
     from cableref.app.calibrate_live import LiveState, capture_views
     from cableref.camera import open_source
@@ -203,7 +219,7 @@ def _capture_live(source: str, pat: Any, settings: Any) -> Any:
         src: Any = BoardSweep(pat)
     else:
         src = open_source(source, timeout=settings.frame_timeout_s)
-    shown = escape(_display_source(source))
+    shown = _display_source(source)
 
     def view(state: LiveState) -> Any:
         return _coverage_table(state, shown, settings.max_views)
@@ -253,7 +269,7 @@ def _coverage_table(state: Any, source: str, max_views: int | None) -> Any:
             complete_style="green" if done else "yellow",
             finished_style="green",
         )
-        table.add_row(name, bar, f"{value * 100:3.0f} %")
+        table.add_row(literal(name), bar, f"{value * 100:3.0f} %")
     if not state.found:
         board = "[red]board not found[/red]"
     elif state.still:
@@ -261,9 +277,11 @@ def _coverage_table(state: Any, source: str, max_views: int | None) -> Any:
     else:
         board = f"[yellow]moving ({state.motion_px:.1f} px)[/yellow]"
     count = f"{state.views}" + (f" / {max_views}" if max_views else "")
-    table.add_row("views", count, "")
-    table.add_row("board", board, "")
-    table.add_row("source", f"{source} ({state.frames} frames, {state.elapsed_s:.0f} s)", "")
+    table.add_row("views", literal(count), "")
+    table.add_row("board", board, "")  # markup: ours
+    table.add_row(
+        "source", f"{literal(source)} ({state.frames:d} frames, {state.elapsed_s:.0f} s)", ""
+    )
     return table
 
 
@@ -319,21 +337,21 @@ def pose(
     if json_out:
         print_json({"camera": str(camera), "pattern": str(pat), "images": results})
         return
-    table = Table(title=f"pose of {pat} (pattern in camera frame)")
+    table = Table(title=f"pose of {literal(pat)} (pattern in camera frame)")
     for col in ("image", "found", "x [mm]", "y [mm]", "z [mm]", "rms [px]", "corners"):
-        table.add_column(col, justify="right")
+        table.add_column(literal(col), justify="right")
     for r in results:
         if not r["found"]:
-            table.add_row(r["image"], "no", "", "", "", "", "")
+            table.add_row(literal(r["image"]), "no", "", "", "", "", "")
             continue
         x, y, z = r["t_mm"]
         table.add_row(
-            r["image"],
+            literal(r["image"]),
             "yes",
             f"{x:.2f}",
             f"{y:.2f}",
             f"{z:.2f}",
             f"{r['reprojection_rms_px']:.3f}",
-            str(r["n_corners"]),
+            literal(r["n_corners"]),
         )
     out.print(table)
