@@ -68,11 +68,12 @@ def _cli_uses_ads(args: Sequence[str]) -> bool:
     if args and args[0] in _ADS_COMMANDS or "--network" in args:
         return True
     for a in args:
-        if a.endswith(".toml"):
+        # a regular file only: a test may hand the command a FIFO, which would block a read
+        if a.endswith(".toml") and Path(a).is_file():
             try:
                 if _ADS_CELL.search(Path(a).read_text(encoding="utf-8")):
                     return True
-            except OSError:
+            except (OSError, UnicodeDecodeError):
                 pass
     return False
 
