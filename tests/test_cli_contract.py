@@ -250,7 +250,10 @@ OPTION_CASES = [
     (["view", "--cell", "CELL", "--seconds", "-5"], "--seconds"),
     (["view", "--cell", "CELL", "--seconds", "nan"], "--seconds"),
     (["demo", "homing", "--ads-mode", "foo"], "--ads-mode"),
-    (["demo", "homing", "--network", "--ads-mode", "foo"], "--ads-mode"),
+    # refused before it serves, but a --network demo is an ADS one for the lanes
+    pytest.param(
+        ["demo", "homing", "--network", "--ads-mode", "foo"], "--ads-mode", marks=pytest.mark.ads
+    ),
     (["demo", "homing", "--ui-port", "8080"], "--ui-port"),
     (["demo", "homing", "--ui", "--ui-port", "70000"], "--ui-port"),
     (["demo", "homing", "--ui-host", ""], "--ui-host"),
@@ -267,7 +270,9 @@ OPTION_CASES = [
 
 @pytest.mark.cli
 @pytest.mark.parametrize(
-    ("args", "needle"), OPTION_CASES, ids=[f"{a[0]}{a[-2]}={a[-1]}" for a, _ in OPTION_CASES]
+    ("args", "needle"),
+    OPTION_CASES,
+    ids=[f"{a[0]}{a[-2]}={a[-1]}" for a, _ in (getattr(c, "values", c) for c in OPTION_CASES)],
 )
 def test_number_options_are_checked(tmp_path: Path, args: list[str], needle: str) -> None:
     cell = str(write_cell(tmp_path))
