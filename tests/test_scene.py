@@ -235,9 +235,16 @@ def test_a_view_of_another_place_is_refused() -> None:
     other = PlaneTexture(natural_texture((2000, 2667), 7), -0.3, -0.25, 0.0003)
     assert sensor.measure(_render(T_ref, 3, other)) is None
     assert "matches" in (sensor.last_reason or "")
-    # the same wall, 25 cm to the side: no overlap with the reference view
+    # the same wall, 25 cm to the side (half the view still overlaps): the right pose
     sensor.use(ref)
-    elsewhere = _moved(T_ref, [-0.25, 0.0, 0.0], [0, 0, 0])
+    aside = _moved(T_ref, [-0.25, 0.0, 0.0], [0, 0, 0])
+    m = sensor.measure(_render(aside, 4))
+    assert m is not None, sensor.last_reason
+    err_mm, err_deg = pose_error(m.T_cw, aside @ np.linalg.inv(T_ref) @ ref.T_cs)
+    assert err_mm < 0.1 and err_deg < 0.05
+    # 60 cm to the side: no overlap with the reference view
+    sensor.use(ref)
+    elsewhere = _moved(T_ref, [-0.6, 0.0, 0.0], [0, 0, 0])
     assert sensor.measure(_render(elsewhere, 4)) is None
     assert sensor.last_reason
     # and after a good pose (tracking), a jump to another place is refused too

@@ -17,7 +17,8 @@ Measuring one frame:
 1. detect and describe its features, match them to the reference's (nearest neighbours with
    Lowe's ratio test, which drops the ambiguous matches of a repeated texture);
 2. fit the homography robustly (``findHomography`` with USAC_MAGSAC) on undistorted
-   coordinates; too few matches or inliers, or a degenerate homography (near singular, mirrored),
+   pixel coordinates (MAGSAC's threshold is a noise scale in pixels), then express it in
+   normalised coordinates (``K^-1 H K``); too few matches or inliers, or a degenerate homography (near singular, mirrored),
    are "pattern lost" with the reason, never a pose;
 3. decompose it (``decomposeHomographyMat``) and keep the physically valid solution (the
    reference points in front of the camera) whose plane normal is nearest the known ``n`` (and,
@@ -100,6 +101,11 @@ PREDICT_MAX_PX = 8.0
 #: A reference with more than this fraction of features that have a twin elsewhere in the view
 #: (a repeated texture: tiles, bricks, a printed grid) is refused: it would match one period off.
 MAX_TWIN_FRACTION = 0.2
+
+
+def _to_pixels(K: F64, m: F64) -> F64:
+    """Undistorted pixels ``(N, 2)`` of normalised coordinates ``m`` (the pinhole ``K``)."""
+    return np.asarray(m @ K[:2, :2].T + K[:2, 2], dtype=np.float64)
 
 
 def _b64(a: NDArray[Any]) -> str:
@@ -420,10 +426,19 @@ class SceneSensor:
         ti = np.array([p[1] for p in pairs])
         m1 = ref._m[0][qi]
         m2 = undistort(self.camera, kps[ti])
-        f = 0.5 * (self.camera.fx + self.camera.fy)
-        H, mask = cv2.findHomography(
-            m1, m2, cv2.USAC_MAGSAC, INLIER_PX / f, maxIters=2000, confidence=0.999
+        # MAGSAC's threshold is a noise scale tuned for pixels: on normalised coordinates with
+        # INLIER_PX / f it keeps a fraction of the true inliers of a real pair (25 of 208 where
+        # pixels keep 140). Fit in undistorted pixels, then H_n = K^-1 H_px K.
+        K = self.camera.camera_matrix
+        H_px, mask = cv2.findHomography(
+            _to_pixels(K, m1),
+            _to_pixels(K, m2),
+            cv2.USAC_MAGSAC,
+            INLIER_PX,
+            maxIters=2000,
+            confidence=0.999,
         )
+        H = None if H_px is None else np.linalg.inv(K) @ H_px @ K
         if H is None or mask is None:
             self._lost(f"no homography fits the {len(pairs)} matches with the reference view")
             return None
