@@ -38,6 +38,7 @@ def _root() -> None:
 app.command("ik")(robot.ik_cmd)
 app.command("calibrate")(vision.calibrate)
 app.command("pose")(vision.pose)
+app.add_typer(vision.vision_app, name="vision")
 app.add_typer(camera.camera_app, name="camera")
 app.add_typer(sim.sim_app, name="sim")
 app.add_typer(plc.plc_app, name="plc")

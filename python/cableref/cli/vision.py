@@ -1,4 +1,5 @@
-"""``cableref calibrate`` and ``cableref pose`` (registered in :mod:`cableref.cli`)."""
+"""``cableref calibrate``, ``cableref pose`` and ``cableref vision homography`` (registered in
+:mod:`cableref.cli`)."""
 
 from __future__ import annotations
 
@@ -337,3 +338,56 @@ def pose(
             str(r["n_corners"]),
         )
     out.print(table)
+
+
+vision_app = typer.Typer(
+    help="The vision sensors on image files (the scene sensor's homography).",
+    no_args_is_help=True,
+)
+
+
+@vision_app.command("homography")
+def homography_cmd(
+    reference: Annotated[Path, typer.Argument(help="Reference image A (the recorded view).")],
+    image: Annotated[Path, typer.Argument(help="Image B, matched against A.")],
+    features: Annotated[
+        str, typer.Option("--features", help="Local features: 'orb' (default) or 'sift'.")
+    ] = "orb",
+    camera: Annotated[
+        Path | None,
+        typer.Option(
+            "--camera",
+            help="camera.toml or an OpenCV calibration file (default: a pinhole at the image "
+            "centre with a 60 deg horizontal field of view, no distortion).",
+        ),
+    ] = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """The scene sensor's homography from image A to image B (pixels).
+
+    B is matched against A as the sensor matches a frame against its reference view (features,
+    ratio test, USAC_MAGSAC); a refusal is one line, "pattern lost: ..." (exit 2)."""
+    from cableref.vision._image import load_gray
+    from cableref.vision.camera_model import Camera
+    from cableref.vision.scene import match_pair, pinhole_camera
+
+    if features not in ("orb", "sift"):
+        raise VisionError(f"--features: {features!r} is not 'orb' or 'sift'")
+    a, b = load_gray(reference), load_gray(image)
+    if a.shape != b.shape:
+        raise VisionError(
+            f"{image}: image is {b.shape[1]}x{b.shape[0]} px but the reference {reference} is "
+            f"{a.shape[1]}x{a.shape[0]} px (one camera takes both)"
+        )
+    cam = Camera.from_file(camera) if camera is not None else pinhole_camera(a.shape[1], a.shape[0])
+    result = match_pair(cam, a, b, features)  # type: ignore[arg-type]
+    if json_out:
+        print_json(result.to_dict())
+        return
+    out.print(
+        f"{result.n_inliers} of {result.n_matches} matches agree on one plane, "
+        f"reprojection {result.reprojection_px:.3f} px; H (pixels, A to B):",
+        markup=False,
+    )
+    for row in result.H:
+        out.print("  " + "  ".join(f"{v: .6g}" for v in row), markup=False)

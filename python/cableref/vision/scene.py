@@ -18,8 +18,8 @@ Measuring one frame:
    Lowe's ratio test, which drops the ambiguous matches of a repeated texture);
 2. fit the homography robustly (``findHomography`` with USAC_MAGSAC) on undistorted
    pixel coordinates (MAGSAC's threshold is a noise scale in pixels), then express it in
-   normalised coordinates (``K^-1 H K``); too few matches or inliers, or a degenerate homography (near singular, mirrored),
-   are "pattern lost" with the reason, never a pose;
+   normalised coordinates (``K^-1 H K``); too few matches or inliers, or a degenerate
+   homography (near singular, mirrored), are "pattern lost" with the reason, never a pose;
 3. decompose it (``decomposeHomographyMat``) and keep the physically valid solution (the
    reference points in front of the camera) whose plane normal is nearest the known ``n`` (and,
    when two are alike, the one nearest the last pose: continuity); the translation is metric since
@@ -300,6 +300,60 @@ class Match:
     m2: F64
     n_matches: int
     n_inliers: int
+
+
+@dataclass(frozen=True)
+class PairHomography:
+    """The scene sensor's match of an image against a reference image, in pixels:
+    ``H`` (3 x 3, ``H[2, 2] = 1``) maps undistorted pixels of the reference to undistorted pixels
+    of the image (plain pixels for a camera without distortion); ``reprojection_px`` is the RMS
+    distance of the inliers from where ``H`` puts them (undistorted px)."""
+
+    H: F64
+    n_matches: int
+    n_inliers: int
+    reprojection_px: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "H": self.H.tolist(),
+            "matches": self.n_matches,
+            "inliers": self.n_inliers,
+            "reprojection_px": self.reprojection_px,
+        }
+
+
+def pinhole_camera(width: int, height: int, hfov_deg: float = 60.0) -> Camera:
+    """A camera without distortion, principal point at the image centre, square pixels and a
+    horizontal field of view of ``hfov_deg``: the camera of an image with no calibration."""
+    f = 0.5 * width / math.tan(math.radians(0.5 * hfov_deg))
+    k = np.array([[f, 0.0, 0.5 * (width - 1)], [0.0, f, 0.5 * (height - 1)], [0.0, 0.0, 1.0]])
+    return Camera(k, np.zeros(5), (int(width), int(height)))
+
+
+def match_pair(
+    camera: Camera, reference: object, image: object, features: SceneFeatures = "orb"
+) -> PairHomography:
+    """The scene sensor's match of ``image`` against ``reference`` (both of ``camera``'s size):
+    the reference view is built from ``reference`` as recording a target builds it, then
+    :meth:`SceneSensor.match` (the sensor's code path). A refusal is a VisionError, "pattern
+    lost: ..." with the sensor's reason (or the reference view's own refusal)."""
+    ref_gray = as_gray(reference)
+    gray = as_gray(image)
+    camera.check_image(ref_gray, "reference image")
+    camera.check_image(gray)
+    ref = build_reference(camera, ref_gray, features)
+    sensor = SceneSensor(camera, Pattern.parse(f"scene:{features}"), ref)
+    mt = sensor.match(gray)
+    if mt is None:
+        raise VisionError(f"pattern lost: {sensor.last_reason}")
+    K = camera.camera_matrix
+    H = K @ mt.H @ np.linalg.inv(K)
+    H = H / H[2, 2]
+    p1, p2 = _to_pixels(K, mt.m1), _to_pixels(K, mt.m2)
+    q = np.c_[p1, np.ones(len(p1))] @ H.T
+    r = np.linalg.norm(q[:, :2] / q[:, 2:3] - p2, axis=1)
+    return PairHomography(H, mt.n_matches, mt.n_inliers, float(np.sqrt(np.mean(r**2))))
 
 
 @runtime_checkable
