@@ -17,6 +17,7 @@ so that its origin is the first inner corner (OpenCV puts it at the board's oute
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -280,10 +281,14 @@ class Pattern:
         cc, ci, _mc, _mi = self._charuco_detector.detectBoard(gray)
         if cc is None or ci is None or len(cc) < max(4, min_corners):
             return None
-        # The interpolated corners refined as the chessboard's are (a window of about a third of
-        # the corner spacing): half the per-frame spread, which matters most when part of the
-        # board is hidden and fewer corners carry the pose.
-        win = subpix_window or _spacing_window(cc.reshape(-1, 2).astype(np.float64))
+        # The interpolated corners refined once more, with a window that stays inside the white
+        # margin between a corner and its markers (a window that reaches a marker's edge pulls
+        # the corner towards it: 0.16 mm of bias at 500 mm on a 7x5 board, against 0.06 mm for
+        # OpenCV's own detector; benches/bench_charuco.py).
+        assert self.marker is not None
+        win = subpix_window or _charuco_window(
+            cc.reshape(-1, 2).astype(np.float64), self.square, self.marker
+        )
         cc = cv2.cornerSubPix(gray, cc.astype(np.float32), (win, win), (-1, -1), SUBPIX_CRITERIA)
         ids = ci.reshape(-1).astype(np.int64)
         obj = np.asarray(self.charuco_board.getChessboardCorners(), dtype=np.float64)[ids]
@@ -291,12 +296,17 @@ class Pattern:
         return Corners(cc.reshape(-1, 2).astype(np.float64), obj, ids)
 
 
-def _spacing_window(points: NDArray[np.float64]) -> int:
-    """cornerSubPix half window for scattered corners (ChArUco): a third of the median
-    nearest-neighbour distance, within 3 to 11 px."""
+def _charuco_window(points: NDArray[np.float64], square: float, marker: float) -> int:
+    """cornerSubPix half window for ChArUco corners: the white margin between a corner and the
+    markers beside it (``(square - marker) / 2`` of the median nearest-neighbour distance, px)
+    less one pixel, within 2 to 11 px."""
+    if len(points) < 2:
+        return 2
     d = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
     np.fill_diagonal(d, np.inf)
-    return int(np.clip(round(float(np.median(d.min(axis=1))) / 3.0), 3, 11))
+    spacing = float(np.median(d.min(axis=1)))
+    margin = 0.5 * (square - marker) / square * spacing
+    return int(np.clip(math.floor(margin) - 1, 2, 11))
 
 
 def corner_spacing(grid: NDArray[Any]) -> float:
