@@ -120,6 +120,7 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.cli
 def test_the_homography_command_on_a_real_pair(tmp_path: Path) -> None:
     a, b, H_true = _pair("graf")
     p = _cli(
@@ -137,6 +138,7 @@ def test_the_homography_command_on_a_real_pair(tmp_path: Path) -> None:
     assert np.allclose(H, same.H) and out["inliers"] == same.n_inliers
 
 
+@pytest.mark.cli
 def test_the_homography_command_refuses_in_one_line(tmp_path: Path) -> None:
     p = _cli(
         "vision", "homography", str(PLANAR / "extremezoom_a.jpg"),
