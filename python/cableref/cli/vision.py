@@ -52,9 +52,20 @@ def calibrate(
     output: Annotated[
         Path,
         typer.Option(
-            "-o", "--output", help="Camera file to write: .toml (cableref) or .yaml (ROS)."
+            "-o",
+            "--output",
+            help="Camera file to write: .toml (cableref), .yaml (ROS camera_info) or .ini "
+            "(ROS's INI format).",
         ),
     ] = Path("camera.toml"),
+    camera_name: Annotated[
+        str,
+        typer.Option(
+            help="The camera_name of a ROS file (.yaml, .ini): the name the camera's driver "
+            "uses (ROS's camera_info_manager warns 'does not match' on another); letters, "
+            "digits and _.",
+        ),
+    ] = "camera",
     json_out: JsonOpt = False,
     plot: Annotated[
         Path | None, typer.Option("--plot", help="Write a PNG of per-view errors and coverage.")
@@ -109,12 +120,13 @@ def calibrate(
     It stops when the x, y, size and skew bars are full or --views N are in.
     """
     from cableref.vision.calibrate import calibrate as run_calibration
-    from cableref.vision.camera_files import write_camera_file
+    from cableref.vision.camera_files import check_camera_output, write_camera_file
     from cableref.vision.pattern import Pattern
 
     if not pattern:
         raise VisionError("--pattern: required, e.g. 'chessboard:9x6:25'")
     pat = Pattern.parse(pattern)
+    check_camera_output(output, camera_name)  # before the capture, not after it
     if detector not in ("classic", "sb"):
         raise VisionError(f"--detector: {detector!r} is not 'classic' or 'sb'")
     if not 1 <= subpix_window <= MAX_SUBPIX_WINDOW:
@@ -166,7 +178,7 @@ def calibrate(
         names=names,
         plot=plot,
     )
-    fmt = write_camera_file(result.camera, output)
+    fmt = write_camera_file(result.camera, output, camera_name)
     if json_out:
         d = result.to_dict()
         d["output"] = str(output)

@@ -3,15 +3,16 @@
 Read:
 
 - ``camera.toml`` (cableref's own; :mod:`cableref.vision.camera_model`);
-- ROS ``camera_info`` YAML, as ``camera_calibration`` and ``camera_calibration_parsers`` write it
-  (``image_width``, ``image_height``, ``camera_matrix: {rows, cols, data}``,
-  ``distortion_model``, ``distortion_coefficients``, ...), models ``plumb_bob`` and
-  ``rational_polynomial``; and a ``CameraInfo`` message as ``rostopic echo`` / ``ros2 topic echo``
-  print it (``width``, ``height``, ``K`` or ``k``, ``D`` or ``d``, ``distortion_model``);
+- ROS camera files in every form ROS writes (:mod:`cableref.vision.camera_ros`): ``camera_info``
+  YAML, the INI format of ``camera_calibration_parsers`` (and ``camera_calibration``'s
+  ``ost.txt``), and a ``CameraInfo`` message as ``rostopic echo`` / ``ros2 topic echo`` print it,
+  models ``plumb_bob`` and ``rational_polynomial``;
 - OpenCV FileStorage files (YAML, XML, JSON, gzipped) with ``camera_matrix`` and
   ``distortion_coefficients``, such as those of OpenCV's calibration sample and tutorial.
 
-Written: ``camera.toml`` and ROS ``camera_info`` YAML (:func:`ros_yaml_text`).
+Written (:func:`write_camera_file`, by the file's suffix): ``camera.toml``, ROS ``camera_info``
+YAML (``.yaml``, ``.yml``) and ROS INI (``.ini``), the ROS ones under a ``camera_name``. Any other
+suffix is refused by its name before anything is computed (:func:`check_camera_output`).
 
 Recognised and refused with a message that names them: Kalibr camchains, the fisheye
 (``equidistant``) model of ROS and of OpenCV's tutorial, and distortion models cableref's pinhole
@@ -35,22 +36,32 @@ import re
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import yaml
 
 from cableref.base.errors import ConfigError
 from cableref.base.files import MAX_INPUT_BYTES, atomic_write_text, read_input_bytes
+from cableref.vision.camera_ros import (
+    ROS,
+    ROS_INI,
+    ROS_MODELS,
+    ROS_MSG,
+    check_camera_name,
+    from_ros_ini,
+    from_ros_message,
+    from_ros_yaml,
+    is_message,
+    looks_ini,
+    one_message,
+    ros_ini_text,
+    ros_yaml_text,
+)
+from cableref.vision.camera_values import build_camera, matrix, number, required, whole
 
 if TYPE_CHECKING:  # the model imports this module to read its files; this one builds its class
     from cableref.vision.camera_model import Camera
 
-ROS = "ROS camera_info YAML"
-ROS_MSG = "ROS CameraInfo message"
 OPENCV = "OpenCV calibration file"
 KALIBR = "Kalibr camchain"
-
-#: ROS distortion models and the number of coefficients cableref takes from each (OpenCV order).
-ROS_MODELS = {"plumb_bob": 5, "rational_polynomial": 8}
 
 _OPENCV_MATRIX = "opencv-matrix"
 
@@ -102,6 +113,11 @@ def read_camera_file(path: str | Path, camera_type: type[Camera]) -> Camera:
         return camera_type._from_toml(p)
     if head.startswith(("<?xml", "<opencv_storage")) or suffix == "xml":
         return _camera_from_dict(p, _read_xml(p, text), OPENCV, camera_type)
+    if suffix == "ini" or looks_ini(text):  # ROS's INI, camera_calibration's ost.txt
+        try:
+            return from_ros_ini(text, camera_type)[0]
+        except ConfigError as exc:
+            raise ConfigError(f"{p}: {ROS_INI}: {exc}") from None
     data = _parse_yaml(p, text)  # JSON is YAML too (OpenCV's JSON FileStorage included)
     return camera_from_dict(data, camera_type, str(p))
 
@@ -113,7 +129,8 @@ def _looks_toml(head: str) -> bool:
 def _parse_yaml(p: Path, text: str) -> Any:
     body = _OPENCV_DIRECTIVE.sub("", text, count=1)
     try:
-        return yaml.load(body, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+        # a rostopic echo dump has a '---' line after each message: several documents
+        docs = list(yaml.load_all(body, Loader=_Loader))  # noqa: S506 - a SafeLoader subclass
     except RecursionError:
         raise ConfigError(f"{p}: not valid YAML: nested too deep") from None
     except yaml.YAMLError as exc:
@@ -121,6 +138,10 @@ def _parse_yaml(p: Path, text: str) -> Any:
         where = f" at line {mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ConfigError(f"{p}: not valid YAML{where}: {problem}") from None
+    try:
+        return one_message(docs)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
 
 
 def _read_xml(p: Path, text: str) -> dict[str, Any]:
@@ -174,7 +195,8 @@ def camera_from_dict(data: Any, camera_type: type[Camera], where: str = "camera 
 
 _KNOWN = (
     "cableref reads camera.toml, ROS camera_info YAML (camera_matrix, distortion_model, "
-    "distortion_coefficients, image_width, image_height) and OpenCV calibration files "
+    "distortion_coefficients, image_width, image_height), ROS INI ([image], [camera name]), "
+    "a CameraInfo message as rostopic echo prints it, and OpenCV calibration files "
     "(camera_matrix, distortion_coefficients as !!opencv-matrix)"
 )
 
@@ -192,7 +214,7 @@ def detect_format(data: dict[str, Any]) -> str:
         return ROS
     if km is not None:
         return ROS if "distortion_model" in data or "image_width" in data else OPENCV
-    if _first(data, "K", "k") is not None and ("width" in data or "distortion_model" in data):
+    if is_message(data):
         return ROS_MSG
     keys = ", ".join(str(k) for k in list(data)[:12]) or "none"
     raise ConfigError(f"not a camera file cableref knows (top-level keys: {keys}); {_KNOWN}")
@@ -210,9 +232,9 @@ def _camera_from_dict(p: Path, data: dict[str, Any], fmt: str, camera_type: type
         if fmt == KALIBR:
             raise ConfigError(_kalibr_message(data))
         if fmt == ROS:
-            return _from_ros(data, camera_type)
+            return from_ros_yaml(data, camera_type)
         if fmt == ROS_MSG:
-            return _from_ros_message(data, camera_type)
+            return from_ros_message(data, camera_type)
         return _from_opencv(data, camera_type)
     except ConfigError as exc:
         msg = str(exc)
@@ -233,133 +255,12 @@ def _kalibr_message(data: dict[str, Any]) -> str:
     )
 
 
-# ---- value checks that name the key ---------------------------------------------------------
-
-
-def _number(value: Any, key: str) -> float:
-    # PyYAML (YAML 1.1) reads "1e-05" as a string; ROS and OpenCV both write such numbers
-    if isinstance(value, bool):
-        raise ConfigError(f"{key}: expected a number, got {value!r}")
-    if isinstance(value, int | float):
-        v = float(value)
-    elif isinstance(value, str):
-        try:
-            v = float(value)
-        except ValueError:
-            raise ConfigError(f"{key}: expected a number, got {value!r}") from None
-    else:
-        raise ConfigError(f"{key}: expected a number, got {type(value).__name__}")
-    if not math.isfinite(v):
-        raise ConfigError(f"{key}: expected a finite number, got {value!r}")
-    return v
-
-
-def _numbers(value: Any, key: str) -> list[float]:
-    if not isinstance(value, list):
-        raise ConfigError(f"{key}: expected a list of numbers, got {type(value).__name__}")
-    return [_number(v, f"{key}[{i}]") for i, v in enumerate(value)]
-
-
-def _int(value: Any, key: str) -> int:
-    v = _number(value, key)
-    if v != int(v) or v <= 0:
-        raise ConfigError(f"{key}: expected a positive whole number, got {value!r}")
-    return int(v)
-
-
-def _required(data: dict[str, Any], key: str) -> Any:
-    if key not in data or data[key] is None:
-        raise ConfigError(f"missing key {key!r}")
-    return data[key]
-
-
-def _matrix(value: Any, key: str, sizes: tuple[int, ...] | None = None) -> list[float]:
-    """The numbers of a ``{rows, cols, data}`` matrix (ROS or OpenCV) or of a plain list."""
-    if isinstance(value, dict):
-        if "data" not in value:
-            raise ConfigError(f"{key}: missing key 'data' (expected rows, cols, data)")
-        nums = _numbers(value["data"], f"{key}.data")
-        if "rows" in value or "cols" in value:
-            rows = _int(value.get("rows"), f"{key}.rows")
-            cols = _int(value.get("cols"), f"{key}.cols")
-            if rows * cols != len(nums):
-                raise ConfigError(
-                    f"{key}: rows x cols is {rows}x{cols} = {rows * cols} but data has "
-                    f"{len(nums)} numbers"
-                )
-    elif isinstance(value, list):
-        nums = _numbers(sum(value, []) if value and isinstance(value[0], list) else value, key)
-    else:
-        raise ConfigError(f"{key}: expected a matrix (rows, cols, data), got {value!r}")
-    if sizes is not None and len(nums) not in sizes:
-        want = " or ".join(str(s) for s in sizes)
-        raise ConfigError(f"{key}: expected {want} numbers, got {len(nums)}")
-    return nums
-
-
-def _camera(
-    k: list[float], d: list[float], size: tuple[int, int], key_k: str, camera_type: type[Camera]
-) -> Camera:
-    try:
-        return camera_type(np.reshape(k, (3, 3)), np.asarray(d), size)
-    except ConfigError as exc:
-        raise ConfigError(str(exc).replace("camera_matrix", key_k, 1)) from None
-
-
-# ---- ROS -------------------------------------------------------------------------------------
-
-
-def _ros_distortion(model: Any, d: list[float], key: str) -> list[float]:
-    if not isinstance(model, str):
-        raise ConfigError(f"distortion_model: expected a string, got {model!r}")
-    if model in ("equidistant", "fisheye", "kannala_brandt"):
-        raise ConfigError(
-            f"distortion_model {model!r} (fisheye) is not supported: cableref's pose sensor "
-            "uses OpenCV's pinhole model (plumb_bob or rational_polynomial); calibrate the "
-            "camera with cableref calibrate"
-        )
-    if model not in ROS_MODELS:
-        raise ConfigError(
-            f"distortion_model {model!r} is not supported; expected one of " + ", ".join(ROS_MODELS)
-        )
-    n = ROS_MODELS[model]
-    if model == "plumb_bob" and len(d) == 4:
-        d = [*d, 0.0]  # an older writer's k1, k2, p1, p2 without k3
-    if len(d) == 0:
-        d = [0.0] * n
-    if len(d) != n:
-        raise ConfigError(f"{key}: {model} has {n} coefficients, got {len(d)}")
-    return d
-
-
-def _from_ros(data: dict[str, Any], camera_type: type[Camera]) -> Camera:
-    w = _int(_required(data, "image_width"), "image_width")
-    h = _int(_required(data, "image_height"), "image_height")
-    k = _matrix(_required(data, "camera_matrix"), "camera_matrix", (9,))
-    dv = data.get("distortion_coefficients")
-    d = _matrix(dv, "distortion_coefficients") if dv is not None else []
-    model = data.get("distortion_model", "plumb_bob")
-    d = _ros_distortion(model, d, "distortion_coefficients")
-    return _camera(k, d, (w, h), "camera_matrix", camera_type)
-
-
-def _from_ros_message(data: dict[str, Any], camera_type: type[Camera]) -> Camera:
-    kk = "K" if "K" in data else "k"
-    dk = "D" if "D" in data else "d"
-    w = _int(_required(data, "width"), "width")
-    h = _int(_required(data, "height"), "height")
-    k = _matrix(data[kk], kk, (9,))
-    d = _matrix(data[dk], dk) if data.get(dk) is not None else []
-    d = _ros_distortion(data.get("distortion_model", "plumb_bob"), d, dk)
-    return _camera(k, d, (w, h), kk, camera_type)
-
-
 # ---- OpenCV ----------------------------------------------------------------------------------
 
 
 def _from_opencv(data: dict[str, Any], camera_type: type[Camera]) -> Camera:
     kk = next(n for n in ("camera_matrix", "cameraMatrix", "Camera_Matrix") if n in data)
-    k = _matrix(data[kk], kk, (9,))
+    k = matrix(data[kk], kk, (9,))
     dk = next(
         (n for n in ("distortion_coefficients", "dist_coeffs", "distCoeffs", "D") if n in data),
         None,
@@ -370,25 +271,25 @@ def _from_opencv(data: dict[str, Any], camera_type: type[Camera]) -> Camera:
             "fisheye_model: 1 (OpenCV's fisheye model) is not supported: cableref's pose sensor "
             "uses OpenCV's pinhole model; calibrate the camera with cableref calibrate"
         )
-    d = _matrix(data[dk], dk, (4, 5, 8, 12, 14)) if dk is not None else []
+    d = matrix(data[dk], dk, (4, 5, 8, 12, 14)) if dk is not None else []
     if "image_width" in data or "image_height" in data:
         size = (
-            _int(_required(data, "image_width"), "image_width"),
-            _int(_required(data, "image_height"), "image_height"),
+            whole(required(data, "image_width"), "image_width"),
+            whole(required(data, "image_height"), "image_height"),
         )
     elif "image_size" in data or "imageSize" in data:
         sk = "image_size" if "image_size" in data else "imageSize"
-        vals = _matrix(data[sk], sk, (2,))
-        size = (_int(vals[0], f"{sk}[0]"), _int(vals[1], f"{sk}[1]"))
+        vals = matrix(data[sk], sk, (2,))
+        size = (whole(vals[0], f"{sk}[0]"), whole(vals[1], f"{sk}[1]"))
     else:
         raise ConfigError("missing key 'image_width' and 'image_height' (or 'image_size')")
-    cam = _camera(k, d, size, kk, camera_type)
+    cam = build_camera(k, d, size, kk, camera_type)
     rms = data.get("avg_reprojection_error")
     if rms is not None:
-        cam.rms_px = _number(rms, "avg_reprojection_error")
+        cam.rms_px = number(rms, "avg_reprojection_error")
     pv = data.get("per_view_reprojection_errors")
     if pv is not None:
-        cam.per_view_rms_px = _matrix(pv, "per_view_reprojection_errors")
+        cam.per_view_rms_px = matrix(pv, "per_view_reprojection_errors")
     cam.pattern = _opencv_pattern(data)
     return cam
 
@@ -415,93 +316,68 @@ def _opencv_pattern(data: dict[str, Any]) -> str | None:
     bw, bh, sq = data.get("board_width"), data.get("board_height"), data.get("square_size")
     if bw is None or bh is None or sq is None:
         return None
-    cols, rows = _int(bw, "board_width"), _int(bh, "board_height")
-    mm = square_mm(_number(sq, "square_size"))
+    cols, rows = whole(bw, "board_width"), whole(bh, "board_height")
+    mm = square_mm(number(sq, "square_size"))
     if mm is None:
         return None
     # 25.000000372529 mm is the float32 0.025 that calibration.cpp stores: round off the noise
     return f"chessboard:{cols}x{rows}:{float(f'{mm:.6g}'):g}"
 
 
-# ---- writing ROS -----------------------------------------------------------------------------
+#: What :func:`write_camera_file` writes, by suffix.
+WRITTEN = {".toml": "camera.toml", "": "camera.toml", ".yaml": ROS, ".yml": ROS, ".ini": ROS_INI}
 
 
-def _yaml_float(v: float) -> str:
-    """repr (exact round trip) in a form YAML 1.1 readers (PyYAML) take as a float, not a
-    string: they need a dot in the mantissa ("1.0e-05", not "1e-05")."""
-    text = repr(float(v))
-    if not math.isfinite(v):
-        raise ConfigError(f"cannot write a non-finite number ({v}) to a ROS camera file")
-    mantissa, e, exp = text.partition("e")
-    if "." not in mantissa:
-        mantissa += ".0"
-    return mantissa + e + exp
-
-
-def _ros_matrix(key: str, rows: int, cols: int, values: Any) -> str:
-    data = ", ".join(_yaml_float(v) for v in np.asarray(values, dtype=np.float64).reshape(-1))
-    return f"{key}:\n  rows: {rows}\n  cols: {cols}\n  data: [{data}]\n"
-
-
-def ros_yaml_text(camera: Camera, camera_name: str = "camera") -> str:
-    """The camera as ROS ``camera_info`` YAML, laid out as ``camera_calibration`` writes it.
-
-    The projection matrix is OpenCV's optimal new camera matrix at alpha 0, as
-    ``camera_calibration`` computes it for a monocular camera. Models with 12 or 14 coefficients
-    (thin prism, tilted sensor) have no ROS name and are refused.
-    """
-    import cv2
-
-    d = np.asarray(camera.dist_coeffs, dtype=np.float64).reshape(-1)
-    if d.size == 4:
-        d = np.r_[d, 0.0]
-    if d.size == 5:
-        model = "plumb_bob"
-    elif d.size == 8:
-        model = "rational_polynomial"
-    else:
-        raise ConfigError(
-            f"dist_coeffs: ROS camera_info has no model with {d.size} coefficients (plumb_bob "
-            "has 5, rational_polynomial 8); write camera.toml instead"
-        )
-    if not re.fullmatch(r"[A-Za-z0-9_./-]+", camera_name):
-        raise ConfigError(f"camera_name: {camera_name!r} is not a plain name")
-    w, h = camera.image_size
-    try:
-        p3, _ = cv2.getOptimalNewCameraMatrix(camera.camera_matrix, d, (w, h), 0.0)
-    except cv2.error as exc:
-        raise ConfigError(f"camera: cannot compute the projection matrix ({exc.err})") from None
-    proj = np.zeros((3, 4))
-    proj[:, :3] = p3
-    note = ""
-    if camera.rms_px is not None:
-        note += f"# cableref calibration: RMS {camera.rms_px:.4f} px"
-        note += f" over {len(camera.per_view_rms_px)} views" if camera.per_view_rms_px else ""
-        note += f", pattern {camera.pattern}\n" if camera.pattern else "\n"
-    return (
-        note
-        + f"image_width: {w}\nimage_height: {h}\ncamera_name: {camera_name}\n"
-        + _ros_matrix("camera_matrix", 3, 3, camera.camera_matrix)
-        + f"distortion_model: {model}\n"
-        + _ros_matrix("distortion_coefficients", 1, d.size, d)
-        + _ros_matrix("rectification_matrix", 3, 3, np.eye(3))
-        + _ros_matrix("projection_matrix", 3, 4, proj)
-    )
-
-
-def write_camera_file(camera: Camera, path: str | Path) -> str:
-    """Write ``camera.toml`` or, for ``.yaml`` / ``.yml``, ROS camera_info; returns the format."""
+def check_camera_output(path: str | Path, camera_name: str = "camera") -> str:
+    """The format :func:`write_camera_file` writes to ``path``, or a ConfigError naming what is
+    wrong (the suffix, the folder, the camera name): checked before a calibration, not after."""
     p = Path(path)
-    if p.suffix.lower() in (".yaml", ".yml"):
-        directory = p.parent if str(p.parent) else Path(".")
-        if not directory.is_dir():
-            raise ConfigError(f"{p}: folder {directory} does not exist")
-        atomic_write_text(p, ros_yaml_text(camera))
-        return ROS
-    if p.suffix.lower() not in (".toml", ""):
-        raise ConfigError(
-            f"{p}: unknown camera file type {p.suffix!r}; write .toml (cableref) or .yaml "
-            "(ROS camera_info)"
+    fmt = WRITTEN.get(p.suffix.lower())
+    if fmt is None:
+        read = (
+            " (cableref reads it, but does not write it)"
+            if p.suffix.lower() in (".xml", ".json", ".txt", ".gz")
+            else ""
         )
-    camera.to_toml(p)
-    return "camera.toml"
+        raise ConfigError(
+            f"{p}: cableref does not write {p.suffix!r} camera files{read}; write .toml "
+            "(cableref), .yaml (ROS camera_info) or .ini (ROS's INI format)"
+        )
+    directory = p.parent if str(p.parent) else Path(".")
+    if not directory.is_dir():
+        raise ConfigError(f"{p}: folder {directory} does not exist")
+    if fmt != "camera.toml":
+        check_camera_name(camera_name)
+    return fmt
+
+
+def write_camera_file(camera: Camera, path: str | Path, camera_name: str = "camera") -> str:
+    """Write ``camera.toml``, ROS camera_info YAML (``.yaml``, ``.yml``) or ROS INI (``.ini``)
+    by the suffix of ``path``, the ROS ones under ``camera_name``; returns the format."""
+    p = Path(path)
+    fmt = check_camera_output(p, camera_name)
+    if fmt == ROS:
+        atomic_write_text(p, ros_yaml_text(camera, camera_name))
+    elif fmt == ROS_INI:
+        atomic_write_text(p, ros_ini_text(camera, camera_name))
+    else:
+        camera.to_toml(p)
+    return fmt
+
+
+__all__ = [
+    "KALIBR",
+    "OPENCV",
+    "ROS",
+    "ROS_INI",
+    "ROS_MODELS",
+    "ROS_MSG",
+    "camera_from_dict",
+    "check_camera_output",
+    "detect_format",
+    "read_camera_file",
+    "ros_ini_text",
+    "ros_yaml_text",
+    "square_mm",
+    "write_camera_file",
+]
