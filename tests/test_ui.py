@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import json
+import os
 import queue
 import re
 import signal
@@ -231,9 +233,12 @@ def test_another_address_needs_the_token_and_refuses_without_it() -> None:
         assert f"?token={srv.token}" in srv.url
         base = f"http://127.0.0.1:{srv.port}/"
         halt_headers = {"X-Cableref-Halt": "1"}
-        for path in ("", "api/state", "events", "stream.mjpg", "snapshot.jpg", "static/live.js"):
+        for path in ("", "api/state", "events", "stream.mjpg", "snapshot.jpg"):
             r = httpx.get(base + path, timeout=10.0)
             assert r.status_code == 401, path
+        # the package's own files hold nothing of the run: the page loads them by plain URLs
+        for path in ("static/live.js", "static/live.css", "static/favicon.svg", "favicon.ico"):
+            assert httpx.get(base + path, timeout=10.0).status_code == 200, path
         wrong = httpx.get(base + "api/state?token=not-the-token", timeout=10.0)
         assert wrong.status_code == 401
         r = httpx.post(base + "api/halt", headers=halt_headers, timeout=10.0)
@@ -404,5 +409,114 @@ def test_the_view_follows_the_log_and_nothing_moves_after_its_halt(tmp_path: Pat
         assert len(st["phases"]) == 2 and st["moves"] == 2
         assert st["halt_requested"] and "pressed in a test" in st["message"]
         assert st["error"]["p"] == st["rows"][-1]["p"]
+    finally:
+        view.close()
+
+
+def _thread_cpu_s() -> dict[str, float]:
+    """CPU seconds each thread of this process has used (Linux's /proc), by thread name."""
+    tick = os.sysconf("SC_CLK_TCK")
+    out: dict[str, float] = {}
+    for th in threading.enumerate():
+        try:
+            fields = Path(f"/proc/self/task/{th.native_id}/stat").read_text().rsplit(")", 1)[1]
+        except OSError:
+            continue
+        utime, stime = fields.split()[11:13]
+        out[th.name] = (int(utime) + int(stime)) / tick
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads threads' CPU in /proc")
+def test_fifty_viewers_leave_the_measurements_frame_rate_alone(tmp_path: Path) -> None:
+    """issue 25: 50 viewers (25 pages, 25 camera streams; the bounds refuse 30 of them) during
+    real-time measurement windows. The frame rate with them stays within 20 % of the rate
+    without them, measured in alternating 1 s windows: the viewers cost this process about 5 %
+    of a core (drawing at 8 fps, streams woken only by changes), far below the 25-45 % drop
+    issue 25 measured, while the shared 2-core machine alone moves a window's count by more
+    than 20 % (7 to 26 frames seen here). The threads serving them use under 15 % of a core."""
+    from cableref.procedure.log import RunLog
+    from cableref.procedure.measure import measure_window
+    from cableref.ui.server import MAX_EVENT_CLIENTS, MAX_STREAM_CLIENTS
+
+    cfg = fast_cfg(HOMING, window_s=1.0)
+    target = record(open_cell(cfg, fast=True))
+    rt = open_cell(cfg, fast=False)  # the wall clock: the camera renders at its frame rate
+    view = LiveView()
+    watched = view.attach(rt, target, RunLog(tmp_path / "log.jsonl"))
+
+    def frames() -> int:
+        n = [0]
+        measure_window(watched.source, watched.sensor, watched.clock, window_s=1.0, min_frames=1,
+                       mounting=cfg.mounting, on_frame=lambda k: n.__setitem__(0, k))  # fmt: skip
+        return n[0]
+
+    with LiveServer(view, port=0, linger_s=0.0) as srv:
+        srv.start()
+        viewers = subprocess.Popen(
+            [sys.executable, str(Path(__file__).parent / "_viewers.py"), "127.0.0.1",
+             str(srv.port), "25", "25"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        assert viewers.stdin is not None and viewers.stdout is not None
+
+        def say(cmd: str) -> dict[str, int]:
+            viewers.stdin.write(cmd + "\n")  # type: ignore[union-attr]
+            viewers.stdin.flush()  # type: ignore[union-attr]
+            return dict(json.loads(viewers.stdout.readline()))  # type: ignore[union-attr]
+
+        alone: list[int] = []
+        watched_by_50: list[int] = []
+        serving_cpu = 0.0
+        try:
+            frames()  # the first window warms up (tracking starts)
+            for _ in range(3):
+                alone.append(frames())
+                opened = say("open")
+                assert opened == {
+                    "accepted": MAX_EVENT_CLIENTS + MAX_STREAM_CLIENTS,
+                    "refused": 50 - MAX_EVENT_CLIENTS - MAX_STREAM_CLIENTS,
+                }
+                before = _thread_cpu_s()
+                watched_by_50.append(frames())
+                after = _thread_cpu_s()
+                serving_cpu += sum(
+                    after[k] - before.get(k, 0.0) for k in ("cableref-ui", "cableref-ui-http")
+                )
+                assert say("close")["bytes"] > 0  # they were sent images and states
+        finally:
+            viewers.stdin.close()
+            viewers.wait(timeout=30)
+    print("frames per 1 s window alone", alone, "with 50 viewers", watched_by_50,
+          f"serving threads' CPU {serving_cpu / 3:.3f} s per window")  # fmt: skip
+    assert np.mean(watched_by_50) >= 0.8 * np.mean(alone), (alone, watched_by_50)
+    assert serving_cpu / 3 < 0.15, serving_cpu  # per 1 s window
+
+
+def test_the_state_says_the_detection_of_the_last_measured_frame_watched_or_not() -> None:
+    """issue 28: at the first measurement the state said "not found" while the image showed the
+    corners (the frame and its detection were read apart, from two threads). They are one
+    object now; the state follows it whether a browser watches or not, and the image served
+    says which frame it shows and whether that frame's detection is drawn on it."""
+    from cableref.camera.base import Frame
+
+    view = LiveView(fps=50.0)
+    frames = [Frame.from_gray(np.full((72, 128), 90, np.uint8), seq, float(seq)) for seq in (1, 2)]
+    view._on_frame(frames[0])
+    view._on_measure(None)  # the pattern not found in frame 1
+    view._report_detection()
+    assert view.snapshot()[1]["pattern_found"] is False
+    view._on_frame(frames[1])  # frame 2 taken, not measured yet: frame 1 is still what is drawn
+    assert view._frame_to_draw() == (frames[0], None)
+    view.start()
+    try:
+        view.viewer(+1)
+        deadline = time.monotonic() + 10
+        while view.image()[1] is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        jpeg, drawn = view.image()
+        assert jpeg[:2] == b"\xff\xd8" and drawn == (1, False)
+        assert view.snapshot()[1]["image_seq"] >= 1  # the page's placeholder goes
     finally:
         view.close()

@@ -1,7 +1,10 @@
 """The live view in a real browser: headless Chromium (Debian's ``chromium`` and
 ``chromium-driver``, driven by Selenium) watches ``cableref demo homing --real-time --ui`` run
 through the real command line, sees the iteration table fill and the plot update, takes a
-screenshot, presses HALT and sees the run end as ``halted`` with exit code 4."""
+screenshot, presses HALT and sees the run end as ``halted`` with exit code 4; and watches
+``cableref demo facade --real-time --ui`` from its first second: placeholders while it waits, the
+state's text against the image's detection at the first measurement, the layout at 1024 x 768
+and 1440 x 900 (text clear of other text, everything on screen), the favicon."""
 
 from __future__ import annotations
 
@@ -14,6 +17,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -121,8 +125,8 @@ def test_the_page_follows_the_run_and_halt_ends_it(browser: Any, tmp_path: Path)
             pytest.fail(f"the page did not connect ({conn!r}); stderr:\n" + "".join(stderr))
 
         # the table fills and the plots follow it, iteration by iteration
-        def rows(d: Any) -> int:
-            return len(d.find_elements(By.CSS_SELECTOR, "#iters tbody tr"))
+        def rows(d: Any) -> int:  # the rows of iterations (not the "none yet" placeholder)
+            return len(d.find_elements(By.CSS_SELECTOR, "#iters tbody td:first-child:not(.wait)"))
 
         def plotted(d: Any) -> int:
             return int(
@@ -176,3 +180,151 @@ def test_the_page_follows_the_run_and_halt_ends_it(browser: Any, tmp_path: Path)
     end = [r for r in records if r["event"] == "end"]
     assert len(end) == 1 and end[0]["status"] == "halted"
     assert "HALT" in end[0]["message"]
+
+
+# One script, run in the page: where things are and whether text runs into text.
+_LAYOUT_JS = """
+const r = (e) => e.getBoundingClientRect();
+const overlap = (a, b) => a.left < b.right - 0.5 && b.left < a.right - 0.5
+  && a.top < b.bottom - 0.5 && b.top < a.bottom - 0.5;
+const $ = (id) => document.getElementById(id);
+const legend = [...document.querySelectorAll('.legend > span')].map(r);
+const row = document.querySelector('#iters tbody tr');
+return {
+  vw: innerWidth, vh: innerHeight, scrollW: document.documentElement.scrollWidth,
+  tableCut: [...document.querySelectorAll('.iterations, .status')].some(
+    (e) => e.scrollWidth > e.clientWidth + 1),
+  img: r($('live')).width, imgBottom: r($('live')).bottom,
+  plotAngBottom: r($('plot-ang')).bottom, rowBottom: row ? r(row).bottom : 1e9,
+  foundBelowLegend: legend.every((l) => r($('found')).top >= l.bottom - 0.5),
+  ratioOverBar: ['p', 'a'].some((k) => overlap(r($(k + 'ratio')), r($(k + 'bar').parentElement))),
+  plots: ['plot-pos', 'plot-ang'].map((id) => {
+    const bb = (sel) => [...$(id).querySelectorAll(sel)].map(r);
+    const xt = bb('text.xtick'), title = bb('text.xtitle'), yt = bb('text.ytick');
+    let crowded = 0;
+    for (let i = 0; i < yt.length; i++)
+      for (let j = i + 1; j < yt.length; j++) if (overlap(yt[i], yt[j])) crowded++;
+    return { titleOnTick: title.some((t) => xt.some((x) => overlap(t, x))), crowded,
+      yticks: yt.length, xticks: xt.length, waiting: $(id).dataset.waiting === '1' };
+  }),
+};
+"""
+
+# The image as the browser shows it: its pixels of the detected corners' green (and the pattern
+# axes' y, drawn only with a detection too), read with the text beside it in one go.
+_DETECTION_JS = """
+const img = document.getElementById('live');
+if (!img.dataset.shown || !img.naturalWidth) return null;
+const c = document.createElement('canvas');
+c.width = img.naturalWidth; c.height = img.naturalHeight;
+const ctx = c.getContext('2d'); ctx.drawImage(img, 0, 0);
+const d = ctx.getImageData(0, 0, c.width, c.height).data;
+let green = 0;
+for (let i = 0; i < d.length; i += 4) if (d[i] < 90 && d[i + 1] > 150 && d[i + 2] < 90) green++;
+return [green, document.getElementById('found').textContent];
+"""
+
+
+def _viewport(driver: Any, w: int, h: int) -> None:
+    driver.execute_cdp_cmd(
+        "Emulation.setDeviceMetricsOverride",
+        {"width": w, "height": h, "deviceScaleFactor": 1, "mobile": False},
+    )
+
+
+def _green(jpeg: bytes) -> int:
+    import cv2
+    import numpy as np
+
+    img = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    b, g, r = (img[..., i].astype(int) for i in range(3))
+    return int(np.count_nonzero((r < 90) & (g > 150) & (b < 90)))
+
+
+def test_the_page_tells_the_truth_from_its_first_second(browser: Any, tmp_path: Path) -> None:
+    """issue 28: placeholders while waiting; at the first measurement the state, its text and
+    the image agree on the detection; the layout at 1024 x 768 and 1440 x 900."""
+    import httpx
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cableref", "demo", "facade", "--real-time", "--ui", "--seed", "1",
+         "--out", str(tmp_path / "run")],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "COLUMNS": "200"}, start_new_session=True,
+    )  # fmt: skip
+    lines: queue.Queue[str] = queue.Queue()
+    stderr: list[str] = []
+    threading.Thread(target=_lines, args=(proc.stderr, lines, stderr), daemon=True).start()
+    try:
+        url = None
+        while url is None:
+            try:
+                m = re.search(r"live view: (http://\S+)", lines.get(timeout=120))
+            except queue.Empty:
+                pytest.fail("no live view URL within 120 s:\n" + "".join(stderr))
+            url = m.group(1) if m else None
+        _viewport(browser, 1024, 768)
+        browser.get(url)
+        wait = WebDriverWait(browser, 180, poll_frequency=0.1,
+                             ignored_exceptions=(StaleElementReferenceException,))  # fmt: skip
+        wait.until(lambda d: d.execute_script("return document.body.dataset.version"))
+
+        # waiting: every panel says what it waits for (no black box, no blank plot)
+        st = httpx.get(url + "api/state", timeout=10).json()
+        if not st["rows"]:
+            shown = browser.execute_script(
+                "const w = document.getElementById('live-wait');"
+                "return [w.hidden, w.textContent, getComputedStyle(w).display,"
+                " [...document.querySelectorAll('svg.plot')].map(s => s.dataset.waiting"
+                " + ':' + s.textContent), document.querySelector('#iters td.wait')?.textContent]"
+            )
+            if not shown[0]:
+                assert "waiting for the camera" in shown[1] and shown[2] != "none"
+            assert all(s.startswith("1:") and "waiting" in s for s in shown[3]), shown[3]
+            assert "none yet" in shown[4]
+            browser.save_screenshot(str(tmp_path / "waiting-1024x768.png"))
+
+        # the first measurement window: the text never contradicts the image
+        samples = []
+        while True:
+            st = httpx.get(url + "api/state", timeout=10).json()
+            s = browser.execute_script(_DETECTION_JS)
+            if s is not None:
+                samples.append(s)
+            if st["rows"] and len(samples) >= 5:
+                break
+            assert proc.poll() is None, "".join(stderr)
+        for green, text in samples:
+            assert not (text and green > 30), (green, text)  # "not found" over drawn corners
+        # at the first measurement: found, said so, and drawn on the image served
+        assert st["pattern_found"] is True
+        snap = httpx.get(url + "snapshot.jpg", timeout=10)
+        assert snap.headers["X-Detection-Drawn"] == "1" and _green(snap.content) > 30
+        wait.until(lambda d: d.execute_script(_DETECTION_JS) is not None)
+        green, text = browser.execute_script(_DETECTION_JS)
+        assert green > 30 and text == ""
+        wait.until(lambda d: int(d.execute_script(
+            "return document.getElementById('plot-ang').dataset.n")) >= 1)  # fmt: skip
+
+        for w, h in ((1024, 768), (1440, 900)):
+            _viewport(browser, w, h)
+            time.sleep(0.3)
+            lay = browser.execute_script(_LAYOUT_JS)
+            browser.save_screenshot(str(tmp_path / f"live-{w}x{h}.png"))
+            assert lay["vw"] == w and lay["scrollW"] <= w, lay  # nothing off to the side
+            assert not lay["tableCut"], lay  # no table cut or scrolled inside its column
+            assert lay["img"] >= 0.5 * w, lay  # the image keeps half the width or more
+            assert lay["plotAngBottom"] <= h and lay["rowBottom"] <= h, lay  # on screen
+            assert lay["foundBelowLegend"] and not lay["ratioOverBar"], lay
+            for p in lay["plots"]:
+                assert not p["waiting"] and p["xticks"] >= 2 and p["yticks"] >= 3, p
+                assert not p["titleOnTick"] and p["crowded"] == 0, p
+        icons = browser.execute_script(
+            "return Promise.all(['favicon.ico', 'static/favicon.svg'].map("
+            "u => fetch(u).then(r => r.status + ' ' + r.headers.get('content-type'))))"
+        )
+        assert icons == ["200 image/svg+xml"] * 2, icons
+    finally:  # the run itself is not under test here: no need to wait for its report
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)

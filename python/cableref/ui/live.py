@@ -61,6 +61,19 @@ from cableref.vision.filters import procedure_pose
 
 #: The largest width of the image sent to the browser (px); larger frames are scaled down.
 MAX_WIDTH = 960
+#: A measured frame younger than this (s) is drawn with its detection rather than a newer frame
+#: not measured yet: during a window the image shows what the measurement saw (a frame behind).
+MEASURED_FRESH_S = 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class Measured:
+    """One frame the loop measured and its detection (None: the pattern was not found), made
+    and read as one object: the image and the state's text come from the same detection."""
+
+    frame: Frame
+    detection: PoseMeasurement | None
+    at: float  # time.monotonic() of the measurement
 
 
 class WatchedSource:
@@ -182,14 +195,14 @@ class LiveView:
         self._ghost: NDArray[np.float64] | None = None
         self._ghost_axes: NDArray[np.float64] | None = None
         self._frame: Frame | None = None
-        self._detection: PoseMeasurement | None = None
+        self._measured: Measured | None = None  # one reference, replaced whole (no torn reads)
+        self._reported: Measured | None = None  # the one the state's pattern_found says
         # the run's camera, when it can hand out its newest frame without taking it (a real
         # camera's reader thread): the view shows it while the loop reads none (during moves)
         self._peek: Callable[[], Frame | None] | None = None
-        self._measured_seq = -1  # the frame the last detection was made on
         self._jpeg = b""
         self._jpeg_seq = 0
-        self._drawn_frame_seq = -1
+        self._drawn: tuple[int, bool] | None = None  # the drawn frame's seq, with its detection
         self._viewers = 0  # open image streams
         self._state: dict[str, Any] = {
             "title": title,
@@ -208,11 +221,13 @@ class LiveView:
             "t_now": 0.0,
             "halt_requested": False,
             "pattern_found": None,
+            "image_seq": 0,
         }
         self._version = 0
         self._t0: float | None = None
         self._move_ends: float | None = None
         self.halts = 0  # how often halt() reached the controller (for tests and the log)
+        self._wakers: list[Callable[[str], None]] = []
 
     # ---- wiring --------------------------------------------------------------------------
 
@@ -285,6 +300,8 @@ class LiveView:
 
     def close(self) -> None:
         self._closed.set()
+        self._wake("state")
+        self._wake("image")
         if self._worker is not None:
             self._worker.join(timeout=5.0)
 
@@ -302,9 +319,9 @@ class LiveView:
         self._frame = frame
 
     def _on_measure(self, m: PoseMeasurement | None) -> None:
-        self._detection = m
         frame = self._frame
-        self._measured_seq = frame.seq if frame is not None else -1
+        if frame is not None:
+            self._measured = Measured(frame, m, time.monotonic())
 
     # ---- what the web server calls ----------------------------------------------------------
 
@@ -320,6 +337,12 @@ class LiveView:
     def jpeg(self) -> tuple[int, bytes]:
         with self._lock:
             return self._jpeg_seq, self._jpeg
+
+    def image(self) -> tuple[bytes, tuple[int, bool] | None]:
+        """The current image and, read with it, its camera frame's ``seq`` and whether that
+        frame's detection is drawn on it (None before the first image)."""
+        with self._lock:
+            return self._jpeg, self._drawn
 
     def viewer(self, delta: int) -> None:
         with self._lock:
@@ -348,8 +371,23 @@ class LiveView:
     # ---- the worker ---------------------------------------------------------------------------
 
     def _touch(self) -> None:
-        """Mark the state changed (call with the lock held)."""
+        """Mark the state changed (call with the lock held) and wake the streams."""
         self._version += 1
+        self._wake("state")
+
+    def on_change(self, wake: Callable[[str], None]) -> None:
+        """Call ``wake("state")`` or ``wake("image")`` (at once, from whichever thread makes the
+        change; it must not block) whenever the state or the image changes, and both when the
+        view closes: the web server's streams wait for it instead of polling (no wake-ups of
+        the process while nothing changes, an event stream not woken by images)."""
+        self._wakers.append(wake)
+
+    def _wake(self, what: str) -> None:
+        for wake in self._wakers:
+            try:
+                wake(what)
+            except Exception:  # noqa: BLE001 - a server gone (its loop closed): nothing to wake
+                pass
 
     def _work(self) -> None:
         period = 1.0 / self.fps if self.fps > 0 else 0.25
@@ -365,6 +403,7 @@ class LiveView:
             except Exception:  # noqa: BLE001 - the view must not die on one odd record
                 pass
             self._tick()
+            self._report_detection()
             now = time.monotonic()
             if now >= next_draw:
                 next_draw = now + period
@@ -453,6 +492,35 @@ class LiveView:
                     self._touch()
             self._move_ends = None
 
+    def _report_detection(self) -> None:
+        """The state's ``pattern_found``: the detection of the last measured frame, whether a
+        browser watches the image or not."""
+        measured = self._measured
+        if measured is None or measured is self._reported:
+            return
+        self._reported = measured
+        found = measured.detection is not None
+        with self._lock:
+            if self._state["pattern_found"] != found:
+                self._state["pattern_found"] = found
+                self._touch()
+
+    def _frame_to_draw(self) -> tuple[Frame | None, PoseMeasurement | None]:
+        """The frame to show and its detection: the last measured frame while the loop measures
+        (a frame not measured yet would show no corners though they are found), else the
+        newest frame there is (during a move, the camera's own newest) without one."""
+        measured = self._measured
+        if measured is not None and time.monotonic() - measured.at < MEASURED_FRESH_S:
+            return measured.frame, measured.detection
+        frame = self._frame
+        if self._peek is not None:
+            newest = self._peek()
+            if newest is not None and (frame is None or newest.seq > frame.seq):
+                frame = newest  # the loop reads no frame now (a move): the camera's newest
+        if measured is not None and frame is not None and frame.seq == measured.frame.seq:
+            return frame, measured.detection
+        return frame, None
+
     def _draw(self) -> None:
         with self._lock:
             viewers = self._viewers
@@ -460,36 +528,42 @@ class LiveView:
             return
         if self._own_source is not None:
             self._read_own()
-        frame = self._frame
-        if self._peek is not None:
-            newest = self._peek()
-            if newest is not None and (frame is None or newest.seq > frame.seq):
-                frame = newest  # the loop reads no frame now (a move): the camera's newest
-        if frame is None or frame.seq == self._drawn_frame_seq:
+        frame, det = self._frame_to_draw()
+        if frame is None or (self._drawn is not None and self._drawn[0] == frame.seq):
             return
-        # the detection belongs to the frame it was made on: not drawn over a newer one
-        det = self._detection if frame.seq == self._measured_seq else None
+        # The gray image the sensor measured (no second decode of the JPEG), scaled down first
+        # and drawn on at the size sent: little work in the loop's process.
+        img = frame.gray
+        h, w = img.shape[:2]
+        k = 1.0
+        if w > MAX_WIDTH:
+            k = MAX_WIDTH / w
+            size = (MAX_WIDTH, round(h * k))
+            img = np.asarray(cv2.resize(img, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
+        img = np.asarray(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
+
+        def scaled(p: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
+            return None if p is None else (np.asarray(p, dtype=np.float64) + 0.5) * k - 0.5
+
         ov = Overlay(
-            detected=det.image_points if det is not None else None,
-            axes=axes_points(self.camera, self.pattern, det.T_cw) if det is not None else None,
-            ghost=self._ghost,
-            ghost_axes=self._ghost_axes,
+            detected=scaled(det.image_points) if det is not None else None,
+            axes=scaled(axes_points(self.camera, self.pattern, det.T_cw))
+            if det is not None
+            else None,
+            ghost=scaled(self._ghost),
+            ghost_axes=scaled(self._ghost_axes),
             grid=(self.pattern.cols, self.pattern.rows) if self.pattern is not None else None,
         )
-        img = draw(frame.image, ov)
-        h, w = img.shape[:2]
-        if w > MAX_WIDTH:
-            size = (MAX_WIDTH, round(h * MAX_WIDTH / w))
-            img = np.asarray(cv2.resize(img, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
+        img = draw(img, ov)
         jpeg = encode_jpeg(np.ascontiguousarray(img), quality=80)
         with self._lock:
             self._jpeg = jpeg
             self._jpeg_seq += 1
-            self._drawn_frame_seq = frame.seq
-            found = det is not None
-            if frame.seq == self._measured_seq and self._state["pattern_found"] != found:
-                self._state["pattern_found"] = found
+            self._drawn = (frame.seq, det is not None)
+            if self._state["image_seq"] == 0:
+                self._state["image_seq"] = self._jpeg_seq  # the page's placeholder can go
                 self._touch()
+            self._wake("image")
 
     def _read_own(self) -> None:
         """watch(): take the newest frame and measure it against the target."""
@@ -506,8 +580,8 @@ class LiveView:
             m = self._own_sensor.measure(frame.gray)
         except Exception:  # noqa: BLE001
             m = None
-        self._detection = m
-        self._measured_seq = frame.seq
+        self._measured = Measured(frame, m, time.monotonic())
+        self._report_detection()
         if m is None or self.target is None or self.R_og is None:
             return
         c, R_gp = procedure_pose(m.T_cw, self.mounting)

@@ -2,12 +2,16 @@
 
 Endpoints (all of them behind the token when there is one):
 
-- ``/``: the page; ``/static/live.js`` and ``/static/live.css``: its script and style, served by
-  the package (no CDN: cells are often offline);
+- ``/``: the page; ``/static/live.js``, ``/static/live.css`` and ``/static/favicon.svg`` (also
+  ``/favicon.ico``): its script, style and icon, served by the package (no CDN: cells are often
+  offline). These files are the package's, the same for everyone and without any of the run's
+  data, so they need no token (a page opened with ``?token=`` loads them by plain URLs);
 - ``/events``: the state as server-sent events, one JSON object per change (a slow client gets
   the newest state, never a queue of old ones);
 - ``/api/state``: the state once, as JSON;
-- ``/stream.mjpg``: the annotated camera image, ``multipart/x-mixed-replace``; ``/snapshot.jpg``;
+- ``/stream.mjpg``: the annotated camera image, ``multipart/x-mixed-replace``; ``/snapshot.jpg``
+  (with ``X-Frame-Seq``, the camera frame it shows, and ``X-Detection-Drawn``: 1 when the
+  measurement of that frame found the pattern and its corners are drawn, 0 when not);
 - ``/api/halt`` (POST only): the HALT button; it needs the header ``X-Cableref-Halt: 1`` too (a
   custom header that no cross-site form can send).
 
@@ -48,7 +52,7 @@ from cableref.base.errors import CablerefError
 from cableref.ui.live import LiveView
 
 DEFAULT_HOST = "127.0.0.1"
-_POLL_S = 0.05  # how often a stream looks for a newer state or frame
+_WAIT_S = 1.0  # the longest a stream sleeps without a change (it looks whether the view closed)
 _HEARTBEAT_S = 5.0
 _BOUNDARY = "cablerefframe"
 #: The most server-sent-event clients (pages) and camera streams served at once: viewers must not
@@ -65,8 +69,15 @@ def _static(name: str) -> bytes:
     return resources.files("cableref.ui").joinpath("static", name).read_bytes()
 
 
+#: The package's own files, served without the token (they hold nothing of the run).
+PUBLIC_PATHS = frozenset(
+    {"/static/live.js", "/static/live.css", "/static/favicon.svg", "/favicon.ico"}
+)
+
+
 class TokenGuard:
-    """ASGI middleware: 401 for every request without the token (when there is one)."""
+    """ASGI middleware: 401 for every request without the token (when there is one), but for
+    the page's script, style and icon (:data:`PUBLIC_PATHS`)."""
 
     def __init__(self, app: ASGIApp, token: str | None) -> None:
         self.app = app
@@ -88,7 +99,12 @@ class TokenGuard:
         return any(hmac.compare_digest(g.encode(), want) for g in given)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] == "http" and self.token is not None and not self._carries(scope):
+        if (
+            scope["type"] == "http"
+            and self.token is not None
+            and scope.get("path") not in PUBLIC_PATHS
+            and not self._carries(scope)
+        ):
             resp = PlainTextResponse(
                 "401 Unauthorized: this live view needs its token (the ?token=... of the URL "
                 "it printed when it started)\n",
@@ -240,8 +256,40 @@ class _Endpoints:
         self.page = _static("index.html")
         self.script = _static("live.js")
         self.style = _static("live.css")
+        self.icon = _static("favicon.svg")
         self.event_slots = _Slots(MAX_EVENT_CLIENTS, "live pages (event streams)")
         self.stream_slots = _Slots(MAX_STREAM_CLIENTS, "camera streams")
+        # the next change of the state and of the image: set (and replaced) at each change
+        self._changed: dict[str, asyncio.Event] | None = None
+
+    def _change(self, what: str) -> asyncio.Event:
+        """The event of the next change of ``what`` ("state", "image"), on the server's loop;
+        the view wakes it from its threads (:meth:`LiveView.on_change`)."""
+        if self._changed is None:
+            loop = asyncio.get_running_loop()
+            self._changed = {"state": asyncio.Event(), "image": asyncio.Event()}
+
+            def wake(kind: str) -> None:  # from the view's threads
+                loop.call_soon_threadsafe(self._wake, kind)
+
+            self.view.on_change(wake)
+        return self._changed[what]
+
+    def _wake(self, what: str) -> None:
+        if self._changed is not None:
+            changed, self._changed[what] = self._changed[what], asyncio.Event()
+            changed.set()
+
+    async def _wait(self, what: str, timeout: float) -> None:
+        """Until ``what`` changes (or the view closes), at most ``timeout`` seconds: a stream
+        sleeps while nothing changes rather than polling (the measurement's CPU is not ours)."""
+        changed = self._change(what)
+        if self.view.closed:
+            return
+        try:
+            await asyncio.wait_for(changed.wait(), timeout)
+        except TimeoutError:
+            pass
 
     async def index(self, request: Request) -> Response:
         return Response(self.page, media_type="text/html; charset=utf-8", headers=_NO_CACHE)
@@ -251,6 +299,11 @@ class _Endpoints:
 
     async def css(self, request: Request) -> Response:
         return Response(self.style, media_type="text/css; charset=utf-8", headers=_NO_CACHE)
+
+    async def favicon(self, request: Request) -> Response:
+        return Response(
+            self.icon, media_type="image/svg+xml", headers={"Cache-Control": "max-age=86400"}
+        )
 
     async def state(self, request: Request) -> Response:
         version, st = self.view.snapshot()
@@ -274,7 +327,7 @@ class _Endpoints:
                 yield ": alive\n\n"
             if await request.is_disconnected():
                 return
-            await asyncio.sleep(_POLL_S)
+            await self._wait("state", min(_WAIT_S, _HEARTBEAT_S))
         version, st = view.snapshot()
         if version != sent:
             yield _sse(st, version)
@@ -299,7 +352,7 @@ class _Endpoints:
                 if seq != sent and jpeg:
                     sent = seq
                     yield _part(seq, jpeg)
-                await asyncio.sleep(_POLL_S)
+                await self._wait("image", _WAIT_S)
         finally:
             view.viewer(-1)
 
@@ -318,10 +371,15 @@ class _Endpoints:
         view.viewer(+1)
         try:
             for _ in range(40):  # a first frame may still be on its way
-                seq, jpeg = view.jpeg()
-                if jpeg:
-                    return Response(jpeg, media_type="image/jpeg", headers=_NO_CACHE)
-                await asyncio.sleep(_POLL_S)
+                jpeg, drawn = view.image()
+                if jpeg and drawn is not None:
+                    headers = {
+                        **_NO_CACHE,
+                        "X-Frame-Seq": str(drawn[0]),
+                        "X-Detection-Drawn": "1" if drawn[1] else "0",
+                    }
+                    return Response(jpeg, media_type="image/jpeg", headers=headers)
+                await asyncio.sleep(0.05)
         finally:
             view.viewer(-1)
         return PlainTextResponse("no frame yet\n", status_code=503)
@@ -345,6 +403,8 @@ def create_app(view: LiveView, token: str | None = None, *, host: str = DEFAULT_
             Route("/", e.index),
             Route("/static/live.js", e.js),
             Route("/static/live.css", e.css),
+            Route("/static/favicon.svg", e.favicon),
+            Route("/favicon.ico", e.favicon),
             Route("/api/state", e.state),
             Route("/events", e.events),
             Route("/stream.mjpg", e.stream),

@@ -23,7 +23,38 @@
   // Symmetric log scale, linear within the threshold (like the report's Fig. 8).
   function symlog(v, thr) { return Math.sign(v) * Math.log10(1 + Math.abs(v) / thr); }
 
+  // A plot without data says what is coming instead of a blank panel.
+  function waiting(svg, title, why) {
+    while (svg.firstChild) svg.removeChild(svg.firstChild);
+    el("text", { x: 52, y: 12 }, svg, title);
+    el("rect", { x: 52, y: 18, width: 446, height: 148, fill: "#f9fafb", stroke: "#d1d5db",
+      "stroke-dasharray": "4 3" }, svg);
+    el("text", { x: 275, y: 96, "text-anchor": "middle", class: "wait" }, svg, why);
+    svg.setAttribute("data-n", 0);
+    svg.setAttribute("data-waiting", "1");
+  }
+
+  // Tick labels of the value axis, at least MIN_GAP px apart: the thresholds first (the band
+  // that matters), then the decades outwards, then 0 where there is room (the zero line shows it).
+  const MIN_GAP = 14;
+  function yticks(thr, ylim, y) {
+    const wanted = [];
+    for (let k = 0; k <= 4; k++) {
+      for (const s of [1, -1]) {
+        const v = s * thr * Math.pow(10, k);
+        if (Math.abs(symlog(v, thr)) <= ylim) wanted.push(v);
+      }
+    }
+    wanted.push(0);
+    const placed = [];
+    for (const v of wanted) {
+      if (placed.every((p) => Math.abs(y(p) - y(v)) >= MIN_GAP)) placed.push(v);
+    }
+    return { lines: wanted.filter((v) => v !== 0), labels: placed };
+  }
+
   function plot(svg, title, unit, names, rows, key, thr, phases, tmax) {
+    svg.removeAttribute("data-waiting");
     while (svg.firstChild) svg.removeChild(svg.firstChild);
     const W = 560, H = 190, L = 52, R = 62, T = 18, B = 24;
     const pw = W - L - R, ph = H - T - B;
@@ -39,22 +70,23 @@
     el("rect", { x: L, y: y(thr), width: pw, height: y(-thr) - y(thr), fill: "#2ca02c",
       "fill-opacity": 0.13 }, svg);
     el("line", { x1: L, x2: L + pw, y1: y(0), y2: y(0), stroke: "#000" }, svg);
-    for (let k = 0; k <= 4; k++) {
-      for (const s of [1, -1]) {
-        const v = s * thr * Math.pow(10, k);
-        if (Math.abs(symlog(v, thr)) > ylim) continue;
-        el("line", { x1: L - 3, x2: L + pw, y1: y(v), y2: y(v),
-          stroke: k === 0 ? "#2ca02c" : "#ddd", "stroke-dasharray": k === 0 ? "4 3" : "" }, svg);
-        el("text", { x: L - 5, y: y(v) + 3, "text-anchor": "end" }, svg, String(+v.toPrecision(3)));
-      }
+    const ticks = yticks(thr, ylim, y);
+    for (const v of ticks.lines) {
+      const band = Math.abs(v) === thr;
+      el("line", { x1: L - 3, x2: L + pw, y1: y(v), y2: y(v),
+        stroke: band ? "#2ca02c" : "#ddd", "stroke-dasharray": band ? "4 3" : "" }, svg);
     }
-    el("text", { x: L - 5, y: y(0) + 3, "text-anchor": "end" }, svg, "0");
+    for (const v of ticks.labels) {
+      el("text", { x: L - 5, y: y(v) + 3, "text-anchor": "end", class: "ytick" }, svg,
+        String(+v.toPrecision(3)));
+    }
     el("rect", { x: L, y: T, width: pw, height: ph, fill: "none", stroke: "#999" }, svg);
     const step = tmax > 60 ? 10 : tmax > 20 ? 5 : tmax > 8 ? 2 : 1;
     for (let t = 0; t <= tmax + 1e-9; t += step) {
-      el("text", { x: x(t), y: H - 8, "text-anchor": "middle" }, svg, String(t));
+      el("text", { x: x(t), y: H - 8, "text-anchor": "middle", class: "xtick" }, svg, String(t));
     }
-    el("text", { x: L + pw, y: H - 8, "text-anchor": "end" }, svg, "t [s]");
+    // the axis title in the right margin, clear of the last tick
+    el("text", { x: L + pw + 12, y: H - 8, "text-anchor": "start", class: "xtitle" }, svg, "t [s]");
     for (let k = 0; k < 3; k++) {
       const pts = rows.map((r) => x(r.t_s).toFixed(1) + "," + y(r[key][k]).toFixed(1));
       if (pts.length) {
@@ -88,9 +120,11 @@
     if (st.target) {
       $("target").textContent = st.target.name + ": c = [" + st.target.c_mm.join(", ") + "] mm";
     }
-    if (st.pattern_found !== null) {
-      $("found").textContent = st.pattern_found ? "" : "pattern not found in the last frame";
-    }
+    $("found").textContent = st.pattern_found === false
+      ? "pattern not found in the last measured frame" : "";
+    document.body.dataset.version = st.version;
+    document.body.dataset.patternFound = String(st.pattern_found);
+    showImage(st);
     const e = st.error;
     if (e) {
       for (let k = 0; k < 3; k++) {
@@ -101,11 +135,18 @@
         const w = Math.min(100, (100 * Math.log10(1 + v)) / Math.log10(101));
         $(bar).style.width = w + "%";
         $(bar).className = v <= 1 ? "ok" : "";
-        $(ratio).textContent = v.toFixed(2) + " x";
+        $(ratio).textContent = (v >= 100 ? v.toFixed(0) : v.toFixed(2)) + " x";
       }
     }
     const tbody = $("iters").tBodies[0];
-    if (tbody.rows.length !== st.rows.length) {
+    if (!st.rows.length) {
+      while (tbody.firstChild) tbody.removeChild(tbody.firstChild);
+      const cell = tbody.insertRow().insertCell();
+      cell.colSpan = 10;
+      cell.className = "wait";
+      cell.textContent = st.mode === "view" ? "no run: iterations come with a referencing run"
+        : "none yet: each measurement adds a row";
+    } else if (tbody.querySelector("td.wait") || tbody.rows.length !== st.rows.length) {
       while (tbody.firstChild) tbody.removeChild(tbody.firstChild);
       for (const r of st.rows) {
         const tr = tbody.insertRow();
@@ -120,15 +161,38 @@
     for (const r of st.rows) tmax = Math.max(tmax, r.t_s);
     for (const p of st.phases) tmax = Math.max(tmax, p[1]);
     tmax = Math.max(tmax, 1);
-    if (thr) {
+    const titles = ["position error dc_O [mm]", "Euler angles of E^T [deg]"];
+    if (thr && st.rows.length) {
       plot($("plot-pos"), "position error dc_O", "mm", ["x", "y", "z"], st.rows, "dc_o_mm",
         thr.mm, st.phases, tmax);
       plot($("plot-ang"), "Euler angles of E^T", "deg", ["a", "b", "c"], st.rows,
         "euler_et_deg", thr.deg, st.phases, tmax);
+    } else {
+      const why = st.status !== null ? "the run ended before its first measurement"
+        : st.mode === "view" ? "no run: the plots fill during a referencing run"
+        : !thr ? "waiting for the run to start"
+        : "waiting for the first measurement (it ends the first window)";
+      waiting($("plot-pos"), titles[0], why);
+      waiting($("plot-ang"), titles[1], why);
     }
     const ended = st.status !== null || st.state === "halted";
     $("halt").disabled = ended || st.halt_requested;
   }
+
+  // The camera box says what it waits for until the first image is there (never a black box).
+  function showImage(st) {
+    const img = $("live");
+    const up = st && st.image_seq > 0 && img.naturalWidth > 0;
+    if (up) img.dataset.shown = "1";
+    $("live-wait").hidden = up;
+    if (!up && st) {
+      $("live-wait").textContent = st.status !== null ? "the run ended before its first image"
+        : st.state === "waiting" ? "waiting for the camera: its first image comes once the run "
+          + "has opened the cell and its target"
+        : "waiting for the camera's first image...";
+    }
+  }
+  setInterval(() => showImage(last), 250);
 
   function connect() {
     const es = new EventSource("events" + q);
