@@ -426,3 +426,35 @@ def test_cli_refuses_a_bad_camera_name_before_calibrating(tmp_path: Path) -> Non
     assert "is not a ROS camera name" in " ".join(r.stderr.split())
     assert "Traceback" not in r.stderr and "calibrated" not in r.stdout
     assert not out.exists()
+
+
+def test_camera_info_as_csv_of_rostopic_and_ros2_topic_echo(tmp_path: Path) -> None:
+    k = [645.4923095703125, 0.0, 653.0325927734375, 0.0, 644.4183349609375, 352.2890930175781,
+         0.0, 0.0, 1.0]  # fmt: skip
+    r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    pr = [*k[:3], 0.0, *k[3:6], 0.0, *k[6:], 0.0]
+    # rostopic echo -p: a header of field names, a row per message
+    head = ["%time", "field.header.seq", "field.header.stamp", "field.header.frame_id",
+            "field.height", "field.width", "field.distortion_model"]  # fmt: skip
+    head += [f"field.D{i}" for i in range(5)] + [f"field.K{i}" for i in range(9)]
+    head += [f"field.R{i}" for i in range(9)] + [f"field.P{i}" for i in range(12)]
+    head += ["field.binning_x", "field.binning_y", "field.roi.x_offset", "field.roi.y_offset",
+             "field.roi.height", "field.roi.width", "field.roi.do_rectify"]  # fmt: skip
+    row = ["1761121262603631592", "7", "1761121262603631592", "camera_color_optical_frame",
+           "720", "1280", "plumb_bob", *map(repr, D2 + k + r + pr), "0", "0", "0", "0", "0", "0",
+           "False"]  # fmt: skip
+    assert len(row) == len(head)
+    p = tmp_path / "info.csv"
+    p.write_text(",".join(head) + "\n" + ",".join(row) + "\n" + ",".join(row) + "\n")
+    one = Camera.from_file(p)
+    assert one.image_size == (1280, 720) and one.dist_coeffs.tolist() == D2 and one.fx == k[0]
+    # ros2 topic echo --csv: the values alone, in the message's order (sec, nanosec, ...)
+    ros2 = ["1761121262", "603631592", *row[3:]]
+    (tmp_path / "info.txt").write_text(",".join(ros2) + "\n")
+    two = Camera.from_file(tmp_path / "info.txt")
+    assert two.image_size == (1280, 720) and two.dist_coeffs.tolist() == D2 and two.cy == k[5]
+    other = ros2.copy()
+    other[6] = "0.5"
+    (tmp_path / "info.txt").write_text(",".join(ros2) + "\n" + ",".join(other) + "\n")
+    with pytest.raises(ConfigError, match="ROS CameraInfo CSV: 2 messages of different cameras"):
+        Camera.from_file(tmp_path / "info.txt")

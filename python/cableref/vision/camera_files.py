@@ -42,14 +42,17 @@ from cableref.base.errors import ConfigError
 from cableref.base.files import MAX_INPUT_BYTES, atomic_write_text, read_input_bytes
 from cableref.vision.camera_ros import (
     ROS,
+    ROS_CSV,
     ROS_INI,
     ROS_MODELS,
     ROS_MSG,
     check_camera_name,
+    from_ros_csv,
     from_ros_ini,
     from_ros_message,
     from_ros_yaml,
     is_message,
+    looks_csv,
     looks_ini,
     one_message,
     ros_ini_text,
@@ -113,6 +116,11 @@ def read_camera_file(path: str | Path, camera_type: type[Camera]) -> Camera:
         return camera_type._from_toml(p)
     if head.startswith(("<?xml", "<opencv_storage")) or suffix == "xml":
         return _camera_from_dict(p, _read_xml(p, text), OPENCV, camera_type)
+    if suffix == "csv" or looks_csv(text):  # rostopic echo -p, ros2 topic echo --csv
+        try:
+            return from_ros_csv(text, camera_type)
+        except ConfigError as exc:
+            raise ConfigError(f"{p}: {ROS_CSV}: {exc}") from None
     if suffix == "ini" or looks_ini(text):  # ROS's INI, camera_calibration's ost.txt
         try:
             return from_ros_ini(text, camera_type)[0]
@@ -336,7 +344,7 @@ def check_camera_output(path: str | Path, camera_name: str = "camera") -> str:
     if fmt is None:
         read = (
             " (cableref reads it, but does not write it)"
-            if p.suffix.lower() in (".xml", ".json", ".txt", ".gz")
+            if p.suffix.lower() in (".xml", ".json", ".txt", ".gz", ".csv")
             else ""
         )
         raise ConfigError(
@@ -369,6 +377,7 @@ __all__ = [
     "KALIBR",
     "OPENCV",
     "ROS",
+    "ROS_CSV",
     "ROS_INI",
     "ROS_MODELS",
     "ROS_MSG",

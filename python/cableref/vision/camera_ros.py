@@ -16,6 +16,9 @@
   ``D K R P``) or ``ros2 topic echo`` (``d k r p``, block or ``--flow-style`` lists) print it, each
   message followed by a ``---`` line; several messages in one dump must agree on the camera.
   A service request's ``camera_info:`` (``SetCameraInfo``) is read too.
+- **a CameraInfo message as CSV**: ``rostopic echo -p`` (a ``%time,field.header.seq,...`` header
+  naming ``field.width``, ``field.D0``..., ``field.K0``...) and ``ros2 topic echo --csv`` (no
+  header: the values in the message's order, 43 of them and the distortion coefficients).
 
 Written: YAML (:func:`ros_yaml_text`) and INI (:func:`ros_ini_text`), under a ``camera_name``
 that ROS's ``camera_info_manager`` accepts (letters, digits, ``_``): the driver loading the file
@@ -184,6 +187,77 @@ def one_message(docs: list[Any]) -> Any:
                 "(width, height, distortion or K differ); keep the one meant"
             )
     return docs[0]
+
+
+# ---- CSV: rostopic echo -p, ros2 topic echo --csv ------------------------------------------------
+
+ROS_CSV = "ROS CameraInfo CSV"
+#: The columns of ``ros2 topic echo --csv`` besides the distortion coefficients: the stamp (2),
+#: frame_id, height, width, distortion_model, then k r p (30), binning (2) and roi (5).
+_ROS2_FIXED = 43
+
+
+def looks_csv(text: str) -> bool:
+    """``rostopic echo -p`` (a ``%time,field.…`` header) or ``ros2 topic echo --csv`` (rows of
+    43 + len(d) values, no header) of a CameraInfo."""
+    first = next((s.strip() for s in text.splitlines() if s.strip()), "")
+    if first.startswith("%time,field."):
+        return True
+    cells = first.split(",")
+    return len(cells) >= _ROS2_FIXED and all(cells[i].isdigit() for i in (0, 1, 3, 4))
+
+
+def _csv_rows(text: str) -> list[list[str]]:
+    import csv
+    import io
+
+    return [row for row in csv.reader(io.StringIO(text)) if row]
+
+
+def from_ros_csv(text: str, camera_type: type[Camera]) -> Camera:
+    """The camera of a CSV dump; its rows (messages) must all describe the same camera."""
+    rows = _csv_rows(text)
+    if not rows:
+        raise ConfigError("empty")
+    # each message: width, height, distortion_model, D, K (as text)
+    messages: list[tuple[str, str, str, tuple[str, ...], tuple[str, ...]]] = []
+    if rows[0][0] == "%time":  # ROS 1: named columns
+        head = rows[0]
+
+        def cols(prefix: str) -> list[int]:
+            found = [(int(h[len(prefix) :]), i) for i, h in enumerate(head)
+                     if re.fullmatch(re.escape(prefix) + r"\d+", h)]  # fmt: skip
+            return [i for _, i in sorted(found)]
+
+        named = {}
+        for key in ("width", "height", "distortion_model"):
+            if f"field.{key}" not in head:
+                raise ConfigError(f"rostopic echo -p: no column field.{key}")
+            named[key] = head.index(f"field.{key}")
+        ik, idd = cols("field.K"), cols("field.D")
+        for n, row in enumerate(rows[1:], start=2):
+            if len(row) != len(head):
+                raise ConfigError(f"row {n}: {len(row)} values under {len(head)} columns")
+            w, h, model = (row[named[k]] for k in ("width", "height", "distortion_model"))
+            messages.append((w, h, model, tuple(row[i] for i in idd), tuple(row[i] for i in ik)))
+    else:  # ROS 2: positional
+        for n, row in enumerate(rows, start=1):
+            nd = len(row) - _ROS2_FIXED
+            if nd < 0:
+                raise ConfigError(f"row {n}: {len(row)} values, a CameraInfo has {_ROS2_FIXED}+")
+            messages.append((row[4], row[3], row[5], tuple(row[6 : 6 + nd]),
+                             tuple(row[6 + nd : 15 + nd])))  # fmt: skip
+    if not messages:
+        raise ConfigError("a header without any message")
+    if len(set(messages)) > 1:
+        raise ConfigError(f"{len(messages)} messages of different cameras; keep the one meant")
+    w, h, model, d_text, k_text = messages[0]
+    d = [number(v, f"D[{i}]") for i, v in enumerate(d_text)]
+    k = [number(v, f"K[{i}]") for i, v in enumerate(k_text)]
+    if len(k) != 9:
+        raise ConfigError(f"K: expected 9 numbers, got {len(k)}")
+    d = ros_distortion(model, d, "D")
+    return build_camera(k, d, (whole(w, "width"), whole(h, "height")), "K", camera_type)
 
 
 # ---- INI -----------------------------------------------------------------------------------------
