@@ -284,25 +284,29 @@ def test_the_page_tells_the_truth_from_its_first_second(browser: Any, tmp_path: 
             assert "none yet" in shown[4]
             browser.save_screenshot(str(tmp_path / "waiting-1024x768.png"))
 
-        # the first measurement window: the text never contradicts the image
-        samples = []
+        # the first measurement window: the page's text never contradicts its image, and the
+        # image served says the detection it shows (its corners drawn exactly when it says so)
+        shown: list[tuple[int, str]] = []  # (green pixels, the text under the image)
+        served: list[tuple[str, int]] = []  # (X-Detection-Drawn, green pixels)
         while True:
             st = httpx.get(url + "api/state", timeout=10).json()
             s = browser.execute_script(_DETECTION_JS)
             if s is not None:
-                samples.append(s)
-            if st["rows"] and len(samples) >= 5:
+                shown.append((int(s[0]), str(s[1])))
+            if st["state"] == "measuring" and st["image_seq"]:
+                snap = httpx.get(url + "snapshot.jpg", timeout=10)
+                served.append((snap.headers["X-Detection-Drawn"], _green(snap.content)))
+            if st["rows"] and len(shown) >= 5:
                 break
             assert proc.poll() is None, "".join(stderr)
-        for green, text in samples:
+        for green, text in shown:
             assert not (text and green > 30), (green, text)  # "not found" over drawn corners
-        # at the first measurement: found, said so, and drawn on the image served
+        assert any(green > 30 and not text for green, text in shown), shown  # found, shown
+        for drawn, green in served:
+            assert (drawn == "1") == (green > 30), served
+        assert any(drawn == "1" for drawn, _ in served), served
+        # at the first measurement: found, and the state says so
         assert st["pattern_found"] is True
-        snap = httpx.get(url + "snapshot.jpg", timeout=10)
-        assert snap.headers["X-Detection-Drawn"] == "1" and _green(snap.content) > 30
-        wait.until(lambda d: d.execute_script(_DETECTION_JS) is not None)
-        green, text = browser.execute_script(_DETECTION_JS)
-        assert green > 30 and text == ""
         wait.until(lambda d: int(d.execute_script(
             "return document.getElementById('plot-ang').dataset.n")) >= 1)  # fmt: skip
 
