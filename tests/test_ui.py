@@ -520,3 +520,20 @@ def test_the_state_says_the_detection_of_the_last_measured_frame_watched_or_not(
         assert view.snapshot()[1]["image_seq"] >= 1  # the page's placeholder goes
     finally:
         view.close()
+
+
+def test_a_stream_is_woken_by_a_change_not_by_a_poll() -> None:
+    """The event stream sleeps until the state changes (at most 1 s, to see the view closing):
+    a change reaches the page at once, not at the next poll."""
+    view = LiveView()
+    with LiveServer(view, port=0, linger_s=0.0) as srv, httpx.Client(timeout=10.0) as client:
+        srv.start()
+        with client.stream("GET", f"http://127.0.0.1:{srv.port}/events") as events:
+            lines = events.iter_lines()
+            assert '"state": "waiting"' in next(line for line in lines if line)
+            time.sleep(0.3)  # the stream is asleep now
+            t0 = time.monotonic()
+            view.halt("pressed in a test")  # no run: the view's own state says halted
+            line = next(line for line in lines if line.startswith("data:"))
+            assert '"state": "halted"' in line
+            assert time.monotonic() - t0 < 0.8  # the fallback wake-up is 1 s later

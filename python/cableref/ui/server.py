@@ -280,10 +280,10 @@ class _Endpoints:
             changed, self._changed[what] = self._changed[what], asyncio.Event()
             changed.set()
 
-    async def _wait(self, what: str, timeout: float) -> None:
-        """Until ``what`` changes (or the view closes), at most ``timeout`` seconds: a stream
+    async def _wait(self, changed: asyncio.Event, timeout: float) -> None:
+        """Until ``changed`` is set (taken from :meth:`_change` *before* the stream looked at
+        the view, so that no change falls between), at most ``timeout`` seconds: a stream
         sleeps while nothing changes rather than polling (the measurement's CPU is not ours)."""
-        changed = self._change(what)
         if self.view.closed:
             return
         try:
@@ -316,6 +316,7 @@ class _Endpoints:
         sent = -1
         last = time.monotonic()
         while not view.closed:
+            changed = self._change("state")
             version = view.version()
             if version != sent:
                 version, st = view.snapshot()
@@ -327,7 +328,7 @@ class _Endpoints:
                 yield ": alive\n\n"
             if await request.is_disconnected():
                 return
-            await self._wait("state", min(_WAIT_S, _HEARTBEAT_S))
+            await self._wait(changed, min(_WAIT_S, _HEARTBEAT_S))
         version, st = view.snapshot()
         if version != sent:
             yield _sse(st, version)
@@ -348,11 +349,12 @@ class _Endpoints:
         try:
             sent = 0
             while not view.closed:
+                changed = self._change("image")
                 seq, jpeg = view.jpeg()
                 if seq != sent and jpeg:
                     sent = seq
                     yield _part(seq, jpeg)
-                await self._wait("image", _WAIT_S)
+                await self._wait(changed, _WAIT_S)
         finally:
             view.viewer(-1)
 
