@@ -458,3 +458,28 @@ def test_camera_info_as_csv_of_rostopic_and_ros2_topic_echo(tmp_path: Path) -> N
     (tmp_path / "info.txt").write_text(",".join(ros2) + "\n" + ",".join(other) + "\n")
     with pytest.raises(ConfigError, match="ROS CameraInfo CSV: 2 messages of different cameras"):
         Camera.from_file(tmp_path / "info.txt")
+
+
+def test_ros_recordings_and_archives_are_refused_by_name(tmp_path: Path) -> None:
+    import io
+    import tarfile
+
+    bag = tmp_path / "run.bag"
+    bag.write_bytes(b"#ROSBAG V2.0\n" + bytes(range(256)) * 8)
+    with pytest.raises(ConfigError, match=r"run.bag: a ROS 1 bag, not a camera file; print its "
+                       r"CameraInfo with rostopic echo -b FILE"):  # fmt: skip
+        Camera.from_file(bag)
+    db3 = tmp_path / "run_0.db3"
+    db3.write_bytes(b"SQLite format 3\x00" + bytes(100))
+    with pytest.raises(ConfigError, match="a ROS 2 bag, not a camera file; .*ros2 bag play"):
+        Camera.from_file(db3)
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
+        data = (FILES / "ros_plumb_bob.yaml").read_bytes()
+        info = tarfile.TarInfo("ost.yaml")
+        info.size = len(data)
+        tar.addfile(info, io.BytesIO(data))
+    arch = tmp_path / "calibrationdata.gz"  # named neither .tar.gz nor .tgz: found by content
+    arch.write_bytes(buf.getvalue())
+    with pytest.raises(ConfigError, match=r"an archive \(camera_calibration's calibrationdata"):
+        Camera.from_file(arch)

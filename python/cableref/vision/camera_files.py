@@ -54,6 +54,7 @@ from cableref.vision.camera_ros import (
     is_message,
     looks_csv,
     looks_ini,
+    not_a_camera_file,
     one_message,
     ros_ini_text,
     ros_yaml_text,
@@ -96,6 +97,9 @@ def read_camera_file(path: str | Path, camera_type: type[Camera]) -> Camera:
     p = Path(path)
     if not p.exists():
         raise ConfigError(f"{p}: no such camera file")
+    what = not_a_camera_file(p.name, b"")
+    if what is not None:  # a bag is gigabytes: refused by its name before it is read
+        raise ConfigError(f"{p}: {what}")
     raw = read_input_bytes(p, "camera file")
     if raw[:2] == b"\x1f\x8b":  # OpenCV's FileStorage reads and writes ".yml.gz" and the like
         try:
@@ -104,6 +108,9 @@ def read_camera_file(path: str | Path, camera_type: type[Camera]) -> Camera:
                 raw = g.read(MAX_INPUT_BYTES + 1)
         except (OSError, EOFError) as exc:
             raise ConfigError(f"{p}: a broken gzip file ({exc})") from None
+    what = not_a_camera_file(p.name, raw[:512])
+    if what is not None:
+        raise ConfigError(f"{p}: {what}")
     if len(raw) > MAX_INPUT_BYTES:
         raise ConfigError(f"{p}: larger than {MAX_INPUT_BYTES // 1_000_000} MB: not a camera file")
     try:

@@ -26,7 +26,9 @@ warns "[NAME] does not match OTHER in file ..." unless it is the driver's camera
 
 Refused by name: the fisheye (``equidistant``) model, distortion models cableref's pinhole pose
 sensor does not have (with a word on RealSense's and an empty model), a stereo ``ost.txt`` (two
-cameras), a message printed without its arrays (``--no-arr``), messages of different cameras.
+cameras), a message printed without its arrays (``--no-arr``), messages of different cameras,
+and ROS's recordings and archives (a ROS 1 bag, a ROS 2 bag in SQLite or MCAP, camera_calibration's
+``calibrationdata.tar.gz``), each with the command that gets the camera file out of it.
 """
 
 from __future__ import annotations
@@ -64,6 +66,26 @@ def check_camera_name(name: str) -> str:
             "'does not match' when it loads the file)"
         )
     return name
+
+
+# ---- files that hold a camera but are not camera files ------------------------------------------
+
+_BAG_1 = "rostopic echo -b FILE -n 1 /CAMERA/camera_info > camera.yaml"
+_BAG_2 = "ros2 bag play FILE, then ros2 topic echo --once /CAMERA/camera_info > camera.yaml"
+_TAR = "tar -xzf FILE ost.yaml (ost.txt and left.yaml, right.yaml for a stereo pair)"
+
+
+def not_a_camera_file(name: str, head: bytes) -> str | None:
+    """What a ROS recording or archive is, and how to get its camera out, from its name or its
+    first bytes (a bag is refused before it is read: they are large); None for anything else."""
+    low = name.lower()
+    if low.endswith(".bag") or head.startswith(b"#ROSBAG V"):
+        return f"a ROS 1 bag, not a camera file; print its CameraInfo with {_BAG_1}"
+    if low.endswith((".db3", ".mcap")) or head.startswith((b"SQLite format 3\0", b"\x89MCAP")):
+        return f"a ROS 2 bag, not a camera file; print its CameraInfo with {_BAG_2}"
+    if low.endswith((".tar.gz", ".tgz", ".tar")) or head[257:262] == b"ustar":
+        return f"an archive (camera_calibration's calibrationdata.tar.gz?); extract it: {_TAR}"
+    return None
 
 
 # ---- the distortion model ------------------------------------------------------------------------
