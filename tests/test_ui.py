@@ -413,6 +413,9 @@ def test_the_view_follows_the_log_and_nothing_moves_after_its_halt(tmp_path: Pat
         view.close()
 
 
+PAIRS = 3  # windows without and with viewers, alternating
+
+
 def _thread_cpu_s() -> dict[str, float]:
     """CPU seconds each thread of this process has used (Linux's /proc), by thread name."""
     tick = os.sysconf("SC_CLK_TCK")
@@ -433,16 +436,18 @@ def test_fifty_viewers_leave_the_measurements_frame_rate_alone(tmp_path: Path) -
     """issue 25: 50 viewers (25 pages, 25 camera streams; the bounds refuse 30 of them) during
     real-time measurement windows. The frame rate with them stays within 20 % of the rate
     without them, measured in alternating 1 s windows: the viewers cost this process about 5 %
-    of a core (drawing at 8 fps, streams woken only by changes), far below the 25-45 % drop
-    issue 25 measured, while the shared 2-core machine alone moves a window's count by more
-    than 20 % (7 to 26 frames seen here). The threads serving them use under 15 % of a core."""
+    of a core (drawing at 8 fps, streams woken only by changes) and its threads run below the
+    loop's priority, so that on the shared 2-core machine the mean ratio came out 1.00-1.05
+    (pairs of windows of 10-16 frames at a load average of 20), while one window's count alone
+    moves by 20-30 % with the machine's load; the 25-45 % drop of issue 25 fails it. The
+    threads serving them use under 15 % of a core."""
     from cableref.procedure.log import RunLog
     from cableref.procedure.measure import measure_window
     from cableref.ui.server import MAX_EVENT_CLIENTS, MAX_STREAM_CLIENTS
 
-    cfg = fast_cfg(HOMING, window_s=1.0)
-    target = record(open_cell(cfg, fast=True))
+    cfg = fast_cfg(HOMING, window_s=1.0, min_frames=1)  # a loaded machine: few frames
     rt = open_cell(cfg, fast=False)  # the wall clock: the camera renders at its frame rate
+    target = record(rt)  # one window (the virtual clock would render more frames than that)
     view = LiveView()
     watched = view.attach(rt, target, RunLog(tmp_path / "log.jsonl"))
 
@@ -458,6 +463,7 @@ def test_fifty_viewers_leave_the_measurements_frame_rate_alone(tmp_path: Path) -
             [sys.executable, str(Path(__file__).parent / "_viewers.py"), "127.0.0.1",
              str(srv.port), "25", "25"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+            start_new_session=True,  # browsers are not in the run's session (scheduling group)
         )  # fmt: skip
         assert viewers.stdin is not None and viewers.stdout is not None
 
@@ -470,8 +476,7 @@ def test_fifty_viewers_leave_the_measurements_frame_rate_alone(tmp_path: Path) -
         watched_by_50: list[int] = []
         serving_cpu = 0.0
         try:
-            frames()  # the first window warms up (tracking starts)
-            for _ in range(3):
+            for _ in range(PAIRS):
                 alone.append(frames())
                 opened = say("open")
                 assert opened == {
@@ -489,9 +494,9 @@ def test_fifty_viewers_leave_the_measurements_frame_rate_alone(tmp_path: Path) -
             viewers.stdin.close()
             viewers.wait(timeout=30)
     print("frames per 1 s window alone", alone, "with 50 viewers", watched_by_50,
-          f"serving threads' CPU {serving_cpu / 3:.3f} s per window")  # fmt: skip
+          f"serving threads' CPU {serving_cpu / PAIRS:.3f} s per window")  # fmt: skip
     assert np.mean(watched_by_50) >= 0.8 * np.mean(alone), (alone, watched_by_50)
-    assert serving_cpu / 3 < 0.15, serving_cpu  # per 1 s window
+    assert serving_cpu / PAIRS < 0.15, serving_cpu  # per 1 s window
 
 
 def test_the_state_says_the_detection_of_the_last_measured_frame_watched_or_not() -> None:

@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import queue
+import sys
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -64,6 +66,23 @@ MAX_WIDTH = 960
 #: A measured frame younger than this (s) is drawn with its detection rather than a newer frame
 #: not measured yet: during a window the image shows what the measurement saw (a frame behind).
 MEASURED_FRESH_S = 0.5
+
+
+#: How much lower the view's threads run than the loop (Linux's nice): they take the CPU the
+#: measurement leaves, not the measurement's (a process shares one scheduling group).
+VIEW_NICE = 10
+
+
+def lower_thread_priority(by: int = VIEW_NICE) -> None:
+    """Lower the calling thread's priority by ``by`` (on Linux, where a thread has a nice value
+    of its own; elsewhere nothing). An unprivileged process may always lower it."""
+    if sys.platform != "linux":
+        return
+    try:
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + by))
+    except OSError:
+        pass  # a sandbox without setpriority: the view runs at the loop's priority
 
 
 @dataclasses.dataclass(frozen=True)
@@ -390,6 +409,7 @@ class LiveView:
                 pass
 
     def _work(self) -> None:
+        lower_thread_priority()
         period = 1.0 / self.fps if self.fps > 0 else 0.25
         next_draw = 0.0
         while not self._closed.is_set():
@@ -539,7 +559,7 @@ class LiveView:
         if w > MAX_WIDTH:
             k = MAX_WIDTH / w
             size = (MAX_WIDTH, round(h * k))
-            img = np.asarray(cv2.resize(img, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
+            img = np.asarray(cv2.resize(img, size, interpolation=cv2.INTER_LINEAR), dtype=np.uint8)
         img = np.asarray(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
 
         def scaled(p: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
@@ -593,4 +613,4 @@ class LiveView:
             self._touch()
 
 
-__all__ = ["LiveView", "WatchedSensor", "WatchedSource", "project"]
+__all__ = ["LiveView", "WatchedSensor", "WatchedSource", "lower_thread_priority", "project"]

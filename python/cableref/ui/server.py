@@ -49,7 +49,7 @@ from starlette.routing import Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from cableref.base.errors import CablerefError
-from cableref.ui.live import LiveView
+from cableref.ui.live import LiveView, lower_thread_priority
 
 DEFAULT_HOST = "127.0.0.1"
 _WAIT_S = 1.0  # the longest a stream sleeps without a change (it looks whether the view closed)
@@ -458,7 +458,12 @@ class LiveServer:
         server = uvicorn.Server(config)
         self._server = server
         self.view.start()
-        self._thread = threading.Thread(target=server.run, name="cableref-ui-http", daemon=True)
+
+        def serve() -> None:
+            lower_thread_priority()  # the pages take the CPU the measurement leaves
+            server.run()
+
+        self._thread = threading.Thread(target=serve, name="cableref-ui-http", daemon=True)
         self._thread.start()
         deadline = time.monotonic() + timeout_s
         while not server.started:
