@@ -11,7 +11,9 @@ detected corners, and the way from the one to the other is the way the platform 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -92,6 +94,28 @@ def _outline(pts: F64, grid: tuple[int, int] | None) -> list[F64]:
     return [g[0, :], g[-1, :], g[:, 0], g[:, -1]]
 
 
+@functools.lru_cache(maxsize=16)
+def _offsets(r: int, width: int) -> NDArray[np.int64]:
+    """The pixel offsets (dx, dy) of a disk of radius ``r`` (``width`` 0) or of a ring of that
+    radius and ``width``."""
+    d = np.arange(-r - width, r + width + 1)
+    dx, dy = np.meshgrid(d, d)
+    dist = np.hypot(dx, dy)
+    mask = dist <= r + 0.5 if width == 0 else np.abs(dist - r) <= width / 2 + 0.25
+    return np.stack([dx[mask], dy[mask]], axis=1).astype(np.int64)
+
+
+def _stamp(out: NDArray[np.uint8], pts: F64, offsets: NDArray[np.int64], colour: Any) -> None:
+    """One marker at each point, all in one array operation (no call per point: a call into
+    OpenCV per corner hands the interpreter's lock back and forth with the measuring loop)."""
+    h, w = out.shape[:2]
+    p = np.round(np.asarray(pts, dtype=np.float64)).astype(np.int64).reshape(-1, 2)
+    xs = (p[:, :1] + offsets[:, 0]).ravel()
+    ys = (p[:, 1:2] + offsets[:, 1]).ravel()
+    keep = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+    out[ys[keep], xs[keep]] = colour
+
+
 def draw(image: NDArray[np.uint8], ov: Overlay) -> NDArray[np.uint8]:
     """A copy of the BGR ``image`` with the overlay drawn on it."""
     out = image.copy()
@@ -101,14 +125,12 @@ def draw(image: NDArray[np.uint8], ov: Overlay) -> NDArray[np.uint8]:
     if ov.ghost is not None:
         for line in _outline(ov.ghost, ov.grid):
             cv2.polylines(out, [np.round(line).astype(np.int32)], False, GHOST, lw, cv2.LINE_AA)
-        for p in ov.ghost:
-            cv2.circle(out, _pt(p), r + 1, GHOST, lw, cv2.LINE_AA)
+        _stamp(out, ov.ghost, _offsets(r + 1, lw), GHOST)
     if ov.ghost_axes is not None:
         for k in range(3):
             cv2.line(out, _pt(ov.ghost_axes[0]), _pt(ov.ghost_axes[k + 1]), GHOST, lw, cv2.LINE_AA)
     if ov.detected is not None:
-        for p in ov.detected:
-            cv2.circle(out, _pt(p), r, DETECTED, -1, cv2.LINE_AA)
+        _stamp(out, ov.detected, _offsets(r, 0), DETECTED)
     if ov.axes is not None:
         for k in range(3):
             cv2.arrowedLine(
