@@ -200,3 +200,23 @@ def test_zero_length_move(ipanema: cr.Robot) -> None:
     assert np.abs(s.velocities).max() == 0.0
     st = traj.at(0.1)
     np.testing.assert_allclose(st.lengths, ipanema.ik(START), atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("linear_velocity_m_s", 0.0, r"limits\.linear_velocity_m_s: must be >= 0\.0001, got 0"),
+        ("linear_jerk_m_s3", 1e6, r"limits\.linear_jerk_m_s3: must be in \[0\.0001, 10000\]"),
+        ("angular_velocity_rad_s", float("nan"), "limits.angular_velocity_rad_s: must be a finite"),
+        ("angular_jerk_rad_s3", True, "limits.angular_jerk_rad_s3: must be a finite number"),
+        ("linear_acceleration_m_s2", "1", "limits.linear_acceleration_m_s2: must be a finite"),
+    ],
+)
+def test_motion_limits_check_themselves(field: str, value: object, match: str) -> None:
+    # The bounds are the dataclass's own, so code, a cell file and an option meet the same rules.
+    with pytest.raises(cr.ConfigError, match=match):
+        cr.MotionLimits(**{field: value})  # type: ignore[arg-type]
+    assert cr.MotionLimits(**{field: 1}).as_tuple() == tuple(  # type: ignore[arg-type]
+        1.0 if f == field else getattr(cr.MotionLimits(), f)
+        for f in cr.MotionLimits.__dataclass_fields__
+    )

@@ -11,7 +11,7 @@ import contextlib
 import math
 import os
 import re
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -100,27 +100,10 @@ def default_cell(name: str) -> Path:
     return p
 
 
-#: Lower and upper bounds of the motion limits (``[procedure]``'s and ``[sim]``'s bounds are
-#: :class:`ProcedureConfig`'s and :class:`SimConfig`'s own): far beyond any real cell, near enough
-#: that no accepted value makes a run hang; a motion limit near zero is a move that never ends.
-LIMITS_BOUNDS: dict[str, tuple[float, float]] = {
-    "linear_velocity_m_s": (1e-4, 10.0),
-    "linear_acceleration_m_s2": (1e-4, 100.0),
-    "linear_jerk_m_s3": (1e-4, 10_000.0),
-    "angular_velocity_rad_s": (1e-4, 10.0),
-    "angular_acceleration_rad_s2": (1e-4, 100.0),
-    "angular_jerk_rad_s3": (1e-4, 10_000.0),
-}
 #: The largest camera image side accepted (px): beyond any sensor, a bound on frame buffers.
 MAX_IMAGE_SIDE = 20_000
 #: The largest ``[camera] latency_ms`` accepted: a minute, far beyond any camera.
 MAX_LATENCY_MS = 60_000.0
-
-
-def _bounded(section: str, d: dict[str, Any], bounds: dict[str, tuple[float, float]]) -> None:
-    for k, (lo, hi) in bounds.items():
-        if k in d and not lo <= d[k] <= hi:
-            raise ConfigError(f"{section}.{k}: must be in [{lo:g}, {hi:g}], got {d[k]:g}")
 
 
 def _image_size(v: Any) -> tuple[int, int]:
@@ -176,42 +159,6 @@ def _triple(key: str, v: Any) -> tuple[float, float, float]:
         raise ConfigError(f"{key}: must be a list of 3 numbers, got {v!r}")
     a, b, c = (_number(f"{key}[{i}]", x) for i, x in enumerate(v))
     return (a, b, c)
-
-
-def _section(
-    cls: type, section: str, d: Any, *, positive: set[str] | None = None
-) -> dict[str, Any]:
-    """Validate table ``d`` against the dataclass fields of ``cls``; return its kwargs."""
-    if d is None:
-        return {}
-    if not isinstance(d, dict):
-        raise ConfigError(f"{section}: must be a table")
-    flds = {f.name: f for f in fields(cls)}
-    _reject_unknown(section, d, set(flds))
-    out: dict[str, Any] = {}
-    positive = positive or set()
-    for k, v in d.items():
-        key = f"{section}.{k}"
-        default = getattr(cls(), k)
-        if isinstance(default, str):
-            if not isinstance(v, str):
-                raise ConfigError(f"{key}: must be a string")
-            out[k] = v
-        elif isinstance(default, bool):
-            if not isinstance(v, bool):
-                raise ConfigError(f"{key}: must be true or false")
-            out[k] = v
-        elif isinstance(default, int) and not isinstance(default, bool):
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise ConfigError(f"{key}: must be an integer, got {v!r}")
-            if k in positive and v <= 0:
-                raise ConfigError(f"{key}: must be > 0, got {v}")
-            out[k] = v
-        elif isinstance(default, tuple) or default is None:
-            out[k] = _triple(key, v)
-        else:
-            out[k] = _number(key, v, positive=k in positive)
-    return out
 
 
 def _camera_preset(
@@ -340,15 +287,7 @@ def _parse(p: Path, raw: dict[str, Any], camera_preset: str | None = None) -> Ce
     kind, r_og = _mounting_table(raw.get("mounting"))
 
     proc = ProcedureConfig.from_table(raw.get("procedure"))
-    lim = MotionLimits(
-        **_section(
-            MotionLimits,
-            "limits",
-            raw.get("limits"),
-            positive={f.name for f in fields(MotionLimits)},
-        )
-    )
-    _bounded("limits", vars(lim), LIMITS_BOUNDS)
+    lim = from_table(MotionLimits, "limits", raw.get("limits"))
     from_table(SimConfig, "sim", raw.get("sim"))  # the file's own values, before a preset's
     simd = dict(raw.get("sim") or {})
     camera, simd = _camera_preset(camera, source, simd, camera_preset)

@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike
 
 from cableref import _core
 from cableref.base.arrays import F64, pose6
+from cableref.base.checks import bounded, check_fields
 from cableref.base.errors import InputError
 from cableref.robot.model import Robot
 
@@ -27,14 +28,23 @@ PEAK_JERK = 52.5
 
 @dataclass(frozen=True)
 class MotionLimits:
-    """Velocity, acceleration and jerk limits of the platform, linear and angular (SI)."""
+    """Velocity, acceleration and jerk limits of the platform, linear and angular (SI).
 
-    linear_velocity_m_s: float = 0.1
-    linear_acceleration_m_s2: float = 0.5
-    linear_jerk_m_s3: float = 5.0
-    angular_velocity_rad_s: float = math.radians(10.0)
-    angular_acceleration_rad_s2: float = math.radians(50.0)
-    angular_jerk_rad_s3: float = math.radians(500.0)
+    Each default and its bounds are written once, here, and checked when the object is built
+    (from a cell's ``[limits]``, from code or from an option alike): far beyond any real cell,
+    near enough that no accepted value makes a run hang (a limit near zero is a move that never
+    ends). A bad value is a ``ConfigError`` naming ``limits.FIELD``.
+    """
+
+    linear_velocity_m_s: float = bounded(0.1, 1e-4, 10.0, lo_closed=True)
+    linear_acceleration_m_s2: float = bounded(0.5, 1e-4, 100.0, lo_closed=True)
+    linear_jerk_m_s3: float = bounded(5.0, 1e-4, 10_000.0, lo_closed=True)
+    angular_velocity_rad_s: float = bounded(math.radians(10.0), 1e-4, 10.0, lo_closed=True)
+    angular_acceleration_rad_s2: float = bounded(math.radians(50.0), 1e-4, 100.0, lo_closed=True)
+    angular_jerk_rad_s3: float = bounded(math.radians(500.0), 1e-4, 10_000.0, lo_closed=True)
+
+    def __post_init__(self) -> None:
+        check_fields(self, "limits")
 
     @classmethod
     def from_any(cls, value: MotionLimits | dict[str, float] | None) -> MotionLimits:
@@ -50,7 +60,7 @@ class MotionLimits:
             raise InputError(
                 f"limits: unknown key {unknown[0]!r} (known: {', '.join(sorted(known))})"
             )
-        return cls(**{k: float(v) for k, v in value.items()})
+        return cls(**value)
 
     def as_tuple(self) -> tuple[float, float, float, float, float, float]:
         d = asdict(self)
