@@ -17,6 +17,14 @@ def pytest_configure(config: pytest.Config) -> None:
     config.pluginmanager.register(_lanes, "cableref-lanes")
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    # Under pytest-xdist (pyproject's addopts: -n auto --dist loadgroup) the ADS tests share
+    # one group, so one worker runs them one after another: port 48898 is one per machine.
+    for item in items:
+        if item.get_closest_marker("ads") is not None:
+            item.add_marker(pytest.mark.xdist_group("ads"))
+
+
 @pytest.fixture(scope="session")
 def ipanema():  # type: ignore[no-untyped-def]
     import cableref as cr

@@ -18,7 +18,9 @@ from pathlib import Path
 import pytest
 
 import cableref
+from _records import records
 from cableref.app.cell import PACKAGE_DATA, default_cell
+from cableref.procedure.records import EndRecord
 
 PACKAGE_ROOT = str(Path(cableref.__file__).resolve().parent.parent)
 ROBOT = PACKAGE_DATA / "robots" / "ipanema3.toml"
@@ -339,9 +341,8 @@ def test_demo_confirm_at_end_of_input_declines(tmp_path: Path) -> None:
     assert summary["status"] == "declined"
     assert "? [y/N]" in r.stderr and "declined" in r.stderr
     assert "Aborted" not in r.stderr and "error" not in r.stderr
-    records = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
-    end = [rec for rec in records if rec["event"] == "end"]
-    assert len(end) == 1 and end[0]["status"] == "declined", end
+    end = records(out, EndRecord)
+    assert len(end) == 1 and end[0].status.label == "declined", end
 
 
 @pytest.mark.cli

@@ -12,8 +12,10 @@ from pathlib import Path
 import pytest
 
 from _procedure_common import drifted, fast_cfg
+from _records import events, records
 from cableref.app.workflow import referencing_run
-from cableref.procedure.log import Event, read_log
+from cableref.procedure.log import Event
+from cableref.procedure.records import CommandRecord, EndRecord
 from cableref.procedure.run import RunStatus
 
 
@@ -40,14 +42,12 @@ def test_demo_dry_run_plans_the_first_correction_and_sends_nothing(tmp_path: Pat
     assert planned["step"]["kind"] in ("rotate", "translate", "twist")
     assert planned["duration_s"] > 0 and len(planned["end"]) == 6
     assert planned["end"] != planned["start"]
-    records = read_log(run / "log.jsonl")
-    events = [r["event"] for r in records]
-    assert Event.MOVED not in events
-    commands = [r for r in records if r["event"] == Event.COMMAND]
-    assert len(commands) == 1 and commands[0]["dry_run"] is True
-    assert commands[0]["end"] == planned["end"]
-    end = [r for r in records if r["event"] == Event.END]
-    assert len(end) == 1 and end[0]["status"] == "dry_run" and end[0]["moves_sent"] == 0
+    assert Event.MOVED not in events(run)
+    commands = records(run, CommandRecord)
+    assert len(commands) == 1 and commands[0].dry_run is True
+    assert list(commands[0].end) == planned["end"]
+    end = records(run, EndRecord)
+    assert len(end) == 1 and end[0].status.label == "dry_run" and end[0].moves_sent == 0
 
 
 @pytest.mark.cli
@@ -66,8 +66,8 @@ def test_confirm_no_ends_the_run_declined(tmp_path: Path) -> None:
     out = json.loads(p.stdout)  # the question went to stderr
     assert out["status"] == "declined" and out["moves_sent"] == 0
     assert "send " in p.stderr and "?" in p.stderr
-    events = [r["event"] for r in read_log(run / "log.jsonl")]
-    assert Event.COMMAND not in events and Event.MOVED not in events
+    seen = events(run)
+    assert Event.COMMAND not in seen and Event.MOVED not in seen
 
 
 def test_confirm_asks_before_every_move(tmp_path: Path) -> None:
@@ -104,8 +104,8 @@ def test_home_dry_run_through_the_cli(tmp_path: Path) -> None:
     out = json.loads(p.stdout)
     assert out["status"] == "dry_run" and out["dry_run"] is True and out["moves_sent"] == 0
     assert "planned" in out
-    events = [r["event"] for r in read_log(run / "log.jsonl")]
-    assert Event.MOVED not in events and events.count(Event.COMMAND) == 1
+    seen = events(run)
+    assert Event.MOVED not in seen and seen.count(Event.COMMAND) == 1
 
 
 @pytest.mark.parametrize("command", [("reference", "home"), ("home",)], ids=["reference", "home"])
@@ -142,10 +142,9 @@ def test_confirm_no_on_reference_and_home_sends_nothing(
     assert out["dry_run"] is False and out["halt"] == "not_needed"
     assert out["final_commanded"] == out["start_pose"]  # the controller was sent nothing
     assert "send " in p.stderr and "?" in p.stderr
-    records = read_log(run / "log.jsonl")
-    events = [r["event"] for r in records]
-    assert Event.COMMAND not in events and Event.MOVED not in events
-    assert events.count(Event.MEASURE) == 1
-    end = [r for r in records if r["event"] == Event.END]
-    assert len(end) == 1 and end[0]["status"] == "declined"
-    assert "declined before sending" in end[0]["message"]
+    seen = events(run)
+    assert Event.COMMAND not in seen and Event.MOVED not in seen
+    assert seen.count(Event.MEASURE) == 1
+    end = records(run, EndRecord)
+    assert len(end) == 1 and end[0].status.label == "declined"
+    assert "declined before sending" in end[0].message

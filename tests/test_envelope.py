@@ -12,9 +12,10 @@ import pytest
 
 import cableref as cr
 from _procedure_common import HOMING, ROOT, drifted, fast_cfg
+from _records import records
 from cableref.app.cell import load_cell
 from cableref.app.workflow import referencing_run
-from cableref.procedure.log import Event, read_log
+from cableref.procedure.records import CommandRecord, EndRecord
 from cableref.procedure.run import RunStatus
 from cableref.robot.rotation import angle_between, matrix_from_euler
 
@@ -55,13 +56,11 @@ def test_a_correction_past_the_envelope_is_refused_before_sending(
     assert "refused before sending" in res.message
     mm, deg = _distance(res.final_commanded, res.start_pose)
     assert (mm if bound.endswith("mm") else deg) <= limit
-    records = read_log(tmp_path / "run" / "log.jsonl")
-    for r in records:
-        if r["event"] == Event.COMMAND:
-            mm, deg = _distance(r["end"], res.start_pose)
-            assert (mm if bound.endswith("mm") else deg) <= limit
-    end = [r for r in records if r["event"] == Event.END]
-    assert len(end) == 1 and end[0]["status"] == "envelope"
+    for r in records(tmp_path / "run", CommandRecord):
+        mm, deg = _distance(r.end, res.start_pose)
+        assert (mm if bound.endswith("mm") else deg) <= limit
+    end = records(tmp_path / "run", EndRecord)
+    assert len(end) == 1 and end[0].status.label == "envelope"
 
 
 @pytest.mark.slow

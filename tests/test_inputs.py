@@ -20,7 +20,9 @@ import numpy as np
 import pytest
 
 import cableref as cr
+from _records import records
 from cableref.app.cell import PACKAGE_DATA, default_cell, load_cell
+from cableref.procedure.records import EndRecord
 from cableref.procedure.targets import Target, TargetStore, check_name
 
 ROBOT = PACKAGE_DATA / "robots" / "ipanema3.toml"
@@ -392,6 +394,5 @@ def test_a_full_disk_through_the_cli_loses_no_target_and_no_run(
     out = json.loads(r.stdout)
     assert out["converged"] is True
     assert "report" in r.stderr.lower() and "No space left" in r.stderr
-    log = Path(out["run_dir"]) / "log.jsonl"
-    ends = [json.loads(x) for x in log.read_text().splitlines() if '"event": "end"' in x]
-    assert len(ends) == 1 and ends[0]["status"] == "converged"
+    ends = records(Path(out["run_dir"]), EndRecord)
+    assert len(ends) == 1 and ends[0].status.label == "converged"

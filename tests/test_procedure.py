@@ -17,10 +17,11 @@ import pytest
 
 import cableref as cr
 from _procedure_common import HOMING, ROOT, drifted, fast_cfg, reference
+from _records import events, records
 from cableref import _core
 from cableref.app.cell import load_cell
 from cableref.procedure.correction import CorrectionParams, Step, apply_step, paper_step
-from cableref.procedure.log import read_log
+from cableref.procedure.records import CommandRecord
 from cableref.procedure.run import RunStatus
 from cableref.procedure.targets import Target, TargetStore
 from cableref.robot.rotation import PoseError, angle_between, elementary, matrix_from_euler
@@ -93,12 +94,11 @@ def test_homing_converges_and_logs_everything(tmp_path: Path) -> None:
     assert res.converged, res.message
     dp = (rt.sim.true_pose - truth)[:3]
     assert np.linalg.norm(dp) < 0.4e-3
-    recs = read_log(tmp_path / "log.jsonl")
-    kinds = [r["event"] for r in recs]
+    kinds = events(tmp_path)
     assert kinds[0] == "start" and kinds[-1] == "end"
     assert kinds.count("measure") == res.iterations + 1 and kinds.count("command") == res.iterations
     # the orientation steps come first and are one elementary rotation each
-    steps = [r["step"]["kind"] for r in recs if r["event"] == "command"]
+    steps = [r.step["kind"] for r in records(tmp_path, CommandRecord)]
     assert "rotate" in steps and steps.index("translate") > steps.index("rotate")
     assert all(s == "translate" for s in steps[steps.index("translate") :])
 
@@ -113,7 +113,7 @@ def test_limits_stop_before_sending(tmp_path: Path) -> None:
     res = reference(rt, target, tmp_path)
     assert res.status == RunStatus.Limits and "workspace" in res.message
     # the refused move was never sent: no command and no commanded pose ever left the box
-    ends = [r["end"][2] for r in read_log(tmp_path / "log.jsonl") if r["event"] == "command"]
+    ends = [r.end[2] for r in records(tmp_path, CommandRecord)]
     assert all(z <= 1.002 for z in ends)
     assert rt.controller.commanded_pose()[2] <= 1.002
     assert rt.sim.controller.moves == len(ends)

@@ -13,8 +13,10 @@ import cv2
 import numpy as np
 import pytest
 
+from _records import records
 from cableref.base.errors import CablerefError
-from cableref.procedure.log import Event, RunLog, read_log
+from cableref.procedure.log import Event, RunLog
+from cableref.procedure.records import EndRecord, SummaryRecord, parse_record
 from cableref.reports import (
     PAPER_EQ16,
     TIME_PHASES,
@@ -180,11 +182,11 @@ def test_report_of_a_demo_run(tmp_path: Path) -> None:
     _check_png(files["convergence_png"])
 
     s = json.loads(files["summary_json"].read_text())
-    log = read_log(run / "log.jsonl")
-    end = next(r for r in log if r["event"] == "end")
-    summary = next(r for r in log if r["event"] == "summary")
+    (end,) = records(run, EndRecord)
+    (summary,) = records(run, SummaryRecord)
     assert s["status"] == "converged" and s["converged"] is True and s["iterations"] == 3
-    assert s["end"] == end and s["summary"] == summary
+    # the summary's copies of the log's records read back as the same records
+    assert parse_record(s["end"]) == end and parse_record(s["summary"]) == summary
     assert s["ground_truth"]["error_after"] == AFTER
     rows = s["per_iteration"]
     assert [r["iteration"] for r in rows] == [0, 1, 2, 3]

@@ -15,9 +15,11 @@ from pathlib import Path
 import httpx
 import pytest
 
+from _records import events, records
 from cableref.app.cell import load_cell, write_camera_latency
 from cableref.base.errors import ConfigError
-from cableref.procedure.log import Event, read_log
+from cableref.procedure.log import Event
+from cableref.procedure.records import EndRecord, MeasureRecord, MovedRecord
 
 ROOT = Path(__file__).resolve().parents[1]
 HOMING = ROOT / "examples" / "cells" / "homing.toml"
@@ -50,11 +52,8 @@ def _cell(tmp: Path, *, sim: str = "", procedure: str = "", camera: str = "") ->
     return p
 
 
-def _moves_and_measures(run: Path) -> tuple[list[dict], list[dict]]:
-    records = read_log(run / "log.jsonl")
-    moved = [r for r in records if r["event"] == Event.MOVED]
-    measures = [r for r in records if r["event"] == Event.MEASURE]
-    return moved, measures
+def _moves_and_measures(run: Path) -> tuple[list[MovedRecord], list[MeasureRecord]]:
+    return records(run, MovedRecord), records(run, MeasureRecord)
 
 
 @pytest.mark.cli
@@ -84,9 +83,9 @@ def test_demo_still_settle_converges_without_capture_stamps(tmp_path: Path) -> N
     for mv, m in zip(moved, measures[1:], strict=True):
         # Only frames arriving the latency (the cell has none: settle_s, 2 s) after the move's
         # end count, and those the window starts with are still.
-        assert mv["settled_at"] == pytest.approx(mv["t_move"] + mv["duration_s"] + 2.0, abs=1e-6)
-        assert m["t_start"] >= mv["settled_at"] - 1e-9
-        assert m["settle"]["mode"] == "still"
+        assert mv.settled_at == pytest.approx(mv.t_move + mv.duration_s + 2.0, abs=1e-6)
+        assert m.t_start >= mv.settled_at - 1e-9
+        assert m.settle is not None and m.settle["mode"] == "still"
 
 
 @pytest.mark.cli
@@ -109,8 +108,8 @@ def test_home_still_settle_from_the_cell_file(tmp_path: Path) -> None:
     assert out["status"] == "converged", out["message"]
     moved, measures = _moves_and_measures(run)
     for mv, m in zip(moved, measures[1:], strict=True):
-        assert mv["settled_at"] == pytest.approx(mv["t_move"] + mv["duration_s"] + 1.52, abs=1e-6)
-        assert m["t_start"] >= mv["settled_at"] - 1e-9
+        assert mv.settled_at == pytest.approx(mv.t_move + mv.duration_s + 1.52, abs=1e-6)
+        assert m.t_start >= mv.settled_at - 1e-9
 
 
 @pytest.mark.cli
@@ -131,12 +130,11 @@ def test_stamped_settle_refuses_a_camera_without_stamps(tmp_path: Path) -> None:
     err = p.stderr.strip()
     assert "Traceback" not in err and len(err.splitlines()) == 1, err
     assert "settle_mode" in err and "capture stamps" in err and "--settle still" in err
-    records = read_log(run / "log.jsonl")
-    events = [r["event"] for r in records]
-    assert Event.COMMAND not in events and Event.MOVED not in events  # refused before a move
-    assert Event.MEASURE not in events
-    end = [r for r in records if r["event"] == Event.END]
-    assert len(end) == 1 and end[0]["status"] == "error" and "capture stamps" in end[0]["message"]
+    seen = events(run)
+    assert Event.COMMAND not in seen and Event.MOVED not in seen  # refused before a move
+    assert Event.MEASURE not in seen
+    end = records(run, EndRecord)
+    assert len(end) == 1 and end[0].status.label == "error" and "capture stamps" in end[0].message
     bad = _cli("demo", "homing", "--settle", "sometimes", cwd=tmp_path)
     assert bad.returncode == 2 and "--settle" in bad.stderr and "still" in bad.stderr
     # without --json the progress says the end: the same one line, not twice
@@ -227,9 +225,9 @@ def test_never_still_ends_with_a_clear_status_within_the_timeout(tmp_path: Path)
     assert len(moved) == 1 and len(measures) == 1
     # Ended within the timeout: the move's end, the latency, then at most still_timeout_s and
     # a frame.
-    ended = [r for r in read_log(run / "log.jsonl") if r["event"] == Event.END][0]
-    assert ended["t"] <= moved[0]["settled_at"] + 3.0 + 0.1
-    assert ended["halt"] == "not_needed"
+    (ended,) = records(run, EndRecord)
+    assert ended.t is not None and ended.t <= moved[0].settled_at + 3.0 + 0.1
+    assert ended.halt == "not_needed"
 
 
 @pytest.mark.parametrize("stamps", [True, False], ids=["stamped", "withheld"])

@@ -12,11 +12,12 @@ import pytest
 
 import cableref as cr
 from _procedure_common import HOMING, drifted, fast_cfg, reference
+from _records import records
 from cableref import _core
 from cableref.app.demo import DemoOptions, run_demo
 from cableref.procedure.config import ProcedureConfig
 from cableref.procedure.correction import CorrectionParams, Strategy, measurement_noise
-from cableref.procedure.log import read_log
+from cableref.procedure.records import CommandRecord, MeasureRecord, MovedRecord
 from cableref.procedure.run import RunStatus
 from cableref.robot.rotation import PoseError, exp
 from cableref.vision.filters import PoseEstimate
@@ -52,7 +53,7 @@ def test_jacobian_with_rog_sixty_degrees_off(tmp_path: Path, axis: int) -> None:
     # z, which say little of a rotation about z; a few degrees cost nothing in convergence).
     assert s["learned_rog_error_deg"] == pytest.approx(60.0, abs=5.0)
     # every correction was one simultaneous 6-DOF twist
-    kinds = {r["step"]["kind"] for r in read_log(tmp_path / "log.jsonl") if r["event"] == "command"}
+    kinds = {r.step["kind"] for r in records(tmp_path, CommandRecord)}
     assert kinds == {"twist"}
 
 
@@ -109,9 +110,7 @@ def test_geodesic_and_jacobian_need_fewer_iterations(tmp_path: Path) -> None:
     assert runs["geodesic"]["iterations"] < runs["paper"]["iterations"]
     assert 2 * runs["jacobian"]["iterations"] <= runs["paper"]["iterations"]
     # geodesic: whole-rotation twists first (no translation in them), then the paper's translations
-    steps = [
-        r["step"] for r in read_log(tmp_path / "geodesic" / "log.jsonl") if r["event"] == "command"
-    ]
+    steps = [r.step for r in records(tmp_path / "geodesic", CommandRecord)]
     kinds = [st["kind"] for st in steps]
     assert kinds[0] == "twist" and "translate" in kinds
     assert all(k == "translate" for k in kinds[kinds.index("translate") :])
@@ -126,13 +125,12 @@ def test_quick_measure_waits_for_fresh_frames_only(tmp_path: Path) -> None:
     )
     assert fixed["converged"] and quick["converged"]
     assert quick["sim_time_s"] < 0.6 * fixed["sim_time_s"]
-    recs = read_log(tmp_path / "q" / "log.jsonl")
-    moved = [r for r in recs if r["event"] == "moved"]
-    measures = [r for r in recs if r["event"] == "measure"][1:]
+    moved = records(tmp_path / "q", MovedRecord)
+    measures = records(tmp_path / "q", MeasureRecord)[1:]
     assert len(moved) == len(measures) and moved
     for mv, me in zip(moved, measures, strict=True):
         # no frame from before the motion ended (plus the vibration's settle) enters a window
-        assert me["t_start"] >= mv["t_move"] + mv["duration_s"]
+        assert me.t_start >= mv.t_move + mv.duration_s
 
 
 def estimate(std_mm: float, std_deg: float, n: int, depth_m: float = 0.5) -> PoseEstimate:

@@ -7,6 +7,7 @@ import contextlib
 import os
 import stat
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -137,6 +138,71 @@ def read_input_text(
     most ``max_bytes``); a file that is not UTF-8 is refused with the decoding error named."""
     data = read_input_bytes(path, what, max_bytes=max_bytes, error=error)
     return decode_utf8(data, str(path), what, error=error)
+
+
+def check_writable(
+    path: str | Path,
+    what: str,
+    *,
+    suffixes: tuple[str, ...] | None = None,
+    error: type[CablerefError] = ConfigError,
+) -> Path:
+    """The one check of every output path, made *before* any capture or motion, so that a
+    measurement is never taken only to be refused at the end: ``path`` is no directory, FIFO or
+    device, its suffix is one of ``suffixes`` (when given, lower case with the dot; "" for
+    none), its folder exists, and a file can be created in that folder (a trial file made and
+    removed: this finds a read-only mount or a missing permission even for root, where
+    ``os.access`` says yes). Returns the path; a failure is one ``error`` naming it."""
+    p = Path(path)
+    if suffixes is not None and p.suffix.lower() not in suffixes:
+        allowed = ", ".join(s or "no suffix" for s in suffixes)
+        raise error(f"{p}: {what} must end in {allowed}, got {p.suffix or 'no suffix'!r}")
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise error(f"{p}: cannot write {what} ({exc.strerror or exc})") from None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise error(f"{p}: {_kind(st.st_mode)}, cannot write {what} there")
+    folder = p.parent
+    if not folder.is_dir():
+        raise error(f"{p}: cannot write {what}: folder {folder} does not exist")
+    try:
+        fd, trial = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".probe", dir=folder)
+    except OSError as exc:
+        raise error(f"{p}: cannot write {what} in {folder} ({exc.strerror or exc})") from None
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(trial)
+    return p
+
+
+def keep_elsewhere(
+    write: Callable[[Path], object], path: Path, what: str, exc: OSError, *, name: str = ""
+) -> str:
+    """What could not be written to ``path`` (``exc``) written by ``write`` into the temporary
+    folder or the working folder instead, under a stamped name (``name``, else one made from
+    ``path``); returns the sentence that says where it went, for a ``StorageError``, so that
+    nothing measured is lost."""
+    from datetime import UTC, datetime
+
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ")
+    fname = name.format(stamp=stamp) if name else f"cableref-{path.stem}-{stamp}{path.suffix}"
+    why = exc.strerror or str(exc)
+    for folder in (Path(tempfile.gettempdir()), Path.cwd()):
+        try:
+            write(folder / fname)
+        except OSError:
+            continue
+        return (
+            f"{what} not stored: cannot write {path} ({why}); kept in {folder / fname} "
+            f"(move it to {path} once there is room)"
+        )
+    return (
+        f"{what} not stored: cannot write {path} ({why}), nor a copy in the temporary or "
+        "working folder"
+    )
 
 
 def loads_toml(text: str, where: str) -> dict[str, Any]:

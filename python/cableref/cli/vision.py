@@ -10,7 +10,8 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from cableref.base.errors import VisionError
+from cableref.base.errors import StorageError, VisionError
+from cableref.base.files import check_writable, keep_elsewhere
 from cableref.cli._common import JsonOpt, checked_number, console, literal, out, print_json
 
 #: The largest ``--subpix-window``: cornerSubPix's window is a few squares' worth of pixels at
@@ -109,9 +110,14 @@ def calibrate(
     It stops when the x, y, size and skew bars are full or --views N are in.
     """
     from cableref.vision.calibrate import calibrate as run_calibration
-    from cableref.vision.camera_files import write_camera_file
+    from cableref.vision.camera_files import write_camera_file, written_format
     from cableref.vision.pattern import Pattern
 
+    # Every output checked before the first view is taken: a capture is never thrown away.
+    written_format(output)
+    check_writable(output, "camera file")
+    if plot is not None:
+        check_writable(plot, "plot")
     if not pattern:
         raise VisionError("--pattern: required, e.g. 'chessboard:9x6:25'")
     pat = Pattern.parse(pattern)
@@ -166,7 +172,12 @@ def calibrate(
         names=names,
         plot=plot,
     )
-    fmt = write_camera_file(result.camera, output)
+    try:
+        fmt = write_camera_file(result.camera, output)
+    except OSError as exc:  # the disk filled during the calibration: keep the result
+        raise StorageError(
+            keep_elsewhere(lambda q: write_camera_file(result.camera, q), output, "camera", exc)
+        ) from None
     if json_out:
         d = result.to_dict()
         d["output"] = str(output)

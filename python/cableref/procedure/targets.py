@@ -20,7 +20,6 @@ import json
 import os
 import re
 import sys
-import tempfile
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
@@ -32,7 +31,12 @@ import numpy as np
 from cableref.base.arrays import F64
 from cableref.base.domain import Mounting
 from cableref.base.errors import CablerefError, ConfigError, InputError, StorageError
-from cableref.base.files import atomic_write_bytes, atomic_write_text, read_input_bytes
+from cableref.base.files import (
+    atomic_write_bytes,
+    atomic_write_text,
+    keep_elsewhere,
+    read_input_bytes,
+)
 
 #: Matched whole (``fullmatch``): ``$`` alone would accept a trailing newline (``home\n``).
 #: A target is a few KB; a file far larger is not one (read bounded, not parsed whole).
@@ -224,22 +228,16 @@ class TargetStore:
         """Save ``target`` in the temporary folder (or the working folder) instead of ``p``;
         the error says where it went."""
         text = json.dumps(target.to_dict(), indent=2, allow_nan=False) + "\n"
-        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ")
-        fname = f"cableref-target-{target.name}-{stamp}.json"
-        why = exc.strerror or str(exc)
-        for folder in (Path(tempfile.gettempdir()), Path.cwd()):
-            try:
-                atomic_write_text(folder / fname, text)
-            except OSError:
-                continue
-            return StorageError(
-                f"target {target.name!r} not stored: cannot write {p} ({why}); kept in "
-                f"{folder / fname} (move it to {p} once there is room)"
-            )
-        return StorageError(
-            f"target {target.name!r} not stored: cannot write {p} ({why}), nor a copy in the "
-            "temporary or working folder; it is printed on stdout"
+        said = keep_elsewhere(
+            lambda q: atomic_write_text(q, text),
+            p,
+            f"target {target.name!r}",
+            exc,
+            name=f"cableref-target-{target.name}-{{stamp}}.json",
         )
+        if "kept in" not in said:
+            said += "; it is printed on stdout"
+        return StorageError(said)
 
     def load(self, name: str) -> Target:
         p = self.path(name)

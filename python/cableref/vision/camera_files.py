@@ -489,19 +489,29 @@ def ros_yaml_text(camera: Camera, camera_name: str = "camera") -> str:
     )
 
 
+def written_format(path: str | Path) -> str:
+    """The format :func:`write_camera_file` writes for ``path`` (by its suffix), or a
+    ``ConfigError`` naming the suffix it does not write: checked before a calibration's capture."""
+    suffix = Path(path).suffix.lower()
+    if suffix in (".yaml", ".yml"):
+        return ROS
+    if suffix in (".toml", ""):
+        return "camera.toml"
+    raise ConfigError(
+        f"{path}: unknown camera file type {Path(path).suffix!r}; write .toml (cableref) or "
+        ".yaml (ROS camera_info)"
+    )
+
+
 def write_camera_file(camera: Camera, path: str | Path) -> str:
     """Write ``camera.toml`` or, for ``.yaml`` / ``.yml``, ROS camera_info; returns the format."""
     p = Path(path)
-    if p.suffix.lower() in (".yaml", ".yml"):
+    fmt = written_format(p)
+    if fmt == ROS:
         directory = p.parent if str(p.parent) else Path(".")
         if not directory.is_dir():
             raise ConfigError(f"{p}: folder {directory} does not exist")
         atomic_write_text(p, ros_yaml_text(camera))
         return ROS
-    if p.suffix.lower() not in (".toml", ""):
-        raise ConfigError(
-            f"{p}: unknown camera file type {p.suffix!r}; write .toml (cableref) or .yaml "
-            "(ROS camera_info)"
-        )
     camera.to_toml(p)
     return "camera.toml"
