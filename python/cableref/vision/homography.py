@@ -188,14 +188,70 @@ def back_project(m: F64, normal: F64, distance: float, T_cs: F64) -> F64:
     return np.asarray((X - T_cs[:3, 3]) @ T_cs[:3, :3], dtype=np.float64)
 
 
+def plane_transfer(camera: Camera, H: F64, pts: F64) -> F64:
+    """Pixels ``(N, 2)`` in the current view of reference pixels ``pts`` ``(N, 2)`` on the plane
+    of the homography ``H`` (normalised coordinates, reference to current; with distortion)."""
+    m = np.c_[undistort(camera, pts), np.ones(len(pts))] @ np.asarray(H, np.float64).T
+    return distort(camera, m[:, :2] / m[:, 2:3])
+
+
+#: A homography whose local linear part departs from a translation by more than this (Frobenius
+#: norm of ``J - I`` at the image centre or corners) is tracked on a warped view
+#: (:func:`warp_to_reference`): Lucas-Kanade assumes the window only shifts.
+WARP_BEYOND = 0.03
+_GRID_PX = 16
+
+
+def needs_warp(camera: Camera, H: F64) -> bool:
+    """True when the plane's motion ``H`` (normalised, reference to current) turns, scales or
+    shears the view enough to bias a translation-only window tracker (:data:`WARP_BEYOND`)."""
+    w, h = camera.image_size
+    c = np.array([[0.5 * w, 0.5 * h], [0.1 * w, 0.1 * h], [0.9 * w, 0.1 * h], [0.1 * w, 0.9 * h]])
+    c = np.vstack([c, [0.9 * w, 0.9 * h]])
+    p = np.vstack([c, c + [4.0, 0.0], c + [0.0, 4.0]])
+    q = plane_transfer(camera, H, p).reshape(3, -1, 2)
+    jx, jy = (q[1] - q[0]) / 4.0, (q[2] - q[0]) / 4.0
+    dev = np.hypot(np.hypot(jx[:, 0] - 1.0, jx[:, 1]), np.hypot(jy[:, 0], jy[:, 1] - 1.0))
+    return bool(np.max(dev) > WARP_BEYOND)
+
+
+def warp_to_reference(camera: Camera, H: F64, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """``image`` (the current view) resampled into the reference view's geometry through the
+    plane's homography ``H`` (normalised, reference to current; distortion on both sides): each
+    reference pixel takes the grey value where the plane puts it in ``image`` (0 outside). The
+    map is computed on a 16 px grid and interpolated (exact without distortion)."""
+    w, h = camera.image_size
+    if not np.any(camera.dist_coeffs):
+        K = camera.camera_matrix
+        Hp = K @ np.asarray(H, np.float64) @ np.linalg.inv(K)
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        return np.asarray(cv2.warpPerspective(image, Hp, (w, h), flags=flags), np.uint8)
+    pad = _GRID_PX
+    wp, hp = w + 2 * pad, h + 2 * pad
+    gw, gh = -(-wp // _GRID_PX), -(-hp // _GRID_PX)
+    # grid samples where cv2.resize (bilinear) puts its source pixels, so the upsampled map
+    # interpolates them; padded by a cell so the clamped border lies outside the image
+    xs = (np.arange(gw) + 0.5) * wp / gw - 0.5 - pad
+    ys = (np.arange(gh) + 0.5) * hp / gh - 0.5 - pad
+    gx, gy = np.meshgrid(xs, ys)
+    q = plane_transfer(camera, H, np.c_[gx.ravel(), gy.ravel()]).reshape(gh, gw, 2)
+    full = cv2.resize(q.astype(np.float32), (wp, hp), interpolation=cv2.INTER_LINEAR)
+    m = np.ascontiguousarray(full[pad : pad + h, pad : pad + w])
+    out = cv2.remap(image, m[..., 0], m[..., 1], cv2.INTER_LINEAR, borderValue=0)
+    return np.asarray(out, np.uint8)
+
+
 __all__ = [
     "Decomposition",
     "back_project",
     "decompose_homography",
     "distance_from_probe",
     "distort",
+    "needs_warp",
     "normalise_homography",
+    "plane_transfer",
     "rotation_angle",
     "scene_frame",
     "undistort",
+    "warp_to_reference",
 ]

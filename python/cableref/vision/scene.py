@@ -73,6 +73,7 @@ from cableref.vision.homography import (
 )
 from cableref.vision.measurement import PoseMeasurement, pose_measurement
 from cableref.vision.pattern import Corners, Pattern
+from cableref.vision.tracking import track_plane_corners
 
 F64 = NDArray[np.float64]
 
@@ -88,12 +89,19 @@ MIN_INLIER_FRACTION = 0.25
 #: A homography whose singular values spread more than this is degenerate for a rigid motion
 #: before a plane (a view almost edge-on, a collapse of the matches onto a line).
 MAX_CONDITION = 12.0
+#: The least fraction of the reference view that the homography puts inside the frame: views
+#: sharing less with the reference gave homographies 3-5 px off on real pairs (homogr's Brussels,
+#: 40 %), as plain OpenCV's are.
+MIN_OVERLAP = 0.45
 #: Homography inlier threshold (px, in undistorted pixels).
 INLIER_PX = 2.5
 #: Corners tracked per reference, and their Lucas-Kanade window and pyramid levels.
 MAX_TRACK = 500
 LK_WINDOW = 21
 LK_LEVELS = 3
+#: Pyramid levels when tracking from the last pose (the platform still: sub-pixel motion; a
+#: frame that does not track falls back to the whole chain).
+TRACK_LEVELS = 0
 #: A tracked pose (no feature match) is kept when its fit is within this (px RMS).
 TRACK_RMS_PX = 0.5
 #: A tracked corner farther than this from where the homography puts it is a wrong track (px).
@@ -142,20 +150,36 @@ class SceneReference:
     probe_length_m: float = 0.0
 
     @property
-    def _m(self) -> tuple[F64, F64]:
+    def _m(self) -> tuple[F64, F64, F64]:
         cached = self.__dict__.get("_m_cache")
         if cached is None:
             raise VisionError("scene reference: not bound to a camera")
-        return cast(tuple[F64, F64], cached)
+        return cast(tuple[F64, F64, F64], cached)
 
     def bind(self, camera: Camera) -> SceneReference:
         """Attach the undistorted coordinates of its points for ``camera`` (once)."""
+        w, h = camera.image_size
+        gx, gy = np.meshgrid(np.linspace(0, w - 1, 32), np.linspace(0, h - 1, 18))
+        grid = undistort(camera, np.c_[gx.ravel(), gy.ravel()])
         object.__setattr__(
             self,
             "_m_cache",
-            (undistort(camera, self.keypoints), undistort(camera, self.track_points)),
+            (undistort(camera, self.keypoints), undistort(camera, self.track_points), grid),
         )
         return self
+
+    def overlap(self, camera: Camera, H: F64) -> float:
+        """The fraction of the reference view (a grid over it) that the homography ``H``
+        (normalised, reference to current) puts inside ``camera``'s frame."""
+        grid = self.__dict__["_m_cache"][2]
+        q = np.c_[grid, np.ones(len(grid))] @ np.asarray(H, np.float64).T
+        front = q[:, 2] > 1e-9
+        if not front.any():
+            return 0.0
+        px = distort(camera, q[front, :2] / q[front, 2:3])
+        w, h = camera.image_size
+        inside = (px[:, 0] >= 0) & (px[:, 0] <= w - 1) & (px[:, 1] >= 0) & (px[:, 1] <= h - 1)
+        return float(inside.sum()) / len(grid)
 
     @property
     def track_object(self) -> F64:
@@ -516,6 +540,13 @@ class SceneSensor:
                 f"{MAX_CONDITION:g} (the plane seen almost edge-on, or the matches on a line)"
             )
             return None
+        shared = ref.overlap(self.camera, Hn)
+        if shared < MIN_OVERLAP:
+            self._lost(
+                f"the view shares only {shared:.0%} of the reference view (need "
+                f"{MIN_OVERLAP:.0%}): too little of the scene in the frame to trust the plane"
+            )
+            return None
         return Match(Hn, m1[inl], m2[inl], len(pairs), n_in)
 
     def _ref(self) -> SceneReference:
@@ -526,33 +557,27 @@ class SceneSensor:
         return self.reference
 
     def _lk_track(
-        self, gray: NDArray[np.uint8], predicted: F64, near_px: float | None = PREDICT_MAX_PX
+        self,
+        gray: NDArray[np.uint8],
+        predicted: F64,
+        near_px: float | None = PREDICT_MAX_PX,
+        *,
+        H: F64 | None = None,
+        levels: int = LK_LEVELS,
     ) -> tuple[F64, NDArray[np.bool_]]:
-        """The reference's corners tracked into ``gray`` from ``predicted`` (px), and which were
-        tracked (found, with a small residual, and within ``near_px`` of the prediction)."""
+        """:func:`~cableref.vision.tracking.track_plane_corners` of the reference's corners."""
         ref = self._ref()
-        p0 = ref.track_points.astype(np.float32).reshape(-1, 1, 2)
-        guess = predicted.astype(np.float32).reshape(-1, 1, 2)
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.005)
-        win = (LK_WINDOW, LK_WINDOW)
-        p1, st, err = cv2.calcOpticalFlowPyrLK(
+        return track_plane_corners(
+            self.camera,
             ref.image,
+            ref.track_points,
             gray,
-            p0,
-            guess,
-            winSize=win,
-            maxLevel=LK_LEVELS,
-            criteria=crit,
-            flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+            predicted,
+            near_px=near_px,
+            H=H,
+            levels=levels,
+            window=LK_WINDOW,
         )
-        cur = p1.reshape(-1, 2).astype(np.float64)
-        e = err.reshape(-1)
-        ok = (st.reshape(-1) == 1) & np.isfinite(e)
-        if ok.any():
-            ok &= e <= max(3.0 * float(np.median(e[ok])), 1.0)  # mean grey difference per pixel
-        if near_px is not None:
-            ok &= np.linalg.norm(cur - predicted, axis=1) < near_px
-        return cur, ok
 
     def tracked_homography(self, image: object) -> Match | None:
         """The homography of the current view refined on the tracked corners (least squares on
@@ -566,7 +591,7 @@ class SceneSensor:
         m1 = ref._m[1]
         pred_m = np.c_[m1, np.ones(len(m1))] @ mt.H.T
         pred = distort(self.camera, pred_m[:, :2] / pred_m[:, 2:3])
-        cur, ok = self._lk_track(gray, pred)
+        cur, ok = self._lk_track(gray, pred, H=mt.H)
         if int(ok.sum()) < MIN_TRACKED:
             self._lost(f"only {int(ok.sum())} corners tracked (need {MIN_TRACKED})")
             return None
@@ -624,8 +649,14 @@ class SceneSensor:
         tvec0 = T0[:3, 3].copy().reshape(3, 1)
         k, d = self.camera.camera_matrix, self.camera.dist_coeffs
         pred, _ = cv2.projectPoints(obj, rvec0, tvec0, k, d)
+        T_cr = T0 @ np.linalg.inv(ref.T_cs)
+        H = T_cr[:3, :3] + np.outer(T_cr[:3, 3], ref.normal) / ref.distance
         cur, ok = self._lk_track(
-            gray, pred.reshape(-1, 2).astype(np.float64), None if strict else PREDICT_MAX_PX
+            gray,
+            pred.reshape(-1, 2).astype(np.float64),
+            None if strict else PREDICT_MAX_PX,
+            H=H,
+            levels=TRACK_LEVELS if strict else LK_LEVELS,
         )
         n_ok = int(ok.sum())
         if n_ok < (max(MIN_TRACKED, 0.6 * len(ok)) if strict else MIN_TRACKED):

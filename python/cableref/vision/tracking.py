@@ -31,6 +31,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from cableref.vision.camera_model import Camera
+from cableref.vision.homography import needs_warp, plane_transfer, warp_to_reference
 from cableref.vision.pattern import SUBPIX_CRITERIA, Corners, Pattern, corner_spacing, sample_grey
 
 #: Largest corner motion accepted between two frames, as a fraction of the corner spacing.
@@ -241,6 +243,92 @@ def max_rms_px(track: Track) -> float:
     return max(3.0 * track.rms_px, track.rms_px + 0.3)
 
 
+#: A current view whose grey levels (mean or spread over the part it shares with the reference)
+#: differ from the reference's by more than these is mapped onto the reference's histogram before
+#: Lucas-Kanade (which assumes the same brightness): a change of light or exposure.
+GREY_MEAN_DIFF = 8.0
+GREY_SPREAD_RATIO = 1.15
+
+
+def match_grey(
+    reference: NDArray[np.uint8], image: NDArray[np.uint8], mask: NDArray[np.uint8] | None
+) -> NDArray[np.uint8]:
+    """``image`` with its grey levels mapped (a monotone look-up table) so that their histogram
+    over ``mask`` is the reference's: unchanged when they are already alike."""
+    m1, s1 = cv2.meanStdDev(reference, mask=mask)
+    m2, s2 = cv2.meanStdDev(image, mask=mask)
+    ratio = float(s2[0, 0]) / max(float(s1[0, 0]), 1e-6)
+    if abs(float(m1[0, 0] - m2[0, 0])) <= GREY_MEAN_DIFF and (
+        1.0 / GREY_SPREAD_RATIO <= ratio <= GREY_SPREAD_RATIO
+    ):
+        return image
+    h1 = cv2.calcHist([reference], [0], mask, [256], [0, 256]).ravel()
+    h2 = cv2.calcHist([image], [0], mask, [256], [0, 256]).ravel()
+    c1 = np.cumsum(h1) / max(float(h1.sum()), 1.0)
+    c2 = np.cumsum(h2) / max(float(h2.sum()), 1.0)
+    lut = np.clip(np.searchsorted(c1, c2, side="left"), 0, 255).astype(np.uint8)
+    return np.asarray(cv2.LUT(image, lut), np.uint8)
+
+
+def track_plane_corners(
+    camera: Camera,
+    reference: NDArray[np.uint8],
+    points: NDArray[np.float64],
+    gray: NDArray[np.uint8],
+    predicted: NDArray[np.float64],
+    *,
+    near_px: float | None,
+    H: NDArray[np.float64] | None,
+    levels: int,
+    window: int,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Corners ``points`` ``(N, 2)`` of the ``reference`` view of a plane tracked by pyramidal
+    Lucas-Kanade into ``gray`` from ``predicted`` (px); returns where they are and which were
+    tracked (found, with a small residual, predicted in view, within ``near_px`` of the
+    prediction).
+
+    ``H`` (normalised, reference to current) is the plane's predicted motion. When it turns,
+    scales or shears the view (:func:`~cableref.vision.homography.needs_warp`), ``gray`` is
+    warped into the reference's geometry first and the tracked points carried back through ``H``:
+    Lucas-Kanade models a window that only shifts (on real pairs of 30 deg viewpoint or 2.3x
+    zoom the unwarped tracks were biased by pixels, the pose's residuals 3.8-4.7 px RMS). The
+    grey levels are matched to the reference's first when the light changed
+    (:func:`match_grey`)."""
+    p0 = points.astype(np.float32).reshape(-1, 1, 2)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.005)
+    warp = H is not None and needs_warp(camera, H)
+    if warp:
+        target = warp_to_reference(camera, np.asarray(H), gray)
+        target = match_grey(reference, target, (target > 0).astype(np.uint8))
+        guess = p0.copy()
+    else:
+        target = match_grey(reference, gray, None) if levels > 0 else gray
+        guess = predicted.astype(np.float32).reshape(-1, 1, 2)
+    p1, st, err = cv2.calcOpticalFlowPyrLK(
+        reference,
+        target,
+        p0,
+        guess,
+        winSize=(window, window),
+        maxLevel=levels,
+        criteria=crit,
+        flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+    )
+    q = p1.reshape(-1, 2).astype(np.float64)
+    cur = plane_transfer(camera, np.asarray(H), q) if warp else q
+    e = err.reshape(-1)
+    ok = (st.reshape(-1) == 1) & np.isfinite(e) & np.all(np.isfinite(cur), axis=1)
+    if ok.any():
+        ok &= e <= max(3.0 * float(np.median(e[ok])), 1.0)  # mean grey difference per pixel
+    h, w = gray.shape
+    m = 0.5 * window
+    ok &= (predicted[:, 0] >= m) & (predicted[:, 0] < w - m)
+    ok &= (predicted[:, 1] >= m) & (predicted[:, 1] < h - m)
+    if near_px is not None:
+        ok &= np.linalg.norm(cur - predicted, axis=1) < near_px
+    return cur, ok
+
+
 __all__ = [
     "MAX_MOTION_FRACTION",
     "MIN_CONTRAST_FRACTION",
@@ -248,9 +336,11 @@ __all__ = [
     "MIN_RING_FRACTION",
     "Track",
     "asymmetry",
+    "match_grey",
     "max_rms_px",
     "region",
     "square_contrast",
     "start_track",
     "track_corners",
+    "track_plane_corners",
 ]
