@@ -9,7 +9,11 @@ each feature type (ORB, SIFT; AKAZE is not in OpenCV 5's main modules):
   decomposition, Lucas-Kanade refinement and the pose fit (what a frame costs after a move);
 - ``tracked``: the frames of a measurement window, tracked from the last pose (LK and the fit
   only; a frame that fails the checks falls back to ``full``);
-- the parts of ``full``: detect+describe, match, homography, refine.
+- the parts of ``full``: detect+describe, match, homography, refine;
+- ``plain``: plain OpenCV on the same frames in the same run, what a tutorial does: ORB (1500
+  features), Lowe's ratio 0.8 against the reference's descriptors, ``findHomography`` with
+  USAC_MAGSAC at 2.5 px in pixels (a homography, no pose); the ratios ``full / plain`` and
+  ``tracked / plain`` put the figures beside it on a machine whose load varies.
 
     python benches/bench_scene.py [--frames 40] [--features orb,sift]
 
@@ -47,6 +51,26 @@ def _median_ms(f: Any, frames: list[np.ndarray]) -> float:
     return statistics.median(ts) * 1000.0
 
 
+def _plain_opencv(reference: np.ndarray) -> Any:
+    """Plain OpenCV's ORB + ratio + USAC_MAGSAC (pixels) of a frame against ``reference``."""
+    orb = cv2.ORB_create(nfeatures=1500)  # type: ignore[attr-defined]
+    bf = cv2.BFMatcher(cv2.NORM_HAMMING)
+    k1, d1 = orb.detectAndCompute(reference, None)
+    p1 = np.float64([k.pt for k in k1])
+
+    def plain(g: np.ndarray) -> None:
+        k2, d2 = orb.detectAndCompute(g, None)
+        good = [m for m in bf.knnMatch(d1, d2, k=2) if len(m) == 2]
+        good = [m[0] for m in good if m[0].distance < 0.8 * m[1].distance]
+        a = p1[[m.queryIdx for m in good]]
+        b = np.float64([k2[m.trainIdx].pt for m in good])
+        H, _ = cv2.findHomography(a, b, cv2.USAC_MAGSAC, 2.5, maxIters=2000, confidence=0.999)
+        if H is None:
+            raise SystemExit("plain OpenCV: no homography")
+
+    return plain
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=40)
@@ -67,6 +91,8 @@ def main() -> None:
         "frames": a.frames,
         "features": {},
     }
+    t_plain = _median_ms(_plain_opencv(mean.astype(np.uint8)), frames)
+    out["plain_opencv_orb_magsac_ms"] = t_plain
     for feat in a.features.split(","):
         ref = build_reference(cfg.camera, mean.astype(np.uint8), feat, distance=0.4)  # type: ignore[arg-type]
         sensor = SceneSensor(cfg.camera, f"scene:{feat}", ref)
@@ -90,6 +116,8 @@ def main() -> None:
         out["features"][feat] = {
             "full_ms": t_full,
             "full_fps": 1000.0 / t_full,
+            "full_over_plain": t_full / t_plain,
+            "tracked_over_plain": t_track / t_plain,
             "tracked_ms": t_track,
             "tracked_fps": 1000.0 / t_track,
             "detect_ms": t_detect,
@@ -103,14 +131,20 @@ def main() -> None:
     print(json.dumps(out, indent=2))
     print(f"{out['machine']}, {out['image_size'][0]} x {out['image_size'][1]}", file=sys.stderr)
     print(
-        "| features | full: ms (fps) | tracked: ms (fps) | detect ms | detect+match+H ms "
-        "| matches / inliers | corners | rms px |",
+        f"plain OpenCV (ORB 1500, ratio, USAC_MAGSAC in px): {t_plain:.1f} ms "
+        f"({1000.0 / t_plain:.0f} fps)",
+        file=sys.stderr,
+    )
+    print(
+        "| features | full: ms (fps) | tracked: ms (fps) | full / plain | tracked / plain "
+        "| detect ms | detect+match+H ms | matches / inliers | corners | rms px |",
         file=sys.stderr,
     )
     for feat, d in out["features"].items():
         print(
             f"| {feat} | {d['full_ms']:.1f} ({d['full_fps']:.0f}) | {d['tracked_ms']:.1f} "
-            f"({d['tracked_fps']:.0f}) | {d['detect_ms']:.1f} | "
+            f"({d['tracked_fps']:.0f}) | {d['full_over_plain']:.2f} | "
+            f"{d['tracked_over_plain']:.2f} | {d['detect_ms']:.1f} | "
             f"{d['detect_match_homography_ms']:.1f} | {d['matches']} / {d['inliers']} | "
             f"{d['tracked_corners']} | {d['reprojection_rms_px']:.3f} |",
             file=sys.stderr,

@@ -313,7 +313,7 @@ def test_record_and_reference_a_scene(cell: Path, distance: float, tmp_path: Pat
     dp, de = pose_difference(rt.sim.true_pose, start)
     assert np.abs(dp).max() < 1e-6 and np.abs(de).max() < 1e-6
     scene = target.extra["scene"]
-    assert scene["scale_source"] == "probe"
+    assert scene["scale_source"] == "probe" and scene["normal_source"] == "probe"
     assert scene["distance_m"] == pytest.approx(distance, rel=0.02)
     assert target.pattern == "scene:orb"
     perturb(rt.sim.drift, rt.controller, cfg.mounting, *default_perturbation(cfg), cfg.limits)
@@ -326,14 +326,32 @@ def test_record_and_reference_a_scene(cell: Path, distance: float, tmp_path: Pat
     assert np.degrees(np.abs(de)).max() < 0.02
 
 
-def test_a_given_distance_skips_the_probe(tmp_path: Path) -> None:
+def _true_normal(rt: object) -> np.ndarray:
+    """The simulated plane's unit normal in the camera frame now, pointing away from it."""
+    T = rt.sim.T_cw_true(rt.sim.true_pose)  # type: ignore[attr-defined]
+    n = np.asarray(T[:3, 2], dtype=np.float64)
+    return n if float(n @ T[:3, 3]) > 0 else -n
+
+
+@pytest.mark.slow
+def test_a_given_distance_sets_the_scale_and_the_probe_measures_the_normal() -> None:
     cfg = fast_cfg(FACADE, window_s=1.0).with_overrides(pattern=Pattern.parse("scene:orb:400"))
     rt = open_cell(cfg, fast=True)
-    moves = rt.sim.controller.moves
+    start = rt.sim.true_pose
+    n_true = _true_normal(rt)
     target = record(rt)
-    assert rt.sim.controller.moves == moves  # nothing moved
-    assert target.extra["scene"]["scale_source"] == "given"
-    assert target.extra["scene"]["distance_m"] == pytest.approx(0.4)
+    scene = target.extra["scene"]
+    assert scene["scale_source"] == "given"
+    assert scene["distance_m"] == pytest.approx(0.4)
+    # the normal was measured by the probe move (there and back), not assumed [0, 0, 1]
+    dp, de = pose_difference(rt.sim.true_pose, start)
+    assert np.abs(dp).max() < 1e-6 and np.abs(de).max() < 1e-6
+    assert scene["normal_source"] == "probe"
+    n = np.array(scene["normal"])
+    assert np.degrees(np.arccos(min(1.0, float(n @ n_true)))) < 1.0
+    tilt = np.degrees(np.arccos(n_true[2]))
+    assert scene["normal_tilt_deg"] == pytest.approx(tilt, abs=1.0)
+    assert SceneReference.from_dict(scene).normal_source == "probe"
 
 
 def test_a_lost_scene_says_why(tmp_path: Path) -> None:

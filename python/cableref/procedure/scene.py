@@ -1,13 +1,15 @@
 """Recording the reference view of a scene target (``pattern = "scene"``, see
 :mod:`cableref.vision.scene`): the view itself, then the plane's distance by a probe move.
 
-The reference image is the mean of a few frames (less noise to track against). Unless the user
-gave the plane's distance (``scene:orb:400``), the platform then makes a **probe move**: a pure
-translation of ``probe_m`` along x of H_O and back. For a pure translation the homography between
-the reference view and the probe view is ``I + t n^T / d`` with ``|t|`` the length the robot
-moved (the sensor part on the platform translates by it, whichever it is), so
-``d = probe_m / |t / d|`` and the plane's normal ``n`` come out of it
+The reference image is the mean of a few frames (less noise to track against). The platform then
+makes a **probe move**: a pure translation of ``probe_m`` along x of H_O and back. For a pure
+translation the homography between the reference view and the probe view is ``I + t n^T / d``
+with ``|t|`` the length the robot moved (the sensor part on the platform translates by it,
+whichever it is), so ``d = probe_m / |t / d|`` and the plane's normal ``n`` come out of it
 (:func:`cableref.vision.homography.distance_from_probe`). The median over the probe frames is kept.
+The normal is always measured so (``normal_source = "probe"``, never assumed facing the camera:
+a plane tilted by a few degrees and taken as square bends every pose); a distance the user gave
+(``scene:orb:400``) replaces only the measured scale (``scale_source = "given"``).
 """
 
 from __future__ import annotations
@@ -46,17 +48,15 @@ def record_scene_reference(
     ``rig.limits``); ``sensor`` (the rig's pose source's
     :meth:`~cableref.vision.sensor.PoseSource.reference_recorder`) measures against it from then
     on. Raises VisionError for a scene that cannot be a reference (too little or a repeated
-    texture) and ProcedureError ("pattern lost") when the probe view does not match."""
+    texture) and ProcedureError ("pattern lost") when the probe view does not match. The
+    reference's normal is the probe move's (``normal_source = "probe"``); its distance the
+    probe's, or the pattern's when it gives one (``scale_source = "given"``)."""
     source, clock, controller = rig.source, rig.clock, rig.controller
     proc, limits = rig.proc, rig.limits
     frames = _frames(source, REFERENCE_FRAMES, proc.frame_timeout_s)
     mean = np.clip(np.rint(np.mean(np.asarray(frames, dtype=np.float32), axis=0)), 0, 255)
     ref = build_reference(sensor.camera, mean.astype(np.uint8), sensor.features)
     given = sensor.pattern.distance
-    if given is not None:
-        ref = ref.with_plane(np.array([0.0, 0.0, 1.0]), given, scale_source="given")
-        sensor.use(ref)
-        return ref
     sensor.use(ref)  # the plane at 1 m for now: the probe's homography needs only the view
     start = controller.commanded_pose()
     probe = start.copy()
@@ -88,6 +88,11 @@ def record_scene_reference(
     ns = np.array([f[1] for f in found])
     k = int(np.argsort(ds)[len(ds) // 2])
     n = np.median(ns, axis=0)
-    ref = ref.with_plane(n, float(ds[k]), scale_source="probe", probe_length_m=probe_m)
+    if given is not None:
+        ref = ref.with_plane(n, given, scale_source="given", normal_source="probe")
+    else:
+        ref = ref.with_plane(
+            n, float(ds[k]), scale_source="probe", probe_length_m=probe_m, normal_source="probe"
+        )
     sensor.use(ref)
     return ref

@@ -148,6 +148,9 @@ class SceneReference:
     #: How the distance was found: "probe" (with its length, m), or "given".
     scale_source: str = "given"
     probe_length_m: float = 0.0
+    #: How the normal was found: "probe" (the probe move's homography), or "assumed" (facing the
+    #: reference camera squarely, ``[0, 0, 1]``, or given to :func:`build_reference`).
+    normal_source: str = "assumed"
 
     @property
     def _m(self) -> tuple[F64, F64, F64]:
@@ -213,6 +216,8 @@ class SceneReference:
             "T_cs": self.T_cs.tolist(),
             "scale_source": self.scale_source,
             "probe_length_m": self.probe_length_m,
+            "normal_source": self.normal_source,
+            "normal_tilt_deg": math.degrees(math.acos(max(-1.0, min(1.0, float(self.normal[2]))))),
             "n_keypoints": int(len(self.keypoints)),
             "n_track": int(len(self.track_points)),
             "image_png": base64.b64encode(cv2.imencode(".png", self.image)[1].tobytes()).decode(),
@@ -253,6 +258,7 @@ class SceneReference:
             scene_frame(normal, dist),
             str(d.get("scale_source", "given")),
             float(d.get("probe_length_m", 0.0)),
+            str(d.get("normal_source", "assumed")),
         )
 
 
