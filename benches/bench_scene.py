@@ -10,7 +10,8 @@ each feature type (ORB, SIFT; AKAZE is not in OpenCV 5's main modules):
 - ``tracked``: the frames of a measurement window, tracked from the last pose (LK and the fit
   only; a frame that fails the checks falls back to ``full``);
 - the parts of ``full``: detect+describe, match, homography, refine;
-- ``plain``: plain OpenCV on the same frames in the same run, what a tutorial does: ORB (1500
+- ``plain``: plain OpenCV on the same frames in the same run, timed alternately with each
+  (the same load on both), what a tutorial does: ORB (1500
   features), Lowe's ratio 0.8 against the reference's descriptors, ``findHomography`` with
   USAC_MAGSAC at 2.5 px in pixels (a homography, no pose); the ratios ``full / plain`` and
   ``tracked / plain`` put the figures beside it on a machine whose load varies.
@@ -42,13 +43,30 @@ from cableref.vision.features import detect_features
 from cableref.vision.scene import build_reference
 
 
+def _timed(f: Any, g: np.ndarray) -> tuple[float, float]:
+    """Wall and CPU (process) time of ``f(g)``, ms."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    f(g)
+    return (time.perf_counter() - w0) * 1000.0, (time.process_time() - c0) * 1000.0
+
+
 def _median_ms(f: Any, frames: list[np.ndarray]) -> float:
-    ts = []
-    for g in frames:
-        t0 = time.perf_counter()
-        f(g)
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts) * 1000.0
+    return statistics.median(_timed(f, g)[0] for g in frames)
+
+
+def _beside(f: Any, plain: Any, frames: list[np.ndarray]) -> dict[str, float]:
+    """``f`` and plain OpenCV frame by frame, alternately (the same load on both): the medians
+    of their wall and CPU times (ms) and the ratios."""
+    t = np.array([[*_timed(f, g), *_timed(plain, g)] for g in frames])
+    wall, cpu, pw, pc = np.median(t, axis=0)
+    return {
+        "wall_ms": float(wall),
+        "cpu_ms": float(cpu),
+        "plain_wall_ms": float(pw),
+        "plain_cpu_ms": float(pc),
+        "over_plain_wall": float(wall / pw),
+        "over_plain_cpu": float(cpu / pc),
+    }
 
 
 def _plain_opencv(reference: np.ndarray) -> Any:
@@ -75,8 +93,9 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--features", default="orb,sift")
+    ap.add_argument("--threads", type=int, default=1, help="OpenCV's threads (CPU time: one)")
     a = ap.parse_args()
-    cv2.setNumThreads(cv2.getNumberOfCPUs())
+    cv2.setNumThreads(a.threads)
     cfg = load_cell(default_cell("facade")).with_overrides(pattern=Pattern.parse("scene"))
     clock = VirtualClock()
     cell = SimCell(cfg, clock)
@@ -89,10 +108,10 @@ def main() -> None:
         f"{platform.python_version()}, OpenCV {cv2.__version__}",
         "image_size": list(cfg.camera.image_size),
         "frames": a.frames,
+        "opencv_threads": a.threads,
         "features": {},
     }
-    t_plain = _median_ms(_plain_opencv(mean.astype(np.uint8)), frames)
-    out["plain_opencv_orb_magsac_ms"] = t_plain
+    plain = _plain_opencv(mean.astype(np.uint8))
     for feat in a.features.split(","):
         ref = build_reference(cfg.camera, mean.astype(np.uint8), feat, distance=0.4)  # type: ignore[arg-type]
         sensor = SceneSensor(cfg.camera, f"scene:{feat}", ref)
@@ -102,10 +121,10 @@ def main() -> None:
             if s.measure(g) is None:
                 raise SystemExit(f"{s.features}: lost ({s.last_reason})")
 
-        t_full = _median_ms(full, frames)
+        full_t = _beside(full, plain, frames)
         sensor.use(ref)
         sensor.measure(frames[0])
-        t_track = _median_ms(sensor.measure, frames)
+        track_t = _beside(sensor.measure, plain, frames)
         det = sensor._detector
         t_detect = _median_ms(lambda g, f=feat, d=det: detect_features(g, f, d), frames)
         t_match = _median_ms(sensor.match, frames)
@@ -114,12 +133,10 @@ def main() -> None:
         m = sensor.measure(frames[0])
         assert m is not None
         out["features"][feat] = {
-            "full_ms": t_full,
-            "full_fps": 1000.0 / t_full,
-            "full_over_plain": t_full / t_plain,
-            "tracked_over_plain": t_track / t_plain,
-            "tracked_ms": t_track,
-            "tracked_fps": 1000.0 / t_track,
+            "full": full_t,
+            "tracked": track_t,
+            "full_fps_cpu": 1000.0 / full_t["cpu_ms"],
+            "tracked_fps_cpu": 1000.0 / track_t["cpu_ms"],
             "detect_ms": t_detect,
             "detect_match_homography_ms": t_match,
             "reference_keypoints": len(ref.keypoints),
@@ -129,24 +146,28 @@ def main() -> None:
             "reprojection_rms_px": m.reprojection_rms_px,
         }
     print(json.dumps(out, indent=2))
-    print(f"{out['machine']}, {out['image_size'][0]} x {out['image_size'][1]}", file=sys.stderr)
     print(
-        f"plain OpenCV (ORB 1500, ratio, USAC_MAGSAC in px): {t_plain:.1f} ms "
-        f"({1000.0 / t_plain:.0f} fps)",
+        f"{out['machine']}, {out['image_size'][0]} x {out['image_size'][1]}, OpenCV threads "
+        f"{a.threads}; ms per frame, wall (CPU), medians; plain: OpenCV ORB 1500 + ratio + "
+        "USAC_MAGSAC in px, timed alternately with each",
         file=sys.stderr,
     )
     print(
-        "| features | full: ms (fps) | tracked: ms (fps) | full / plain | tracked / plain "
-        "| detect ms | detect+match+H ms | matches / inliers | corners | rms px |",
+        "| features | full: ms (fps by CPU) | full / plain (CPU) | tracked: ms (fps by CPU) "
+        "| tracked / plain (CPU) | plain ms | detect ms | detect+match+H ms "
+        "| matches / inliers | corners | rms px |",
         file=sys.stderr,
     )
     for feat, d in out["features"].items():
+        f, t = d["full"], d["tracked"]
         print(
-            f"| {feat} | {d['full_ms']:.1f} ({d['full_fps']:.0f}) | {d['tracked_ms']:.1f} "
-            f"({d['tracked_fps']:.0f}) | {d['full_over_plain']:.2f} | "
-            f"{d['tracked_over_plain']:.2f} | {d['detect_ms']:.1f} | "
-            f"{d['detect_match_homography_ms']:.1f} | {d['matches']} / {d['inliers']} | "
-            f"{d['tracked_corners']} | {d['reprojection_rms_px']:.3f} |",
+            f"| {feat} | {f['wall_ms']:.1f} ({f['cpu_ms']:.1f}; {d['full_fps_cpu']:.0f}) | "
+            f"{f['over_plain_wall']:.2f} ({f['over_plain_cpu']:.2f}) | {t['wall_ms']:.1f} "
+            f"({t['cpu_ms']:.1f}; {d['tracked_fps_cpu']:.0f}) | {t['over_plain_wall']:.2f} "
+            f"({t['over_plain_cpu']:.2f}) | {f['plain_wall_ms']:.1f} ({f['plain_cpu_ms']:.1f}) | "
+            f"{d['detect_ms']:.1f} | {d['detect_match_homography_ms']:.1f} | "
+            f"{d['matches']} / {d['inliers']} | {d['tracked_corners']} | "
+            f"{d['reprojection_rms_px']:.3f} |",
             file=sys.stderr,
         )
 

@@ -322,15 +322,20 @@ class Pattern:
 
 def _charuco_window(points: NDArray[np.float64], square: float, marker: float) -> int:
     """cornerSubPix half window for ChArUco corners: the white margin between a corner and the
-    markers beside it (``(square - marker) / 2`` of the median nearest-neighbour distance, px)
-    less one pixel, within 2 to 11 px."""
+    markers beside it (``(square - marker) / 2`` of the median nearest-neighbour distance, px),
+    within 2 to 11 px; one pixel less when that margin is 8 px or more.
+
+    As measured (benches/bench_charuco.py): a wide window that reaches the markers' edges pulls
+    the corners (the default camera's 7x5 board, margin 11 px: 0.16 mm of bias at 11 px, 0.06 mm
+    at 10); a narrow one is dominated by noise instead, and the last pixel helps (the paper
+    camera, noise 6 and JPEG 40, margins of 6-7 px: 0.40 against 0.48 mm RMS on a 6x4 board)."""
     if len(points) < 2:
         return 2
     d = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
     np.fill_diagonal(d, np.inf)
     spacing = float(np.median(d.min(axis=1)))
-    margin = 0.5 * (square - marker) / square * spacing
-    return int(np.clip(math.floor(margin) - 1, 2, 11))
+    margin = math.floor(0.5 * (square - marker) / square * spacing)
+    return int(np.clip(margin - 1 if margin >= 8 else margin, 2, 11))
 
 
 def corner_spacing(grid: NDArray[Any]) -> float:

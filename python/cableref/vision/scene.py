@@ -102,6 +102,9 @@ LK_LEVELS = 3
 #: Pyramid levels when tracking from the last pose (the platform still: sub-pixel motion; a
 #: frame that does not track falls back to the whole chain).
 TRACK_LEVELS = 0
+#: Lucas-Kanade's window when tracking from the last pose (px): smaller than :data:`LK_WINDOW`,
+#: the motion being sub-pixel (its cost is most of a tracked frame's).
+TRACK_WINDOW = 15
 #: A tracked pose (no feature match) is kept when its fit is within this (px RMS).
 TRACK_RMS_PX = 0.5
 #: A tracked corner farther than this from where the homography puts it is a wrong track (px).
@@ -570,6 +573,7 @@ class SceneSensor:
         *,
         H: F64 | None = None,
         levels: int = LK_LEVELS,
+        window: int = LK_WINDOW,
     ) -> tuple[F64, NDArray[np.bool_]]:
         """:func:`~cableref.vision.tracking.track_plane_corners` of the reference's corners."""
         ref = self._ref()
@@ -582,7 +586,7 @@ class SceneSensor:
             near_px=near_px,
             H=H,
             levels=levels,
-            window=LK_WINDOW,
+            window=window,
         )
 
     def tracked_homography(self, image: object) -> Match | None:
@@ -663,6 +667,7 @@ class SceneSensor:
             None if strict else PREDICT_MAX_PX,
             H=H,
             levels=TRACK_LEVELS if strict else LK_LEVELS,
+            window=TRACK_WINDOW if strict else LK_WINDOW,
         )
         n_ok = int(ok.sum())
         if n_ok < (max(MIN_TRACKED, 0.6 * len(ok)) if strict else MIN_TRACKED):
