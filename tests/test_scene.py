@@ -447,3 +447,29 @@ def test_a_board_target_is_not_referenced_with_a_scene_nor_back(tmp_path: Path) 
     scene_target = record(scene_rt)
     with pytest.raises(InputError, match="recorded with pattern 'scene:orb:400'"):
         reference(rt, scene_target, tmp_path)
+
+
+def test_the_warp_into_the_reference_geometry_follows_the_distortion() -> None:
+    """``warp_to_reference`` on a distorted camera (a 16 px grid of the mapping, interpolated)
+    against the exact mapping of every pixel; ``needs_warp`` tells a turn from a shift."""
+    from cableref.vision.homography import needs_warp, plane_transfer, warp_to_reference
+
+    k = np.array([[300.0, 0.0, 160.0], [0.0, 300.0, 120.0], [0.0, 0.0, 1.0]])
+    cam = Camera(k, np.array([-0.25, 0.08, 0.0, 0.0, 0.0]), (320, 240))
+    img = cv2.GaussianBlur(
+        np.random.default_rng(3).integers(0, 256, (240, 320)).astype(np.uint8), (0, 0), 2.0
+    )
+    z = np.eye(3)[2]
+    H = _homography(rot("z", 6.0) @ rot("x", 4.0), np.array([0.02, -0.01, 0.03]), z, 1.0)
+    assert needs_warp(cam, H)
+    assert not needs_warp(cam, _homography(np.eye(3), np.array([0.002, 0.0, 0.0]), z, 1.0))
+    ys, xs = np.mgrid[0:240, 0:320]
+    exact = plane_transfer(cam, H, np.c_[xs.ravel(), ys.ravel()].astype(np.float64))
+    m = exact.reshape(240, 320, 2).astype(np.float32)
+    want = cv2.remap(img, m[..., 0], m[..., 1], cv2.INTER_LINEAR, borderValue=0)
+    got = warp_to_reference(cam, H, img)
+    inside = (want > 0) & (got > 0)
+    inside[:8] = inside[-8:] = False
+    inside[:, :8] = inside[:, -8:] = False
+    assert inside.mean() > 0.7
+    assert np.abs(got.astype(float) - want)[inside].mean() < 0.2  # half a pixel off: 1.5
