@@ -109,6 +109,17 @@ def target_record(
             markup=False,
             highlight=False,
         )
+        scene = t.extra.get("scene")
+        if isinstance(scene, dict):  # the plane it measured (a scene target)
+            console.print(
+                f"plane: normal {[round(float(v), 4) for v in scene['normal']]} "
+                f"({float(scene.get('normal_tilt_deg', 0.0)):.2f} deg from the camera's axis, "
+                f"{scene.get('normal_source', 'assumed')}), distance "
+                f"{float(scene['distance_m']) * 1000:.1f} mm "
+                f"({scene.get('scale_source', 'given')})",
+                markup=False,
+                highlight=False,
+            )
 
 
 @target_app.command("list")
