@@ -241,6 +241,20 @@ def warp_to_reference(camera: Camera, H: F64, image: NDArray[np.uint8]) -> NDArr
     return np.asarray(out, np.uint8)
 
 
+def view_overlap(camera: Camera, grid: F64, H: F64) -> float:
+    """The fraction of ``grid`` (normalised reference coordinates ``(N, 2)``, a grid over the
+    reference view) that the homography ``H`` (normalised, reference to current) puts in front
+    of the camera and inside its frame."""
+    q = np.c_[grid, np.ones(len(grid))] @ np.asarray(H, np.float64).T
+    front = q[:, 2] > 1e-9
+    if not front.any():
+        return 0.0
+    px = distort(camera, q[front, :2] / q[front, 2:3])
+    w, h = camera.image_size
+    inside = (px[:, 0] >= 0) & (px[:, 0] <= w - 1) & (px[:, 1] >= 0) & (px[:, 1] <= h - 1)
+    return float(inside.sum()) / len(grid)
+
+
 __all__ = [
     "Decomposition",
     "back_project",
@@ -253,5 +267,6 @@ __all__ = [
     "rotation_angle",
     "scene_frame",
     "undistort",
+    "view_overlap",
     "warp_to_reference",
 ]

@@ -70,6 +70,7 @@ from cableref.vision.homography import (
     normalise_homography,
     scene_frame,
     undistort,
+    view_overlap,
 )
 from cableref.vision.measurement import PoseMeasurement, pose_measurement
 from cableref.vision.pattern import Corners, Pattern
@@ -175,17 +176,8 @@ class SceneReference:
         return self
 
     def overlap(self, camera: Camera, H: F64) -> float:
-        """The fraction of the reference view (a grid over it) that the homography ``H``
-        (normalised, reference to current) puts inside ``camera``'s frame."""
-        grid = self.__dict__["_m_cache"][2]
-        q = np.c_[grid, np.ones(len(grid))] @ np.asarray(H, np.float64).T
-        front = q[:, 2] > 1e-9
-        if not front.any():
-            return 0.0
-        px = distort(camera, q[front, :2] / q[front, 2:3])
-        w, h = camera.image_size
-        inside = (px[:, 0] >= 0) & (px[:, 0] <= w - 1) & (px[:, 1] >= 0) & (px[:, 1] <= h - 1)
-        return float(inside.sum()) / len(grid)
+        """:func:`~cableref.vision.homography.view_overlap` of a grid over the reference view."""
+        return view_overlap(camera, self._m[2], H)
 
     @property
     def track_object(self) -> F64:
