@@ -268,6 +268,7 @@ def test_a_watched_board_hints_the_inner_sensors_region() -> None:
     assert w.with_reference(None) is w
 
 
+@pytest.mark.slow
 def test_a_scene_target_is_recorded_through_the_watched_sensor(tmp_path: Path) -> None:
     # the reference view is recorded by the inner scene sensor and measured through the wrapper
     cfg = fast_cfg(FACADE, window_s=0.5).with_overrides(pattern=Pattern.parse("scene:orb:400"))
