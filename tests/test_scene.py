@@ -313,7 +313,7 @@ def test_record_and_reference_a_scene(cell: Path, distance: float, tmp_path: Pat
     dp, de = pose_difference(rt.sim.true_pose, start)
     assert np.abs(dp).max() < 1e-6 and np.abs(de).max() < 1e-6
     scene = target.extra["scene"]
-    assert scene["scale_source"] == "probe"
+    assert scene["scale_source"] == "probe" and scene["normal_source"] == "probe"
     assert scene["distance_m"] == pytest.approx(distance, rel=0.02)
     assert target.pattern == "scene:orb"
     perturb(rt.sim.drift, rt.controller, cfg.mounting, *default_perturbation(cfg), cfg.limits)
@@ -326,14 +326,32 @@ def test_record_and_reference_a_scene(cell: Path, distance: float, tmp_path: Pat
     assert np.degrees(np.abs(de)).max() < 0.02
 
 
-def test_a_given_distance_skips_the_probe(tmp_path: Path) -> None:
+def _true_normal(rt: object) -> np.ndarray:
+    """The simulated plane's unit normal in the camera frame now, pointing away from it."""
+    T = rt.sim.T_cw_true(rt.sim.true_pose)  # type: ignore[attr-defined]
+    n = np.asarray(T[:3, 2], dtype=np.float64)
+    return n if float(n @ T[:3, 3]) > 0 else -n
+
+
+@pytest.mark.slow
+def test_a_given_distance_sets_the_scale_and_the_probe_measures_the_normal() -> None:
     cfg = fast_cfg(FACADE, window_s=1.0).with_overrides(pattern=Pattern.parse("scene:orb:400"))
     rt = open_cell(cfg, fast=True)
-    moves = rt.sim.controller.moves
+    start = rt.sim.true_pose
+    n_true = _true_normal(rt)
     target = record(rt)
-    assert rt.sim.controller.moves == moves  # nothing moved
-    assert target.extra["scene"]["scale_source"] == "given"
-    assert target.extra["scene"]["distance_m"] == pytest.approx(0.4)
+    scene = target.extra["scene"]
+    assert scene["scale_source"] == "given"
+    assert scene["distance_m"] == pytest.approx(0.4)
+    # the normal was measured by the probe move (there and back), not assumed [0, 0, 1]
+    dp, de = pose_difference(rt.sim.true_pose, start)
+    assert np.abs(dp).max() < 1e-6 and np.abs(de).max() < 1e-6
+    assert scene["normal_source"] == "probe"
+    n = np.array(scene["normal"])
+    assert np.degrees(np.arccos(min(1.0, float(n @ n_true)))) < 1.0
+    tilt = np.degrees(np.arccos(n_true[2]))
+    assert scene["normal_tilt_deg"] == pytest.approx(tilt, abs=1.0)
+    assert SceneReference.from_dict(scene).normal_source == "probe"
 
 
 def test_a_lost_scene_says_why(tmp_path: Path) -> None:
@@ -429,3 +447,29 @@ def test_a_board_target_is_not_referenced_with_a_scene_nor_back(tmp_path: Path) 
     scene_target = record(scene_rt)
     with pytest.raises(InputError, match="recorded with pattern 'scene:orb:400'"):
         reference(rt, scene_target, tmp_path)
+
+
+def test_the_warp_into_the_reference_geometry_follows_the_distortion() -> None:
+    """``warp_to_reference`` on a distorted camera (a 16 px grid of the mapping, interpolated)
+    against the exact mapping of every pixel; ``needs_warp`` tells a turn from a shift."""
+    from cableref.vision.homography import needs_warp, plane_transfer, warp_to_reference
+
+    k = np.array([[300.0, 0.0, 160.0], [0.0, 300.0, 120.0], [0.0, 0.0, 1.0]])
+    cam = Camera(k, np.array([-0.25, 0.08, 0.0, 0.0, 0.0]), (320, 240))
+    img = cv2.GaussianBlur(
+        np.random.default_rng(3).integers(0, 256, (240, 320)).astype(np.uint8), (0, 0), 2.0
+    )
+    z = np.eye(3)[2]
+    H = _homography(rot("z", 6.0) @ rot("x", 4.0), np.array([0.02, -0.01, 0.03]), z, 1.0)
+    assert needs_warp(cam, H)
+    assert not needs_warp(cam, _homography(np.eye(3), np.array([0.002, 0.0, 0.0]), z, 1.0))
+    ys, xs = np.mgrid[0:240, 0:320]
+    exact = plane_transfer(cam, H, np.c_[xs.ravel(), ys.ravel()].astype(np.float64))
+    m = exact.reshape(240, 320, 2).astype(np.float32)
+    want = cv2.remap(img, m[..., 0], m[..., 1], cv2.INTER_LINEAR, borderValue=0)
+    got = warp_to_reference(cam, H, img)
+    inside = (want > 0) & (got > 0)
+    inside[:8] = inside[-8:] = False
+    inside[:, :8] = inside[:, -8:] = False
+    assert inside.mean() > 0.7
+    assert np.abs(got.astype(float) - want)[inside].mean() < 0.2  # half a pixel off: 1.5

@@ -315,7 +315,9 @@ def test_camera_name_is_written_and_checked_as_camera_info_manager_does(tmp_path
     assert not (tmp_path / "d.ini").exists()
     write_camera_file(cam, tmp_path / "c.toml", camera_name="any thing")  # not a ROS file
     for suffix, extra in ((".json", "reads it, but does not write it"), (".csv", "")):
-        with pytest.raises(ConfigError, match=rf"does not write '{suffix}' camera files.*{extra}"):
+        with pytest.raises(
+            ConfigError, match=rf"unknown camera file type '{suffix}' to write.*{extra}"
+        ):
             write_camera_file(cam, tmp_path / f"c{suffix}")
 
 

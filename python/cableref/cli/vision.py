@@ -10,7 +10,8 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from cableref.base.errors import VisionError
+from cableref.base.errors import StorageError, VisionError
+from cableref.base.files import check_writable, keep_elsewhere
 from cableref.cli._common import JsonOpt, checked_number, console, literal, out, print_json
 
 #: The largest ``--subpix-window``: cornerSubPix's window is a few squares' worth of pixels at
@@ -120,13 +121,17 @@ def calibrate(
     It stops when the x, y, size and skew bars are full or --views N are in.
     """
     from cableref.vision.calibrate import calibrate as run_calibration
-    from cableref.vision.camera_files import check_camera_output, write_camera_file
+    from cableref.vision.camera_files import write_camera_file, written_format
     from cableref.vision.pattern import Pattern
 
+    # Every output checked before the first view is taken: a capture is never thrown away.
+    written_format(output, camera_name)  # the suffix, the folder, a ROS file's camera name
+    check_writable(output, "camera file")
+    if plot is not None:
+        check_writable(plot, "plot")
     if not pattern:
         raise VisionError("--pattern: required, e.g. 'chessboard:9x6:25'")
     pat = Pattern.parse(pattern)
-    check_camera_output(output, camera_name)  # before the capture, not after it
     if detector not in ("classic", "sb"):
         raise VisionError(f"--detector: {detector!r} is not 'classic' or 'sb'")
     if not 1 <= subpix_window <= MAX_SUBPIX_WINDOW:
@@ -178,7 +183,14 @@ def calibrate(
         names=names,
         plot=plot,
     )
-    fmt = write_camera_file(result.camera, output, camera_name)
+    try:
+        fmt = write_camera_file(result.camera, output, camera_name)
+    except OSError as exc:  # the disk filled during the calibration: keep the result
+        raise StorageError(
+            keep_elsewhere(
+                lambda q: write_camera_file(result.camera, q, camera_name), output, "camera", exc
+            )
+        ) from None
     if json_out:
         d = result.to_dict()
         d["output"] = str(output)

@@ -355,7 +355,7 @@ def check_camera_output(path: str | Path, camera_name: str = "camera") -> str:
             else ""
         )
         raise ConfigError(
-            f"{p}: cableref does not write {p.suffix!r} camera files{read}; write .toml "
+            f"{p}: unknown camera file type {p.suffix!r} to write{read}; write .toml "
             "(cableref), .yaml (ROS camera_info) or .ini (ROS's INI format)"
         )
     directory = p.parent if str(p.parent) else Path(".")
@@ -364,6 +364,11 @@ def check_camera_output(path: str | Path, camera_name: str = "camera") -> str:
     if fmt != "camera.toml":
         check_camera_name(camera_name)
     return fmt
+
+
+def written_format(path: str | Path, camera_name: str = "camera") -> str:
+    """The format :func:`write_camera_file` writes for ``path`` (:func:`check_camera_output`)."""
+    return check_camera_output(path, camera_name)
 
 
 def write_camera_file(camera: Camera, path: str | Path, camera_name: str = "camera") -> str:
@@ -396,4 +401,5 @@ __all__ = [
     "ros_yaml_text",
     "square_mm",
     "write_camera_file",
+    "written_format",
 ]
