@@ -53,9 +53,20 @@ def calibrate(
     output: Annotated[
         Path,
         typer.Option(
-            "-o", "--output", help="Camera file to write: .toml (cableref) or .yaml (ROS)."
+            "-o",
+            "--output",
+            help="Camera file to write: .toml (cableref), .yaml (ROS camera_info) or .ini "
+            "(ROS's INI format).",
         ),
     ] = Path("camera.toml"),
+    camera_name: Annotated[
+        str,
+        typer.Option(
+            help="The camera_name of a ROS file (.yaml, .ini): the name the camera's driver "
+            "uses (ROS's camera_info_manager warns 'does not match' on another); letters, "
+            "digits and _.",
+        ),
+    ] = "camera",
     json_out: JsonOpt = False,
     plot: Annotated[
         Path | None, typer.Option("--plot", help="Write a PNG of per-view errors and coverage.")
@@ -114,7 +125,7 @@ def calibrate(
     from cableref.vision.pattern import Pattern
 
     # Every output checked before the first view is taken: a capture is never thrown away.
-    written_format(output)
+    written_format(output, camera_name)  # the suffix, the folder, a ROS file's camera name
     check_writable(output, "camera file")
     if plot is not None:
         check_writable(plot, "plot")
@@ -173,10 +184,12 @@ def calibrate(
         plot=plot,
     )
     try:
-        fmt = write_camera_file(result.camera, output)
+        fmt = write_camera_file(result.camera, output, camera_name)
     except OSError as exc:  # the disk filled during the calibration: keep the result
         raise StorageError(
-            keep_elsewhere(lambda q: write_camera_file(result.camera, q), output, "camera", exc)
+            keep_elsewhere(
+                lambda q: write_camera_file(result.camera, q, camera_name), output, "camera", exc
+            )
         ) from None
     if json_out:
         d = result.to_dict()
