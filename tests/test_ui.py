@@ -20,12 +20,13 @@ import numpy as np
 import pytest
 
 from _procedure_common import FACADE, HOMING, ROOT, drifted, fast_cfg, record
+from _records import events, records
 from cableref.app.runtime import open_cell
 from cableref.app.workflow import referencing_run
 from cableref.base.errors import ProcedureError
 from cableref.procedure.controller import MoveAfterStop, guarded, move_to
-from cableref.procedure.log import Event, read_log
-from cableref.procedure.records import EndRecord, MeasureRecord
+from cableref.procedure.log import Event
+from cableref.procedure.records import CommandRecord, EndRecord, MeasureRecord
 from cableref.procedure.run import RunStatus
 from cableref.procedure.stop import StopRequest
 from cableref.ui import LiveServer, LiveView, ghost_points
@@ -74,11 +75,10 @@ def test_a_stop_request_ends_the_run_halted_with_its_end_record(tmp_path: Path) 
     assert res.status == RunStatus.Halted and not res.converged
     assert res.iterations == 1 and "pressed in a test" in res.message
     assert halts  # the loop halted the controller itself too
-    end = [r for r in read_log(tmp_path / "run" / "log.jsonl") if r["event"] == Event.END]
-    assert len(end) == 1 and end[0]["status"] == "halted"
+    end = records(tmp_path / "run", EndRecord)
+    assert len(end) == 1 and end[0].status.label == "halted"
     # no move after the request: the last command is the first correction
-    commands = [r for r in read_log(tmp_path / "run" / "log.jsonl") if r["event"] == "command"]
-    assert len(commands) == 1
+    assert len(records(tmp_path / "run", CommandRecord)) == 1
 
 
 def test_the_procedure_refuses_a_move_after_a_stop_for_every_front_end(tmp_path: Path) -> None:
@@ -104,8 +104,8 @@ def test_the_procedure_refuses_a_move_after_a_stop_for_every_front_end(tmp_path:
         res = run.reference(rt, target, stop=stop, confirm=confirm)
     assert res.status == RunStatus.Halted and "pressed while asked" in res.message
     assert sent == [] and res.iterations == 0
-    end = [r for r in read_log(tmp_path / "run" / "log.jsonl") if r["event"] == Event.END]
-    assert len(end) == 1 and end[0]["status"] == "halted"
+    end = records(tmp_path / "run", EndRecord)
+    assert len(end) == 1 and end[0].status.label == "halted"
     # the guard itself: nothing moves after the request, whoever asks
     guarded_ctrl = guarded(rt.controller, stop)
     assert (
@@ -141,9 +141,8 @@ def test_a_stop_during_a_measurement_window_ends_it_at_the_next_frame(tmp_path: 
     assert res.iterations == 0
     assert rt.clock.now() - seen["pressed"] < 0.1  # a frame or two, not the 2 s left
     assert seen["after"] == 1  # the frame measured when the request came, no other
-    log = read_log(tmp_path / "run" / "log.jsonl")
-    assert [r["event"] for r in log if r["event"] in ("measure", "command")] == []
-    assert [r["status"] for r in log if r["event"] == Event.END] == ["halted"]
+    assert [e for e in events(tmp_path / "run") if e in (Event.MEASURE, Event.COMMAND)] == []
+    assert [r.status.label for r in records(tmp_path / "run", EndRecord)] == ["halted"]
 
 
 class CountingController:
@@ -367,8 +366,7 @@ def test_the_end_record_says_how_the_views_own_halt_went(tmp_path: Path) -> None
         view.close()
     assert res.status == RunStatus.Halted and answers == ["acknowledged", "not_needed"]
     assert res.halt == "acknowledged"
-    end = [r for r in read_log(tmp_path / "run" / "log.jsonl") if r["event"] == Event.END]
-    assert [e["halt"] for e in end] == ["acknowledged"]
+    assert [e.halt for e in records(tmp_path / "run", EndRecord)] == ["acknowledged"]
     # the stop request keeps a halt that stopped something over a later "not needed"
     stop = StopRequest()
     assert stop.halt is None

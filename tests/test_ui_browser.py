@@ -8,7 +8,6 @@ and 1440 x 900 (text clear of other text, everything on screen), the favicon."""
 
 from __future__ import annotations
 
-import json
 import os
 import queue
 import re
@@ -23,6 +22,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
+from _records import records
+from cableref.procedure.records import EndRecord
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -176,10 +178,9 @@ def test_the_page_follows_the_run_and_halt_ends_it(browser: Any, tmp_path: Path)
             proc.wait(timeout=30)
     out = proc.stdout.read() if proc.stdout else ""
     assert "halted" in out or "halted" in "".join(stderr)
-    records = [json.loads(line) for line in (run_dir / "log.jsonl").read_text().splitlines()]
-    end = [r for r in records if r["event"] == "end"]
-    assert len(end) == 1 and end[0]["status"] == "halted"
-    assert "HALT" in end[0]["message"]
+    end = records(run_dir, EndRecord)
+    assert len(end) == 1 and end[0].status.label == "halted"
+    assert "HALT" in end[0].message
 
 
 # One script, run in the page: where things are and whether text runs into text.
