@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -35,9 +36,13 @@ from cableref.robot.rotation import angle_between
 from cableref.sim.cell import SimCell, pose_difference
 from cableref.sim.config import SimConfig
 from cableref.sim.network import serve_cell
-from cableref.vision import Pattern, make_sensor
+from cableref.vision import Pattern, PoseSource, make_sensor
 
 SCENARIOS = ("homing", "facade")
+
+#: The camera and pose sensor of a simulated cell, instead of its rendered frames and the
+#: pattern's sensor (``run_demo(..., sensing=)``).
+Sensing = Callable[[SimCell], tuple[FrameSource, PoseSource]]
 
 
 def error_entry(x: ArrayLike, x_ref: ArrayLike) -> dict[str, list[float]]:
@@ -150,6 +155,8 @@ def run_demo(
     progress: Progress | None = None,
     watcher: RunWatcher | None = None,
     confirm: Confirm | None = None,
+    report: bool = True,
+    sensing: Sensing | None = None,
 ) -> dict[str, Any]:
     """Run one demo as ``options`` say; returns the JSON object the CLI prints (the run's
     :meth:`~cableref.app.workflow.ReferencingRun.summary` with the demo's fields).
@@ -157,7 +164,9 @@ def run_demo(
     ``progress`` sees every measurement and the end (the CLI's lines). ``watcher`` (the live view
     of :mod:`cableref.ui`): attached once the cell is perturbed, before the procedure; its stop
     request ends the run with status ``halted``. ``confirm``: asked before every move of the
-    procedure, False ends it with status ``declined``.
+    procedure, False ends it with status ``declined``. ``report``: False writes no report (the
+    log only). ``sensing``: the camera and pose sensor instead of the simulated camera's frames
+    and the pattern's sensor (a study's surrogate sensor, :mod:`cableref.app.study.surrogate`).
     """
     o = options
     scenario = o.scenario
@@ -181,7 +190,7 @@ def run_demo(
     store = TargetStore(run_dir / "targets")
     sensor = make_sensor(cfg.camera, cfg.pattern)
 
-    with referencing_run(run_dir, clock) as run, contextlib.ExitStack() as stack:
+    with referencing_run(run_dir, clock, report=report) as run, contextlib.ExitStack() as stack:
         log = run.log
         log.write(
             DemoRecord(scenario=scenario, seed=int(sim.seed), cell=str(cfg.path), fast=o.fast)
@@ -191,6 +200,8 @@ def run_demo(
         cell.place_true(target_pose)
         controller: Controller = cell.controller
         camera: FrameSource = cell.camera
+        if sensing is not None:
+            camera, sensor = sensing(cell)
         drift = cell.drift
         if o.network:
             net = stack.enter_context(serve_cell(cell))
@@ -284,4 +295,4 @@ def eq16_norms(entry: dict[str, list[float]]) -> tuple[float, float]:
     )
 
 
-__all__ = ["SCENARIOS", "DemoOptions", "eq16_norms", "run_demo"]
+__all__ = ["SCENARIOS", "DemoOptions", "Sensing", "eq16_norms", "run_demo"]

@@ -19,7 +19,7 @@ from typer.exceptions import TyperException
 
 from cableref.base.errors import CablerefError
 from cableref.base.signals import Interrupted, stop_signals
-from cableref.cli import camera, plc, procedure, report, robot, sim, vision
+from cableref.cli import camera, plc, procedure, report, robot, sim, study, vision
 from cableref.cli._common import console, literal
 from cableref.cli.ui import view_cmd
 
@@ -44,6 +44,7 @@ app.add_typer(vision.vision_app, name="vision")
 app.add_typer(camera.camera_app, name="camera")
 app.add_typer(sim.sim_app, name="sim")
 app.add_typer(plc.plc_app, name="plc")
+app.add_typer(study.study_app, name="study")
 app.add_typer(procedure.target_app, name="target")
 app.add_typer(procedure.demo_app, name="demo")
 app.command("reference")(procedure.reference_cmd)
