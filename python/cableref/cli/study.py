@@ -8,7 +8,6 @@ import contextlib
 from pathlib import Path
 from typing import Annotated, Any
 
-import click
 import typer
 from typer.core import TyperGroup
 
@@ -19,7 +18,7 @@ from cableref.cli._common import JsonOpt, console, literal, print_json
 class _DefaultRun(TyperGroup):
     """A group whose first argument, when it is no subcommand's name, is ``run``'s spec."""
 
-    def resolve_command(self, ctx: click.Context, args: list[str]) -> Any:
+    def resolve_command(self, ctx: Any, args: list[str]) -> Any:
         if args and args[0] not in self.commands and not args[0].startswith("-"):
             args = ["run", *args]
         return super().resolve_command(ctx, args)

@@ -274,7 +274,7 @@ def write_study_report(
             f'<figure><img alt="{html.escape(m[1])}" class="map" data-metric="{m[0]}" '
             f'src="data:image/png;base64,{png}"></figure>'
         )
-    sensors = {}
+    sensors: dict[str, int] = {}
     for r in rows:
         sensors[label(r["sensor"])] = sensors.get(label(r["sensor"]), 0) + 1
     failed = [
@@ -283,15 +283,20 @@ def write_study_report(
         if r.get("status") in ("error", "timeout", "crashed")
     ][:50]
     cmp_rows = compare_sensors(aggs, panel, facets, x, y)
+    used = ", ".join(f"{k}: {v}" for k, v in sensors.items())
+    counts = (
+        f"{len(rows)} rows; sensor per row: {used}; axes: {', '.join(axes)}; "
+        f"x = {x}, y = {y}, panels by {panel or '-'}"
+    )
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
 <style>body{{font-family:sans-serif;margin:1.5em}} table{{border-collapse:collapse;font-size:12px}}
 td,th{{border:1px solid #bbb;padding:2px 6px}} img.map{{max-width:100%}}</style></head><body>
 <h1>{html.escape(title)}</h1>
-<p id="counts">{len(rows)} rows; sensor per row: {html.escape(", ".join(f"{k}: {v}" for k, v in sensors.items()))};
-axes: {html.escape(", ".join(axes))}; x = {html.escape(x)}, y = {html.escape(y)}, panels by {html.escape(panel or "-")}</p>
+<p id="counts">{html.escape(counts)}</p>
 {"".join(imgs)}
-<h2>Sensors compared</h2><p>agree: converged share within {AGREE_SHARE_POINTS:g} points and the final
-error's median within {AGREE_MEDIAN_RATIO:.0%}</p><div id="compare">{_table(cmp_rows)}</div>
+<h2>Sensors compared</h2><p>agree: converged share within {AGREE_SHARE_POINTS:g} points
+and the final error's median within {AGREE_MEDIAN_RATIO:.0%}</p>
+<div id="compare">{_table(cmp_rows)}</div>
 <h2>Aggregates</h2><div id="aggregates">{_table(aggs)}</div>
 <h2>Failed cases</h2><div id="failed">{_table(failed)}</div>
 </body></html>

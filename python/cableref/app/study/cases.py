@@ -18,7 +18,7 @@ from typing import Any
 
 from cableref.app.cell import default_cell, load_cell
 from cableref.app.demo import DemoOptions, Sensing, eq16_norms, run_demo
-from cableref.app.study.spec import Case, StudySpec, Value, axis_target
+from cableref.app.study.spec import Case, StudySpec, Value, axis_target, jsonable
 from cableref.base.errors import ConfigError
 from cableref.base.files import loads_toml, read_input_text
 
@@ -45,7 +45,7 @@ def payload(spec: StudySpec, case: Case) -> dict[str, Any]:
         "case": case.index,
         "replicate": case.replicate,
         "seed": case.seed,
-        "values": {k: list(v) if isinstance(v, tuple) else v for k, v in case.values.items()},
+        "values": {k: jsonable(v) for k, v in case.values.items()},
         "cell": spec.cell,
         "scenario": spec.scenario,
         "sensor": spec.sensor,
@@ -60,7 +60,7 @@ def _toml_value(v: Any) -> str:
         return repr(v) if math.isfinite(v) else ("nan" if v != v else ("inf" if v > 0 else "-inf"))
     if isinstance(v, str):
         return json.dumps(v)  # a TOML basic string
-    if isinstance(v, list):
+    if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
         return "{" + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
@@ -100,7 +100,7 @@ def case_cell(cell: str, values: dict[str, Value]) -> tuple[str, dict[str, Any]]
         table = raw.setdefault(section, {})
         if not isinstance(table, dict):
             raise ConfigError(f"axes.{name}: [{section}] of {base} is not a table")
-        table[key] = list(v) if isinstance(v, tuple) else v
+        table[key] = jsonable(v)
     return dump_toml(raw), demo
 
 
@@ -121,7 +121,7 @@ def check_case(spec: StudySpec, case: Case, scratch: Path) -> None:
 
 
 def _label(values: dict[str, Value]) -> str:
-    return ", ".join(f"{k}={list(v) if isinstance(v, tuple) else v}" for k, v in values.items())
+    return ", ".join(f"{k}={jsonable(v)}" for k, v in values.items())
 
 
 def _sensing(p: dict[str, Any]) -> Sensing | None:
@@ -170,7 +170,9 @@ def run_case(p: dict[str, Any]) -> dict[str, Any]:
 
 
 def _value(v: Any) -> Value:
-    return tuple(v) if isinstance(v, list) else v  # type: ignore[no-any-return]
+    if isinstance(v, list):
+        return tuple(_value(x) for x in v)  # type: ignore[return-value]
+    return v  # type: ignore[no-any-return]
 
 
 def outcome(s: dict[str, Any]) -> dict[str, Any]:

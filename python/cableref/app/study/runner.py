@@ -50,7 +50,7 @@ def check_cases(spec: StudySpec, cases: list[Case]) -> None:
     """Check every axis value once (the first case with each value): a value the cell refuses
     is a ConfigError before anything runs."""
     seen: set[tuple[str, str]] = set()
-    chosen = []
+    chosen: list[Case] = []
     for case in cases:
         new = {(k, repr(v)) for k, v in case.values.items()} - seen
         if new or not chosen:

@@ -72,7 +72,7 @@ SENSORS = ("rendered", "surrogate")
 #: At most this many cases in one study (10,800 is the issue's map; the cap keeps a typo sane).
 MAX_CASES = 1_000_000
 
-Value = bool | int | float | str | tuple[float, ...]
+Value = bool | int | float | str | tuple[float, ...] | tuple[tuple[float, ...], ...]
 
 
 def axis_target(name: str) -> Target:
@@ -97,6 +97,13 @@ def _value(where: str, v: Any) -> Value:
         if not math.isfinite(v):
             raise ConfigError(f"{where}: must be finite, got {v}")
         return v
+    if isinstance(v, list) and v and all(isinstance(x, list) for x in v):  # a matrix
+        rows = tuple(_value(f"{where}[{i}]", x) for i, x in enumerate(v))
+        if not all(
+            isinstance(r, tuple) and all(isinstance(x, int | float) for x in r) for r in rows
+        ):
+            raise ConfigError(f"{where}: a matrix is a list of lists of numbers, got {v!r}")
+        return rows  # type: ignore[return-value]
     if (
         isinstance(v, list)
         and v
@@ -104,24 +111,22 @@ def _value(where: str, v: Any) -> Value:
     ):
         if not all(math.isfinite(x) for x in v):
             raise ConfigError(f"{where}: must be finite, got {v}")
-        return tuple(float(x) for x in v)
-    raise ConfigError(f"{where}: expected a bool, number, string or list of numbers, got {v!r}")
+        return tuple(v)  # ints stay ints: a cell key may want them ([camera] image_size)
+    raise ConfigError(
+        f"{where}: expected a bool, number, string, list of numbers or of lists, got {v!r}"
+    )
+
+
+def kind_of(v: Value) -> str:
+    """The column type of a value: ``bool``, ``int``, ``float``, ``str``, ``list`` or ``matrix``."""
+    if isinstance(v, tuple):
+        return "matrix" if v and isinstance(v[0], tuple) else "list"
+    return {bool: "bool", int: "int", float: "float", str: "str"}[type(v)]
 
 
 def value_kind(name: str, values: list[Value]) -> str:
-    """The column type of an axis: ``bool``, ``int``, ``float``, ``str`` or ``list``."""
-    kinds = set()
-    for v in values:
-        if isinstance(v, bool):
-            kinds.add("bool")
-        elif isinstance(v, int):
-            kinds.add("int")
-        elif isinstance(v, float):
-            kinds.add("float")
-        elif isinstance(v, str):
-            kinds.add("str")
-        else:
-            kinds.add("list")
+    """The column type of an axis (:func:`kind_of` its values, ints among floats floats)."""
+    kinds = {kind_of(v) for v in values}
     if kinds == {"int", "float"}:
         return "float"
     if len(kinds) != 1:
@@ -246,8 +251,8 @@ class StudySpec:
         return [{k: c[i] for k, c in cols.items()} for i in range(n)]
 
 
-def _jsonable(v: Any) -> Any:
-    return list(v) if isinstance(v, tuple) else v
+def jsonable(v: Any) -> Any:
+    return [jsonable(x) for x in v] if isinstance(v, tuple) else v
 
 
 def _int(where: str, v: Any, lo: int, hi: int) -> int:
@@ -271,11 +276,8 @@ _KEYS = {
 }
 
 
-def parse_spec(raw: dict[str, Any], base: Path) -> StudySpec:
-    """A spec from its parsed TOML; ``base`` is where relative paths start (the spec's folder)."""
-    unknown = sorted(set(raw) - _KEYS)
-    if unknown:
-        raise ConfigError(f"{unknown[0]}: not a study key ({', '.join(sorted(_KEYS))})")
+def _heads(raw: dict[str, Any], base: Path) -> tuple[str, str, str, str, str | None]:
+    """The spec's cell, scenario, design, sensor and surrogate model, checked."""
     cell = raw.get("cell", "homing")
     if not isinstance(cell, str) or not cell:
         raise ConfigError(f"cell: a built-in cell's name or a path, got {cell!r}")
@@ -295,6 +297,15 @@ def parse_spec(raw: dict[str, Any], base: Path) -> StudySpec:
         if not isinstance(surrogate, str):
             raise ConfigError(f"surrogate: a path to a fitted sensor, got {surrogate!r}")
         surrogate = str((base / surrogate).resolve())
+    return cell, scenario, design, sensor, surrogate
+
+
+def parse_spec(raw: dict[str, Any], base: Path) -> StudySpec:
+    """A spec from its parsed TOML; ``base`` is where relative paths start (the spec's folder)."""
+    unknown = sorted(set(raw) - _KEYS)
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: not a study key ({', '.join(sorted(_KEYS))})")
+    cell, scenario, design, sensor, surrogate = _heads(raw, base)
     axes_raw = raw.get("axes", {})
     fixed_raw = raw.get("fixed", {})
     if not isinstance(axes_raw, dict) or not isinstance(fixed_raw, dict):
@@ -324,10 +335,10 @@ def parse_spec(raw: dict[str, Any], base: Path) -> StudySpec:
         **{k: v for k, v in raw.items() if k not in ("axes", "fixed")},
         "cell": cell,
         "axes": {
-            a.name: [_jsonable(v) for v in a.values] or [_jsonable(a.lo), _jsonable(a.hi)]
+            a.name: [jsonable(v) for v in a.values] or [jsonable(a.lo), jsonable(a.hi)]
             for a in axes
         },
-        "fixed": {k: _jsonable(v) for k, v in fixed.items()},
+        "fixed": {k: jsonable(v) for k, v in fixed.items()},
     }
     spec = StudySpec(
         cell=cell,
@@ -361,4 +372,14 @@ def load_spec(path: str | Path, *, sensor: str | None = None) -> StudySpec:
         raise ConfigError(f"{p}: {exc}") from None
 
 
-__all__ = ["AXES", "Axis", "Case", "StudySpec", "axis_target", "load_spec", "parse_spec"]
+__all__ = [
+    "AXES",
+    "Axis",
+    "Case",
+    "StudySpec",
+    "axis_target",
+    "jsonable",
+    "kind_of",
+    "load_spec",
+    "parse_spec",
+]

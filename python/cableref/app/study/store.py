@@ -20,7 +20,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from cableref.app.study.spec import StudySpec
+from cableref.app.study.spec import StudySpec, kind_of
 from cableref.base.errors import ConfigError, InputError
 from cableref.base.files import atomic_write_bytes, atomic_write_text
 
@@ -63,6 +63,7 @@ _KIND = {
     "float": pa.float64(),
     "str": pa.string(),
     "list": pa.list_(pa.float64()),
+    "matrix": pa.list_(pa.list_(pa.float64())),
 }
 
 
@@ -72,8 +73,7 @@ def schema(spec: StudySpec) -> pa.Schema:
     for ax in spec.axes:
         fields.append((ax.name, _KIND[ax.kind]))
     for name, v in spec.fixed.items():
-        kind = "list" if isinstance(v, tuple) else type(v).__name__
-        fields.append((name, _KIND[kind]))
+        fields.append((name, _KIND[kind_of(v)]))
     taken = {n for n, _ in fields}
     clash = [n for n, _ in OUTCOME if n in taken]
     if clash:

@@ -77,11 +77,10 @@ class CaseWorker:
             return self._died(p, t0)
         line = self._readline(proc, t0 + timeout_s)
         if line is None:
-            if proc.poll() is None:
+            if time.perf_counter() >= t0 + timeout_s:  # not an end of the output: a hang
                 self.close()
-                return failed_row(
-                    p, "timeout", f"no row within {timeout_s:g} s", time.perf_counter() - t0
-                )
+                wall = time.perf_counter() - t0
+                return failed_row(p, "timeout", f"no row within {timeout_s:g} s", wall)
             return self._died(p, t0)
         row: dict[str, Any] = json.loads(line)
         return row
