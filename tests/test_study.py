@@ -367,3 +367,39 @@ def test_a_study_killed_and_started_again_has_every_row_once(tmp_path: Path) -> 
         timeout=60,
     )
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "seeds" in bad.stderr
+
+
+@pytest.mark.browser
+@pytest.mark.slow
+def test_the_map_reads_in_headless_chromium(local_study: tuple[Path, Path], tmp_path: Path) -> None:
+    import shutil
+
+    chromium = shutil.which("chromium") or "/usr/bin/chromium"
+    driver_exe = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+    if not (os.path.exists(chromium) and os.path.exists(driver_exe)):
+        pytest.skip("no Chromium here: needs Debian's chromium and chromium-driver")
+    webdriver = pytest.importorskip("selenium.webdriver")
+    from selenium.webdriver.common.by import By
+
+    _, out = local_study
+    files = write_study_report(pq.read_table(out).to_pylist(), tmp_path / "rep", title="tiny")
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = chromium
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1200,900"):
+        opts.add_argument(arg)
+    browser = webdriver.Chrome(options=opts, service=webdriver.ChromeService(driver_exe))
+    try:
+        browser.get(files["report_html"].resolve().as_uri())
+        assert browser.title == "tiny"
+        sizes = browser.execute_script(
+            "return [...document.querySelectorAll('img.map')]"
+            ".map(i => [i.dataset.metric, i.complete, i.naturalWidth, i.naturalHeight])"
+        )
+        assert [s[0] for s in sizes] == ["converged_share", "mean_iterations", "p95_final_error_mm"]
+        assert all(s[1] and s[2] > 200 and s[3] > 100 for s in sizes), sizes
+        body = browser.find_elements(By.CSS_SELECTOR, "#aggregates tbody tr")
+        assert len(body) == 4
+        assert "surrogate: 4" in browser.find_element(By.ID, "counts").text
+        assert browser.get_screenshot_as_png()[:8] == b"\x89PNG\r\n\x1a\n"
+    finally:
+        browser.quit()

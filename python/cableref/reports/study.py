@@ -149,7 +149,10 @@ def _figure(
         len(facet_rows),
         len(cols),
         squeeze=False,
-        figsize=(1.2 + 0.9 * len(xs) * len(cols), 0.9 + 0.6 * len(ys) * len(facet_rows) + 0.5),
+        figsize=(
+            0.8 + max(2.6, 0.75 * len(xs)) * len(cols),
+            0.6 + max(1.9, 0.45 * len(ys) + 1.3) * len(facet_rows),
+        ),
     )
     finite = [a[key] for a in aggs if not math.isnan(a[key])]
     vmax = (1.0 if key == "converged_share" else max(finite, default=1.0)) or 1.0
@@ -163,14 +166,16 @@ def _figure(
         ax.imshow(grid, cmap=cmap, vmin=0.0, vmax=vmax, aspect="auto")
         for (r, c), v in np.ndenumerate(grid):
             if not math.isnan(v):
-                ax.text(c, r, fmt % (v * scale), ha="center", va="center", fontsize=7)
+                shade = v / vmax if key == "converged_share" else 1.0 - v / vmax
+                color = "white" if shade < 0.15 or shade > 0.85 else "black"
+                ax.text(c, r, fmt % (v * scale), ha="center", va="center", fontsize=7, color=color)
         ax.set_xticks(range(len(xs)), xs, fontsize=7, rotation=30)
         ax.set_yticks(range(len(ys)), ys, fontsize=7)
         ax.set_xlabel(x, fontsize=8)
         ax.set_ylabel(y, fontsize=8)
-        parts = [f"{panel}={col}"] if panel else []
-        parts += [f"{k}={v}" for k, v in zip(["sensor", *facets], fr, strict=True)]
-        ax.set_title(", ".join(parts), fontsize=8)
+        head = f"{panel} {col}" if panel else ""
+        rest = ", ".join(f"{k} {v}" for k, v in zip(["sensor", *facets], fr, strict=True))
+        ax.set_title(f"{head}\n{rest}" if head else rest, fontsize=8)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     buf = io.BytesIO()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import socket
 import tempfile
 import time
@@ -165,7 +166,7 @@ def run_case(p: dict[str, Any]) -> dict[str, Any]:
     except Exception as exc:  # noqa: BLE001 (a case's failure is its row)
         row.update(status="error", converged=False, error=f"{type(exc).__name__}: {exc}")
     row["wall_s"] = time.perf_counter() - t0
-    row["worker"] = socket.gethostname()
+    row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
     return row
 
 
