@@ -12,7 +12,7 @@ import typer
 from typer.core import TyperGroup
 
 from cableref.base.errors import InputError
-from cableref.cli._common import JsonOpt, console, literal, print_json
+from cableref.cli._common import JsonOpt, console, print_json
 
 
 class _DefaultRun(TyperGroup):
@@ -58,11 +58,10 @@ def _progress_bar() -> tuple[Any, Any]:
     def update(state: Any, row: Any) -> None:
         if row is None:  # the start: what was done before is not this run's rate
             bar.start()
-            bar.update(task, total=state.total, completed=state.done_before)
             bar.reset(task, total=state.total, completed=state.done_before, failed=0, rate=0.0)
             return
         bar.update(
-            task,
+            task_id=task,
             completed=state.done_before + state.done,
             failed=state.failed,
             rate=state.rate_per_min,
@@ -135,10 +134,10 @@ def run_cmd(
     if json_out:
         print_json(summary)
     else:
-        console.print(
-            f"{literal(out)}: {state.done} cases run ({state.failed} failed), "
+        typer.echo(
+            f"{out}: {state.done} cases run ({state.failed} failed), "
             f"{state.done_before} done before, {state.total} in all",
-            highlight=False,
+            err=True,
         )
 
 
