@@ -166,8 +166,9 @@ def _figure(
         ax.imshow(grid, cmap=cmap, vmin=0.0, vmax=vmax, aspect="auto")
         for (r, c), v in np.ndenumerate(grid):
             if not math.isnan(v):
-                shade = v / vmax if key == "converged_share" else 1.0 - v / vmax
-                color = "white" if shade < 0.15 or shade > 0.85 else "black"
+                f = v / vmax  # RdYlGn is dark at both ends, viridis_r at its top only
+                dark = (f < 0.15 or f > 0.85) if key == "converged_share" else f > 0.6
+                color = "white" if dark else "black"
                 ax.text(c, r, fmt % (v * scale), ha="center", va="center", fontsize=7, color=color)
         ax.set_xticks(range(len(xs)), xs, fontsize=7, rotation=30)
         ax.set_yticks(range(len(ys)), ys, fontsize=7)

@@ -125,7 +125,7 @@ def run_study(
     force: bool = False,
     progress: Progress | None = None,
     batch: int | None = None,
-    flush_s: float = 5.0,
+    flush_s: float = 30.0,
 ) -> StudyProgress:
     """Run the cases of ``spec`` that ``root`` does not hold yet; ``client``: a Dask client
     (None: ``workers`` local processes, default the CPU count). Rows are flushed every
