@@ -107,6 +107,7 @@ def test_a_latin_hypercube_puts_one_sample_in_each_stratum(tmp_path: Path) -> No
         ({"sensor": "ideal"}, "sensor"),
         ({"fixed": {"strategy": "paper"}, "axes": {"strategy": ["paper"]}}, "fixed.strategy"),
         ({"timeout": 3}, "timeout"),
+        ({"outcomes": ["iterations", "speed"]}, "outcomes"),
     ],
 )
 def test_a_bad_spec_is_refused_naming_the_key(
@@ -114,6 +115,24 @@ def test_a_bad_spec_is_refused_naming_the_key(
 ) -> None:
     with pytest.raises(ConfigError, match=named.replace(".", r"\.")):
         parse_spec(raw, tmp_path)
+
+
+def test_the_outcomes_a_spec_names_are_the_columns_kept(tmp_path: Path) -> None:
+    from cableref.app.study.store import schema
+
+    raw = {"axes": {"strategy": ["paper"]}, "outcomes": ["iterations", "final_error_mm"]}
+    names = schema(parse_spec(raw, tmp_path)).names
+    assert {
+        "case_id",
+        "seed",
+        "strategy",
+        "status",
+        "error",
+        "iterations",
+        "final_error_mm",
+    } <= set(names)
+    assert "final_error_deg" not in names and "moves" not in names
+    assert "final_error_deg" in schema(parse_spec({"axes": raw["axes"]}, tmp_path)).names
 
 
 def test_an_axis_maps_onto_a_cell_key_and_the_cell_checks_its_value(tmp_path: Path) -> None:

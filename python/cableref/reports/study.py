@@ -78,7 +78,7 @@ def axes_of(rows: Sequence[dict[str, Any]]) -> list[str]:
 
 def _stats(group: list[dict[str, Any]]) -> dict[str, Any]:
     ok = [r for r in group if r.get("status") not in ("error", "timeout", "crashed")]
-    conv = [bool(r["converged"]) for r in ok]
+    conv = [bool(r["converged"]) for r in ok if r.get("converged") is not None]
     its = [r["iterations"] for r in ok if r.get("iterations") is not None]
     err = [r["final_error_mm"] for r in ok if r.get("final_error_mm") is not None]
     return {

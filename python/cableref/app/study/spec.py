@@ -201,6 +201,8 @@ class StudySpec:
     surrogate: str | None = None
     timeout_s: float = 900.0
     scenario: str = "homing"
+    #: the outcome columns kept (None: all); the identity, ``status`` and ``error`` always are
+    outcomes: tuple[str, ...] | None = None
     #: the spec's own text's canonical JSON (what a restart compares)
     canonical: str = ""
 
@@ -273,7 +275,41 @@ _KEYS = {
     "timeout_s",
     "axes",
     "fixed",
+    "outcomes",
 }
+
+
+#: The outcome columns a spec may name in ``outcomes`` (cableref.app.study.store's).
+OUTCOMES = (
+    "converged",
+    "iterations",
+    "moves",
+    "error_before_mm",
+    "error_before_deg",
+    "final_error_mm",
+    "final_error_deg",
+    "final_position_mm",
+    "final_orientation_deg",
+    "measured_error_mm",
+    "measured_error_deg",
+    "sim_time_s",
+    "rog_estimate_error_deg",
+    "message",
+    "version",
+    "wall_s",
+    "worker",
+)
+
+
+def _outcomes(v: Any) -> tuple[str, ...] | None:
+    if v is None:
+        return None
+    if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+        raise ConfigError(f"outcomes: a list of column names, got {v!r}")
+    bad = [x for x in v if x not in OUTCOMES]
+    if bad:
+        raise ConfigError(f"outcomes: {bad[0]} is not an outcome ({', '.join(OUTCOMES)})")
+    return tuple(v)
 
 
 def _heads(raw: dict[str, Any], base: Path) -> tuple[str, str, str, str, str | None]:
@@ -351,6 +387,7 @@ def parse_spec(raw: dict[str, Any], base: Path) -> StudySpec:
         sensor=sensor,
         surrogate=surrogate,
         timeout_s=float(timeout),
+        outcomes=_outcomes(raw.get("outcomes")),
         scenario=scenario,
         canonical=json.dumps(canon, sort_keys=True),
     )

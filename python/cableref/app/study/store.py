@@ -55,6 +55,8 @@ OUTCOME = [
     ("wall_s", pa.float64()),
     ("worker", pa.string()),
 ]
+#: Kept whatever a spec's ``outcomes`` say.
+ALWAYS = ("sensor", "cell", "status", "error")
 #: Not deterministic: how long and where.
 RUN_COLUMNS = ("wall_s", "worker")
 _KIND = {
@@ -78,7 +80,8 @@ def schema(spec: StudySpec) -> pa.Schema:
     clash = [n for n, _ in OUTCOME if n in taken]
     if clash:
         raise ConfigError(f"axes.{clash[0]}: the name of an outcome column")
-    return pa.schema(fields + OUTCOME)
+    keep = None if spec.outcomes is None else {*spec.outcomes, *ALWAYS}
+    return pa.schema(fields + [f for f in OUTCOME if keep is None or f[0] in keep])
 
 
 class StudyStore:
