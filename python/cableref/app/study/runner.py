@@ -20,7 +20,7 @@ from typing import Any
 from cableref.app.study.cases import check_case, payload
 from cableref.app.study.spec import Case, StudySpec
 from cableref.app.study.store import StudyStore
-from cableref.app.study.worker import close_all_workers, execute
+from cableref.app.study.worker import close_all_workers, execute, failed_row
 from cableref.base.errors import InputError
 
 OK_STATUSES = ("converged",)
@@ -97,9 +97,13 @@ def _dask(payloads: list[dict[str, Any]], timeout: float, client: Any) -> Iterat
         key=[f"case-{p['case_id']}" for p in payloads],
         pure=False,
     )
+    of = {f.key: p for f, p in zip(futures, payloads, strict=True)}
     try:
         for f in as_completed(futures):
-            yield f.result()
+            try:
+                yield f.result()
+            except Exception as exc:  # noqa: BLE001 (a worker lost past dask's retries)
+                yield failed_row(of[f.key], "crashed", f"dask: {type(exc).__name__}: {exc}", 0.0)
     finally:
         client.cancel(futures)
 
