@@ -20,7 +20,7 @@ from cableref.plc.st import ArrayT, EnumT, Sources, StructT, load_sources, type_
 #: INTERFACE_VERSION -> fingerprint of every interface declaration. A change of a declaration
 #: without a new version fails here: bump GVL_CableRefParams.INTERFACE_VERSION and the mirror's,
 #: and add the new fingerprint (printed by the failure).
-FINGERPRINTS = {2: "c077ef29fd017051", 3: "4f1b58760978545c"}
+FINGERPRINTS = {2: "c077ef29fd017051", 3: "4f1b58760978545c", 4: "dae1a35172f7136e"}
 
 
 @pytest.fixture(scope="module")

@@ -11,6 +11,7 @@ TYPE E_CableRefCommand :
     HALT        := 3,   // stop now, hold the last set-point -> IDLE
     RESET       := 4,   // acknowledge an error: ERROR -> IDLE
     CLAIM       := 5,   // take the claim (owner_id := client_id) while no other live client holds it
-    RELEASE     := 6    // give the claim up (halts a running move first)
+    RELEASE     := 6,   // give the claim up (halts a running move first)
+    SET_POSE    := 7    // re-reference: pose := target_pose (the PC's FK of the held set-points)
 ) UINT;
 END_TYPE

@@ -5,7 +5,7 @@
 VAR_GLOBAL CONSTANT
     // Bump whenever a declaration of the interface changes (DUTs, GVL_CableRef, these constants);
     // the PC refuses a PLC whose GVL_CableRef.nInterfaceVersion differs from its own.
-    INTERFACE_VERSION    : UDINT := 3;
+    INTERFACE_VERSION    : UDINT := 4;
     MAX_CABLES           : UINT := 12;    // array size of every per-cable field
     CHUNK_VALUES         : UDINT := 480;  // LREAL set-points per mailbox chunk
     RING_SAMPLES         : UDINT := 2048; // ring buffer capacity in set-points (2.048 s)

@@ -213,6 +213,8 @@ E_CableRefCommand.RESET:
 E_CableRefCommand.HALT:
     M_Stop();
     M_Latch := E_CableRefError.NONE; RETURN;
+E_CableRefCommand.SET_POSE:
+    M_Latch := M_SetPose(); RETURN;
 E_CableRefCommand.MOVE_POSE, E_CableRefCommand.MOVE_CABLES:
     ;
 ELSE
@@ -307,4 +309,26 @@ GVL_CableRef.stStatus.ring_read := 0;
 GVL_CableRef.stStatus.ring_write := 0;
 GVL_CableRef.stStatus.move_time := 0;
 bStarted := FALSE;
+END_METHOD
+
+METHOD PRIVATE M_SetPose : E_CableRefError
+VAR
+    n : UINT;
+END_VAR
+// SET_POSE: the PC re-references the commanded pose (after a MOVE_CABLES move stopped part-way
+// the PLC, which has no FK, does not know it; the PC sends the FK of the held set-points).
+// Accepted while nothing moves; nothing moves.
+IF GVL_CableRef.stStatus.state = E_CableRefState.BUSY THEN
+    M_SetPose := E_CableRefError.BUSY; RETURN;
+ELSIF GVL_CableRef.stStatus.state = E_CableRefState.ERROR THEN
+    M_SetPose := E_CableRefError.NOT_READY; RETURN;
+END_IF
+FOR n := 0 TO 5 DO
+    IF NOT (ABS(GVL_CableRef.stCommand.target_pose[n]) < 1000.0) THEN   // also rejects NaN
+        M_SetPose := E_CableRefError.BAD_POSE; RETURN;
+    END_IF
+END_FOR
+GVL_CableRef.stStatus.pose := GVL_CableRef.stCommand.target_pose;
+GVL_CableRef.stStatus.pose_valid := TRUE;
+M_SetPose := E_CableRefError.NONE;
 END_METHOD

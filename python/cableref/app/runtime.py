@@ -182,11 +182,19 @@ def plc_error_text(error_id: int) -> str:
 
 def refuse_plc_in_error(controller: AdsController, cfg: CellConfig) -> None:
     """A PLC left in ERROR (by a heartbeat loss, a rejected command) refuses every move until
-    it is reset: say so before anything is measured, with the command that resets it."""
+    it is reset, and one that does not know its pose (a streamed move stopped part-way) every
+    move that starts from it: say so before anything is measured, with the command that
+    recovers it."""
     st = controller.status()
     if st.state == State.ERROR:
         raise PlcError(
             f"the PLC at {controller.address} is in ERROR ({plc_error_text(st.error_id)}, "
             f"command seq {st.error_seq}): check the cell, then clear it with "
+            f"`cableref plc reset --cell {cfg.path}`"
+        )
+    if not st.pose_valid:
+        raise PlcError(
+            f"the PLC at {controller.address} does not know its pose (a streamed move was "
+            "stopped part-way): re-reference it from its cable set-points with "
             f"`cableref plc reset --cell {cfg.path}`"
         )

@@ -1,21 +1,25 @@
 """``cableref plc status`` and ``cableref plc reset``: the PLC of an ADS cell, from the shell.
 
 A PLC that stopped on an error (its heartbeat watchdog, a rejected command) stays in ERROR and
-refuses every move until it gets a RESET; a run that finds it so refuses before measuring and
-names ``cableref plc reset --cell FILE``.
+refuses every move until it gets a RESET; a PLC whose streamed (``cables``) move was stopped
+part-way does not know its pose (it has no forward kinematics) and refuses MOVE_POSE. A run that
+finds either refuses before measuring and names ``cableref plc reset --cell FILE``, which
+recovers both: RESET, then the pose re-referenced from the held cable set-points (the PC's
+forward kinematics, sent with SET_POSE).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import typer
 
 from cableref.cli._common import CellOpt, JsonOpt, console, print_json
 
 plc_app = typer.Typer(
-    help="The PLC of an ADS cell: its state, and RESET after an error.", no_args_is_help=True
+    help="The PLC of an ADS cell: its state, and recovery after an error or a stop.",
+    no_args_is_help=True,
 )
 
 
@@ -59,10 +63,12 @@ def _say(d: dict[str, Any], cell: Path) -> None:
         line += f"; claimed by {d['owner']!r} (client id {d['owner_id']:#010x})"
     else:
         line += "; not claimed"
+    line += "; pose known" if d["pose_valid"] else "; pose UNKNOWN (a streamed move stopped)"
     console.print(line, markup=False, highlight=False, soft_wrap=True)
-    if d["state"] == "ERROR":
+    if d["state"] == "ERROR" or not d["pose_valid"]:
+        what = "clear it" if d["state"] == "ERROR" else "re-reference the pose"
         console.print(
-            f"clear it with: cableref plc reset --cell {cell}",
+            f"{what} with: cableref plc reset --cell {cell}",
             markup=False,
             highlight=False,
             soft_wrap=True,
@@ -87,21 +93,63 @@ def status_cmd(cell: CellOpt, json_out: JsonOpt = False) -> None:
 
 @plc_app.command("reset")
 def reset_cmd(cell: CellOpt, json_out: JsonOpt = False) -> None:
-    """Send RESET: acknowledge the PLC's error (ERROR -> IDLE). Harmless when there is none."""
+    """Recover the PLC from any state a stop leaves: RESET acknowledges its error (ERROR ->
+    IDLE), and a PLC that does not know its pose (a streamed move stopped part-way) gets it back
+    from the cable set-points it holds (forward kinematics, SET_POSE; nothing moves). Harmless
+    when there is nothing to recover. A move that still runs is left alone (exit 2)."""
     from cableref.app.cell import load_cell
     from cableref.app.runtime import connect_plc
+    from cableref.base.errors import PlcError
 
     cfg = load_cell(cell)
     with connect_plc(cfg) as controller:
         before = _status_dict(controller)
+        if before["state"] == "BUSY":
+            raise PlcError(
+                f"the PLC at {controller.address} is running a move: wait for it to end, or "
+                "halt it, then reset"
+            )
         controller.reset()
+        pose = None if before["pose_valid"] else controller.rereference()
         after = _status_dict(controller)
     if json_out:
-        print_json({**after, "before": {k: before[k] for k in ("state", "error", "error_seq")}})
+        keep = ("state", "error", "error_seq", "pose_valid")
+        print_json(
+            {
+                **after,
+                "before": {k: before[k] for k in keep},
+                "rereferenced": pose is not None,
+            }
+        )
         return
     was = before["state"] + (f" ({before['error']})" if before["error"] else "")
+    line = f"PLC at {after['address']} reset: {was} -> {after['state']}"
+    if pose is not None:
+        shown = ", ".join(f"{v:.6g}" for v in pose)
+        line += f"; pose re-referenced from the cable set-points: [{shown}]"
+    console.print(line, markup=False, highlight=False, soft_wrap=True)
+
+
+@plc_app.command("new-project")
+def new_project_cmd(
+    directory: Annotated[Path, typer.Argument(help="The project's directory (new, or empty).")],
+    name: Annotated[
+        str, typer.Option("--name", help="The project's name (a TwinCAT identifier).")
+    ] = "CableRef",
+    json_out: JsonOpt = False,
+) -> None:
+    """Write the TwinCAT project for one robot into DIRECTORY: the shipped CableRef project with
+    every GUID fresh, named NAME (NAME.plcproj, its namespace NAME, its task NAMETask), so that
+    two robots' projects sit in one TwinCAT solution. Add it in XAE with "Add Existing Item" on
+    the PLC node (it accepts the .plcproj)."""
+    from cableref.plc.newproject import new_project, task_name
+
+    plcproj = new_project(name, directory)
+    if json_out:
+        print_json({"plcproj": str(plcproj), "name": name, "task": task_name(name)})
+        return
     console.print(
-        f"PLC at {after['address']} reset: {was} -> {after['state']}",
+        f"wrote the TwinCAT project {name} (task {task_name(name)}): {plcproj}",
         markup=False,
         highlight=False,
         soft_wrap=True,

@@ -20,7 +20,7 @@ from enum import IntEnum
 MAX_CABLES = 12
 #: ``GVL_CableRefParams.INTERFACE_VERSION``: bumped with every change of a declaration; the bridge
 #: refuses a PLC whose ``GVL_CableRef.nInterfaceVersion`` differs.
-INTERFACE_VERSION = 3
+INTERFACE_VERSION = 4
 #: LREAL set-point values per command chunk: ``CHUNK_VALUES // n_cables`` samples per chunk
 #: (60 samples with 8 cables, 40 with 12). Sample k, cable i sits at ``k * n_cables + i``.
 CHUNK_VALUES = 480
@@ -67,6 +67,7 @@ class Command(IntEnum):
     RESET = 4  # leave ERROR (acknowledge the error) -> IDLE
     CLAIM = 5  # take the claim: owner_id := client_id, while no other live client holds it
     RELEASE = 6  # give the claim up (halts a running move first)
+    SET_POSE = 7  # re-reference: pose := target_pose, pose_valid := TRUE (while nothing moves)
 
 
 class State(IntEnum):

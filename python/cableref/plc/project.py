@@ -76,6 +76,23 @@ class PlcMethod:
 
 
 @dataclass(frozen=True)
+class PlcProperty:
+    """A property: its declaration (``PROPERTY name : TYPE``) and its Get and Set, each a
+    declaration (its VAR block) and an implementation (None: the accessor is absent)."""
+
+    name: str
+    declaration: str
+    get: tuple[str, str | None] | None
+    set: tuple[str, str | None] | None
+
+
+@dataclass(frozen=True)
+class PlcAction:
+    name: str
+    implementation: str
+
+
+@dataclass(frozen=True)
 class PlcObject:
     """One TwinCAT object (a POU, DUT, GVL or interface) read from its XML file."""
 
@@ -85,6 +102,8 @@ class PlcObject:
     declaration: str
     implementation: str | None
     methods: tuple[PlcMethod, ...] = field(default=())
+    properties: tuple[PlcProperty, ...] = field(default=())
+    actions: tuple[PlcAction, ...] = field(default=())
 
     def st_view(self) -> str:
         """The object as one ``.st`` text (declaration, body, methods) in blark's layout."""
@@ -101,6 +120,20 @@ class PlcObject:
             if m.implementation and m.implementation.strip():
                 body.append(m.implementation.rstrip("\n"))
             body.append("END_METHOD")
+            text += "\n" + "\n".join(body) + "\n"
+        for p in self.properties:
+            for kind, acc in (("Get", p.get), ("Set", p.set)):
+                if acc is None:
+                    continue
+                body = [f"// {p.name}: {kind}", p.declaration.rstrip("\n")]
+                body += [s.rstrip("\n") for s in acc if s and s.strip()]
+                body.append("END_PROPERTY")
+                text += "\n" + "\n".join(body) + "\n"
+        for a in self.actions:
+            body = [f"ACTION {a.name}:"]
+            if a.implementation.strip():
+                body.append(a.implementation.rstrip("\n"))
+            body.append("END_ACTION")
             text += "\n" + "\n".join(body) + "\n"
         return text
 
@@ -138,7 +171,47 @@ def read_object(path: Path) -> PlcObject:
         )
         for m in obj.findall("Method")
     )
-    return PlcObject(obj.tag, name, path, decl, _cdata(obj.find("Implementation/ST")), methods)
+    properties = tuple(
+        PlcProperty(
+            p.get("Name", ""),
+            _cdata(p.find("Declaration")) or "",
+            _accessor(p.find("Get")),
+            _accessor(p.find("Set")),
+        )
+        for p in obj.findall("Property")
+    )
+    actions = tuple(
+        PlcAction(a.get("Name", ""), _cdata(a.find("Implementation/ST")) or "")
+        for a in obj.findall("Action")
+    )
+    unknown = sorted(
+        {c.tag for c in obj}
+        - {"Declaration", "Implementation", "Method", "Property", "Action", "LineIds"}
+        - _KNOWN_CHILDREN.get(obj.tag, set())
+    )
+    if unknown:
+        raise ConfigError(f"{path}: <{obj.tag}> has parts the views do not show: {unknown}")
+    return PlcObject(
+        obj.tag,
+        name,
+        path,
+        decl,
+        _cdata(obj.find("Implementation/ST")),
+        methods,
+        properties,
+        actions,
+    )
+
+
+#: Children of an object that carry no code of their own.
+_KNOWN_CHILDREN: dict[str, set[str]] = {"POU": {"ObjectProperties"}, "Itf": set(), "DUT": set()}
+
+
+def _accessor(elem: ET.Element | None) -> tuple[str, str | None] | None:
+    """A property's Get or Set: (its declaration, its implementation)."""
+    if elem is None:
+        return None
+    return _cdata(elem.find("Declaration")) or "", _cdata(elem.find("Implementation/ST"))
 
 
 def compiled_files(plcproj: Path) -> list[Path]:

@@ -28,10 +28,11 @@ from typing import Any
 
 import numpy as np
 import pyads
+from numpy.typing import ArrayLike
 
-from cableref.base.arrays import F64
+from cableref.base.arrays import F64, pose6
 from cableref.base.domain import HaltResult
-from cableref.base.errors import InputError
+from cableref.base.errors import CablerefError, InputError
 from cableref.plc.ads.commands import CommandChannel, Fill, simple_command
 from cableref.plc.ads.errors import AdsPlcError, default_client_name
 from cableref.plc.ads.heartbeat import Heartbeat
@@ -52,6 +53,14 @@ from cableref.plc.interface import (
 )
 from cableref.robot import Robot
 from cableref.robot.trajectory import Trajectory
+
+#: What a command that needs the pose says when the PLC does not know it, and how to recover.
+POSE_UNKNOWN = (
+    "the PLC does not know its pose (a streamed move was stopped part-way): re-reference it "
+    "from its cable set-points with `cableref plc reset`"
+)
+#: RMS residual (m) above which the forward kinematics of the held set-points is no pose.
+REREFERENCE_MAX_RESIDUAL_M = 1e-6
 
 
 @dataclass
@@ -256,7 +265,7 @@ class AdsController:
             k = max(min(st.ring_read, self._move.total) - 1, 0)
             self._pose_override = self._move.trajectory.at(k * CYCLE_S).pose
         if self._pose_override is None:
-            raise AdsPlcError("reading the commanded pose", "the PLC does not know its pose")
+            raise AdsPlcError("reading the commanded pose", POSE_UNKNOWN)
         return self._pose_override.copy()
 
     def is_idle(self) -> bool:
@@ -380,3 +389,46 @@ class AdsController:
         """Acknowledge a PLC error (RESET): ERROR -> IDLE."""
         self._heartbeat.clear_error()
         self._send(simple_command(Command.RESET), "sending RESET")
+
+    def set_pose(self, pose: ArrayLike) -> None:
+        """SET_POSE: tell the PLC its commanded pose ``[x, y, z, a, b, c]`` (m, rad) while
+        nothing moves; ``pose_valid`` is then TRUE. Nothing moves: the pose must be that of the
+        set-points the PLC holds (:meth:`rereference` computes it)."""
+        p = [float(v) for v in pose6(pose, "pose")]
+
+        def fill(c: CableRefCommand) -> None:
+            c.command = Command.SET_POSE
+            c.target_pose[:] = p
+
+        self._send(fill, "sending SET_POSE")
+        self._pose_override = None
+
+    def rereference(self) -> F64:
+        """Re-reference a PLC that does not know its pose (a streamed move stopped part-way):
+        the forward kinematics of the cable set-points it holds (``lengths_cmd``, from its last
+        pose as the guess), sent with SET_POSE. Returns the pose; AdsPlcError when the
+        set-points have no pose (the FK residual is above 1 um) or a move runs."""
+        action = "re-referencing the pose"
+        st = self.status()
+        if st.state == State.BUSY:
+            raise AdsPlcError(action, "a move is running: halt it first")
+        lengths = np.array(st.lengths_cmd[: self._m], dtype=np.float64)
+        guess = np.array(st.pose[:], dtype=np.float64)
+        if not np.all(np.isfinite(lengths)) or self._robot.limit_violation(lengths) is not None:
+            raise AdsPlcError(
+                action,
+                "the PLC holds set-points outside the cable limits "
+                f"({np.round(lengths, 6).tolist()} m): home the machine on its CNC",
+            )
+        try:
+            sol = self._robot.fk_solve(lengths, guess if np.all(np.isfinite(guess)) else None)
+        except CablerefError as exc:
+            raise AdsPlcError(action, f"no forward kinematics of the set-points: {exc}") from exc
+        if not sol.residual_rms_m <= REREFERENCE_MAX_RESIDUAL_M:
+            raise AdsPlcError(
+                action,
+                f"the set-points the PLC holds have no pose (FK residual "
+                f"{sol.residual_rms_m * 1e6:.3g} um RMS): home the machine on its CNC",
+            )
+        self.set_pose(sol.pose)
+        return np.asarray(sol.pose, dtype=np.float64)

@@ -13,6 +13,7 @@ from typing import Any, TypeAlias
 from blark import transform as tf
 
 from cableref.plc.st.runtime import HELPERS
+from cableref.plc.st.stdfbs import STD_FBS, std_fb_inputs, std_fb_outputs
 from cableref.plc.st.types import (
     INT_LIT,
     INT_TYPES,
@@ -75,6 +76,8 @@ def named_type(src: Sources, name: str, node: Node, path: Path) -> StType:
         return name
     if name in src.types:
         return src.types[name]
+    if name in STD_FBS:
+        return STD_FBS[name]
     if name in src.pous and src.pous[name].is_interface:
         return ItfT(name, {})  # completed once every interface is read
     raise unsupported(node, path, f"unknown type {name}")
@@ -139,6 +142,15 @@ class Scope:
     method_vars: dict[str, StType]
     fb_vars: dict[str, StType]
     return_name: str | None = None
+    #: what RETURN returns (a method with outputs: its result and its outputs), if not the result
+    return_code: str | None = None
+
+
+def _element_text(el: Node) -> str:
+    """``.field`` or ``[i, j]`` as written in the ST."""
+    if isinstance(el, tf.SubscriptList):
+        return "[" + ", ".join(str(s) for s in el.subscripts) + "]"
+    return f".{el.field.name}"
 
 
 def _plain(code: str) -> bool:
@@ -162,6 +174,9 @@ class ExprTranslator:
         self.fb_vars = fb_vars
         self.fb_methods = fb_methods
         self.scope = Scope({}, fb_vars)
+        #: the FB's properties (name -> (type, has a Get, has a Set)) and actions
+        self.fb_props: dict[str, tuple[StType, bool, bool]] = {}
+        self.fb_actions: set[str] = set()
         self.const_override = dict(constants_override or {})
         # name -> expression: structures and arrays of the GVLs and of the FB live at fixed
         # addresses, so their ctypes views are made once, not at every access in every cycle
@@ -201,14 +216,21 @@ class ExprTranslator:
             return self._enum_member(node, head, elements)
         else:
             code, t = self._name(head, node.name)
+        # the ST name of what is selected from (named by an index error): head, what was used
+        text = head + ("^" if head == "THIS" else "")
+        for el in list(node.elements)[: len(node.elements) - len(elements)]:
+            text += _element_text(el)
         for el in elements:
-            code, t = self._select(node, el, code, t)
+            code, t = self._select(node, el, code, t, text)
+            text += _element_text(el)
         return code, t
 
     def _this_field(self, node: Node, first: Node) -> Code:
         if not isinstance(first, tf.FieldSelector):
             raise unsupported(node, self.path, "THIS^ without a field")
         fname = str(first.field.name)
+        if fname in self.fb_props and fname not in self.fb_vars:
+            return self._property_get(fname, node)
         if fname not in self.fb_vars:
             raise unsupported(node, self.path, f"THIS^.{fname}: no such FB variable")
         return self._fb_var(fname)
@@ -234,7 +256,7 @@ class ExprTranslator:
             raise unsupported(node, self.path, f"{name} has no member {member}")
         return repr(values[member]), enum
 
-    def _select(self, node: Node, el: Node, code: str, t: StType) -> Code:
+    def _select(self, node: Node, el: Node, code: str, t: StType, text: str = "") -> Code:
         """``code.field`` or ``code[i, j]`` of a value of type ``t``."""
         if isinstance(el, tf.FieldSelector):
             if el.dereferenced:
@@ -250,7 +272,7 @@ class ExprTranslator:
             raise unsupported(node, self.path)
         if not isinstance(t, ArrayT) or len(el.subscripts) != len(t.dims):
             raise unsupported(node, self.path, "subscripts do not match the array")
-        at = repr(self.where(node))
+        at = repr(f"{self.where(node)}: {text or 'an array'}")
         for sub, (lo, hi) in zip(el.subscripts, t.dims, strict=True):
             sc, st = self.expr(sub)
             if not is_int(st):
@@ -284,11 +306,42 @@ class ExprTranslator:
             return f"m.{name}", self.scope.method_vars[name]
         if name in self.fb_vars:
             return self._fb_var(name)
+        if name in self.fb_props:
+            return self._property_get(name, node)
         raise unsupported(node, self.path, f"unknown name {name}")
+
+    def _property_get(self, name: str, node: Node) -> Code:
+        t, has_get, _ = self.fb_props[name]
+        if not has_get:
+            raise unsupported(node, self.path, f"property {name} has no Get")
+        return f"self.{name}__get()", t
+
+    def property_target(self, target: Node) -> str | None:
+        """The property an assignment's target names (``prop``, ``THIS^.prop``), or None."""
+        if isinstance(target, tf.SimpleVariable) and not target.dereferenced:
+            name = str(target.name)
+            if name in self.scope.method_vars or name in self.fb_vars:
+                return None
+        elif (
+            isinstance(target, tf.MultiElementVariable)
+            and str(target.name.name) == "THIS"
+            and len(target.elements) == 1
+            and isinstance(target.elements[0], tf.FieldSelector)
+        ):
+            name = str(target.elements[0].field.name)
+            if name in self.fb_vars:
+                return None
+        else:
+            return None
+        if name not in self.fb_props:
+            return None
+        if not self.fb_props[name][2]:
+            raise unsupported(target, self.path, f"property {name} has no Set")
+        return name
 
     # -- expressions
     def expr(self, e: Node) -> Code:
-        if isinstance(e, tf.Integer | tf.Real | tf.Boolean):
+        if isinstance(e, tf.Integer | tf.Real | tf.Boolean | tf.Duration):
             return self._literal(e)
         if isinstance(e, tf.SimpleVariable | tf.MultiElementVariable):
             return self.variable(e)
@@ -312,6 +365,20 @@ class ExprTranslator:
         raise unsupported(e, self.path)
 
     def _literal(self, e: Node) -> Code:
+        if isinstance(e, tf.Duration):
+            if e.negative:
+                raise unsupported(e, self.path, "a negative TIME")
+            ms = 0.0
+            for part, scale in (
+                (e.days, 86_400_000),
+                (e.hours, 3_600_000),
+                (e.minutes, 60_000),
+                (e.seconds, 1000),
+                (e.milliseconds, 1),
+            ):
+                if part is not None:
+                    ms += float(str(part).replace("_", "")) * scale
+            return repr(int(ms)), "TIME"
         if isinstance(e, tf.Integer):
             tn = str(e.type_name) if e.type_name else ""
             return repr(int_literal(e)), tn if tn in INT_TYPES else INT_LIT
@@ -375,8 +442,14 @@ class ExprTranslator:
             fname = str(name.name)
             if fname in self.fb_methods:
                 return self._method_call(e, fname)
-            if not statement:
-                return self._std_call(e, fname)
+            if fname in self.fb_actions:
+                if list(e.parameters):
+                    raise unsupported(e, self.path, f"arguments to the action {fname}")
+                return f"self.{fname}()", "VOID"
+            if fname not in self.fb_vars and fname not in self.scope.method_vars:
+                if not statement:
+                    return self._std_call(e, fname)
+                raise unsupported(e, self.path, f"call of {fname}, neither a method nor an FB")
         if (
             isinstance(name, tf.MultiElementVariable)
             and len(name.elements) == 1
@@ -385,7 +458,38 @@ class ExprTranslator:
             obj, t = self.variable(name.name)
             if isinstance(t, ItfT):
                 return self._itf_call(e, obj, t, str(name.elements[0].field.name))
-        raise unsupported(e, self.path, "call of something other than a method or function")
+        if isinstance(name, tf.SimpleVariable | tf.MultiElementVariable) and not e.dereferenced:
+            code, t = self.variable(name)
+            if isinstance(t, StructT) and t.std_fb is not None:
+                if not statement:
+                    raise unsupported(e, self.path, f"the call of the FB {t.name} in an expression")
+                return self._std_fb_call(e, code, t.std_fb)
+        raise unsupported(e, self.path, "call of something other than a method, an action or FB")
+
+    def _std_fb_call(self, e: Node, code: str, fb: str) -> Code:
+        """``tonA(IN := x, PT := T#5MS, Q => b)``: the inputs given, one run, the outputs."""
+        ins, outs = self._params(e)
+        args = []
+        for n, val in ins:
+            if n not in std_fb_inputs(fb):
+                raise unsupported(e, self.path, f"{fb} has no input {n}")
+            c, tv = self.expr(val)
+            want = dict(STD_FBS[fb].fields)[n]
+            if (want == "BOOL") != (tv == "BOOL") or is_real(tv):
+                raise unsupported(e, self.path, f"{fb}.{n} is {want}, not {type_name(tv)}")
+            args.append(f", {n}={c}")
+        by_name = dict(outs)
+        unknown = set(by_name) - set(std_fb_outputs(fb))
+        if unknown:
+            raise unsupported(e, self.path, f"{fb} has no output {sorted(unknown)}")
+        setters = [
+            self._setter(by_name[o]) if o in by_name else "(lambda x: None)"
+            for o in std_fb_outputs(fb)
+        ]
+        call = f"_fb_{fb}({code}, _clock[0]{''.join(args)})"
+        if not by_name:
+            return call, "VOID"
+        return f"_co({call}, {', '.join(setters)})", "VOID"
 
     def _params(self, e: Node) -> tuple[list[tuple[str, Node]], list[tuple[str, Node]]]:
         ins, outs = [], []
@@ -403,6 +507,8 @@ class ExprTranslator:
     def _setter(self, target: Node) -> str:
         """A Python callable storing its argument into ``target`` (an ``=>`` output)."""
         code, t = self.variable(target)
+        if code.startswith("self."):
+            raise unsupported(target, self.path, "a property or interface as an output")
         if isinstance(t, ArrayT):
             return f"(lambda x: _acopy({code}, x))"
         if isinstance(t, StructT | ItfT):
@@ -431,14 +537,15 @@ class ExprTranslator:
             args.append(f"{n}={code}")
         call = f"self.{fname}({', '.join(args)})"
         ret = spec_type(self.src, m.return_type, self.path) if m.return_type else None
-        if outs:
-            setters = []
-            for n, target in outs:
-                if n not in order:
-                    raise unsupported(e, self.path, f"{fname} has no output {n}")
-                setters.append(self._setter(target))
-            if [n for n, _ in outs] != order[: len(outs)]:
-                raise unsupported(e, self.path, "outputs must be given in declaration order")
+        if order:
+            # the method returns (result, every output in declaration order)
+            by_name = dict(outs)
+            unknown = sorted(set(by_name) - set(order))
+            if unknown:
+                raise unsupported(e, self.path, f"{fname} has no output {unknown}")
+            setters = [
+                self._setter(by_name[n]) if n in by_name else "(lambda x: None)" for n in order
+            ]
             call = f"_co({call}, {', '.join(setters)})"
         return call, ret if ret is not None else "VOID"
 

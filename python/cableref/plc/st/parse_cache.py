@@ -4,7 +4,11 @@ blark's Earley parser takes seconds per POU (about 10 s for the shipped bridge F
 derives from a file (the transformed items of each part, with their comments) is kept twice:
 in this process (each unchanged file is parsed once per process) and on disk, in
 ``$XDG_CACHE_HOME/cableref/st-parse`` (``~/.cache/...`` without it), one entry per file keyed by
-a hash of the file's bytes, its suffix, the cableref and blark versions and the entry format.
+a hash of the file's canonical form (:func:`canonical`: what XAE changes when it re-saves a file
+without changing its code is left out: the UTF-8 BOM, CRLF line ends, the ``LineIds`` blocks,
+object GUIDs, the ``ProductVersion``), its suffix, the cableref and blark versions and the
+entry format. So a project made by ``cableref plc new-project`` (fresh GUIDs) or re-saved by
+XAE reuses the parse of the shipped one.
 An entry is written to a temporary file and renamed into place (concurrent starts are safe);
 one that cannot be read (corrupt, truncated, from an incompatible version) is ignored and
 rebuilt. A cache directory that cannot be written only costs the next start its parse.
@@ -19,6 +23,7 @@ import hashlib
 import logging
 import os
 import pickle
+import re
 import stat
 import tempfile
 import threading
@@ -33,7 +38,26 @@ from cableref.plc.st.types import Node, StTranslationError
 _log = logging.getLogger(__name__)
 
 #: Bumped whenever :class:`ParsedPart` or what goes into it changes.
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
+
+_LINE_IDS = re.compile(rb"[ \t]*<LineIds\b[^>]*>.*?</LineIds>[ \t]*\n", re.S)
+_EMPTY_LINE_IDS = re.compile(rb"[ \t]*<LineIds\b[^>]*/>[ \t]*\n")
+_GUID = re.compile(rb'Id="\{[0-9A-Fa-f-]{36}\}"')
+_PRODUCT_VERSION = re.compile(rb'\sProductVersion="[^"]*"')
+
+
+def canonical(data: bytes) -> bytes:
+    """A TwinCAT object file without what does not change its code: the BOM, CR of CRLF, the
+    ``LineIds`` blocks (XAE writes them after the code, at the end of each object: the lines
+    before them, which the parse's line numbers count, stay the same), the ``Id`` GUIDs and the
+    ``ProductVersion``."""
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    data = data.replace(b"\r\n", b"\n")
+    data = _LINE_IDS.sub(b"", data)
+    data = _EMPTY_LINE_IDS.sub(b"", data)
+    data = _GUID.sub(b'Id=""', data)
+    return _PRODUCT_VERSION.sub(b"", data)
 
 
 @dataclass(frozen=True)
@@ -79,7 +103,7 @@ def cache_key(path: Path, data: bytes) -> str:
     h = hashlib.sha256()
     for part in (f"format {CACHE_FORMAT}", _version("cableref"), _version("blark"), path.suffix):
         h.update(part.encode() + b"\0")
-    h.update(data)
+    h.update(canonical(data))
     return h.hexdigest()
 
 

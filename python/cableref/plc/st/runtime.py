@@ -8,6 +8,7 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from cableref.plc.st.stdfbs import STD_FB_HELPERS
 from cableref.plc.st.types import StRuntimeError
 
 
@@ -27,7 +28,7 @@ def wrap(x: int, bits: int, signed: bool) -> int:
 def index(i: int, lo: int, hi: int, where: str) -> int:
     if lo <= i <= hi:
         return i - lo
-    raise StRuntimeError(f"{where}: array index {i} outside [{lo}..{hi}]")
+    raise StRuntimeError(f"{where} index {i} outside [{lo}..{hi}]")
 
 
 def idiv(a: int, b: int) -> int:
@@ -53,6 +54,10 @@ def acopy_struct(dst: ctypes.Structure, src: ctypes.Structure) -> None:
 
 def call_outputs(result: Sequence[Any], *setters: Callable[[Any], None]) -> Any:
     """A call with ``=>`` outputs: a Python method returns ``(ret, out1, out2, ...)``."""
+    if not isinstance(result, tuple | list) or len(result) != len(setters) + 1:
+        raise StRuntimeError(
+            f"the call returned {result!r:.80}, not its result and {len(setters)} outputs"
+        )
     for s, v in zip(setters, result[1:], strict=True):
         s(v)
     return result[0]
@@ -70,4 +75,5 @@ HELPERS: dict[str, Callable[..., Any]] = {
     "_wrap": wrap,
     "_sqrt": math.sqrt,
     "_trunc": math.trunc,
+    **STD_FB_HELPERS,
 }

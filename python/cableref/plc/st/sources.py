@@ -32,7 +32,8 @@ _Decl: TypeAlias = tuple[str, Path, Node]
 
 
 def load_sources(plcproj: Path) -> Sources:
-    """Parse every object of ``plcproj`` with blark; StTranslationError on a parse failure."""
+    """Parse every object of ``plcproj`` with blark; StTranslationError on a parse failure or an
+    object the executor cannot place (named, with its file and line)."""
     pous: dict[str, Pou] = {}
     decls: list[_Decl] = []
     comments: dict[str, list[str]] = {}
@@ -41,12 +42,12 @@ def load_sources(plcproj: Path) -> Sources:
         if path.suffix not in CODE_SUFFIXES:
             continue  # the task object (.TcTTO) carries no code
         for part in parse_file(path):
-            obj = part.identifier.partition("/")[0]
-            top, _, meth = obj.partition(".")
+            name, _, section = part.identifier.partition("/")
+            top, _, sub = name.partition(".")
             paths.setdefault(top, path)
             comments.setdefault(top, []).extend(part.comments)
             for item in part.items:
-                if not _add_to_pou(pous, top, meth, path, item):
+                if not _add_to_pou(pous, top, sub, section, path, item):
                     decls.append((top, path, item))
     src = Sources(pous, {}, {}, {}, paths, comments)
     _build_enums(src, decls)
@@ -56,21 +57,45 @@ def load_sources(plcproj: Path) -> Sources:
     return src
 
 
-def _add_to_pou(pous: dict[str, Pou], top: str, meth: str, path: Path, item: Node) -> bool:
-    """Put a POU's declaration, method or body in place; False for anything else."""
-    if isinstance(item, tf.FunctionBlock | tf.Program | tf.Interface):
+def _owner(pous: dict[str, Pou], top: str, item: Node, path: Path) -> Pou:
+    pou = pous.get(top)
+    if pou is None:
+        raise unsupported(item, path, f"a part of {top} before its declaration")
+    return pou
+
+
+def _add_to_pou(
+    pous: dict[str, Pou], top: str, sub: str, section: str, path: Path, item: Node
+) -> bool:
+    """Put a POU's declaration, method, property accessor, action or body in place (``sub``:
+    ``M_Method``, ``prop.get``, ``A_Action`` or empty; ``section``: ``declaration``,
+    ``implementation`` or empty for an action); False for anything else (DUTs, GVLs)."""
+    if isinstance(item, tf.FunctionBlock | tf.Program | tf.Interface | tf.Function):
         pous[top] = Pou(top, path, item, None)
-    elif isinstance(item, tf.Method):
-        pou = pous[top]
-        pou.methods[meth] = (item, pou.methods.get(meth, (None, None))[1])
-    elif isinstance(item, tf.StatementList):
-        pou = pous[top]
-        if meth:
-            pou.methods[meth] = (pou.methods[meth][0], item)
-        else:
-            pou.body = item
-    else:
+        return True
+    if not isinstance(item, tf.Method | tf.Property | tf.Action | tf.StatementList):
         return False
+    pou = _owner(pous, top, item, path)
+    prop, _, accessor = sub.rpartition(".")
+    if isinstance(item, tf.Method):
+        pou.methods[sub] = (item, pou.methods.get(sub, (None, None))[1])
+    elif isinstance(item, tf.Property):
+        if accessor.lower() not in ("get", "set"):
+            raise unsupported(item, path, f"property part {sub!r} (neither Get nor Set)")
+        pou.properties.setdefault(prop, {})[accessor.lower()] = (item, None)
+    elif isinstance(item, tf.Action):
+        pou.actions[str(item.name)] = item.body
+    elif not sub:
+        pou.body = item
+    elif sub in pou.methods:
+        pou.methods[sub] = (pou.methods[sub][0], item)
+    elif accessor.lower() in ("get", "set") and prop in pou.properties:
+        acc = pou.properties[prop]
+        acc[accessor.lower()] = (acc[accessor.lower()][0], item)
+    elif section == "" and "." not in sub:
+        pou.actions[sub] = item  # an <Action>: its implementation only
+    else:
+        raise unsupported(item, path, f"the body of {top}.{sub}, which is not declared")
     return True
 
 
@@ -152,6 +177,9 @@ def _build_interfaces(src: Sources) -> None:
     for pou in itfs:
         itf = src.types[pou.name]
         assert isinstance(itf, ItfT)
+        for pname, acc in pou.properties.items():
+            decl = next(d for d, _ in acc.values())
+            raise unsupported(decl, pou.path, f"the interface property {pou.name}.{pname}")
         for mname, (m, _) in pou.methods.items():
             blocks = var_blocks(src, m.declarations, pou.path)
             ret = spec_type(src, m.return_type, pou.path) if m.return_type else None

@@ -44,6 +44,7 @@ class Translator(ExprTranslator):
         super().__init__(src, path, fb_vars, fb_methods, constants_override)
         self.lines: list[str] = []
         self.line_map: dict[int, int] = {}  # generated line -> ST line
+        self.line_text: dict[int, str] = {}  # ST line -> its statement's first line
         self.tmp = itertools.count()
         self._statements: dict[type, Callable[[Node, int, bool], None]] = {
             tf.AssignmentStatement: self._assignment,
@@ -67,6 +68,7 @@ class Translator(ExprTranslator):
         line = getattr(getattr(node, "meta", None), "line", None)
         if line is not None:
             self.line_map[len(self.lines)] = line
+            self.line_text.setdefault(line, str(node).strip().splitlines()[0][:80])
 
     def block(self, stl: Node | None, indent: int, in_loop: bool = False) -> None:
         stmts = list(stl.statements) if stl is not None else []
@@ -105,6 +107,11 @@ class Translator(ExprTranslator):
     def _assignment(self, s: Node, ind: int, in_loop: bool) -> None:
         value, tv = self.expr(s.expression)
         for target in s.variables:
+            prop = self.property_target(target)
+            if prop is not None:
+                self._check_assign(s, self.fb_props[prop][0], tv)
+                self.emit(ind, f"self.{prop}__set({value})", s)
+                continue
             code, t = self.variable(target)
             self._check_assign(s, t, tv)
             if isinstance(t, ArrayT):
@@ -192,7 +199,10 @@ class Translator(ExprTranslator):
 
     def _return(self, s: Node, ind: int, in_loop: bool) -> None:
         rn = self.scope.return_name
-        self.emit(ind, f"return m.{rn}" if rn else "return", s)
+        if self.scope.return_code is not None:
+            self.emit(ind, f"return {self.scope.return_code}", s)
+        else:
+            self.emit(ind, f"return m.{rn}" if rn else "return", s)
 
     def _check_assign(self, node: Node, t: StType, tv: StType) -> None:
         if isinstance(t, ArrayT | StructT) or isinstance(tv, ArrayT | StructT):

@@ -32,6 +32,7 @@ INT_TYPES: dict[str, tuple[int, bool, CType]] = {
     "LWORD": (64, False, ctypes.c_uint64),
     "ULINT": (64, False, ctypes.c_uint64),
     "LINT": (64, True, ctypes.c_int64),
+    "TIME": (32, False, ctypes.c_uint32),  # ms, as TwinCAT stores it
 }
 REAL_TYPES: dict[str, CType] = {"REAL": ctypes.c_float, "LREAL": ctypes.c_double}
 #: Pseudo types of untyped literals.
@@ -59,10 +60,13 @@ class EnumT:
 
 @dataclass
 class StructT:
+    """A structure, or a standard function block's instance (``std_fb``: TON, R_TRIG, ...)."""
+
     name: str
     fields: list[tuple[str, StType]]
     packed: bool
     ctype: CType | None = None
+    std_fb: str | None = None
 
 
 @dataclass
@@ -183,6 +187,9 @@ class Pou:
     decl: Node  # tf.FunctionBlock | tf.Program | tf.Interface
     body: Node | None  # tf.StatementList
     methods: dict[str, MethodParts] = field(default_factory=dict)
+    #: property -> {"get" / "set": (its declaration ``tf.Property``, its body)}
+    properties: dict[str, dict[str, MethodParts]] = field(default_factory=dict)
+    actions: dict[str, Node] = field(default_factory=dict)  # action -> its body
 
     @property
     def is_interface(self) -> bool:
