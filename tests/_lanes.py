@@ -65,6 +65,8 @@ def _cli_args(argv: Sequence[str]) -> list[str] | None:
 
 
 def _cli_uses_ads(args: Sequence[str]) -> bool:
+    if list(args[:2]) == ["plc", "new-project"]:  # writes files, asks no PLC
+        return False
     if args and args[0] in _ADS_COMMANDS or "--network" in args:
         return True
     for a in args:

@@ -248,6 +248,36 @@ def release_halts_and_frees_the_claim(b: Bench) -> None:
     assert b.st.owner_id == 2 and b.st.state == State.BUSY
 
 
+def set_pose_rereferences_only_while_nothing_moves(b: Bench) -> None:
+    lengths = _lengths(b.robot, 400)
+    for start in range(0, 240, 60):  # a streamed move past its prefill: the pose is unknown
+        b.chunk(lengths, start, 60)
+    b.run(5)
+    assert b.st.state == State.BUSY and not b.st.pose_valid
+
+    def set_pose(pose: list[float]) -> Callable[[CableRefCommand], None]:
+        def fill(c: CableRefCommand) -> None:
+            c.command = Command.SET_POSE
+            c.target_pose[:] = pose
+
+        return fill
+
+    b.send(set_pose([0.001, 0, 0, 0, 0, 0]))  # refused while it moves (BUSY halts it)
+    assert b.st.state == State.ERROR and b.st.error_id == PlcErrorId.BUSY
+    assert not b.st.pose_valid
+    b.send(set_pose([0.001, 0, 0, 0, 0, 0]))  # and in ERROR
+    assert b.st.error_id == PlcErrorId.NOT_READY and not b.st.pose_valid
+    b.send(lambda c: setattr(c, "command", Command.RESET))
+    for bad in (float("nan"), 1000.0, -1000.0):
+        b.send(set_pose([0, 0, 0, 0, bad, 0]))
+        assert b.st.state == State.ERROR and b.st.error_id == PlcErrorId.BAD_POSE, bad
+        assert not b.st.pose_valid
+        b.send(lambda c: setattr(c, "command", Command.RESET))
+    b.send(set_pose([0.001, 0, 0, 0, 999.0, 0]))
+    assert b.st.state == State.IDLE and b.st.pose_valid
+    assert list(b.st.pose) == [0.001, 0, 0, 0, 999.0, 0]
+
+
 SCENARIOS = [
     torn_write_reported_after_exactly_20_cycles,
     heartbeat_halts_after_exactly_the_timeout,
@@ -260,6 +290,7 @@ SCENARIOS = [
     only_the_owners_heartbeat_keeps_its_move,
     claim_freed_after_exactly_the_owner_timeout,
     release_halts_and_frees_the_claim,
+    set_pose_rereferences_only_while_nothing_moves,
 ]
 
 
