@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -92,7 +92,9 @@ def serve_cmd(
     robot = Robot.from_toml(robot_file)
     plant = RecordingPlant(robot.ik([0.0] * 6))
     plc = SimulatedPlc(robot, plant, ip_address=ip)
+    startup = _say_startup(plc)
     info = {
+        "startup": startup,
         "robot": robot.name,
         "ip_address": plc.ip_address,
         "tcp_port": plc.port,
@@ -114,6 +116,22 @@ def serve_cmd(
         typer.echo(
             f"stopped after {spent} s: {plc.cycles} cycles, {plant.count} set-points", err=True
         )
+
+
+def _say_startup(plc: Any) -> dict[str, Any]:
+    """What making the PLC cost; a cold start (the project parsed and translated, not taken
+    from the cache) is said on stderr with its cost."""
+    cost = plc.fb.startup
+    if cost is None:
+        return {}
+    if not cost.cached:
+        typer.echo(
+            f"simulated PLC: a cold start, {cost.seconds:.1f} s to translate the TwinCAT project "
+            f"({cost.parsed_files} files parsed by blark); the next start takes it from "
+            f"{cost.entry.parent if cost.entry else 'the cache'}",
+            err=True,
+        )
+    return {"cached": cost.cached, "seconds": round(cost.seconds, 3)}
 
 
 def _wait(seconds: float | None) -> float:

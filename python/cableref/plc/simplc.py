@@ -60,7 +60,7 @@ from cableref.plc.interface import (
     PlcErrorId,
 )
 from cableref.plc.project import default_project
-from cableref.plc.st import StInstance, StRuntimeError, build, load_sources
+from cableref.plc.st import StInstance, StRuntimeError, build_project
 from cableref.robot import Robot
 from cableref.robot.trajectory import Trajectory
 
@@ -341,7 +341,7 @@ class SimulatedPlc:
                 f"simulated PLC: no TwinCAT project at {self.project}; pass project= the "
                 "CableRef.plcproj of a cableref checkout"
             )
-        return build(load_sources(self.project), FB_NAME, {"ipCnc": self.cnc}, constants)
+        return build_project(self.project, FB_NAME, {"ipCnc": self.cnc}, constants)
 
     def _add_variables(self) -> None:
         """The ADS symbols the test server serves, created up front."""

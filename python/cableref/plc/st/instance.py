@@ -4,85 +4,24 @@ the FB. The GVLs are ``ctypes`` memory: the simulated PLC serves exactly those b
 
 from __future__ import annotations
 
-import ctypes
-import traceback
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 from blark import transform as tf
 
 from cableref.base.errors import ConfigError
-from cableref.plc.st.binding import check_binding
+from cableref.plc.st.cached import Fields, StInstance, Translation, instantiate
 from cableref.plc.st.expressions import ConstantOverrides, Scope, VarDecl, spec_type, var_blocks
 from cableref.plc.st.translator import Translator
 from cableref.plc.st.types import (
     ArrayT,
-    CType,
     ItfT,
     Node,
     Pou,
     Sources,
-    StRuntimeError,
-    StTranslationError,
     StType,
-    ctype_of,
     unsupported,
 )
-
-
-class StInstance:
-    """One translated FB with its GVLs: :meth:`cycle` is one call of the FB.
-
-    ``vars``: the FB's variables (a ctypes structure: inputs, outputs, internals); ``gvl[name]``:
-    the global variable lists (ctypes structures, the memory the ADS symbols serve);
-    ``python_source``: the generated code.
-    """
-
-    def __init__(
-        self,
-        impl: Callable[[], None],
-        vars_: ctypes.Structure,
-        gvl: dict[str, ctypes.Structure],
-        source: str,
-        filename: str,
-        line_map: dict[int, int],
-        st_path: Path,
-        clock: list[int] | None = None,
-        line_text: dict[int, str] | None = None,
-        cycle_ms: int = 1,
-    ) -> None:
-        self._impl = impl
-        self.vars = vars_
-        self.gvl = gvl
-        self.python_source = source
-        self._filename = filename
-        self._line_map = line_map
-        self._st_path = st_path
-        #: the task's time (ms, ``TIME()``: the start of the current cycle) the timers read
-        self.clock = clock if clock is not None else [0]
-        self._line_text = line_text or {}
-        self.cycle_ms = int(cycle_ms)
-
-    def cycle(self) -> None:
-        try:
-            self._impl()
-        except StRuntimeError:
-            raise
-        except Exception as exc:
-            raise StRuntimeError(f"{self._locate(exc)}: {type(exc).__name__}: {exc}") from exc
-        finally:
-            self.clock[0] = (self.clock[0] + self.cycle_ms) & 0xFFFFFFFF
-
-    def _locate(self, exc: BaseException) -> str:
-        for frame in reversed(traceback.extract_tb(exc.__traceback__)):
-            if frame.filename == self._filename and frame.lineno is not None:
-                line = self._line_map.get(frame.lineno)
-                if line is not None:
-                    text = self._line_text.get(line)
-                    shown = f" (`{text}`)" if text else ""
-                    return f"{self._st_path.name} line {line}{shown}"
-        return self._st_path.name
 
 
 def _checked_fb(src: Sources, fb: str, constants: ConstantOverrides | None) -> Pou:
@@ -98,21 +37,15 @@ def _checked_fb(src: Sources, fb: str, constants: ConstantOverrides | None) -> P
     return pou
 
 
-def _interface_vars(
-    src: Sources, fb: str, blocks: list[VarDecl], bindings: Mapping[str, object]
-) -> list[str]:
-    """The FB's interface variables, each bound to a Python object that implements it."""
-    names = []
+def _interfaces(src: Sources, blocks: list[VarDecl]) -> dict[str, ItfT]:
+    """The FB's interface variables and their (complete) interfaces."""
+    out = {}
     for _, n, t, _ in blocks:
-        if not isinstance(t, ItfT):
-            continue
-        if n not in bindings:
-            raise StTranslationError(f"{fb}.{n}: {t.name} needs a Python implementation")
-        full = src.types[t.name]
-        assert isinstance(full, ItfT)
-        check_binding(full, bindings[n], n)
-        names.append(n)
-    return names
+        if isinstance(t, ItfT):
+            full = src.types[t.name]
+            assert isinstance(full, ItfT)
+            out[n] = full
+    return out
 
 
 def _emit_class(tr: Translator, pou: Pou, blocks: list[VarDecl], itf_vars: list[str]) -> None:
@@ -135,14 +68,13 @@ def _emit_class(tr: Translator, pou: Pou, blocks: list[VarDecl], itf_vars: list[
     tr.block(pou.body, 2)
 
 
-def _emit_method(tr: Translator, pou: Pou, mname: str, m: Node, body: Node | None) -> CType:
-    """One method of the FB (its variables in a structure ``m`` of its own): its ctypes type."""
+def _emit_method(tr: Translator, pou: Pou, mname: str, m: Node, body: Node | None) -> Fields:
+    """One method of the FB (its variables in a structure ``m`` of its own): its fields."""
     mblocks = var_blocks(tr.src, m.declarations, pou.path)
     ret = spec_type(tr.src, m.return_type, pou.path) if m.return_type else None
-    mfields = [(n, ctype_of(t)) for _, n, t, _ in mblocks]
+    mfields: Fields = [(n, t) for _, n, t, _ in mblocks]
     if ret is not None:
-        mfields.append((mname, ctype_of(ret)))
-    mtype = type(f"{pou.name}_{mname}", (ctypes.Structure,), {"_fields_": mfields})
+        mfields.append((mname, ret))
     types = {n: t for _, n, t, _ in mblocks}
     ins = [n for k, n, _, _ in mblocks if k == "input"]
     args = "".join(f", {n}=None" for n in ins)
@@ -166,7 +98,7 @@ def _emit_method(tr: Translator, pou: Pou, mname: str, m: Node, body: Node | Non
     tr.block(body, 2)
     tr.emit(2, f"return {result}")
     tr.reset_scope()
-    return mtype
+    return mfields
 
 
 def _emit_action(tr: Translator, aname: str, body: Node) -> None:
@@ -179,7 +111,7 @@ def _emit_action(tr: Translator, aname: str, body: Node) -> None:
 
 def _emit_accessor(
     tr: Translator, pou: Pou, pname: str, kind: str, decl: Node, body: Node | None
-) -> CType:
+) -> Fields:
     """A property's Get (``P__get()``, returns the property's variable) or Set
     (``P__set(value)``, the property's variable is the value): its variables' ctypes type."""
     blocks = var_blocks(tr.src, decl.declarations, pou.path)
@@ -187,8 +119,7 @@ def _emit_accessor(
         raise unsupported(decl, pou.path, f"inputs or outputs in {pname}.{kind}")
     t = spec_type(tr.src, decl.return_type, pou.path)
     types = {n: vt for _, n, vt, _ in blocks}
-    fields = [(n, ctype_of(vt)) for n, vt in types.items()] + [(pname, ctype_of(t))]
-    mtype = type(f"{pou.name}_{pname}_{kind}", (ctypes.Structure,), {"_fields_": fields})
+    fields: Fields = [*types.items(), (pname, t)]
     arg = ", value" if kind == "set" else ""
     tr.emit(1, f"def {pname}__{kind}(self{arg}):", decl)
     tr.emit(2, "v = self.v")
@@ -202,7 +133,7 @@ def _emit_accessor(
     tr.block(body, 2)
     tr.emit(2, f"return m.{pname}" if kind == "get" else "return None")
     tr.reset_scope()
-    return mtype
+    return fields
 
 
 def _properties(tr: Translator, pou: Pou) -> dict[str, tuple[StType, bool, bool]]:
@@ -218,26 +149,58 @@ def _properties(tr: Translator, pou: Pou) -> dict[str, tuple[StType, bool, bool]
     return out
 
 
-def _make_gvls(src: Sources, ns: dict[str, Any]) -> dict[str, ctypes.Structure]:
-    gvl: dict[str, ctypes.Structure] = {}
-    for gname, gvars in src.gvl_vars.items():
-        fields = [(n, ctype_of(t)) for n, t, _ in gvars]
-        g = type(gname, (ctypes.Structure,), {"_fields_": fields})()
-        gvl[gname] = g
-        ns[f"G_{gname}"] = g
-    return gvl
-
-
-def _init_gvls(
-    src: Sources, path: Path, constants: ConstantOverrides | None, ns: dict[str, Any]
-) -> None:
-    """GVL initial values (e.g. ``nInterfaceVersion := GVL_CableRefParams.INTERFACE_VERSION``)."""
+def _gvl_init(
+    src: Sources, path: Path, constants: ConstantOverrides | None
+) -> list[tuple[str, str]]:
+    """The Python of the GVLs' initial values (``nInterfaceVersion := GVL_CableRefParams.
+    INTERFACE_VERSION``), one entry per variable with one."""
+    out = []
     for gname, gvars in src.gvl_vars.items():
         for n, t, init in gvars:
             if init is not None:
                 gtr = Translator(src, path, {}, {}, constants)
                 gtr.init_statement(f"G_{gname}.{n}", t, init, 0)
-                exec(compile("\n".join(gtr.lines), f"<st:{gname}>", "exec"), ns)  # noqa: S102
+                out.append((gname, "\n".join(gtr.lines)))
+    return out
+
+
+def translate(src: Sources, fb: str, constants: ConstantOverrides | None = None) -> Translation:
+    """Translate ``fb`` (and its methods, properties, actions) into Python: what an instance is
+    made from (:func:`~cableref.plc.st.cached.instantiate`); StTranslationError for what the
+    executor cannot run, named with its file and line."""
+    pou = _checked_fb(src, fb, constants)
+    blocks = var_blocks(src, pou.decl.declarations, pou.path)
+    fb_vars = {n: t for _, n, t, _ in blocks}
+    tr = Translator(src, pou.path, fb_vars, pou.methods, constants)
+    tr.fb_actions = set(pou.actions)
+    tr.fb_props = _properties(tr, pou)
+    clash = (set(tr.fb_props) | tr.fb_actions) & (set(fb_vars) | set(pou.methods))
+    if clash:
+        raise unsupported(pou.decl, pou.path, f"names used twice: {sorted(clash)}")
+    interfaces = _interfaces(src, blocks)
+    _emit_class(tr, pou, blocks, list(interfaces))
+    method_fields = {
+        mname: _emit_method(tr, pou, mname, m, body) for mname, (m, body) in pou.methods.items()
+    }
+    for aname, abody in pou.actions.items():
+        _emit_action(tr, aname, abody)
+    for pname, acc in pou.properties.items():
+        for kind, (decl, body) in acc.items():
+            method_fields[f"{pname}__{kind}"] = _emit_accessor(tr, pou, pname, kind, decl, body)
+    return Translation(
+        fb=fb,
+        source="\n".join(tr.lines) + "\n",
+        filename=f"<st:{pou.path.name}>",
+        st_path=pou.path,
+        line_map=tr.line_map,
+        line_text=tr.line_text,
+        vars_fields=[(n, t) for _, n, t, _ in blocks if not isinstance(t, ItfT)],
+        method_fields=method_fields,
+        gvl_fields={g: [(n, t) for n, t, _ in gv] for g, gv in src.gvl_vars.items()},
+        gvl_init=_gvl_init(src, pou.path, constants),
+        prebound=dict(tr.prebound),
+        interfaces=interfaces,
+    )
 
 
 def build(
@@ -250,42 +213,6 @@ def build(
     """Translate ``fb`` (and its methods) into Python once, bind its interface variables to the
     Python objects of ``bindings``; ``constants``: ``{"GVL.NAME": value}`` overrides of GVL
     constants (as if the PLC were compiled with them); ``cycle_ms``: the task's cycle time, by
-    which the timers' clock advances at every :meth:`StInstance.cycle`."""
-    pou = _checked_fb(src, fb, constants)
-    blocks = var_blocks(src, pou.decl.declarations, pou.path)
-    fb_vars = {n: t for _, n, t, _ in blocks}
-    tr = Translator(src, pou.path, fb_vars, pou.methods, constants)
-    tr.fb_actions = set(pou.actions)
-    tr.fb_props = _properties(tr, pou)
-    clash = (set(tr.fb_props) | tr.fb_actions) & (set(fb_vars) | set(pou.methods))
-    if clash:
-        raise unsupported(pou.decl, pou.path, f"names used twice: {sorted(clash)}")
-    fields = [(n, ctype_of(t)) for _, n, t, _ in blocks if not isinstance(t, ItfT)]
-    vars_ctype = type(f"{fb}_vars", (ctypes.Structure,), {"_fields_": fields})
-    itf_vars = _interface_vars(src, fb, blocks, bindings)
-    _emit_class(tr, pou, blocks, itf_vars)
-    method_types = {
-        mname: _emit_method(tr, pou, mname, m, body) for mname, (m, body) in pou.methods.items()
-    }
-    for aname, abody in pou.actions.items():
-        _emit_action(tr, aname, abody)
-    for pname, acc in pou.properties.items():
-        for kind, (decl, body) in acc.items():
-            method_types[f"{pname}__{kind}"] = _emit_accessor(tr, pou, pname, kind, decl, body)
-    source = "\n".join(tr.lines) + "\n"
-    filename = f"<st:{pou.path.name}>"
-    ns = tr.namespace()
-    clock = [0]
-    ns["_clock"] = clock
-    gvl = _make_gvls(src, ns)
-    for mname, mt in method_types.items():
-        ns[f"_M_{mname}"] = mt
-    exec(compile(source, filename, "exec"), ns)  # noqa: S102 - code generated from the parsed ST
-    _init_gvls(src, pou.path, constants, ns)
-    v = vars_ctype()
-    for name, expr in tr.prebound.items():  # inner views first: insertion order
-        ns[name] = eval(expr, ns, {"v": v})  # noqa: S307 - generated from the parsed ST
-    impl = ns["Impl"](v, dict(bindings))
-    return StInstance(
-        impl, v, gvl, source, filename, tr.line_map, pou.path, clock, tr.line_text, cycle_ms
-    )
+    which the timers' clock advances at every :meth:`StInstance.cycle`. Without a cache:
+    :func:`~cableref.plc.st.cached.build_project` is the cached start."""
+    return instantiate(translate(src, fb, constants), bindings, cycle_ms)

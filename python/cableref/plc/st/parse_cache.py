@@ -30,8 +30,7 @@ import threading
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-
-from blark.parse import parse as blark_parse
+from typing import TypeVar
 
 from cableref.plc.st.types import Node, StTranslationError
 
@@ -140,6 +139,8 @@ def parse_file(path: Path) -> tuple[ParsedPart, ...]:
 
 
 def _parse(path: Path) -> tuple[ParsedPart, ...]:
+    from blark.parse import parse as blark_parse  # here: a warm start never imports blark
+
     parts = []
     for res in blark_parse(path):
         if res.exception is not None:
@@ -162,24 +163,42 @@ def _trusted(directory: Path) -> bool:
     return not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH)
 
 
-def _read_entry(entry: Path) -> tuple[ParsedPart, ...] | None:
+T = TypeVar("T")
+
+
+def read_pickle(entry: Path, kind: type[T]) -> T | None:
+    """The object pickled in ``entry`` when it is a ``kind`` and the directory is trusted;
+    None for a missing, corrupt or foreign entry (it is then rebuilt)."""
     if not _trusted(entry.parent):
         return None
     try:
         with entry.open("rb") as f:
-            parts = pickle.load(f)  # noqa: S301 - the user's own cache directory
+            obj = pickle.load(f)  # noqa: S301 - the user's own cache directory
     except FileNotFoundError:
         return None
     except Exception as exc:  # noqa: BLE001 - a corrupt entry is rebuilt, whatever is wrong
-        _log.debug("ignoring the corrupt parse cache entry %s (%s)", entry, exc)
+        _log.debug("ignoring the corrupt cache entry %s (%s)", entry, exc)
         return None
-    if not isinstance(parts, tuple) or not all(isinstance(p, ParsedPart) for p in parts):
-        _log.debug("ignoring the parse cache entry %s: not a parse", entry)
+    if not isinstance(obj, kind):
+        _log.debug("ignoring the cache entry %s: not a %s", entry, kind.__name__)
+        return None
+    return obj
+
+
+def _read_entry(entry: Path) -> tuple[ParsedPart, ...] | None:
+    parts = read_pickle(entry, tuple)
+    if parts is None or not all(isinstance(p, ParsedPart) for p in parts):
         return None
     return parts
 
 
-def _write_entry(entry: Path, parts: tuple[ParsedPart, ...]) -> None:
+def write_pickle(entry: Path, obj: object) -> None:
+    """Pickle ``obj`` into ``entry``: a temporary file renamed into place (never half an
+    entry, whoever starts at the same time); a directory that cannot be written is skipped."""
+    _write_entry(entry, obj)
+
+
+def _write_entry(entry: Path, parts: object) -> None:
     try:
         entry.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=entry.parent, prefix=entry.stem[:16], suffix=".tmp")
@@ -190,5 +209,5 @@ def _write_entry(entry: Path, parts: tuple[ParsedPart, ...]) -> None:
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
-    except (OSError, pickle.PicklingError, RecursionError) as exc:
+    except (OSError, pickle.PicklingError, RecursionError, TypeError, AttributeError) as exc:
         _log.debug("parse cache entry %s not written (%s)", entry, exc)

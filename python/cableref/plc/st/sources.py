@@ -4,7 +4,6 @@ packed structures as ``ctypes`` structures, global variables and constants."""
 
 from __future__ import annotations
 
-import ctypes
 from pathlib import Path
 from typing import TypeAlias
 
@@ -22,8 +21,8 @@ from cableref.plc.st.types import (
     Sources,
     StructT,
     StType,
-    ctype_of,
     int_literal,
+    struct_ctype,
     unsupported,
 )
 
@@ -141,14 +140,7 @@ def _build_structures(src: Sources, decls: list[_Decl]) -> None:
             for dv in el.variables:
                 fields.append((str(dv.variable.name), t))
         st = StructT(str(dd.name), fields, packed)
-        st.ctype = type(
-            str(dd.name),
-            (ctypes.LittleEndianStructure,),
-            {
-                "_pack_": 1 if packed else 8,
-                "_fields_": [(f, ctype_of(t)) for f, t in fields],
-            },
-        )
+        st.ctype = struct_ctype(st)
         src.types[st.name] = st
 
 

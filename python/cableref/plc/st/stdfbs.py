@@ -11,11 +11,10 @@ for. TIME is an unsigned 32-bit count of ms (it wraps after 49.7 days, as on the
 
 from __future__ import annotations
 
-import ctypes
 from collections.abc import Callable
 from typing import Any
 
-from cableref.plc.st.types import StructT, StType, ctype_of
+from cableref.plc.st.types import StructT, StType, struct_ctype
 
 _TIMER: list[tuple[str, StType]] = [
     ("IN", "BOOL"),
@@ -37,9 +36,9 @@ _SPECS: dict[str, tuple[list[tuple[str, StType]], tuple[str, ...], tuple[str, ..
 
 
 def _make(name: str) -> StructT:
-    fields = _SPECS[name][0]
-    ctype = type(name, (ctypes.Structure,), {"_fields_": [(f, ctype_of(t)) for f, t in fields]})
-    return StructT(name, list(fields), packed=False, ctype=ctype, std_fb=name)
+    st = StructT(name, list(_SPECS[name][0]), packed=False, std_fb=name)
+    st.ctype = struct_ctype(st)
+    return st
 
 
 STD_FBS: dict[str, StructT] = {name: _make(name) for name in _SPECS}

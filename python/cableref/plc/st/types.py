@@ -9,8 +9,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeAlias
 
-from blark import transform as tf
-
 from cableref.base.errors import ConfigError, PlcError
 
 #: A ctypes type the PLC memory is made of (a scalar, an array or a structure).
@@ -67,6 +65,24 @@ class StructT:
     packed: bool
     ctype: CType | None = None
     std_fb: str | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        # a ctypes class does not pickle: it is made again from the fields (the translated
+        # project's cache keeps the types)
+        return {k: v for k, v in self.__dict__.items() if k != "ctype"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.ctype = struct_ctype(self)
+
+
+def struct_ctype(st: StructT) -> CType:
+    """The ctypes layout of a structure: packed (pack_mode 1) or naturally aligned."""
+    return type(
+        st.name,
+        (ctypes.LittleEndianStructure,),
+        {"_pack_": 1 if st.packed else 8, "_fields_": [(f, ctype_of(t)) for f, t in st.fields]},
+    )
 
 
 @dataclass
@@ -193,6 +209,8 @@ class Pou:
 
     @property
     def is_interface(self) -> bool:
+        from blark import transform as tf  # here: the translated project's cache needs no blark
+
         return isinstance(self.decl, tf.Interface)
 
 
