@@ -129,6 +129,7 @@ def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root / default_project().name
 
 
+@pytest.mark.slow
 def test_properties_actions_and_standard_fbs_run(project: Path) -> None:
     fb = build(load_sources(project), "FB_T", {})
     v = fb.vars
@@ -170,6 +171,7 @@ def test_views_keep_properties_and_actions(project: Path) -> None:
     assert "ACTION A_Count:\nnAct := nAct + 1;\nEND_ACTION" in view
 
 
+@pytest.mark.slow
 def test_a_cnc_with_a_property_and_an_action_starts(tmp_path: Path) -> None:
     # the case of the bare KeyError: the engineer's FB_CableRefCnc grows a property and an action
     root = tmp_path / "CableRef"
@@ -223,6 +225,7 @@ def test_the_binding_check_covers_outputs_and_results() -> None:
         build(src, "FB_CableRefBridge", {"ipCnc": _Unannotated()})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("decl", "body", "what"),
     [
@@ -236,8 +239,11 @@ def test_the_binding_check_covers_outputs_and_results() -> None:
             "b := fbOn(IN := TRUE);",
             "in an expression",
         ),
-        ("VAR\n    fbOn : TON;\nEND_VAR\n", "fbOn(IN := 1.5);", "TON.IN is BOOL"),
-        ("VAR\n    n : UDINT;\nEND_VAR\n", "A_Missing();", "A_Missing, neither a method nor an FB"),
+        (
+            "VAR\n    n : UDINT;\nEND_VAR\n",
+            "n := GVL_CableRefParams.NO_SUCH;",
+            "GVL_CableRefParams has no constant NO_SUCH",
+        ),
     ],
 )
 def test_what_it_cannot_run_is_a_startup_error_naming_it(

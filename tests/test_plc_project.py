@@ -4,6 +4,7 @@ file, the task runs MAIN at 1 ms, the skeleton CNC implements the interface, and
 
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -68,6 +69,13 @@ def test_task_runs_main_every_millisecond() -> None:
     assert task is not None
     assert task.findtext("CycleTime") == "1000"  # microseconds
     assert task.findtext("PouCall/Name") == "MAIN"
+    # what XAE 4024 writes in every task object, each a GUID of its own
+    guids = [task.findtext(k) for k in ("TaskFBGuid", "Fb_init", "Fb_exit", "CycleUpdate")]
+    guids.append(task.findtext("PostCycleUpdate"))
+    assert all(g and re.fullmatch(r"\{[0-9a-f-]{36}\}", g) for g in guids), guids
+    assert len(set(guids)) == 5
+    root = ET.parse(PLCPROJ).getroot()
+    assert root.find(f"{MSB}ProjectExtensions/{MSB}PlcProjectOptions/{MSB}XmlArchive") is not None
 
 
 @pytest.mark.slow

@@ -209,7 +209,10 @@ class ExprTranslator:
         elif head in self.src.constants and elements and isinstance(elements[0], tf.FieldSelector):
             if len(elements) > 1:
                 raise unsupported(node, self.path, "a field of a constant")
-            return self._const(head, str(elements[0].field.name))
+            cname = str(elements[0].field.name)
+            if cname not in self.src.constants[head]:
+                raise unsupported(node, self.path, f"{head} has no constant {cname}")
+            return self._const(head, cname)
         elif head in self.src.gvl_vars:
             code, t = self._gvl_var(node, head, elements.pop(0))
         elif head in self.src.types and isinstance(self.src.types[head], EnumT):

@@ -12,6 +12,7 @@ from blark import transform as tf
 from cableref.base.errors import ConfigError
 from cableref.plc.st.cached import Fields, StInstance, Translation, instantiate
 from cableref.plc.st.expressions import ConstantOverrides, Scope, VarDecl, spec_type, var_blocks
+from cableref.plc.st.sources import guarded
 from cableref.plc.st.translator import Translator
 from cableref.plc.st.types import (
     ArrayT,
@@ -169,6 +170,11 @@ def translate(src: Sources, fb: str, constants: ConstantOverrides | None = None)
     made from (:func:`~cableref.plc.st.cached.instantiate`); StTranslationError for what the
     executor cannot run, named with its file and line."""
     pou = _checked_fb(src, fb, constants)
+    with guarded(pou.path):
+        return _translate(src, pou, fb, constants)
+
+
+def _translate(src: Sources, pou: Pou, fb: str, constants: ConstantOverrides | None) -> Translation:
     blocks = var_blocks(src, pou.decl.declarations, pou.path)
     fb_vars = {n: t for _, n, t, _ in blocks}
     tr = Translator(src, pou.path, fb_vars, pou.methods, constants)

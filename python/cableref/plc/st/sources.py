@@ -4,6 +4,8 @@ packed structures as ``ctypes`` structures, global variables and constants."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TypeAlias
 
@@ -20,6 +22,7 @@ from cableref.plc.st.types import (
     Pou,
     Sources,
     StructT,
+    StTranslationError,
     StType,
     int_literal,
     struct_ctype,
@@ -49,11 +52,26 @@ def load_sources(plcproj: Path) -> Sources:
                 if not _add_to_pou(pous, top, sub, section, path, item):
                     decls.append((top, path, item))
     src = Sources(pous, {}, {}, {}, paths, comments)
-    _build_enums(src, decls)
-    _build_structures(src, decls)
-    _build_gvls(src, decls)
-    _build_interfaces(src)
+    for step in (_build_enums, _build_structures, _build_gvls):
+        with guarded(plcproj):
+            step(src, decls)
+    with guarded(plcproj):
+        _build_interfaces(src)
     return src
+
+
+@contextmanager
+def guarded(path: Path) -> Iterator[None]:
+    """A lookup the translator did not foresee (a KeyError, an AttributeError of an unexpected
+    node) is still a start-up StTranslationError naming the file, not a traceback."""
+    try:
+        yield
+    except StTranslationError:
+        raise
+    except (KeyError, AttributeError, TypeError, ValueError, IndexError) as exc:
+        raise StTranslationError(
+            f"{path.name}: the simulated PLC cannot translate it ({type(exc).__name__}: {exc})"
+        ) from exc
 
 
 def _owner(pous: dict[str, Pou], top: str, item: Node, path: Path) -> Pou:
