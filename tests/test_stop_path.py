@@ -331,6 +331,13 @@ def test_cli_signal_over_ads_sends_halt_and_writes_the_record(
         assert after["owner"] is None, after  # the run released its claim on the way out
         if end["halt"] == "acknowledged":
             assert after["state"] == "IDLE"
+        if not after["pose_valid"]:  # a cables move stopped part-way: one command recovers it
+            said = cli_run(["plc", "status", "--cell", str(cell)], tmp_path)
+            assert f"re-reference the pose with: cableref plc reset --cell {cell}" in said.stderr
+            reset = cli_run(["plc", "reset", "--cell", str(cell), "--json"], tmp_path)
+            assert reset.returncode == 0, reset.stderr
+            assert json.loads(reset.stdout)["pose_valid"]
+            assert plc_status(cell, tmp_path)["pose_valid"]
         if mode == "pose":  # the PLC latched one command per move sent, the HALT, the CLAIM
             commands = records(run_dir, Event.COMMAND)  # at connect and the RELEASE at close
             halted = 1 if end["halt"] == "acknowledged" else 0
