@@ -112,3 +112,18 @@ def test_a_project_with_one_changed_file_reparses_that_file_only(tmp_path: Path)
     memory, disk, parses = _delta(before)
     assert (memory, disk + parses) == (n_files - 1, 1)
     assert src.paths["E_CableRefState"] == changed
+
+
+def test_a_changed_body_reparses_that_part_only(private_cache: Path, tmp_path: Path) -> None:
+    main = default_project().parent / "POUs" / "MAIN.TcPOU"
+    copy = tmp_path / main.name
+    shutil.copy(main, copy)
+    first = parse_file(copy)
+    text = copy.read_text(encoding="utf-8")
+    assert "bInit := FALSE;" in text
+    copy.write_text(text.replace("bInit := FALSE;", "bInit := 0 > 1;"), encoding="utf-8")
+    before = STATS.part_parses
+    second = parse_file(copy)
+    assert STATS.part_parses - before == 1  # the body; the declaration from its part's entry
+    assert [p.identifier for p in second] == [p.identifier for p in first]
+    assert repr(second[0]) == repr(first[0]) and repr(second[1]) != repr(first[1])

@@ -352,6 +352,13 @@ MUTATIONS = [
         "IF eErr <> E_CableRefError.NOT_OWNER THEN",
         "IF eErr <> E_CableRefError.NONE THEN",
     ),
+    # M_SetPose: a small method, so its mutants parse in about a second (the parse is per part)
+    ("set-pose bound", "target_pose[n]) < 1000.0) THEN", "target_pose[n]) <= 1000.0) THEN"),
+    (
+        "set-pose while moving",
+        "M_SetPose := E_CableRefError.BUSY; RETURN;",
+        "M_SetPose := E_CableRefError.NONE; RETURN;",
+    ),
     (
         "prefill bound",
         "MIN(GVL_CableRef.stStatus.total_count",

@@ -8,7 +8,9 @@ a hash of the file's canonical form (:func:`canonical`: what XAE changes when it
 without changing its code is left out: the UTF-8 BOM, CRLF line ends, the ``LineIds`` blocks,
 object GUIDs, the ``ProductVersion``), its suffix, the cableref and blark versions and the
 entry format. So a project made by ``cableref plc new-project`` (fresh GUIDs) or re-saved by
-XAE reuses the parse of the shipped one.
+XAE reuses the parse of the shipped one. A file not in the cache is parsed one part at a time
+(declaration, body, each method, property accessor, action), each part cached in
+``st-parse-parts`` by its own code and line numbers: an edit of one method parses that method.
 An entry is written to a temporary file and renamed into place (concurrent starts are safe);
 one that cannot be read (corrupt, truncated, from an incompatible version) is ignored and
 rebuilt. A cache directory that cannot be written only costs the next start its parse.
@@ -30,14 +32,14 @@ import threading
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from cableref.plc.st.types import Node, StTranslationError
 
 _log = logging.getLogger(__name__)
 
 #: Bumped whenever :class:`ParsedPart` or what goes into it changes.
-CACHE_FORMAT = 2
+CACHE_FORMAT = 3
 
 _LINE_IDS = re.compile(rb"[ \t]*<LineIds\b[^>]*>.*?</LineIds>[ \t]*\n", re.S)
 _EMPTY_LINE_IDS = re.compile(rb"[ \t]*<LineIds\b[^>]*/>[ \t]*\n")
@@ -75,7 +77,8 @@ class CacheStats:
 
     memory_hits: int = 0
     disk_hits: int = 0
-    parses: int = 0
+    parses: int = 0  # files not in the cache (their parts may be)
+    part_parses: int = 0  # parts given to blark
 
 
 STATS = CacheStats()
@@ -95,6 +98,11 @@ def cache_dir() -> Path:
     base = os.environ.get("XDG_CACHE_HOME") or ""
     root = Path(base) if os.path.isabs(base) else Path.home() / ".cache"
     return root / "cableref" / "st-parse"
+
+
+def parts_dir() -> Path:
+    """Where the parses of single parts are kept (beside the files' entries)."""
+    return cache_dir().parent / "st-parse-parts"
 
 
 def cache_key(path: Path, data: bytes) -> str:
@@ -139,17 +147,52 @@ def parse_file(path: Path) -> tuple[ParsedPart, ...]:
 
 
 def _parse(path: Path) -> tuple[ParsedPart, ...]:
-    from blark.parse import parse as blark_parse  # here: a warm start never imports blark
+    """blark's parse of the file, one part (declaration, body, method, property accessor,
+    action) at a time: each part is cached by its own code and line numbers, so a file with one
+    method changed (a mutation test, an edit) parses that method only."""
+    from blark.input import BlarkCompositeSourceItem, load_file_by_name  # a warm start: no blark
 
-    parts = []
-    for res in blark_parse(path):
+    def leaves(item: Any) -> list[Any]:
+        if isinstance(item, BlarkCompositeSourceItem):
+            return [leaf for part in item.parts for leaf in leaves(part)]
+        return [item]
+
+    parts: list[ParsedPart] = []
+    for item in load_file_by_name(path):
+        for leaf in leaves(item):
+            parts.extend(_parse_part(path, leaf))
+    return tuple(parts)
+
+
+def _part_key(path: Path, leaf: Any) -> str:
+    code, line_map = leaf.get_code_and_line_map()
+    h = hashlib.sha256()
+    for part in (f"part format {CACHE_FORMAT}", _version("cableref"), _version("blark")):
+        h.update(part.encode() + b"\0")
+    for part in (path.name, str(leaf.identifier), str(leaf.grammar_rule), code):
+        h.update(part.encode() + b"\0")
+    h.update(repr(sorted((line_map or {}).items())).encode())
+    return h.hexdigest()
+
+
+def _parse_part(path: Path, leaf: Any) -> tuple[ParsedPart, ...]:
+    from blark.parse import parse_item
+
+    entry = parts_dir() / f"{_part_key(path, leaf)}.pickle"
+    cached = _read_entry(entry)
+    if cached is not None:
+        return cached
+    out = []
+    for res in parse_item(leaf):
         if res.exception is not None:
             name = Path(res.filename).name if res.filename else path.name
             raise StTranslationError(f"{name}: blark cannot parse it: {res.exception}")
         items = tuple(res.transform().items)
         comments = tuple(str(c) for c in res.comments)
-        parts.append(ParsedPart(res.identifier or "", comments, items))
-    return tuple(parts)
+        out.append(ParsedPart(res.identifier or "", comments, items))
+    STATS.part_parses += 1
+    _write_entry(entry, tuple(out))
+    return tuple(out)
 
 
 def _trusted(directory: Path) -> bool:
