@@ -114,6 +114,7 @@ def test_a_project_with_one_changed_file_reparses_that_file_only(tmp_path: Path)
     assert src.paths["E_CableRefState"] == changed
 
 
+@pytest.mark.slow
 def test_a_changed_body_reparses_that_part_only(private_cache: Path, tmp_path: Path) -> None:
     main = default_project().parent / "POUs" / "MAIN.TcPOU"
     copy = tmp_path / main.name
