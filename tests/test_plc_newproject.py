@@ -123,6 +123,8 @@ def test_new_project_refuses_a_bad_name_or_a_full_directory(tmp_path: Path) -> N
     (tmp_path / "b" / "x").write_text("")
     with pytest.raises(InputError, match="not an empty directory"):
         new_project("Robot2", tmp_path / "b")
+    with pytest.raises(InputError, match="cannot write the project there"):
+        new_project("Robot2", tmp_path / "b" / "x" / "c")  # under a file
     assert not (tmp_path / "a").exists()
 
 

@@ -80,6 +80,13 @@ def new_project(name: str, dest: Path, template: Path | None = None) -> Path:
     src = plcproj.parent
     if not plcproj.is_file():
         raise ConfigError(f"no TwinCAT project at {plcproj}")
+    try:
+        return _write(src, name, dest)
+    except OSError as exc:
+        raise InputError(f"{dest}: cannot write the project there ({exc.strerror or exc})") from exc
+
+
+def _write(src: Path, name: str, dest: Path) -> Path:
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}-", dir=dest.parent))
     try:
