@@ -9,8 +9,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeAlias
 
-from blark import transform as tf
-
 from cableref.base.errors import ConfigError, PlcError
 
 #: A ctypes type the PLC memory is made of (a scalar, an array or a structure).
@@ -32,6 +30,7 @@ INT_TYPES: dict[str, tuple[int, bool, CType]] = {
     "LWORD": (64, False, ctypes.c_uint64),
     "ULINT": (64, False, ctypes.c_uint64),
     "LINT": (64, True, ctypes.c_int64),
+    "TIME": (32, False, ctypes.c_uint32),  # ms, as TwinCAT stores it
 }
 REAL_TYPES: dict[str, CType] = {"REAL": ctypes.c_float, "LREAL": ctypes.c_double}
 #: Pseudo types of untyped literals.
@@ -59,10 +58,31 @@ class EnumT:
 
 @dataclass
 class StructT:
+    """A structure, or a standard function block's instance (``std_fb``: TON, R_TRIG, ...)."""
+
     name: str
     fields: list[tuple[str, StType]]
     packed: bool
     ctype: CType | None = None
+    std_fb: str | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        # a ctypes class does not pickle: it is made again from the fields (the translated
+        # project's cache keeps the types)
+        return {k: v for k, v in self.__dict__.items() if k != "ctype"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.ctype = struct_ctype(self)
+
+
+def struct_ctype(st: StructT) -> CType:
+    """The ctypes layout of a structure: packed (pack_mode 1) or naturally aligned."""
+    return type(
+        st.name,
+        (ctypes.LittleEndianStructure,),
+        {"_pack_": 1 if st.packed else 8, "_fields_": [(f, ctype_of(t)) for f, t in st.fields]},
+    )
 
 
 @dataclass
@@ -183,9 +203,14 @@ class Pou:
     decl: Node  # tf.FunctionBlock | tf.Program | tf.Interface
     body: Node | None  # tf.StatementList
     methods: dict[str, MethodParts] = field(default_factory=dict)
+    #: property -> {"get" / "set": (its declaration ``tf.Property``, its body)}
+    properties: dict[str, dict[str, MethodParts]] = field(default_factory=dict)
+    actions: dict[str, Node] = field(default_factory=dict)  # action -> its body
 
     @property
     def is_interface(self) -> bool:
+        from blark import transform as tf  # here: the translated project's cache needs no blark
+
         return isinstance(self.decl, tf.Interface)
 
 
