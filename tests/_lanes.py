@@ -5,8 +5,8 @@ lacks and why.
 
 What a test does is watched, not guessed from its source: ``subprocess.Popen`` (the command line
 as ``cableref``, ``python -m cableref`` or ``python -c "...cableref.cli..."``; chromedriver) and
-``socket.bind`` / ``connect`` on port 48898 in this process (the pyads test server and the
-simulated PLC bind it here; a probe of the port counts too). A command line in a subprocess
+``socket.bind`` / ``connect`` on port 48898 in this process (the simulated PLC binds it
+here; a probe of the port counts too). A command line in a subprocess
 uses ADS when it serves it (``sim serve``, ``demo --network``), asks the PLC (``plc ...``) or
 runs a cell file whose controller is ``ads``. AdsLib's own connects (C) are not seen: a test
 that only reaches a PLC served elsewhere is seen by that server. The setup of a module- or

@@ -1,4 +1,4 @@
-"""The ADS bridge against the simulated PLC (real pyads test server on loopback, port 48898).
+"""The ADS bridge against the simulated PLC (pyads against its AMS/TCP server, port 48898).
 
 One simulated PLC per module; every wait is bounded."""
 

@@ -20,7 +20,7 @@ DEFAULT_CAMERA_PORT = 8181
 MAX_SERVE_S = 7 * 86_400.0
 
 sim_app = typer.Typer(
-    help="Simulated cell: the simulated PLC on the pyads test server (ADS on loopback).",
+    help="Simulated cell: the simulated PLC serving ADS on loopback (as TwinCAT 3.1 does).",
     no_args_is_help=True,
 )
 

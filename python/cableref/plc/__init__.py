@@ -1,6 +1,6 @@
 """The PLC side: the ADS interface (``interface``), the bridge :class:`AdsController` and its
 :class:`AdsSettings` (``ads``), the Structured Text runner (``st``), and the simulated PLC
-:class:`SimulatedPlc` (pyads test server + 1 ms consumer) with its :class:`Plant`.
+:class:`SimulatedPlc` (its AMS/TCP server + 1 ms consumer) with its :class:`Plant`.
 """
 
 from cableref.plc.ads import AdsController, AdsPlcError, AdsSettings

@@ -1,14 +1,15 @@
-"""The simulated PLC: the ADS symbols of ``GVL_CableRef`` on a pyads test server, and the shipped
+"""The simulated PLC: the ADS symbols of ``GVL_CableRef`` served over AMS/TCP as TwinCAT 3.1 serves
+them (:mod:`cableref.plc.ams`), and the shipped
 ``FB_CableRefBridge`` (``plc/CableRef``, translated from its Structured Text once at start-up by
 :mod:`cableref.plc.st`) called once per 1 ms cycle, driving a pluggable :class:`Plant`. The
 CNC behind ``I_CableRefCnc`` is :class:`TrajectoryCnc` (the nominal robot's ``Trajectory``).
 There is one implementation of the PLC logic: the Structured Text.
 
-The server is ``pyads.testserver.AdsTestServer`` with an ``AdvancedHandler`` whose variables are
-created up front (the command mailbox, the status, the PC heartbeat). Two changes make it behave
-like PLC memory: a write shorter than a variable overwrites only its first bytes (so a torn
-write leaves ``head != tail`` as on a real PLC), and a failing request (unknown symbol, oversize
-write) is answered with its ADS error code instead of killing the server's connection thread.
+The ADS server (:class:`~cableref.plc.ams.AmsServer`, one AMS net id and port: the cell's) serves
+the GVLs' memory itself, the ctypes structures the FB runs on, in index group 0x4040 at the
+offsets of their declared types: every request runs under the PLC's lock, between two cycles, so
+a write shorter than a variable overwrites only its first bytes (a torn write leaves
+``head != tail`` as on a real PLC) and a sum read is one snapshot. ADS STOP stops the cycle.
 
 The thread plays MAIN: it runs cycles of 1 ms in virtual time: it sleeps, then runs every cycle
 that is due in one batch (at ``speed`` times real time; a batch is capped, the excess is dropped
@@ -19,13 +20,10 @@ cycles: ``heartbeat_timeout_s`` sets ``HEARTBEAT_TIMEOUT_MS`` to that wall time 
 
 from __future__ import annotations
 
-import collections
-import ctypes
 import errno
 import math
 import random
 import socket
-import struct
 import threading
 import time
 from dataclasses import dataclass
@@ -35,16 +33,11 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
-from pyads import constants as ads_const
-from pyads.testserver import AdsTestServer, AdvancedHandler
-from pyads.testserver.advanced_handler import PLCVariable
-from pyads.testserver.handler import AmsPacket, AmsResponseData
 
 from cableref.base.arrays import F64, pose6
 from cableref.base.errors import CablerefError, ConfigError, InputError, PlcError, TrajectoryError
+from cableref.plc.ams import AdsDevice, AmsServer, SymbolTable
 from cableref.plc.interface import (
-    ADSERR_DEVICE_INVALIDSIZE,
-    ADSERR_DEVICE_SYMBOLNOTFOUND,
     CYCLE_S,
     HEARTBEAT_TIMEOUT_MS,
     INTERFACE_VERSION,
@@ -52,10 +45,7 @@ from cableref.plc.interface import (
     OWNER_TIMEOUT_MS,
     PLC_REPORTED,
     SYM_COMMAND,
-    SYM_INTERFACE_VERSION,
     SYM_PC_HEARTBEAT,
-    SYM_STATUS,
-    CableRefHeartbeat,
     CableRefStatus,
     PlcErrorId,
 )
@@ -67,7 +57,6 @@ from cableref.robot.trajectory import Trajectory
 DEFAULT_PORT = 48898
 #: The function block the simulated PLC runs.
 FB_NAME = "FB_CableRefBridge"
-_ADSERR_DEVICE_ERROR = 0x700
 
 
 @runtime_checkable
@@ -110,45 +99,6 @@ class RecordingPlant:
             h, self.history = self.history, []
         m = self.last.shape[0]
         return np.array(h, dtype=np.float64).reshape(-1, m)
-
-
-# --- the ADS server side ----------------------------------------------------------------------
-class _AdsFault(Exception):
-    def __init__(self, code: int) -> None:
-        super().__init__(code)
-        self.code = code
-
-
-class _MemoryVariable(PLCVariable):
-    """A PLC variable with memory semantics: short writes overwrite a prefix; no notifications."""
-
-    def write(self, value: bytes, request: AmsPacket | None = None) -> None:
-        old: bytes = self.__dict__["value"]
-        if len(value) > len(old):
-            raise _AdsFault(ADSERR_DEVICE_INVALIDSIZE)
-        self.value = value if len(value) == len(old) else value + old[len(value) :]
-
-
-class _Handler(AdvancedHandler):
-    """AdvancedHandler that answers failures with an ADS error code."""
-
-    def handle_request(self, request: AmsPacket) -> AmsResponseData:
-        try:
-            return super().handle_request(request)
-        except _AdsFault as exc:
-            code = exc.code
-        except KeyError:
-            code = ADSERR_DEVICE_SYMBOLNOTFOUND
-        except Exception:  # noqa: BLE001 - a test server must answer, whatever went wrong
-            code = _ADSERR_DEVICE_ERROR
-        state = struct.unpack("<H", request.ams_header.state_flags)[0] | 0x0001
-        return AmsResponseData(
-            struct.pack("<H", state), request.ams_header.error_code, struct.pack("<I", code)
-        )
-
-
-def _make_variable(name: str, size: int, symbol_type: str) -> _MemoryVariable:
-    return _MemoryVariable(name, bytes(size), ads_const.ADST_VOID, symbol_type)
 
 
 # --- the PLC logic: the shipped FB_CableRefBridge, translated from its Structured Text ----------
@@ -254,7 +204,7 @@ def _self_connection_state(port: int) -> str | None:
 
 
 class SimulatedPlc:
-    """A simulated TwinCAT PLC on the pyads test server, driving ``plant``.
+    """A simulated TwinCAT PLC serving ADS (AMS/TCP, :mod:`cableref.plc.ams`), driving ``plant``.
 
     ``with SimulatedPlc(robot, plant) as plc: AdsController.connect(robot, **plc.address)``.
     """
@@ -312,14 +262,11 @@ class SimulatedPlc:
         self._latched: list[LatchedCommand] = []
         self._moves: list[tuple[int, int]] = []
         self._halt_request = False
-        self._handler = _Handler()
-        self._add_variables()
-        self._cmd_seen: bytes = b""
-        self._hb_seen: bytes = b""
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
+        self.symbols = SymbolTable(self.fb.gvl, self._declared)
+        self.ads = AdsDevice(self.symbols, self._lock, lambda: self._cycles)
         self._run_cycles(1)  # the first cycle (GetPose): a client never sees an empty status
-        self._publish()
-        self._server: AdsTestServer | None = None
+        self._server: AmsServer | None = None
         self._thread: threading.Thread | None = None
         self._run = threading.Event()
 
@@ -341,20 +288,10 @@ class SimulatedPlc:
                 f"simulated PLC: no TwinCAT project at {self.project}; pass project= the "
                 "CableRef.plcproj of a cableref checkout"
             )
-        return build(load_sources(self.project), FB_NAME, {"ipCnc": self.cnc}, constants)
-
-    def _add_variables(self) -> None:
-        """The ADS symbols the test server serves, created up front."""
-        sizes = {f[0]: ctypes.sizeof(f[1]) for f in type(self._gvl)._fields_}
-        self._cmd_var = _make_variable(SYM_COMMAND, sizes["stCommand"], "ST_CableRefCommand")
-        self._status_var = _make_variable(SYM_STATUS, sizes["stStatus"], "ST_CableRefStatus")
-        self._hb_var = _make_variable(
-            SYM_PC_HEARTBEAT, ctypes.sizeof(CableRefHeartbeat), "ST_CableRefHeartbeat"
-        )
-        self._version_var = _make_variable(SYM_INTERFACE_VERSION, 4, "UDINT")
-        self._version_var.value = struct.pack("<I", self._gvl.nInterfaceVersion)
-        for v in (self._cmd_var, self._status_var, self._hb_var, self._version_var):
-            self._handler.add_variable(v)
+        src = load_sources(self.project)
+        #: the GVLs' variables and their declared types: the ADS symbols
+        self._declared = {g: [(n, t) for n, t, _ in vs] for g, vs in src.gvl_vars.items()}
+        return build(src, FB_NAME, {"ipCnc": self.cnc}, constants)
 
     # --- lifecycle
     @property
@@ -404,8 +341,8 @@ class SimulatedPlc:
         deadline = time.monotonic() + self.bind_timeout_s
         while True:
             try:
-                server = AdsTestServer(
-                    handler=self._handler, ip_address=self.ip_address, port=self.port, logging=False
+                server = AmsServer(
+                    self.ads, self.ip_address, self.port, self.ams_net_id, self.ams_port
                 )
                 break
             except OSError as exc:
@@ -424,15 +361,11 @@ class SimulatedPlc:
                         f"{why} (ADS error {PLC_REPORTED})"
                     ) from exc
                 time.sleep(0.05)
-        server.request_history = collections.deque(maxlen=64)
-        server.server.listen(5)  # listen before the thread runs: no refused first connect
-        server.start()
-        self._server = server
+        self._server = server.start()  # listening since it was made: no refused first connect
 
     def _stop_server(self) -> None:
         if self._server is not None:
             self._server.close()
-            self._server.join(timeout=1.0)
             self._server = None
 
     def restart_server(self, downtime_s: float = 0.0) -> None:
@@ -452,7 +385,8 @@ class SimulatedPlc:
     # --- inspection
     def status(self) -> CableRefStatus:
         """A copy of the published status."""
-        return CableRefStatus.from_buffer_copy(self._status_var.value)
+        with self._lock:
+            return CableRefStatus.from_buffer_copy(self._gvl.stStatus)
 
     @property
     def latched(self) -> list[LatchedCommand]:
@@ -469,44 +403,48 @@ class SimulatedPlc:
     def cycles(self) -> int:
         return self._cycles
 
+    @property
+    def running(self) -> bool:
+        """Whether the PLC is in RUN (ADS WriteControl STOP stops it, RUN resumes)."""
+        return self.ads.running
+
     def halt(self) -> None:
         """Halt from the PLC side (like an operator's stop): ``bOperatorHalt`` for one cycle."""
         with self._lock:
             self._halt_request = True
             self._run_cycles(1)
-            self._publish()
+        self._notify()
 
     def step(self, n: int = 1) -> None:
         """Run ``n`` cycles now (tests drive the FB this way, with the thread not started)."""
         with self._lock:
             self._run_cycles(int(n))
-            self._publish()
+        self._notify()
 
     def write(self, symbol: str, data: bytes) -> None:
         """Write ``data`` at the start of ``symbol``, as an ADS write does (a short write keeps
         the rest: a torn mailbox)."""
-        var = {SYM_COMMAND: self._cmd_var, SYM_PC_HEARTBEAT: self._hb_var}.get(symbol)
-        if var is None:
+        if symbol not in (SYM_COMMAND, SYM_PC_HEARTBEAT):
             raise InputError(f"symbol: {symbol!r} is not written by the PC")
-        var.write(bytes(data))
+        with self._lock:
+            place = self.symbols.resolve(symbol)
+            if len(data) > place.size:
+                raise InputError(f"{symbol}: {len(data)} bytes into {place.size}")
+            self.symbols.write(place.offset, bytes(data))
 
     # --- the cycle
-    def _publish(self) -> None:
-        self._status_var.value = bytes(self._gvl.stStatus)
+    def _notify(self) -> None:
+        """Send the device notifications that are due (outside the lock)."""
+        with self._lock:
+            due = self.ads.due_notifications()
+        for peer, frame in due:
+            peer.send(frame)
 
     def _run_cycles(self, n: int) -> None:
         """``n`` calls of the FB, as MAIN does (the caller holds the lock)."""
         gvl, fbv, st = self._gvl, self.fb.vars, self._gvl.stStatus
         fbv.aActualLengths[: self.robot.n_cables] = [float(v) for v in self.plant.actual_lengths()]
         for _ in range(n):
-            raw = self._cmd_var.value  # replaced whole by each ADS write: a consistent copy
-            if raw is not self._cmd_seen:
-                ctypes.memmove(ctypes.addressof(gvl.stCommand), raw, len(raw))
-                self._cmd_seen = raw
-            hb = self._hb_var.value
-            if hb is not self._hb_seen:
-                ctypes.memmove(ctypes.addressof(gvl.stPcHeartbeat), hb, len(hb))
-                self._hb_seen = hb
             fbv.bOperatorHalt = self._halt_request
             self._halt_request = False
             seq, move = st.seq_ack, st.move_seq
@@ -535,6 +473,11 @@ class SimulatedPlc:
         done = 0
         while self._run.is_set():
             now = time.monotonic()
+            if not self.ads.running:  # ADS STOP: no cycle runs; RUN resumes without catching up
+                t0, done = now, 0
+                self._notify()
+                time.sleep(period)
+                continue
             due = int((now - t0) / period) - done
             if due <= 0:
                 time.sleep(max(period - (now - t0 - done * period), 0.0002))
@@ -548,11 +491,11 @@ class SimulatedPlc:
                     self._run_cycles(due)
                 except StRuntimeError as exc:
                     # the PLC stops with an exception: its heartbeat stands still (the bridge's
-                    # watchdog reports it); the error stays in .fault
+                    # watchdog reports it), ReadState reads STOP; the error stays in .fault
                     self.fault = exc
-                    self._publish()
+                    self.ads.faulted = True
                     return
-                self._publish()
+            self._notify()
             done += due
 
 

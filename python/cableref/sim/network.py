@@ -20,7 +20,7 @@
         controller, camera = net.connect(mode="pose")
         ...
 
-The ADS test server listens on TCP port 48898 (fixed by AdsLib): one served cell at a time.
+The simulated PLC listens on TCP port 48898 (fixed by AdsLib): one served cell at a time.
 """
 
 from __future__ import annotations

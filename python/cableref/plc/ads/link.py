@@ -38,8 +38,8 @@ from cableref.plc.interface import (
 
 T = TypeVar("T")
 
-#: AdsLib keeps one TCP connection per route and the pyads test server handles one request per
-#: read of its socket: every ADS request of this process goes through this lock, one at a time.
+#: AdsLib keeps one TCP connection per route (a PLC answers its requests in order, one per
+#: invoke id): every ADS request of this process goes through this lock, one at a time.
 ADS_LOCK = threading.RLock()
 
 LINK_ERRORS = (ADSError, RuntimeError, OSError)
