@@ -22,6 +22,8 @@ from conftest import IPANEMA
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = [pytest.mark.ads, pytest.mark.cli, pytest.mark.slow]
+#: Not the default: the probe's wrong net id is 127.0.0.1.1.1 then some other.
+NET_ID = "192.168.7.20.1.1"
 
 
 def _build_probe() -> Path:
@@ -52,7 +54,8 @@ def probe() -> dict[str, Any]:
     exe = _build_probe()
     t0 = time.monotonic()
     serve = subprocess.Popen(
-        [sys.executable, "-m", "cableref", "sim", "serve", "--robot", str(IPANEMA), "--json"],
+        [sys.executable, "-m", "cableref", "sim", "serve", "--robot", str(IPANEMA), "--json"]
+        + ["--ams-net-id", NET_ID],  # the cell's: any other, the default too, is refused
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -61,6 +64,7 @@ def probe() -> dict[str, Any]:
     try:
         assert serve.stdout is not None
         info = json.loads(serve.stdout.readline())  # printed once it listens (issue 23, item 6)
+        assert info["ams_net_id"] == NET_ID
         ready_s = time.monotonic() - t0
         assert serve.poll() is None, "sim serve printed its address only once it stopped"
         run = subprocess.run(
@@ -91,6 +95,7 @@ def test_device_info_and_state_as_twincat(probe: dict[str, Any]) -> None:
 
 def test_the_router_refuses_a_wrong_net_id_and_port(probe: dict[str, Any]) -> None:
     assert probe["wrong_net_id"] == 0x7  # target machine not found
+    assert probe["local_net_id"] == 0x7  # 127.0.0.1.1.1 is not the cell's net id here
     assert probe["wrong_port"] == 0x6  # target port not found
 
 

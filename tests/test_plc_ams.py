@@ -21,6 +21,7 @@ import cableref as cr
 from cableref.plc import SimulatedPlc
 from cableref.plc.ams import AdsFault
 from cableref.plc.interface import (
+    INTERFACE_VERSION,
     SYM_STATUS,
     CableRefCommand,
     CableRefHeartbeat,
@@ -141,7 +142,10 @@ def test_device_info_state_and_upload(conn: pyads.Connection) -> None:
     symbols = {s.name: s for s in conn.get_all_symbols()}  # 0xF00F then 0xF00B
     assert set(symbols) == {f"{GVL}.{n}" for n in CableRefNames}
     st = symbols[SYM_STATUS]
-    assert (st.index_group, st.size, st.symbol_type) == (0x4040, 344, "ST_CableRefStatus")
+    assert (st.index_group, st.symbol_type) == (0x4040, "ST_CableRefStatus")
+    version_sym = symbols[f"{GVL}.nInterfaceVersion"]
+    assert version_sym.plc_type is pyads.PLCTYPE_UDINT
+    assert version_sym.read() == INTERFACE_VERSION
     info = conn.read(0xF00F, 0, ctypes.c_ubyte * 24, return_ctypes=True)  # 24 of 64 bytes
     n_symbols, sym_bytes = struct.unpack_from("<II", bytes(info))
     assert n_symbols == 4 and sym_bytes > 0

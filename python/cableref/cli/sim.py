@@ -51,6 +51,20 @@ def serve_cmd(
         float | None, typer.Option(help="Stop after this many seconds (default: until Ctrl-C).")
     ] = None,
     ip: Annotated[str, typer.Option(help="IP address to listen on.")] = "127.0.0.1",
+    ams_net_id: Annotated[
+        str,
+        typer.Option(
+            "--ams-net-id",
+            help="The PLC's AMS net id (the cell's); requests to any other are refused with "
+            "ADS error 0x7, as a TwinCAT router refuses them.",
+        ),
+    ] = "127.0.0.1.1.1",
+    ams_port: Annotated[
+        int,
+        typer.Option(
+            "--ams-port", help="The PLC runtime's AMS port; any other is refused with 0x6."
+        ),
+    ] = 851,
     json_out: JsonOpt = False,
 ) -> None:
     r"""Run the simulated PLC (ADS port 48898); print its address.
@@ -82,16 +96,28 @@ def serve_cmd(
         raise InputError(f"--seconds: must be in [0, {MAX_SERVE_S:g}], got {seconds:g}")
     if not 0 <= camera_port <= 65535:
         raise InputError(f"--camera-port: must be in 0..65535, got {camera_port}")
+    if not 1 <= ams_port <= 65535:
+        raise InputError(f"--ams-port: must be in 1..65535, got {ams_port}")
+    from cableref.plc.ams.protocol import parse_net_id
+
+    try:
+        parse_net_id(ams_net_id)
+    except ValueError:
+        raise InputError(
+            f"--ams-net-id: {ams_net_id!r} is not an AMS net id (six numbers 0..255, "
+            "e.g. 127.0.0.1.1.1)"
+        ) from None
+    ams = (ams_net_id, ams_port)
     if cell_file is not None:
         if robot_file is not None:
             raise InputError("--robot: not with --cell (the cell file names its robot)")
-        _serve_cell(cell_file, seconds, ip, camera_port, perturbed, json_out)
+        _serve_cell(cell_file, seconds, ip, camera_port, perturbed, json_out, ams)
         return
     if robot_file is None:
         raise InputError("--robot: a robot file is required")
     robot = Robot.from_toml(robot_file)
     plant = RecordingPlant(robot.ik([0.0] * 6))
-    plc = SimulatedPlc(robot, plant, ip_address=ip)
+    plc = SimulatedPlc(robot, plant, ip_address=ip, ams_net_id=ams[0], ams_port=ams[1])
     info = {
         "robot": robot.name,
         "ip_address": plc.ip_address,
@@ -134,6 +160,7 @@ def _serve_cell(
     camera_port: int,
     perturbed: bool,
     json_out: bool,
+    ams: tuple[str, int],
 ) -> None:
     """``sim serve --cell``: the simulated cell behind ADS and MJPEG until Ctrl-C / ``seconds``."""
     import numpy as np
@@ -150,7 +177,9 @@ def _serve_cell(
     cell.place_true(np.r_[s.target_position_m, np.radians(s.target_orientation_deg)])
     if perturbed:  # before serving: the PLC starts at the perturbed commanded pose
         perturb(cell.drift, cell.controller, cfg.mounting, *default_perturbation(cfg), cfg.limits)
-    with serve_cell(cell, ip_address=ip, camera_port=camera_port) as net:
+    with serve_cell(
+        cell, ip_address=ip, camera_port=camera_port, ams_net_id=ams[0], ams_port=ams[1]
+    ) as net:
         info = net.info()
         info["perturbed"] = perturbed
         info["ads"] = {**net.address, "mode": "pose"}

@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike
 from cableref.base.arrays import F64, pose6
 from cableref.base.errors import CablerefError, ConfigError, InputError, PlcError, TrajectoryError
 from cableref.plc.ams import AdsDevice, AmsServer, SymbolTable
+from cableref.plc.ams.protocol import parse_net_id
 from cableref.plc.interface import (
     CYCLE_S,
     HEARTBEAT_TIMEOUT_MS,
@@ -233,6 +234,15 @@ class SimulatedPlc:
             )
         if not speed > 0:
             raise InputError(f"speed: must be > 0, got {speed}")
+        try:
+            parse_net_id(ams_net_id)
+        except ValueError:
+            raise InputError(
+                f"ams_net_id: {ams_net_id!r} is not an AMS net id (six numbers 0..255, "
+                "e.g. 127.0.0.1.1.1)"
+            ) from None
+        if not 1 <= ams_port <= 65535:
+            raise InputError(f"ams_port: must be in 1..65535, got {ams_port}")
         pose = np.zeros(6) if initial_pose is None else pose6(initial_pose, "initial_pose")
         self.robot = robot
         self.plant: Plant = plant if plant is not None else RecordingPlant(robot.ik(pose))

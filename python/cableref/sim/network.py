@@ -119,6 +119,8 @@ class NetworkCell:
         heartbeat_timeout_s: float = 0.5,
         history_dt: float = 0.005,
         first_frame_timeout_s: float = 30.0,
+        ams_net_id: str = "127.0.0.1.1.1",
+        ams_port: int = 851,
     ) -> None:
         if cell.clock.virtual:
             raise InputError(
@@ -134,6 +136,8 @@ class NetworkCell:
             cell.nominal,
             self.plant,
             ip_address=ip_address,
+            ams_net_id=ams_net_id,
+            ams_port=ams_port,
             initial_pose=cell.controller.commanded_pose(),
             heartbeat_timeout_s=heartbeat_timeout_s,
         )

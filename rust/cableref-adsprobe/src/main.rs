@@ -253,6 +253,14 @@ fn device_checks(
         "wrong_net_id",
         wrong.err().map_or(0, |e| code(&e)).to_string(),
     );
+    let local = AmsNetId::new(127, 0, 0, 1, 1, 1);
+    if net_id != local {
+        let wrong = client.device(AmsAddr::new(local, port)).get_state();
+        r.put(
+            "local_net_id",
+            wrong.err().map_or(0, |e| code(&e)).to_string(),
+        );
+    }
     let wrong = client.device(AmsAddr::new(net_id, port + 1)).get_state();
     r.put(
         "wrong_port",
