@@ -20,6 +20,7 @@ from pyads import constants as c
 import cableref as cr
 from cableref.plc import SimulatedPlc
 from cableref.plc.ams import AdsFault
+from cableref.plc.ams.protocol import AmsHeader
 from cableref.plc.interface import (
     INTERFACE_VERSION,
     SYM_STATUS,
@@ -223,3 +224,72 @@ def test_stop_stops_the_cycle_and_commands_wait_for_run(
     assert conn.read_state()[0] == c.ADSSTATE_RUN
     assert st2.seq_ack == st0.seq_ack + 1 and st2.owner_id == 7  # latched once it ran again
     assert st2.heartbeat > st1.heartbeat
+
+
+# --- the device's sum commands, request by request (no network) ----------------------------
+class _Peer:
+    closed = False
+
+    def __init__(self) -> None:
+        self.sent: list[bytes] = []
+
+    def send(self, data: bytes) -> None:
+        self.sent.append(data)
+
+
+def _rw(plc: SimulatedPlc, group: int, offset: int, rlen: int, wdata: bytes) -> bytes:
+    head = AmsHeader(bytes(6), 851, bytes(6), 40000, 9, 4, 16 + len(wdata), 0, 1)
+    body = struct.pack("<IIII", group, offset, rlen, len(wdata)) + wdata
+    return plc.ads.request(_Peer(), head, body)
+
+
+def test_sum_write_read_write_and_readex2(plc: SimulatedPlc) -> None:
+    hb = plc.symbols.resolve(f"{GVL}.stPcHeartbeat")
+    # 0xF082: two handles by name in one request, one name unknown
+    names = [b"gvl_cableref.stpcheartbeat.COUNT", b"GVL_CableRef.nope"]
+    heads = b"".join(struct.pack("<IIII", 0xF003, 0, 4, len(n)) for n in names)
+    out = _rw(plc, 0xF082, 2, 64, heads + b"".join(names))
+    code, length = struct.unpack_from("<II", out)
+    assert (code, length) == (0, 2 * 8 + 4)  # (code, length) each, then one handle
+    codes = struct.unpack_from("<IIII", out, 8)
+    assert (codes[0], codes[1], codes[2], codes[3]) == (0, 4, 0x710, 0)
+    (handle,) = struct.unpack_from("<I", out, 24)
+    # 0xF081: the member by handle, then 9 bytes at the GVL's last variable (past its end)
+    last = plc.symbols.resolve(f"{GVL}.nInterfaceVersion").offset
+    subs = struct.pack("<III", 0xF005, handle, 4) + struct.pack("<III", 0x4040, last, 9)
+    out = _rw(plc, 0xF081, 2, 8, subs + struct.pack("<I", 77) + bytes(9))
+    assert struct.unpack_from("<IIII", out) == (0, 8, 0, 0x705)
+    assert CableRefHeartbeat.from_buffer_copy(plc.symbols.read(hb.offset, 8)).count == 77
+    assert plc.symbols.read(last, 4) == struct.pack("<I", INTERFACE_VERSION)  # not written
+    # 0xF084: code and length each, the data packed; a released handle 0x710
+    assert _rw(plc, 0xF006, 0, 0, b"") != b""  # (a read-write of 0xF006 is refused)
+    subs = struct.pack("<III", 0xF005, handle, 4) + struct.pack("<III", 0x4040, 10**6, 4)
+    out = _rw(plc, 0xF084, 2, 64, subs)
+    _code, _len, c0, n0, c1, n1, value = struct.unpack_from("<IIIIIII", out)
+    assert (c0, n0, c1, n1, value) == (0, 4, 0x703, 0, 77)
+
+
+def test_control_and_unknown_commands(plc: SimulatedPlc) -> None:
+    def call(command: int, data: bytes) -> bytes:
+        head = AmsHeader(bytes(6), 851, bytes(6), 40000, command, 4, len(data), 0, 1)
+        return plc.ads.request(_Peer(), head, data)
+
+    assert call(5, struct.pack("<HHI", 2, 0, 0)) == struct.pack("<I", 0x70B)  # RESET: refused
+    assert plc.running
+    assert call(5, struct.pack("<HHI", 6, 0, 0)) == struct.pack("<I", 0)
+    try:
+        assert call(4, b"") == struct.pack("<IHH", 0, 6, 0)  # STOP
+    finally:
+        call(5, struct.pack("<HHI", 5, 0, 0))
+    assert call(4, b"") == struct.pack("<IHH", 0, 5, 0)
+    assert call(42, b"") == struct.pack("<I", 0x701)
+    assert call(2, b"\x01") == struct.pack("<II", 0x705, 0)  # a read without its header
+    # an add-notification by 0x4040 (on change), then deleted twice
+    st = plc.symbols.resolve(f"{SYM_STATUS}.state")
+    add = struct.pack("<IIIIII16x", 0x4040, st.offset, 2, 4, 0, 10_000)
+    code, handle = struct.unpack("<II", call(6, add))
+    assert code == 0 and plc.ads.notifications == 1
+    assert call(7, struct.pack("<I", handle)) == struct.pack("<I", 0)
+    assert call(7, struct.pack("<I", handle)) == struct.pack("<I", 0x714)
+    bad_mode = struct.pack("<IIIIII16x", 0x4040, st.offset, 2, 1, 0, 10_000)
+    assert struct.unpack("<II", call(6, bad_mode))[0] == 0x713

@@ -105,6 +105,8 @@ class AdsDevice:
                 return _failure(head.command, exc.code)
             except (struct.error, ValueError, IndexError):
                 return _failure(head.command, p.ERR_INVALID_SIZE)
+            except Exception:  # noqa: BLE001 - a device answers, whatever went wrong
+                return _failure(head.command, p.ERR_DEVICE_ERROR)
 
     def _dispatch(self, peer: Peer, head: p.AmsHeader, data: bytes) -> bytes:
         cmd = head.command

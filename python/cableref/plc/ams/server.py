@@ -19,6 +19,7 @@ from cableref.plc.ams import protocol as p
 from cableref.plc.ams.device import AdsDevice
 
 _FIRST_CLIENT_PORT = 32905
+_SEND_TIMEOUT = struct.pack("@ll", 1, 0)  # struct timeval: 1 s
 
 
 class _Connection:
@@ -114,6 +115,9 @@ class AmsServer:
             except OSError:
                 return
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            # a client that stops reading is dropped after this long: notifications are sent
+            # from the PLC's cycle, which must not wait on it
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO, _SEND_TIMEOUT)
             conn = _Connection(sock)
             t = threading.Thread(target=self._serve, args=(conn,), name="ams-conn", daemon=True)
             with self._lock:
