@@ -1,7 +1,7 @@
-"""The simulated PLC: the ADS symbols of ``GVL_CableRef`` served over AMS/TCP as TwinCAT 3.1 serves
-them (:mod:`cableref.plc.ams`), and the shipped
-``FB_CableRefBridge`` (``plc/CableRef``, translated from its Structured Text once at start-up by
-:mod:`cableref.plc.st`) called once per 1 ms cycle, driving a pluggable :class:`Plant`. The
+"""The simulated PLC: the ADS symbols of ``GVL_CableRef`` served over AMS/TCP as TwinCAT 3.1
+serves them (:mod:`cableref.plc.ams`), and the shipped ``FB_CableRefBridge`` (``plc/CableRef``,
+translated from its Structured Text once at start-up by :mod:`cableref.plc.st`) called once per
+1 ms cycle, driving a pluggable :class:`Plant`. The
 CNC behind ``I_CableRefCnc`` is :class:`TrajectoryCnc` (the nominal robot's ``Trajectory``).
 There is one implementation of the PLC logic: the Structured Text.
 
@@ -450,11 +450,28 @@ class SimulatedPlc:
         for peer, frame in due:
             peer.send(frame)
 
-    def _run_cycles(self, n: int) -> None:
-        """``n`` calls of the FB, as MAIN does (the caller holds the lock)."""
+    def _let_ads_in(self) -> None:
+        """Between two cycles of a batch: release the lock while ADS requests wait for it (at
+        most 5 ms), as TwinCAT serves ADS between cycles; without it a PLC catching up could
+        keep a heartbeat write out for a whole batch (the caller holds the lock once)."""
+        self._lock.release()
+        try:
+            deadline = time.monotonic() + 0.005
+            while self.ads.waiting and time.monotonic() < deadline:
+                time.sleep(0.0001)
+        finally:
+            self._lock.acquire()
+
+    def _run_cycles(self, n: int, *, let_ads_in: bool = False) -> None:
+        """``n`` calls of the FB, as MAIN does (the caller holds the lock; with ``let_ads_in``
+        ADS requests that wait run between two cycles)."""
         gvl, fbv, st = self._gvl, self.fb.vars, self._gvl.stStatus
         fbv.aActualLengths[: self.robot.n_cables] = [float(v) for v in self.plant.actual_lengths()]
         for _ in range(n):
+            if let_ads_in and self.ads.waiting:
+                self._let_ads_in()
+                if not self.ads.running:
+                    break  # a WriteControl STOP came in: the batch ends here
             fbv.bOperatorHalt = self._halt_request
             self._halt_request = False
             seq, move = st.seq_ack, st.move_seq
@@ -498,7 +515,7 @@ class SimulatedPlc:
                 due = self.max_batch
             with self._lock:
                 try:
-                    self._run_cycles(due)
+                    self._run_cycles(due, let_ads_in=True)
                 except StRuntimeError as exc:
                     # the PLC stops with an exception: its heartbeat stands still (the bridge's
                     # watchdog reports it), ReadState reads STOP; the error stays in .fault

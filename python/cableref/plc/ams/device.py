@@ -78,6 +78,9 @@ class AdsDevice:
         self.cycle = cycle
         self.running = True
         self.faulted = False
+        #: requests waiting for the lock: the PLC's loop lets them in before its next cycle
+        self.waiting = 0
+        self._waiting_lock = threading.Lock()
         self._handles: dict[int, Place] = {}
         self._next_handle = _FIRST_HANDLE
         self._notes: dict[int, _Notification] = {}
@@ -98,7 +101,14 @@ class AdsDevice:
     # --- one request
     def request(self, peer: Peer, head: p.AmsHeader, data: bytes) -> bytes:
         """The response data of one ADS request (its return code first)."""
-        with self.lock:
+        with self._waiting_lock:
+            self.waiting += 1
+        try:
+            self.lock.acquire()
+        finally:
+            with self._waiting_lock:
+                self.waiting -= 1
+        try:
             try:
                 return self._dispatch(peer, head, data)
             except p.AdsFault as exc:
@@ -107,6 +117,8 @@ class AdsDevice:
                 return _failure(head.command, p.ERR_INVALID_SIZE)
             except Exception:  # noqa: BLE001 - a device answers, whatever went wrong
                 return _failure(head.command, p.ERR_DEVICE_ERROR)
+        finally:
+            self.lock.release()
 
     def _dispatch(self, peer: Peer, head: p.AmsHeader, data: bytes) -> bytes:
         cmd = head.command
