@@ -57,14 +57,18 @@ def plc(robot: cr.Robot) -> Iterator[SimulatedPlc]:
 
 def _refused(robot: cr.Robot, plc: SimulatedPlc, owner: AdsController) -> str:
     """Connect a second controller; it must be refused naming ``owner``. Its message."""
-    n_latched = len(plc.latched)
+
+    def others() -> int:  # the owner's own stream may latch a chunk meanwhile
+        return sum(c.client_id != owner.client_id for c in plc.latched)
+
+    n_latched = others()
     with pytest.raises(cr.PlcError) as info:
         AdsController.connect(robot, **plc.address, client_name="second pc pid 2")
     msg = str(info.value)
     assert f"{owner.client_name!r}" in msg and f"{owner.client_id:#010x}" in msg, msg
     assert "driven by another client" in msg and "NOT_OWNER" in msg, msg
     assert "\n" not in msg
-    assert len(plc.latched) == n_latched  # refused before it wrote anything
+    assert others() == n_latched  # refused before it wrote anything
     return msg
 
 
