@@ -93,6 +93,12 @@ class StInstance:
         self.cycle_ms = int(cycle_ms)
         self.startup: StartupCost | None = None
 
+    @property
+    def gvl_declared(self) -> dict[str, Fields]:
+        """The GVLs' variables with their declared types, as the project declares them: the
+        symbols and data types the simulated PLC serves over ADS."""
+        return self._t.gvl_fields
+
     def cycle(self) -> None:
         try:
             self._impl()
