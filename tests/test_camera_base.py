@@ -279,6 +279,7 @@ def test_a_live_view_shows_the_cameras_newest_frame_while_the_loop_reads_none() 
         view._frame, view._peek = taken, src.peek
         view.viewer(+1)
         view._draw()
-        assert view._drawn_frame_seq >= newest.seq  # the page shows the camera now
+        _jpeg, drawn = view.image()
+        assert drawn is not None and drawn[0] >= newest.seq  # the page shows the camera now
         after = src.latest(5.0)  # and the loop's next frame is not held back by the view
         assert after.seq >= newest.seq

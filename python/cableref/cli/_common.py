@@ -32,6 +32,8 @@ out = Console()
 CellOpt = Annotated[Path, typer.Option("--cell", help="Cell config (TOML).")]
 #: ``--cell`` where a command has a cell of its own without it (the demos' built-in ones).
 CellOrNoneOpt = Annotated[Path | None, typer.Option("--cell", help="Cell config (TOML).")]
+#: A built-in cell's name (homing, facade) or a cell file (``study fit-sensor``).
+CellNameOpt = Annotated[str, typer.Option("--cell", help="A built-in cell's name or a cell file.")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 FastOpt = Annotated[
     bool,

@@ -12,7 +12,7 @@ import typer
 from typer.core import TyperGroup
 
 from cableref.base.errors import InputError
-from cableref.cli._common import JsonOpt, console, print_json
+from cableref.cli._common import CellNameOpt, JsonOpt, console, print_json
 
 
 class _DefaultRun(TyperGroup):
@@ -179,9 +179,7 @@ def report_cmd(
 @study_app.command("fit-sensor")
 def fit_sensor_cmd(
     out: Annotated[Path, typer.Option("--out", help="The fitted model (JSON).")],
-    cell: Annotated[
-        str, typer.Option("--cell", help="A built-in cell's name or a cell file.")
-    ] = "homing",
+    cell: CellNameOpt = "homing",
     cameras: Annotated[
         str, typer.Option("--cameras", help="Camera presets, comma-separated.")
     ] = "default,paper",
