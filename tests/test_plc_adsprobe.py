@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from cableref.plc.interface import CableRefCommand, CableRefStatus
+from cableref.plc.interface import INTERFACE_VERSION, CableRefCommand, CableRefStatus
 from conftest import IPANEMA
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -136,7 +136,8 @@ def test_notifications_and_their_deletion(probe: dict[str, Any]) -> None:
     cyclic = probe["notification_cyclic"]
     assert cyclic["count"] >= 10 and cyclic["increasing"]
     assert cyclic["after_delete"] == 0
-    assert probe["notification_on_change"] == [3]  # the initial value, then no change
+    # the initial value (the interface version), then no change
+    assert probe["notification_on_change"] == [INTERFACE_VERSION]
     assert probe["delete_twice"] == 0x714  # notification handle invalid
 
 
