@@ -66,7 +66,8 @@ def _cli_args(argv: Sequence[str]) -> list[str] | None:
 
 def _cli_uses_ads(args: Sequence[str]) -> bool:
     if args and args[0] in _ADS_COMMANDS or "--network" in args:
-        return True
+        # ``sim statics`` computes and exits: the one sim command that neither serves nor asks
+        return args[:2] != ["sim", "statics"] or "--network" in args
     for a in args:
         # a regular file only: a test may hand the command a FIFO, which would block a read
         if a.endswith(".toml") and Path(a).is_file():

@@ -25,13 +25,16 @@ __all__ = [
     "Sampler",
     "Trajectory",
     "septic",
+    "catenary_span",
     "decode_gray_region",
     "elementary",
+    "equilibrium",
     "euler_from_matrix",
     "exp_rotation",
     "log_rotation",
     "matrix_from_euler",
     "matrix_from_quaternion",
+    "platform_wrench",
     "pose_error",
     "quaternion_from_matrix",
 ]
@@ -98,6 +101,40 @@ def matrix_from_quaternion(q: _F) -> _F: ...
 def log_rotation(r: _F) -> _F: ...
 def exp_rotation(v: _F) -> _F: ...
 def pose_error(r_og: _F, r_gp: _F, r_gp_star: _F, c: _F, c_star: _F) -> PoseError: ...
+def equilibrium(
+    robot: Robot,
+    unstrained_m: _F,
+    guess: _F,
+    ea_n: float,
+    weight_n_per_m: float,
+    catenary: bool,
+    mass_kg: float,
+    com_m: tuple[float, float, float],
+    gravity_m_s2: float = 9.81,
+    frame_scale: float = 1.0,
+    frame_centre_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    max_iterations: int = 60,
+    tolerance_n: float = 1e-10,
+) -> dict[str, object]: ...
+def platform_wrench(
+    robot: Robot,
+    pose: _F,
+    unstrained_m: _F,
+    ea_n: float,
+    weight_n_per_m: float,
+    catenary: bool,
+    mass_kg: float,
+    com_m: tuple[float, float, float],
+    gravity_m_s2: float = 9.81,
+) -> tuple[list[float], _F]: ...
+def catenary_span(
+    span_m: float,
+    rise_m: float,
+    unstrained_m: float,
+    ea_n: float,
+    weight_n_per_m: float,
+    wrapped_m: float = 0.0,
+) -> tuple[float, float, float, float]: ...
 
 @final
 class Trajectory:

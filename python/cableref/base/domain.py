@@ -25,6 +25,13 @@ STRATEGIES: tuple[StrategyName, ...] = get_args(StrategyName)
 SettleMode = Literal["fixed", "timestamps", "still"]
 SETTLE_MODES: tuple[SettleMode, ...] = get_args(SettleMode)
 
+#: The simulated cell's ground truth (``[sim] plant``): "rigid" (inextensible cables, a constant
+#: strain and length offsets: least squares of the true robot), "elastic" (straight elastic
+#: cables in static equilibrium with the platform's weight), "catenary" (Irvine's elastic
+#: catenary: elastic cables sagging under their own weight).
+PlantKind = Literal["rigid", "elastic", "catenary"]
+PLANT_KINDS: tuple[PlantKind, ...] = get_args(PlantKind)
+
 #: Where the commands go: the simulated cell in process, or a TwinCAT PLC over ADS.
 ControllerKind = Literal["sim", "ads"]
 CONTROLLER_KINDS: tuple[ControllerKind, ...] = get_args(ControllerKind)

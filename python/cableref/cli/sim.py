@@ -169,3 +169,73 @@ def _serve_cell(
             f"{frames} frames",
             err=True,
         )
+
+
+@sim_app.command("statics")
+def statics_cmd(
+    cell_file: Annotated[Path, typer.Option("--cell", help="Cell config (TOML).")],
+    pose: Annotated[
+        tuple[float, float, float, float, float, float],
+        typer.Option(
+            "--pose",
+            help="Commanded pose x y z a b c (m, and rad unless --deg).",
+            show_default=False,
+        ),
+    ],
+    deg: Annotated[bool, typer.Option("--deg", help="a, b, c of --pose in degrees.")] = False,
+    ideal: Annotated[
+        bool,
+        typer.Option(
+            "--ideal",
+            help="Without the cell's seeded geometric errors (anchors, pulley radii, length "
+            "offsets): the physics alone.",
+        ),
+    ] = False,
+    json_out: JsonOpt = False,
+) -> None:
+    r"""The cell's plant (\[sim] plant) at one commanded pose: the nominal lengths, the true
+    pose they give, the error in mm and deg, each cable's tension (N) and sag (mm), the
+    platform's lowest eigenfrequencies."""
+    import dataclasses
+    import math
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from cableref.app.cell import load_cell
+    from cableref.cli._common import literal
+    from cableref.sim.statics_report import statics_report
+
+    x = list(pose)
+    if any(not math.isfinite(v) for v in x):
+        raise InputError("--pose: every value must be a finite number")
+    if deg:
+        x[3:] = [math.radians(v) for v in x[3:]]
+    cfg = load_cell(cell_file)
+    if ideal:
+        sim = dataclasses.replace(
+            cfg.sim, anchor_sigma_mm=0.0, pulley_radius_sigma_mm=0.0, length_offset_sigma_mm=0.0
+        )
+        cfg = dataclasses.replace(cfg, sim=sim)
+    rep = statics_report(cfg, x)
+    if json_out:
+        print_json(rep)
+        return
+    con = Console()
+    e_mm, e_deg = rep["error_mm"], rep["error_deg"]
+    con.print(
+        f"{literal(rep['robot'])}, plant {literal(rep['plant'])}: true pose off the commanded "
+        f"by {', '.join(f'{v:+.3f}' for v in e_mm)} mm, "
+        f"{', '.join(f'{v:+.4f}' for v in e_deg)} deg ({rep['solve_ms']:.2f} ms)"
+    )
+    table = Table("cable", "commanded [m]", "tension [N]", "sag [mm]")
+    for i, length in enumerate(rep["commanded_lengths_m"]):
+        t = "-" if rep["tension_n"] is None else f"{rep['tension_n'][i]:.1f}"
+        s = "-" if rep["sag_mm"] is None else f"{rep['sag_mm'][i]:.3f}"
+        slack = " (slack)" if i in rep["slack_cables"] else ""
+        table.add_row(str(i), f"{length:.6f}", t + slack, s)
+    con.print(table)
+    if rep["eigenfrequencies_hz"] is not None:
+        con.print(
+            "eigenfrequencies: " + ", ".join(f"{f:.2f}" for f in rep["eigenfrequencies_hz"]) + " Hz"
+        )

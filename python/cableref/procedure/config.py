@@ -11,6 +11,7 @@ accepted value makes a run hang, spin or exhaust memory (``settle_s = 1e308`` an
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -63,6 +64,13 @@ class ProcedureConfig:
     #: either is refused before sending and the run ends with status ``envelope``.
     max_total_correction_mm: float = bounded(50.0, hi=10_000.0)
     max_total_correction_deg: float = bounded(5.0, hi=180.0)
+    #: A final approach from one side, as machine tools do against backlash (any strategy):
+    #: every correction first overshoots its target by ``approach_mm`` against
+    #: ``approach_direction`` (a direction in H_O, made unit length) and then comes back along
+    #: it, so that every cable ends its move travelling the same way each time; more than the
+    #: winches' friction band over the smallest cable component of the direction (0: off).
+    approach_mm: float = bounded(0.0, 0.0, 100.0, lo_closed=True)
+    approach_direction: tuple[float, float, float] = (0.0, 0.0, 1.0)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -80,7 +88,13 @@ class ProcedureConfig:
             if not isinstance(value, str) or value not in SETTLE_MODES:
                 raise ConfigError(f"{key}: must be one of {', '.join(SETTLE_MODES)}, got {value!r}")
             return value
-        return checked(cls, name, value, key)
+        out = checked(cls, name, value, key)
+        if name == "approach_direction":
+            n = math.hypot(*out)
+            if n < 1e-9:
+                raise ConfigError(f"{key}: must not be the zero vector")
+            out = (out[0] / n, out[1] / n, out[2] / n)
+        return out
 
     @classmethod
     def from_table(cls, table: object) -> ProcedureConfig:

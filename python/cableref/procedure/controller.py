@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
+import numpy as np
 from numpy.typing import ArrayLike
 
 from cableref.base.arrays import F64, pose6
@@ -126,6 +127,34 @@ def plan_move(
     )
     traj.check(cycle)
     return traj
+
+
+def approach_legs(
+    controller: Controller,
+    traj: Trajectory,
+    approach_m: float,
+    direction: ArrayLike,
+    *,
+    limits: MotionLimits | None = None,
+    min_duration: float = 0.2,
+    cycle: float = 0.001,
+) -> list[Trajectory]:
+    """The moves that take ``traj``'s place with a final approach from one side: to its end
+    less ``approach_m`` along ``direction`` (unit, H_O), then along it to the end; each planned
+    and checked at ``cycle`` before anything is sent. ``[traj]`` when ``approach_m`` is 0."""
+    if approach_m <= 0:
+        return [traj]
+    end = pose6(traj.end, "target")
+    over = end.copy()
+    over[:3] -= approach_m * np.asarray(direction, dtype=np.float64)
+    legs = []
+    for a, b in ((traj.start, over), (over, end)):
+        leg = Trajectory(
+            controller.robot, a, b, limits=limits, min_duration=min_duration, cycle=cycle
+        )
+        leg.check(cycle)
+        legs.append(leg)
+    return legs
 
 
 def move_to(

@@ -26,7 +26,13 @@ from cableref.base.errors import DeviceError, InputError, ProcedureError, Trajec
 from cableref.base.signals import deferred_signals
 from cableref.camera.base import FrameSource
 from cableref.procedure.config import ProcedureConfig
-from cableref.procedure.controller import Controller, MoveAfterStop, guarded, plan_move
+from cableref.procedure.controller import (
+    Controller,
+    MoveAfterStop,
+    approach_legs,
+    guarded,
+    plan_move,
+)
 from cableref.procedure.correction import (
     Step,
     Strategy,
@@ -312,6 +318,14 @@ class _Referencing:
             )
         try:
             traj = plan_move(controller, new_cmd, limits=self.limits, min_duration=proc.min_move_s)
+            legs = approach_legs(
+                controller,
+                traj,
+                proc.approach_mm / 1000.0,
+                proc.approach_direction,
+                limits=self.limits,
+                min_duration=proc.min_move_s,
+            )
         except TrajectoryError as exc:
             self.strategy.cancel()
             return self._stop(
@@ -328,7 +342,7 @@ class _Referencing:
                 f"declined before sending: {step.describe()}",
             )
         try:
-            self._move(traj, step)
+            self._move(traj, step, legs)
         except MoveAfterStop:
             return self._halted()  # a stop requested since the check above: nothing was sent
         return None
@@ -423,10 +437,11 @@ class _Referencing:
         if self.progress:
             self.progress(rec)
 
-    def _move(self, traj: Trajectory, step: Step) -> None:
-        """Send the checked move, wait for it, then settle (a fixed time; by the camera's
-        capture stamps: the next window skips the frames taken before the move ended; or still:
-        the camera's latency here, and the next window waits for the pose to hold still)."""
+    def _move(self, traj: Trajectory, step: Step, legs: list[Trajectory] | None = None) -> None:
+        """Send the checked move (as ``legs``: a final approach from one side), wait for it,
+        then settle (a fixed time; by the camera's capture stamps: the next window skips the
+        frames taken before the move ended; or still: the camera's latency here, and the next
+        window waits for the pose to hold still)."""
         proc, clock = self.proc, self.clock
         self.log.write(
             CommandRecord(
@@ -438,8 +453,9 @@ class _Referencing:
             )
         )
         t_move = clock.now()
-        self.controller.move_along(traj)
-        self.controller.wait_idle(traj.duration + proc.frame_timeout_s)
+        for leg in legs or [traj]:
+            self.controller.move_along(leg)
+            self.controller.wait_idle(leg.duration + proc.frame_timeout_s)
         t_moved = clock.now()
         self.last_commanded = np.asarray(traj.end, dtype=np.float64).copy()
         self.moves += 1
@@ -460,7 +476,7 @@ class _Referencing:
                 iteration=self.moves,
                 t_move=t_move,
                 t_moved=t_moved,
-                duration_s=traj.duration,
+                duration_s=sum(leg.duration for leg in legs or [traj]),
                 settled_at=clock.now(),
             )
         )

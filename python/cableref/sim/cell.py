@@ -25,6 +25,7 @@ from cableref.robot import Robot
 from cableref.robot.rotation import euler_from_matrix, matrix_from_euler
 from cableref.robot.trajectory import Trajectory
 from cableref.sim.config import SimSetup
+from cableref.sim.plant import PhysicalPlant, Ringing, displaced
 from cableref.sim.render import render, render_texture
 from cableref.sim.texture import scene_texture
 
@@ -139,6 +140,8 @@ class PoseHistory:
         self.vibration = vibration
         #: per entry: when the pose last changed (by more than 0.1 um or urad), and by how much
         self.moved: list[tuple[float, F64]] = [(-math.inf, np.zeros(6))]
+        #: a physical plant's own vibration after the last move: (its end, the ringing)
+        self.ring: tuple[float, Ringing] | None = None
 
     def add(self, t: float, pose: ArrayLike) -> None:
         if t < self.t[-1]:
@@ -153,6 +156,10 @@ class PoseHistory:
 
     def at(self, t: float) -> F64:
         k = max(bisect.bisect_right(self.t, t) - 1, 0)
+        if self.ring is not None and t >= self.ring[0]:
+            e = self.ring[1].offset(t - self.ring[0])
+            if e is not None:
+                return displaced(self.poses[k], e)
         amplitude, hz, decay = self.vibration
         if amplitude <= 0:
             return self.poses[k]
@@ -166,7 +173,7 @@ class SimController:
     def __init__(
         self,
         robot: Robot,
-        plant: TruePlant,
+        plant: TruePlant | PhysicalPlant,
         clock: Clock,
         history: PoseHistory,
         commanded: ArrayLike,
@@ -205,6 +212,9 @@ class SimController:
             t = min(k * self.history_dt, T)
             self.plant.command_lengths(trajectory.at(t).lengths)
             self.history.add(t0 + t, self.plant.pose)
+        if isinstance(self.plant, PhysicalPlant):
+            ring = self.plant.ringing(trajectory)
+            self.history.ring = None if ring is None else (t0 + T, ring)
         self._commanded = pose6(trajectory.end).copy()
         self._busy_until = t0 + T
         self.moves += 1
@@ -401,8 +411,13 @@ class SimCell:
         )
         target = np.r_[s.target_position_m, np.radians(s.target_orientation_deg)]
         offsets = rng.normal(0.0, s.length_offset_sigma_mm / 1000.0, self.nominal.n_cables)
-        self.plant = TruePlant(self.true_robot, offsets, s.stretch_strain, target)
-        vib = (s.vibration_mm / 1000.0, s.vibration_hz, s.vibration_decay_s)
+        self.plant: TruePlant | PhysicalPlant
+        if s.plant == "rigid":
+            self.plant = TruePlant(self.true_robot, offsets, s.stretch_strain, target)
+            vib = (s.vibration_mm / 1000.0, s.vibration_hz, s.vibration_decay_s)
+        else:  # the modes of the stiffness replace the scripted vibration
+            self.plant = PhysicalPlant(self.true_robot, offsets, target, s, clock)
+            vib = (0.0, s.vibration_hz, s.vibration_decay_s)
         self.history = PoseHistory(clock.now(), target, vibration=vib)
         self.controller = SimController(self.nominal, self.plant, clock, self.history, target)
         # Ground truth of the mounting: the cell's geometry. The R_og the procedure is given may

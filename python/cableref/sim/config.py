@@ -7,7 +7,8 @@ from pathlib import Path
 from typing import Protocol
 
 from cableref.base.checks import bounded, check_fields
-from cableref.base.domain import Mounting
+from cableref.base.domain import PLANT_KINDS, Mounting
+from cableref.base.errors import ConfigError
 from cableref.robot import Robot
 from cableref.vision import Camera, Pattern
 
@@ -61,9 +62,39 @@ class SimConfig:
     #: the image wide (0: none), crossing the image left to right every ``occluder_period_s``.
     occluder_width: float = bounded(0.0, 0.0, 0.9, lo_closed=True)
     occluder_period_s: float = bounded(8.0, 0.1, 3600.0, lo_closed=True)
+    #: The ground truth's physics (docs/DESIGN.md, "The physical plant"): "rigid" (the constant
+    #: ``stretch_strain`` above), "elastic" or "catenary" (the platform in static equilibrium on
+    #: elastic cables, sagging ones for "catenary"; the scripted ``vibration_*`` is then
+    #: replaced by the modes of the stiffness matrix). The IPAnema 3 defaults and their sources
+    #: are in ``cableref.sim.plant``.
+    plant: str = "rigid"
+    cable_ea_n: float = bounded(2.4e5, 0.0, 1e18)
+    cable_weight_n_per_m: float = bounded(0.095, 0.0, 1e3, lo_closed=True)
+    #: The tension of the cables when the drums' length counters were zeroed (N): the unstrained
+    #: length delivered for a commanded length ``l`` is ``l / (1 + pretension / EA)``.
+    cable_pretension_n: float = bounded(400.0, 0.0, 1e6, lo_closed=True)
+    platform_mass_kg: float = bounded(30.0, 0.0, 1e5)
+    platform_com_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    platform_inertia_kg_m2: tuple[float, float, float] = (6.3, 0.8, 5.7)
+    payload_mass_kg: float = bounded(0.0, 0.0, 1e5, lo_closed=True)
+    payload_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: Winch and pulley friction: the delivered length lags the commanded one by up to this
+    #: (mm, per cable, seeded), on the side it last came from (0: off).
+    hysteresis_mm: float = bounded(0.0, 0.0, 100.0, lo_closed=True)
+    #: Creep of the fibre: unstrained strain per hour per kN of tension (0: off; seeded per cable).
+    creep_per_h_per_kn: float = bounded(0.0, 0.0, 1.0, lo_closed=True)
+    #: The frame's temperature drift (K per hour, seeded; 0: off) and its expansion coefficient.
+    thermal_drift_k_per_h: float = bounded(0.0, 0.0, 100.0, lo_closed=True)
+    frame_expansion_per_k: float = bounded(1.2e-5, 0.0, 1e-3, lo_closed=True)
+    #: Modal damping ratio of the platform's own vibration (physical plants).
+    vibration_damping_ratio: float = bounded(0.03, 0.0, 1.0, hi_open=True)
 
     def __post_init__(self) -> None:
         check_fields(self, "sim")
+        if self.plant not in PLANT_KINDS:
+            raise ConfigError(
+                f"sim.plant: must be one of {', '.join(PLANT_KINDS)}, got {self.plant!r}"
+            )
 
 
 class SimSetup(Protocol):

@@ -55,6 +55,7 @@ class LockedPoseHistory(PoseHistory):
         self.poses = list(other.poses)
         self.vibration = other.vibration
         self.moved = list(other.moved)
+        self.ring = other.ring
         self._lock = threading.Lock()
 
     def add(self, t: float, pose: ArrayLike) -> None:

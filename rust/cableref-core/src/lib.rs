@@ -17,6 +17,7 @@ pub mod geometry;
 pub mod ik;
 pub mod lanes;
 pub mod rotation;
+pub mod statics;
 pub mod supervisor;
 pub mod trajectory;
 
@@ -25,4 +26,5 @@ pub use fk::{FkOptions, FkSolution};
 pub use geometry::{Cable, Robot, Workspace};
 pub use ik::IkDetails;
 pub use rotation::Pose;
+pub use statics::{CableForce, Equilibrium, StaticsOptions, StaticsParams};
 pub use supervisor::{StopRules, Supervisor, Verdict};

@@ -13,6 +13,7 @@ use pyo3::prelude::*;
 
 mod correction;
 mod jpeg;
+mod statics;
 mod traj;
 
 /// The module's Rust allocations (the arrays it hands to NumPy among them) come from mimalloc,
@@ -528,5 +529,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     traj::register(m)?;
     correction::register(m)?;
     jpeg::register(m)?;
+    statics::register(m)?;
     Ok(())
 }
