@@ -3,7 +3,8 @@ plant").
 
 ``python benches/bench_plant.py`` prints the time of one true-pose solve (elastic and catenary,
 warm-started along a move, as the simulated controller does it) and a simulated homing run's
-wall time on each plant against the rigid one (same seed, virtual clock).
+CPU time on each plant against the rigid one (same seed, virtual clock; CPU, not wall, since the
+machine is shared).
 
 ``python benches/bench_plant.py --table --seeds 20 [--jobs 2]`` runs homing and facade with each
 plant, the friction band off and on (0.2 mm), and the band with the final approach from one side,
@@ -28,8 +29,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT = ROOT / "examples" / "robots" / "ipanema3.toml"
-CELLS = {"homing": ROOT / "examples" / "cells" / "homing.toml",
-         "facade": ROOT / "examples" / "cells" / "facade.toml"}
+CELLS = {
+    "homing": ROOT / "examples" / "cells" / "homing.toml",
+    "facade": ROOT / "examples" / "cells" / "facade.toml",
+}
 
 #: name, [sim] lines, [procedure] lines
 VARIANTS: list[tuple[str, str, str]] = [
@@ -38,9 +41,9 @@ VARIANTS: list[tuple[str, str, str]] = [
     ("catenary", 'plant = "catenary"\n', ""),
     ("catenary, band 0.2 mm", 'plant = "catenary"\nhysteresis_mm = 0.2\n', ""),
     (
-        "catenary, band 0.2 mm, approach 2 mm",
+        "catenary, band 0.2 mm, approach 4 mm",
         'plant = "catenary"\nhysteresis_mm = 0.2\n',
-        "approach_mm = 2.0\n",
+        "approach_mm = 4.0\n",
     ),
 ]
 
@@ -61,11 +64,13 @@ def run_one(args: tuple[str, str, str, str, int, str]) -> dict[str, Any]:
 
     with tempfile.TemporaryDirectory() as d:
         cell = cell_file(scenario, sim_lines, proc_lines, Path(d))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         s = run_demo(
-            DemoOptions(scenario, cell_file=cell, seed=seed, out=Path(d) / "run", camera_preset=camera)
+            DemoOptions(
+                scenario, cell_file=cell, seed=seed, out=Path(d) / "run", camera_preset=camera
+            )
         )
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     err = s.get("error_after") or {}
     return {
         "scenario": scenario,
@@ -77,6 +82,7 @@ def run_one(args: tuple[str, str, str, str, int, str]) -> dict[str, Any]:
         "position_mm": max(abs(v) for v in err.get("position_mm", [float("nan")])),
         "orientation_deg": max(abs(v) for v in err.get("orientation_deg", [float("nan")])),
         "wall_s": wall,
+        "cpu_s": cpu,
     }
 
 
@@ -117,20 +123,28 @@ def run_costs(seed: int) -> None:
     for name, sim_lines, _ in VARIANTS[:3]:
         r = run_one(("homing", name, sim_lines, "", seed, "default"))
         rows.append(r)
-    base = rows[0]["wall_s"]
+    base = rows[0]["cpu_s"]
     for r in rows:
         print(
-            f"homing seed {seed} {r['variant']:9s}: {r['wall_s']:.1f} s wall "
-            f"({r['wall_s'] / base:.2f}x rigid), {r['status']} in {r['iterations']} iterations"
+            f"homing seed {seed} {r['variant']:9s}: {r['cpu_s']:.1f} s CPU "
+            f"({r['cpu_s'] / base:.2f}x rigid; {r['wall_s']:.1f} s wall), "
+            f"{r['status']} in {r['iterations']} iterations"
         )
 
 
-def table(seeds: int, jobs: int, cameras: list[str], out: str | None) -> None:
+def table(
+    seeds: int,
+    jobs: int,
+    cameras: list[str],
+    out: str | None,
+    scenarios: list[str],
+    variants: list[tuple[str, str, str]],
+) -> None:
     cases = [
         (sc, name, sl, pl, seed, cam)
         for cam in cameras
-        for sc in ("homing", "facade")
-        for name, sl, pl in VARIANTS
+        for sc in scenarios
+        for name, sl, pl in variants
         for seed in range(seeds)
     ]
     t0 = time.perf_counter()
@@ -145,9 +159,11 @@ def table(seeds: int, jobs: int, cameras: list[str], out: str | None) -> None:
     )
     print("|---|---|---|---|---|---|---|---|")
     for cam in cameras:
-        for sc in ("homing", "facade"):
-            for name, _, _ in VARIANTS:
-                rs = [r for r in runs if (r["camera"], r["scenario"], r["variant"]) == (cam, sc, name)]
+        for sc in scenarios:
+            for name, _, _ in variants:
+                rs = [
+                    r for r in runs if (r["camera"], r["scenario"], r["variant"]) == (cam, sc, name)
+                ]
                 conv = sum(r["status"] == "converged" for r in rs)
                 it = np.array([r["iterations"] for r in rs])
                 pos = np.array([r["position_mm"] for r in rs])
@@ -156,10 +172,11 @@ def table(seeds: int, jobs: int, cameras: list[str], out: str | None) -> None:
                     r["position_mm"] < 0.1 and r["orientation_deg"] < 0.01 and r["iterations"] <= 8
                     for r in rs
                 )
+                n = len(rs)
                 print(
-                    f"| {cam} | {sc} | {name} | {conv}/{len(rs)} | {np.median(it):.0f} / {it.max()} "
+                    f"| {cam} | {sc} | {name} | {conv}/{n} | {np.median(it):.0f} / {it.max()} "
                     f"| {np.nanmedian(pos):.3f} / {np.nanpercentile(pos, 95):.3f} "
-                    f"| {np.nanmedian(ang):.4f} / {np.nanpercentile(ang, 95):.4f} | {ok}/{len(rs)} |"
+                    f"| {np.nanmedian(ang):.4f} / {np.nanpercentile(ang, 95):.4f} | {ok}/{n} |"
                 )
 
 
@@ -171,9 +188,14 @@ def main() -> None:
     ap.add_argument("--cameras", default="default", help="comma-separated: default,paper")
     ap.add_argument("--seed", type=int, default=0, help="the cost run's seed")
     ap.add_argument("--out", default=None, help="with --table: every run as JSON here")
+    ap.add_argument("--scenarios", default="homing,facade", help="comma-separated")
+    ap.add_argument(
+        "--variants", default="0,1,2,3,4", help="comma-separated indices of VARIANTS (0: rigid)"
+    )
     a = ap.parse_args()
     if a.table:
-        table(a.seeds, a.jobs, a.cameras.split(","), a.out)
+        variants = [VARIANTS[int(i)] for i in a.variants.split(",")]
+        table(a.seeds, a.jobs, a.cameras.split(","), a.out, a.scenarios.split(","), variants)
     else:
         solve_times()
         run_costs(a.seed)

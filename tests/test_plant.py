@@ -21,7 +21,7 @@ from cableref.robot.rotation import matrix_from_euler
 from cableref.robot.trajectory import Trajectory
 from cableref.sim.cell import SimCell, TruePlant
 from cableref.sim.config import SimConfig
-from cableref.sim.plant import PhysicalPlant, Play, cable_model
+from cableref.sim.plant import PhysicalPlant, Play, cable_model, displaced
 from cableref.sim.statics import (
     GRAVITY_M_S2,
     catenary_span,
@@ -128,14 +128,10 @@ def test_equilibrium_is_an_energy_minimum(robot: Robot) -> None:
     ea, m = cfg.cable_ea_n, p.model.mass_kg
 
     def energy(e: np.ndarray) -> float:
-        """Elastic energy of the cables and the potential of the weight (independent of the core)."""
-        R = matrix_from_euler(st.pose[3:])
-        from cableref.sim.plant import displaced
-
+        """The cables' elastic energy and the weight's potential (the core not involved)."""
         x = displaced(st.pose, e)
         stretch = np.maximum(robot.ik(x) - l0, 0.0)
         z_com = x[2] + (matrix_from_euler(x[3:]) @ np.asarray(p.model.com_m))[2]
-        del R
         return float((ea / (2 * l0) * stretch**2).sum() + m * GRAVITY_M_S2 * z_com)
 
     u0 = energy(np.zeros(6))
@@ -207,7 +203,9 @@ def test_cell_builds_the_plant_the_key_names() -> None:
 
 
 def test_model_of_platform_and_payload() -> None:
-    m = cable_model(ideal(platform_mass_kg=30.0, payload_mass_kg=10.0, payload_position_m=(0, 0, -0.4)))
+    m = cable_model(
+        ideal(platform_mass_kg=30.0, payload_mass_kg=10.0, payload_position_m=(0, 0, -0.4))
+    )
     assert m.mass_kg == 40.0
     assert m.com_m == pytest.approx((0.0, 0.0, -0.1))
     assert m.inertia_kg_m2[0] > 6.3 and m.inertia_kg_m2[2] == pytest.approx(5.7)
@@ -252,17 +250,36 @@ def test_sim_statics_command(tmp_path: Path) -> None:
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
 
 
-@pytest.mark.slow
-def test_one_sided_approach_converges_through_the_band(tmp_path: Path) -> None:
-    from cableref.app.demo import DemoOptions, run_demo
+def test_final_approach_from_one_side_ends_where_the_band_does_not_matter() -> None:
+    # with a friction band, the rest pose depends on where a move came from; a final approach
+    # along one direction (the procedure's approach_mm) ends at the same pose from either side
+    from cableref.procedure.controller import approach_legs
 
-    cell = _cell_file(
-        tmp_path, 'plant = "catenary"\nhysteresis_mm = 0.2\n', "approach_mm = 2.0\n"
-    )
-    s = run_demo(DemoOptions("homing", cell_file=cell, seed=1, out=tmp_path / "run"))
-    assert s["status"] == "converged", s["status"]
-    assert max(abs(v) for v in s["error_after"]["position_mm"]) < 0.1
-    assert s["iterations"] <= 8
+    class Setup:
+        def __init__(self) -> None:
+            from cableref.app.cell import load_cell
+
+            base = load_cell(HOMING)
+            self.path, self.robot, self.camera = base.path, base.robot, base.camera
+            self.pattern, self.mounting, self.r_og_deg = base.pattern, base.mounting, base.r_og_deg
+            self.sim = SimConfig(plant="catenary", hysteresis_mm=0.2)
+
+    target = HOME + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.001])
+    ends: dict[tuple[float, float], np.ndarray] = {}
+    for approach_m in (0.0, 0.004):
+        for side in (-1.0, 1.0):
+            cell = SimCell(Setup(), VirtualClock())  # type: ignore[arg-type]
+            ctl = cell.controller
+            cell.set_commanded(HOME + side * np.array([0.004, 0.003, 0.005, 0.0, 0.0, 0.0]))
+            traj = Trajectory(cell.nominal, ctl.commanded_pose(), target, duration=0.5)
+            for leg in approach_legs(ctl, traj, approach_m, (0.0, 0.0, 1.0)):
+                ctl.move_along(leg)
+                ctl.wait_idle(5.0)
+            assert np.allclose(ctl.commanded_pose(), target, atol=1e-12)
+            ends[(approach_m, side)] = cell.true_pose
+    apart = np.abs(ends[(0.0, -1.0)] - ends[(0.0, 1.0)])[:3].max()
+    assert apart > 2e-5  # the band shows: tens of micrometres apart
+    assert np.abs(ends[(0.004, -1.0)] - ends[(0.004, 1.0)]).max() < 1e-9
 
 
 def test_approach_direction_is_checked() -> None:
@@ -273,7 +290,6 @@ def test_approach_direction_is_checked() -> None:
         ProcedureConfig(approach_direction=(0.0, 0.0, 0.0))
 
 
-def test_unused(robot: Robot) -> None:
-    # dataclasses are frozen: a replaced SimConfig checks itself again
-    with pytest.raises(ConfigError):
+def test_replaced_config_checks_itself() -> None:
+    with pytest.raises(ConfigError, match="sim.hysteresis_mm"):
         dataclasses.replace(SimConfig(), hysteresis_mm=-1.0)

@@ -112,7 +112,7 @@ def equilibrium(
     com_m: tuple[float, float, float],
     gravity_m_s2: float = 9.81,
     frame_scale: float = 1.0,
-    frame_centre_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    frame_centre_m: tuple[float, float, float] = ...,
     max_iterations: int = 60,
     tolerance_n: float = 1e-10,
 ) -> dict[str, object]: ...

@@ -86,8 +86,11 @@ class SimConfig:
     #: The frame's temperature drift (K per hour, seeded; 0: off) and its expansion coefficient.
     thermal_drift_k_per_h: float = bounded(0.0, 0.0, 100.0, lo_closed=True)
     frame_expansion_per_k: float = bounded(1.2e-5, 0.0, 1e-3, lo_closed=True)
-    #: Modal damping ratio of the platform's own vibration (physical plants).
-    vibration_damping_ratio: float = bounded(0.03, 0.0, 1.0, hi_open=True)
+    #: Modal damping ratio of the platform's own vibration (physical plants): the default 0.35
+    #: gives the lowest IPAnema 3 mode (about 3 Hz) the envelope of the paper camera preset's
+    #: scripted vibration (0.15 s), which was tuned to the paper's measured repeatability; the
+    #: winches' position control, not the fibre, damps a CDPR's platform most.
+    vibration_damping_ratio: float = bounded(0.35, 0.0, 1.0, hi_open=True)
 
     def __post_init__(self) -> None:
         check_fields(self, "sim")

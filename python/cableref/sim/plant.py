@@ -51,6 +51,11 @@ RING_FLOOR = 1e-7
 RING_DT_S = 0.002
 
 
+def _parallel_axis(mass: float, d: F64) -> F64:
+    """The diagonal of the parallel-axis term of a mass at offset ``d``."""
+    return np.asarray(mass * (np.dot(d, d) - d**2), dtype=np.float64)
+
+
 def cable_model(cfg: SimConfig) -> CableModel:
     """The cables and load of ``[sim]``: the platform and the payload as one rigid body."""
     m_p, m_l = cfg.platform_mass_kg, cfg.payload_mass_kg
@@ -60,8 +65,7 @@ def cable_model(cfg: SimConfig) -> CableModel:
     com = (m_p * c_p + m_l * c_l) / m
     # the payload is a point mass; the platform's inertia moves to the common centre
     i_p = np.asarray(cfg.platform_inertia_kg_m2, dtype=np.float64)
-    shift = lambda mass, d: mass * (np.dot(d, d) - d**2)  # noqa: E731 (diagonal parallel-axis)
-    inertia = i_p + shift(m_p, c_p - com) + shift(m_l, c_l - com)
+    inertia = i_p + _parallel_axis(m_p, c_p - com) + _parallel_axis(m_l, c_l - com)
     return CableModel(
         ea_n=cfg.cable_ea_n,
         weight_n_per_m=cfg.cable_weight_n_per_m,
@@ -182,8 +186,8 @@ class PhysicalPlant:
 
     def solve(self, lengths: ArrayLike, guess: ArrayLike | None = None) -> Statics:
         """The equilibrium for commanded ``lengths`` (the friction band's state unchanged)."""
-        l = np.asarray(lengths, dtype=np.float64)
-        d = l if self.play is None else self.play.peek(l)
+        cmd = np.asarray(lengths, dtype=np.float64)
+        d = cmd if self.play is None else self.play.peek(cmd)
         return equilibrium(
             self.robot,
             self.unstrained(d),
