@@ -222,20 +222,19 @@ def statics_cmd(
         print_json(rep)
         return
     con = Console()
-    e_mm, e_deg = rep["error_mm"], rep["error_deg"]
+    mm = ", ".join(f"{v:+.3f}" for v in rep["error_mm"])
+    deg_text = ", ".join(f"{v:+.4f}" for v in rep["error_deg"])
     con.print(
         f"{literal(rep['robot'])}, plant {literal(rep['plant'])}: true pose off the commanded "
-        f"by {', '.join(f'{v:+.3f}' for v in e_mm)} mm, "
-        f"{', '.join(f'{v:+.4f}' for v in e_deg)} deg ({rep['solve_ms']:.2f} ms)"
+        f"by {literal(mm)} mm, {literal(deg_text)} deg ({rep['solve_ms']:.2f} ms)"
     )
-    table = Table("cable", "commanded [m]", "tension [N]", "sag [mm]")
+    table = Table("cable", "commanded (m)", "tension (N)", "sag (mm)")
     for i, length in enumerate(rep["commanded_lengths_m"]):
         t = "-" if rep["tension_n"] is None else f"{rep['tension_n'][i]:.1f}"
-        s = "-" if rep["sag_mm"] is None else f"{rep['sag_mm'][i]:.3f}"
+        sag = "-" if rep["sag_mm"] is None else f"{rep['sag_mm'][i]:.3f}"
         slack = " (slack)" if i in rep["slack_cables"] else ""
-        table.add_row(str(i), f"{length:.6f}", t + slack, s)
+        table.add_row(f"{i:d}", f"{length:.6f}", literal(t + slack), literal(sag))
     con.print(table)
     if rep["eigenfrequencies_hz"] is not None:
-        con.print(
-            "eigenfrequencies: " + ", ".join(f"{f:.2f}" for f in rep["eigenfrequencies_hz"]) + " Hz"
-        )
+        freqs = ", ".join(f"{f:.2f}" for f in rep["eigenfrequencies_hz"])
+        con.print(f"eigenfrequencies: {literal(freqs)} Hz")

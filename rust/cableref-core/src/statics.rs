@@ -53,10 +53,16 @@ pub struct StaticsParams {
 
 impl StaticsParams {
     pub fn check(&self) -> Result<()> {
-        check_finite("statics", &[self.ea, self.weight_per_m, self.mass, self.gravity])?;
+        check_finite(
+            "statics",
+            &[self.ea, self.weight_per_m, self.mass, self.gravity],
+        )?;
         check_finite("statics.com", self.com.as_slice())?;
         if self.ea <= 0.0 {
-            return Err(Error::Input(format!("cable_ea_n: must be > 0, got {}", self.ea)));
+            return Err(Error::Input(format!(
+                "cable_ea_n: must be > 0, got {}",
+                self.ea
+            )));
         }
         if self.weight_per_m < 0.0 || self.mass < 0.0 {
             return Err(Error::Input(
@@ -158,7 +164,11 @@ fn span_end(h: f64, v: f64, s0: f64, ea: f64, w: f64) -> ((f64, f64), [[f64; 3];
     let g = (1.0 / qa - 1.0 / qb) / w; // d/dv of x, d/dh of z
     let hd = (a / qa - b / qb) / w;
     let j = [
-        [s0 / ea + asinh_diff(a, b, dab) / w - hd, g, h / ea + 1.0 / qb],
+        [
+            s0 / ea + asinh_diff(a, b, dab) / w - hd,
+            g,
+            h / ea + 1.0 / qb,
+        ],
         [g, s0 / ea + hd, (v - w * s0) / ea + b / qb],
     ];
     ((x, z), j)
@@ -598,7 +608,9 @@ mod tests {
         for cat in [false, true] {
             let p = prm(cat);
             let l0 = unstrained(&r, &x, 500.0, p.ea);
-            let e = r.equilibrium(&l0, &x, &p, &StaticsOptions::default()).unwrap();
+            let e = r
+                .equilibrium(&l0, &x, &p, &StaticsOptions::default())
+                .unwrap();
             assert!(e.residual < 1e-9, "{cat} {} {}", e.residual, e.iterations);
             assert!(e.pose[2] < 1.0); // sinks under its weight
             let k = e.stiffness;
@@ -614,7 +626,9 @@ mod tests {
         let mut p = prm(false);
         p.ea = 1e15;
         let l0 = unstrained(&r, &x, 500.0, p.ea);
-        let e = r.equilibrium(&l0, &x, &p, &StaticsOptions::default()).unwrap();
+        let e = r
+            .equilibrium(&l0, &x, &p, &StaticsOptions::default())
+            .unwrap();
         for k in 0..6 {
             assert!((e.pose[k] - x[k]).abs() < 1e-9, "{k}: {:?}", e.pose);
         }
@@ -637,7 +651,8 @@ mod tests {
             let u = d.directions[i];
             let l = d.lengths[i];
             let t = p.ea * (l - l0[i]) / l0[i];
-            kt += u * u.transpose() * (p.ea / l0[i]) + (Matrix3::identity() - u * u.transpose()) * (t / l);
+            kt += u * u.transpose() * (p.ea / l0[i])
+                + (Matrix3::identity() - u * u.transpose()) * (t / l);
         }
         let got = k.fixed_view::<3, 3>(0, 0).into_owned();
         assert!((got - kt).amax() < 1e-4 * kt.amax(), "{got} {kt}");

@@ -80,15 +80,23 @@ fn equilibrium<'py>(
         tolerance_n,
     };
     let r = scaled(robot, frame_scale, frame_centre_m)?;
-    let e = py.detach(|| r.equilibrium(&l0, &g, &prm, &opt)).map_err(to_py)?;
+    let e = py
+        .detach(|| r.equilibrium(&l0, &g, &prm, &opt))
+        .map_err(to_py)?;
     let out = PyDict::new(py);
     out.set_item("pose", e.pose.to_vec().into_pyarray(py))?;
     out.set_item("iterations", e.iterations)?;
     out.set_item("residual_n", e.residual)?;
     let c = &e.cables;
     let col = |f: fn(&cableref_core::CableForce) -> f64| c.iter().map(f).collect::<Vec<_>>();
-    out.set_item("tension_platform_n", col(|f| f.tension_platform).into_pyarray(py))?;
-    out.set_item("tension_pulley_n", col(|f| f.tension_pulley).into_pyarray(py))?;
+    out.set_item(
+        "tension_platform_n",
+        col(|f| f.tension_platform).into_pyarray(py),
+    )?;
+    out.set_item(
+        "tension_pulley_n",
+        col(|f| f.tension_pulley).into_pyarray(py),
+    )?;
     out.set_item("sag_m", col(|f| f.sag).into_pyarray(py))?;
     out.set_item("length_m", col(|f| f.length).into_pyarray(py))?;
     out.set_item("slack", c.iter().map(|f| f.slack).collect::<Vec<_>>())?;
@@ -120,10 +128,7 @@ fn platform_wrench<'py>(
     let l0 = unstrained_m.as_slice()?.to_vec();
     let x = pose_of("pose", &pose)?;
     let prm = params(ea_n, weight_n_per_m, catenary, mass_kg, com_m, gravity_m_s2);
-    let (w, _) = robot
-        .inner
-        .platform_wrench(&x, &l0, &prm)
-        .map_err(to_py)?;
+    let (w, _) = robot.inner.platform_wrench(&x, &l0, &prm).map_err(to_py)?;
     let k = robot
         .inner
         .statics_stiffness(&x, &l0, &prm)
