@@ -566,6 +566,7 @@ impl Robot {
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)]
 mod tests {
     use super::*;
     use crate::ik::tests::ipanema;
