@@ -10,7 +10,7 @@ import typer
 
 from cableref.base.errors import InputError
 from cableref.base.signals import Interrupted
-from cableref.cli._common import CellOrNoneOpt, JsonOpt, print_json
+from cableref.cli._common import CellOpt, CellOrNoneOpt, JsonOpt, print_json
 
 #: The camera port of ``sim serve --cell``: fixed, so that the ``camera.source`` URL of a cell
 #: file written against it stays valid across restarts (a free port changed at every start).
@@ -173,7 +173,7 @@ def _serve_cell(
 
 @sim_app.command("statics")
 def statics_cmd(
-    cell_file: Annotated[Path, typer.Option("--cell", help="Cell config (TOML).")],
+    cell_file: CellOpt,
     pose: Annotated[
         tuple[float, float, float, float, float, float],
         typer.Option(
