@@ -293,3 +293,29 @@ def test_approach_direction_is_checked() -> None:
 def test_replaced_config_checks_itself() -> None:
     with pytest.raises(ConfigError, match="sim.hysteresis_mm"):
         dataclasses.replace(SimConfig(), hysteresis_mm=-1.0)
+
+
+def test_creep_and_thermal_drift_move_the_platform_over_time(robot: Robot) -> None:
+    lengths = robot.ik(HOME)
+    drift = {}
+    for key, kw in [
+        ("none", {}),
+        ("creep", {"creep_per_h_per_kn": 1e-3}),
+        ("thermal", {"thermal_drift_k_per_h": 2.0}),
+    ]:
+        clock = VirtualClock()
+        p = PhysicalPlant(
+            robot,
+            np.zeros(8),
+            HOME,
+            ideal(plant="elastic", **kw),
+            clock,  # type: ignore[arg-type]
+        )
+        p.command_lengths(lengths)
+        before = p.pose.copy()
+        clock.sleep(3600.0)
+        p.command_lengths(lengths)
+        drift[key] = np.abs(p.pose - before)[:3].max()
+    assert drift["none"] < 1e-12  # off by default: nothing drifts
+    assert 1e-5 < drift["creep"] < 0.01  # 1e-3 per h per kN at ~0.4 kN: mm-scale stretch
+    assert 1e-6 < drift["thermal"] < 1e-3  # 2 K of a steel frame about 17 m wide
