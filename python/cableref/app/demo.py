@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cableref.app.cell import default_cell, load_cell
+from cableref.app.cell import CellConfig, default_cell, load_cell
 from cableref.app.runtime import CellRuntime, default_perturbation, perturb
 from cableref.app.workflow import RunWatcher, check_dry_run, referencing_run
 from cableref.base.checks import checked
@@ -31,7 +31,7 @@ from cableref.procedure.records import DemoRecord, PerturbedRecord, TargetRecord
 from cableref.procedure.rog import RogEstimate
 from cableref.procedure.run import Confirm, Progress, halting_on_error, record_target
 from cableref.procedure.targets import TargetStore
-from cableref.robot.rotation import angle_between
+from cableref.robot.rotation import angle_between, matrix_from_euler
 from cableref.sim.cell import SimCell, pose_difference
 from cableref.sim.config import SimConfig
 from cableref.sim.network import serve_cell
@@ -77,7 +77,8 @@ class DemoOptions:
 
     ``pattern``: a pattern spec instead of the cell's, e.g. ``"scene"`` (the simulated cell then
     shows a textured plane where the board was, and the scene sensor references against it) or
-    a ChArUco board.
+    a ChArUco board or an AprilTag grid; a board is placed with its centre where the cell's
+    board had its centre.
     """
 
     scenario: str
@@ -144,6 +145,25 @@ _SIM_OPTIONS = {
 }
 
 
+def _with_pattern(cfg: CellConfig, pattern: Pattern) -> CellConfig:
+    """The cell with another pattern, a board centred where the cell's board was (a grid of tags
+    has its origin at a corner, a chessboard at its first inner corner)."""
+    old = cfg.pattern
+    if pattern.kind == "scene" or old.kind == "scene":
+        return cfg.with_overrides(pattern=pattern)
+    shift = np.array([*old.centre, 0.0]) - np.array([*pattern.centre, 0.0])
+    s = cfg.sim
+    if cfg.mounting == "camera_fixed":  # the pattern is P', on the platform
+        R = matrix_from_euler(np.radians(s.platform_part_orientation_deg))
+        p = np.asarray(s.platform_part_position_m, dtype=np.float64) + R @ shift
+        sim = replace(s, platform_part_position_m=(float(p[0]), float(p[1]), float(p[2])))
+    else:  # the pattern is G, on the ground
+        R = matrix_from_euler(np.radians(cfg.r_og_deg))
+        g = np.asarray(s.ground_part_position_m, dtype=np.float64) + R @ shift
+        sim = replace(s, ground_part_position_m=(float(g[0]), float(g[1]), float(g[2])))
+    return cfg.with_overrides(pattern=pattern, sim=sim)
+
+
 def run_demo(
     options: DemoOptions,
     *,
@@ -170,7 +190,7 @@ def run_demo(
         strategy=o.strategy, quick_measure=o.quick_measure, settle=o.settle
     )
     if o.pattern is not None:
-        cfg = cfg.with_overrides(pattern=Pattern.parse(o.pattern))
+        cfg = _with_pattern(cfg, Pattern.parse(o.pattern))
     clock = VirtualClock() if o.fast and not o.network else RealClock()
     cell = SimCell(cfg, clock)
 

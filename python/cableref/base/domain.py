@@ -41,9 +41,11 @@ ADS_MODES: tuple[AdsMode, ...] = get_args(AdsMode)
 HaltResult = Literal["acknowledged", "timed_out", "not_needed"]
 HALT_RESULTS: tuple[HaltResult, ...] = get_args(HaltResult)
 
-#: The kinds of pattern the pose sensor measures: a printed chessboard or ChArUco board, or
-#: ``scene``, a planar textured surface in view (its own features, no printed pattern).
-PatternKind = Literal["chessboard", "charuco", "scene"]
+#: The kinds of pattern the pose sensor measures: a printed chessboard (its detector a setting of
+#: the pattern: ``chessboard-sb`` is the sector-based one), ChArUco board or grid of AprilTags
+#: (``apriltag-grid``), or ``scene``, a planar textured surface in view (its own features, no
+#: printed pattern).
+PatternKind = Literal["chessboard", "charuco", "apriltag-grid", "scene"]
 PATTERN_KINDS: tuple[PatternKind, ...] = get_args(PatternKind)
 
 #: The local features the scene sensor matches (OpenCV's ORB, AKAZE or SIFT).

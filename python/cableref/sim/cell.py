@@ -300,7 +300,7 @@ class SimCamera:
             cam = self.cell.config.camera
             depth = float(np.linalg.norm(T_cw[:3, 3]))
             footprint = depth / (0.5 * (cam.fx + cam.fy)) / 2
-            self._k = max(4, round(self.cell.config.pattern.square / footprint))
+            self._k = max(4, round(self.cell.config.pattern.texel_unit / footprint))
         return self._k
 
     def latest(self, timeout: float = 5.0) -> Frame:

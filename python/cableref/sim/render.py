@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from cableref.base.errors import VisionError
 from cableref.sim.texture import PlaneTexture
+from cableref.vision import apriltag
 from cableref.vision.camera_model import Camera
 from cableref.vision.pattern import Pattern
 
@@ -66,17 +67,49 @@ def _rays(camera: Camera, ss: int) -> tuple[NDArray[np.float32], NDArray[np.floa
     return rays, box
 
 
+def rasterize(
+    rects: NDArray[np.float64], shape: tuple[int, int], x0: float, y0: float, texel: float
+) -> NDArray[np.float32]:
+    """Black rectangles ``[x0, y0, x1, y1]`` (m, not overlapping) on white, as a texture of
+    ``shape`` texels in [0, 1] whose pixel (0, 0) edge is at ``(x0, y0)``: each texel holds the
+    white fraction of its area, so an edge between texels is where it lies, to the texel's
+    fraction (an AprilTag's gap needs no whole number of cells)."""
+    h, w = shape
+    ink = np.zeros((h, w), dtype=np.float64)
+    u = (rects[:, [0, 2]] - x0) / texel
+    v = (rects[:, [1, 3]] - y0) / texel
+    for (a, b), (c, d) in zip(u, v, strict=True):
+        i0, i1 = max(0, int(np.floor(a))), min(w, int(np.ceil(b)))
+        j0, j1 = max(0, int(np.floor(c))), min(h, int(np.ceil(d)))
+        if i1 <= i0 or j1 <= j0:
+            continue
+        ii = np.arange(i0, i1, dtype=np.float64)
+        jj = np.arange(j0, j1, dtype=np.float64)
+        cx = np.clip(np.minimum(ii + 1, b) - np.maximum(ii, a), 0.0, 1.0)
+        cy = np.clip(np.minimum(jj + 1, d) - np.maximum(jj, c), 0.0, 1.0)
+        ink[j0:j1, i0:i1] += cy[:, None] * cx[None, :]
+    return np.asarray(1.0 - np.clip(ink, 0.0, 1.0), dtype=np.float32)
+
+
 def board_texture(
     pattern: Pattern, texels_per_square: int, margin_squares: float = 1.0
 ) -> tuple[NDArray[np.float32], float, float]:
     """The board as an image in [0, 1] (1 white), and the board coordinates (m) of the texture's
-    pixel (0, 0) *edge* ``(x0, y0)`` (the texel size is ``square / texels_per_square``)."""
+    pixel (0, 0) *edge* ``(x0, y0)`` (the texel size is ``pattern.texel_unit /
+    texels_per_square``: a square's, or an AprilTag cell's). The margin is ``margin_squares``
+    times the pattern's quiet zone (one square for a board)."""
     k = int(texels_per_square)
     key = (pattern.canonical_spec, k, margin_squares)
     hit = _TEX_CACHE.get(key)
     if hit is not None:
         _TEX_CACHE.move_to_end(key)
         return hit
+    if pattern.kind == "apriltag-grid":
+        out = _tag_texture(pattern, k, margin_squares)
+        _TEX_CACHE[key] = out
+        if len(_TEX_CACHE) > _CACHE_SIZE:
+            _TEX_CACHE.popitem(last=False)
+        return out
     nx, ny = pattern.squares
     m = int(round(margin_squares * k))
     if pattern.kind == "chessboard":
@@ -95,6 +128,19 @@ def board_texture(
     if len(_TEX_CACHE) > _CACHE_SIZE:
         _TEX_CACHE.popitem(last=False)
     return out
+
+
+def _tag_texture(
+    pattern: Pattern, k: int, margin_squares: float
+) -> tuple[NDArray[np.float32], float, float]:
+    texel = pattern.texel_unit / k
+    ex0, ey0, ex1, ey1 = pattern.extent
+    m = int(round(margin_squares * pattern.quiet_zone / texel))
+    x0, y0 = ex0 - m * texel, ey0 - m * texel
+    w = int(round((ex1 - ex0) / texel)) + 2 * m
+    h = int(round((ey1 - ey0) / texel)) + 2 * m
+    tex = rasterize(apriltag.black_cells(pattern), (h, w), x0, y0, texel)
+    return np.ascontiguousarray(tex), x0, y0
 
 
 def render(
@@ -147,21 +193,22 @@ def render(
         img = np.full((h, w), background, dtype=np.float32)
     else:
         # texel size: about one texel per subsample at the board's centre
-        nx, ny = pat.squares
-        centre = R @ np.array([(nx / 2 - 1) * pat.square, (ny / 2 - 1) * pat.square, 0.0]) + t
+        ex0, ey0, ex1, ey1 = pat.extent
+        unit = pat.texel_unit
+        centre = R @ np.array([*pat.centre, 0.0]) + t
         depth = max(float(np.linalg.norm(centre)), 1e-6)
         footprint = depth / (0.5 * (camera.fx + camera.fy)) / ss
-        longest = max(nx, ny) * pat.square
-        k_max = max(4, int(8000 * pat.square / longest))
+        longest = max(ex1 - ex0, ey1 - ey0)
+        k_max = max(4, int(8000 * unit / longest))
         if texels_per_square is None:
-            k = int(np.clip(round(pat.square / footprint), 4, k_max))
+            k = int(np.clip(round(unit / footprint), 4, k_max))
         else:
             k = int(np.clip(int(texels_per_square), 4, k_max))
         tex, x0, y0 = board_texture(pat, k, margin_squares)
-        texel = pat.square / k
+        texel = unit / k
         if occlusion > 0:
-            m = int(round(margin_squares * k))
-            cut = m + int(round(float(occlusion) * nx * k))
+            m = int(round((ex0 - x0) / texel))
+            cut = m + int(round(float(occlusion) * (ex1 - ex0) / texel))
             tex = tex.copy()
             tex[:, :cut] = (background - black) / (white - black)
         img = _warp_plane(tex, x0, y0, texel, camera, R, t, ss, black, white, background)

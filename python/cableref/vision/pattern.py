@@ -13,6 +13,10 @@ even and one odd number of squares); other chessboards are refused.
 
 For ChArUco boards the marker ids fix the frame; it is OpenCV's board frame shifted by ``(s, s)``
 so that its origin is the first inner corner (OpenCV puts it at the board's outer corner).
+
+``chessboard-sb`` is a chessboard found by the sector-based detector (``findChessboardCornersSB``),
+the same board and frame; ``apriltag-grid`` a grid of AprilTags (:mod:`cableref.vision.apriltag`),
+whose frame has its origin at tag 0's outer corner.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Literal, cast
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import cv2
 import numpy as np
@@ -29,14 +33,21 @@ from numpy.typing import NDArray
 
 from cableref.base.domain import SCENE_FEATURES, PatternKind, SceneFeatures
 from cableref.base.errors import VisionError
+from cableref.vision import apriltag
 from cableref.vision._image import as_gray
 
-Detector = Literal["classic", "sb", "charuco"]
+if TYPE_CHECKING:
+    from cableref.vision.camera_model import Camera
+
+Detector = Literal["classic", "sb", "charuco", "apriltag"]
 
 _SPEC_HELP = (
     "expected 'chessboard:COLSxROWS:SQUARE_MM' (inner corners, e.g. 'chessboard:9x6:26.1'), "
     "'charuco:SQUARES_XxSQUARES_Y:SQUARE_MM:MARKER_MM:DICT' "
-    "(e.g. 'charuco:5x7:40:20:DICT_6X6_250') or 'scene[:FEATURES[:DISTANCE_MM]]' "
+    "(e.g. 'charuco:5x7:40:20:DICT_6X6_250'), 'chessboard-sb:COLSxROWS:SQUARE_MM' (the "
+    "sector-based detector), 'apriltag-grid:COLSxROWS:TAG_MM:GAP_MM[:DICT]' (tags, e.g. "
+    "'apriltag-grid:4x3:50:15', DICT_APRILTAG_36h11 by default) or "
+    "'scene[:FEATURES[:DISTANCE_MM]]' "
     "(a textured plane in view, e.g. 'scene' or 'scene:orb:400')"
 )
 
@@ -95,6 +106,64 @@ def _parse_mm(text: str, what: str, spec: str, max_mm: float = MAX_SQUARE_MM) ->
     return v
 
 
+def _parse_chessboard(spec: str, parts: list[str], kind: str) -> Pattern:
+    if len(parts) != 3:
+        raise VisionError(
+            f"pattern {spec!r}: a chessboard needs 3 fields, got {len(parts)}; {_SPEC_HELP}"
+        )
+    cols, rows = _parse_int_pair(parts[1], "corner count", spec)
+    if cols < 2 or rows < 2:
+        raise VisionError(f"pattern {spec!r}: need at least 2x2 inner corners")
+    _check_size(spec, cols, rows)
+    if (cols + rows) % 2 == 0:
+        raise VisionError(
+            f"pattern {spec!r}: a {cols}x{rows} chessboard looks the same after a half "
+            "turn, so its frame is ambiguous; use one even and one odd number of inner "
+            "corners (e.g. 9x6)"
+        )
+    square = _parse_mm(parts[2], "square size", spec) / 1000.0
+    det: Detector | None = "sb" if kind == "chessboard-sb" else None
+    return Pattern("chessboard", cols, rows, square, None, None, spec.strip(), detector=det)
+
+
+def _parse_apriltag_grid(spec: str, parts: list[str]) -> Pattern:
+    if len(parts) not in (4, 5):
+        raise VisionError(
+            f"pattern {spec!r}: an AprilTag grid needs 4 or 5 fields, got {len(parts)}; "
+            f"{_SPEC_HELP}"
+        )
+    cols, rows = _parse_int_pair(parts[1], "tag count", spec)
+    if cols < 1 or rows < 1 or cols * rows < 2:
+        raise VisionError(
+            f"pattern {spec!r}: need at least 2 tags (one tag's pose flips between its two "
+            "planar solutions)"
+        )
+    _check_size(spec, cols, rows)
+    tag = _parse_mm(parts[2], "tag size", spec) / 1000.0
+    gap = _parse_mm(parts[3], "gap", spec) / 1000.0
+    name = _apriltag_dict(spec, parts[4]) if len(parts) > 4 else apriltag.DEFAULT_DICT
+    cell = tag / apriltag.cells_per_side(name)
+    if gap < cell:
+        raise VisionError(
+            f"pattern {spec!r}: the gap ({parts[3]} mm) must be at least one tag cell "
+            f"({cell * 1000:g} mm): a tag needs white around its black border"
+        )
+    need, have = cols * rows, apriltag.dictionary_size(name)
+    if need > have:
+        raise VisionError(f"pattern {spec!r}: {cols}x{rows} tags, but {name} has only {have}")
+    return Pattern("apriltag-grid", cols, rows, tag, None, name, spec.strip(), gap=gap)
+
+
+def _apriltag_dict(spec: str, text: str) -> str:
+    for name in apriltag.APRILTAG_DICTS:
+        if name.upper() == text.strip().upper():
+            return name
+    raise VisionError(
+        f"pattern {spec!r}: unknown AprilTag dictionary {text!r}; known: "
+        + ", ".join(apriltag.APRILTAG_DICTS)
+    )
+
+
 def _dictionary_size(name: str) -> int:
     """How many markers the predefined ArUco dictionary ``name`` has."""
     d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
@@ -105,7 +174,10 @@ def _dictionary_size(name: str) -> int:
 class Pattern:
     """A calibration pattern. Build it with :meth:`parse`; sizes are stored in metres.
 
-    ``cols`` and ``rows`` count inner corners along the board's x and y axes.
+    ``cols`` and ``rows`` count inner corners along the board's x and y axes (tags, for an
+    AprilTag grid: then ``square`` is a tag's side, its black border included, and ``gap`` the
+    white between two tags). ``detector`` is the chessboard's detector when the spec names one
+    (``chessboard-sb``: ``"sb"``), else None (the kind's own).
 
     ``scene`` is no printed pattern but a planar textured surface in view (a facade panel, a
     bracket plate, a wall), measured by :class:`cableref.vision.scene.SceneSensor` against a
@@ -124,6 +196,8 @@ class Pattern:
     spec: str = field(default="", compare=False)
     features: SceneFeatures | None = None
     distance: float | None = None
+    gap: float | None = None
+    detector: Detector | None = None
 
     @classmethod
     def parse(cls, spec: str) -> Pattern:
@@ -132,23 +206,10 @@ class Pattern:
             raise VisionError(f"pattern spec is empty; {_SPEC_HELP}")
         parts = [p.strip() for p in spec.strip().split(":")]
         kind = parts[0].lower()
-        if kind == "chessboard":
-            if len(parts) != 3:
-                raise VisionError(
-                    f"pattern {spec!r}: a chessboard needs 3 fields, got {len(parts)}; {_SPEC_HELP}"
-                )
-            cols, rows = _parse_int_pair(parts[1], "corner count", spec)
-            if cols < 2 or rows < 2:
-                raise VisionError(f"pattern {spec!r}: need at least 2x2 inner corners")
-            _check_size(spec, cols, rows)
-            if (cols + rows) % 2 == 0:
-                raise VisionError(
-                    f"pattern {spec!r}: a {cols}x{rows} chessboard looks the same after a half "
-                    "turn, so its frame is ambiguous; use one even and one odd number of inner "
-                    "corners (e.g. 9x6)"
-                )
-            square = _parse_mm(parts[2], "square size", spec) / 1000.0
-            return cls("chessboard", cols, rows, square, None, None, spec.strip())
+        if kind == "apriltag-grid":
+            return _parse_apriltag_grid(spec, parts)
+        if kind in ("chessboard", "chessboard-sb"):
+            return _parse_chessboard(spec, parts, kind)
         if kind == "charuco":
             if len(parts) != 5:
                 raise VisionError(
@@ -212,7 +273,11 @@ class Pattern:
             return f"scene:{self.features}{d}"
         s = f"{self.square * 1000:g}"
         if self.kind == "chessboard":
-            return f"chessboard:{self.cols}x{self.rows}:{s}"
+            name = "chessboard-sb" if self.detector == "sb" else "chessboard"
+            return f"{name}:{self.cols}x{self.rows}:{s}"
+        if self.kind == "apriltag-grid":
+            gap = f"{(self.gap or 0.0) * 1000:g}"
+            return f"apriltag-grid:{self.cols}x{self.rows}:{s}:{gap}:{self.dictionary}"
         assert self.marker is not None
         return (
             f"charuco:{self.cols + 1}x{self.rows + 1}:{s}:{self.marker * 1000:g}:{self.dictionary}"
@@ -220,7 +285,48 @@ class Pattern:
 
     @property
     def n_corners(self) -> int:
+        if self.kind == "apriltag-grid":
+            return 4 * self.cols * self.rows
         return self.cols * self.rows
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """The printed pattern's rectangle ``(x0, y0, x1, y1)`` in the board frame (m), without
+        its quiet zone: a board's squares, a grid's tags."""
+        if self.kind == "apriltag-grid":
+            pitch = self.square + (self.gap or 0.0)
+            return (
+                0.0,
+                0.0,
+                self.cols * pitch - (self.gap or 0.0),
+                self.rows * pitch - (self.gap or 0.0),
+            )
+        s = self.square
+        return (-s, -s, self.cols * s, self.rows * s)
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        """The middle of :attr:`extent` (m, board frame)."""
+        x0, y0, x1, y1 = self.extent
+        return 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+
+    @property
+    def quiet_zone(self) -> float:
+        """The white margin (m) the pattern needs around :attr:`extent`: one square for a board
+        (the classic detector needs the outer squares' white edge), the larger of the gap and two
+        tag cells for a grid."""
+        if self.kind == "apriltag-grid":
+            name = self.dictionary or apriltag.DEFAULT_DICT
+            return max(self.gap or 0.0, 2.0 * self.square / apriltag.cells_per_side(name))
+        return self.square
+
+    @property
+    def texel_unit(self) -> float:
+        """The pattern's smallest printed length (m), what a texture's resolution counts in: a
+        square, or a tag's cell."""
+        if self.kind == "apriltag-grid":
+            return self.square / apriltag.cells_per_side(self.dictionary or apriltag.DEFAULT_DICT)
+        return self.square
 
     @property
     def squares(self) -> tuple[int, int]:
@@ -229,7 +335,10 @@ class Pattern:
 
     @cached_property
     def object_points(self) -> NDArray[np.float64]:
-        """All inner corners in the board frame, ``(cols*rows, 3)`` m, index ``i + j*cols``."""
+        """All inner corners in the board frame, ``(cols*rows, 3)`` m, index ``i + j*cols``
+        (an AprilTag grid: every tag's corners, :func:`cableref.vision.apriltag.object_points`)."""
+        if self.kind == "apriltag-grid":
+            return apriltag.object_points(self)
         jj, ii = np.mgrid[0 : self.rows, 0 : self.cols]
         pts = np.zeros((self.rows * self.cols, 3))
         pts[:, 0] = ii.ravel() * self.square
@@ -255,13 +364,16 @@ class Pattern:
         detector: Detector | None = None,
         subpix_window: int | None = None,
         min_corners: int = 6,
+        camera: Camera | None = None,
     ) -> Corners | None:
         """Find the pattern's corners in a grayscale image, in the board frame; None if absent.
 
         ``detector``: ``"classic"`` (findChessboardCorners + cornerSubPix, the default for
         chessboards), ``"sb"`` (findChessboardCornersSB with ACCURACY) or ``"charuco"`` (implied by
         a ChArUco pattern). ``subpix_window`` is cornerSubPix's half window (``11`` means 11x11 in
-        OpenCV's terms); None picks it from the corner spacing.
+        OpenCV's terms); None picks it from the corner spacing. ``camera``: the calibrated camera
+        the image comes from, for a detector that must see the image undistorted (AprilTags);
+        None for an uncalibrated one (calibration).
         """
         gray = as_gray(image)
         if self.kind == "scene":
@@ -273,7 +385,11 @@ class Pattern:
             if detector not in (None, "charuco"):
                 raise VisionError(f"pattern {self}: detector {detector!r} is for chessboards")
             return self._detect_charuco(gray, subpix_window, min_corners)
-        det = detector or "classic"
+        if self.kind == "apriltag-grid":
+            if detector not in (None, "apriltag"):
+                raise VisionError(f"pattern {self}: detector {detector!r} is for chessboards")
+            return apriltag.detect_grid(self, gray, camera)
+        det = detector or self.detector or "classic"
         if det == "classic":
             found, pts = cv2.findChessboardCorners(
                 gray, (self.cols, self.rows), flags=CLASSIC_FLAGS

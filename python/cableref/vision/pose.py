@@ -60,8 +60,9 @@ def solve_pose(
 
 
 class PoseSensor:
-    """A calibrated camera and a printed pattern (chessboard or ChArUco): ``measure(gray)`` gives
-    the pattern's pose or None; a :class:`~cableref.vision.sensor.PoseSource`.
+    """A calibrated camera and a printed pattern (chessboard, ChArUco or AprilTag grid):
+    ``measure(gray)`` gives the pattern's pose or None; a
+    :class:`~cableref.vision.sensor.PoseSource`.
 
     ``method``: ``"iterative"`` (solvePnP ITERATIVE, default) or ``"ippe"`` (IPPE then
     solvePnPRefineLM). ``detector`` and ``subpix_window`` are passed to :meth:`Pattern.detect`.
@@ -69,7 +70,9 @@ class PoseSensor:
     that frame's corners in place (:mod:`cableref.vision.tracking`), without a full detection;
     a frame that fails any of its checks (fast motion, occlusion, the board leaving the image, a
     worse reprojection) is detected afresh. ``roi_tracking`` makes the full detection search
-    first in a region around the last corners (falls back to the whole image).
+    first in a region around the last corners (falls back to the whole image); with
+    ``tracking``, the SB chessboard detector and an AprilTag grid are tracked that way (their
+    own corners in every frame, found in the board's neighbourhood).
     """
 
     def __init__(
@@ -115,26 +118,53 @@ class PoseSensor:
         printed pattern needs none, so this sensor itself (a scene sensor needs one)."""
         return self
 
+    @property
+    def _corner_tracking(self) -> bool:
+        """Whether a frame may be measured by refining the last frame's corners in place: the
+        classic chessboard detector's own refinement (cornerSubPix), so a tracked frame gives
+        what a full detection would."""
+        det = self.detector or self.pattern.detector or "classic"
+        return self.tracking and self.pattern.kind == "chessboard" and det == "classic"
+
+    @property
+    def _roi(self) -> bool:
+        # The SB detector and a tag grid are tracked by finding them in the last frame's
+        # neighbourhood (their detectors' cost grows with the pixels they read), with their own
+        # corner estimates: cornerSubPix would swap SB's for the classic detector's, and it is
+        # biased on a tag's corners.
+        sb = self.pattern.kind == "chessboard" and not self._corner_tracking
+        roi_kind = sb or self.pattern.kind == "apriltag-grid"
+        return self.roi_tracking or (self.tracking and roi_kind)
+
     def detect(self, image: object) -> Corners | None:
         gray = as_gray(image)
         self.camera.check_image(gray)
-        if self.roi_tracking and self._last_roi is not None:
+        if self._roi and self._last_roi is not None:
             x0, y0, x1, y1 = self._last_roi
             sub = gray[y0:y1, x0:x1]
-            c = self.pattern.detect(sub, detector=self.detector, subpix_window=self.subpix_window)
+            c = self._detect_in(sub, (x0, y0))
             if c is not None:
-                c = Corners(
-                    c.image_points + np.array([x0, y0], dtype=np.float64), c.object_points, c.ids
-                )
                 self._remember(c, gray.shape)
                 return c
-        c = self.pattern.detect(gray, detector=self.detector, subpix_window=self.subpix_window)
-        if self.roi_tracking:
+        c = self._detect_in(gray, (0, 0))
+        if self._roi:
             if c is None:
                 self._last_roi = None
             else:
                 self._remember(c, gray.shape)
         return c
+
+    def _detect_in(self, gray: NDArray[np.uint8], origin: tuple[int, int]) -> Corners | None:
+        """The pattern in ``gray``, a part of the image whose top-left pixel is at ``origin``,
+        with the corners in the image's pixels."""
+        camera = self.camera if origin == (0, 0) else _shifted(self.camera, origin)
+        c = self.pattern.detect(
+            gray, detector=self.detector, subpix_window=self.subpix_window, camera=camera
+        )
+        if c is None or origin == (0, 0):
+            return c
+        shift = np.array(origin, dtype=np.float64)
+        return Corners(c.image_points + shift, c.object_points, c.ids)
 
     def _remember(self, c: Corners, shape: tuple[int, ...]) -> None:
         h, w = shape[:2]
@@ -184,7 +214,7 @@ class PoseSensor:
             return None
         self.last_reason = None
         m = solve_pose(self.camera, corners, self.method)
-        if self.tracking:
+        if self._corner_tracking:
             window = 0
             if self.pattern.kind == "chessboard":
                 grid = corners.image_points.reshape(self.pattern.rows, self.pattern.cols, 2)
@@ -220,6 +250,15 @@ class PoseSensor:
         track.corners, track.rvec, track.tvec = corners, m.rvec, m.tvec
         self.tracked_frames += 1
         return m
+
+
+def _shifted(camera: Camera, origin: tuple[int, int]) -> Camera:
+    """The camera of a part of its image whose top-left pixel is at ``origin`` (the principal
+    point moved; the same distortion), for a detector that undistorts."""
+    k = camera.camera_matrix.copy()
+    k[0, 2] -= origin[0]
+    k[1, 2] -= origin[1]
+    return Camera(camera_matrix=k, dist_coeffs=camera.dist_coeffs, image_size=camera.image_size)
 
 
 __all__ = ["PnPMethod", "PoseMeasurement", "PoseSensor", "solve_pose"]
