@@ -19,7 +19,7 @@ from typer.exceptions import TyperException
 
 from cableref.base.errors import CablerefError
 from cableref.base.signals import Interrupted, stop_signals
-from cableref.cli import camera, plc, procedure, report, robot, sim, vision
+from cableref.cli import camera, pattern, plc, procedure, report, robot, sim, vision
 from cableref.cli._common import console, literal
 from cableref.cli.ui import view_cmd
 
@@ -41,6 +41,7 @@ app.command("ik")(robot.ik_cmd)
 app.command("calibrate")(vision.calibrate)
 app.command("pose")(vision.pose)
 app.add_typer(vision.vision_app, name="vision")
+app.add_typer(pattern.pattern_app, name="pattern")
 app.add_typer(camera.camera_app, name="camera")
 app.add_typer(sim.sim_app, name="sim")
 app.add_typer(plc.plc_app, name="plc")

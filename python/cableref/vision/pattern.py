@@ -312,12 +312,14 @@ class Pattern:
 
     @property
     def quiet_zone(self) -> float:
-        """The white margin (m) the pattern needs around :attr:`extent`: one square for a board
-        (the classic detector needs the outer squares' white edge), the larger of the gap and two
-        tag cells for a grid."""
+        """The white margin (m) the pattern needs around :attr:`extent`: one square for a
+        chessboard (the classic detector needs the outer squares' white edge), half a square for
+        a ChArUco board, the larger of the gap and two tag cells for a grid."""
         if self.kind == "apriltag-grid":
             name = self.dictionary or apriltag.DEFAULT_DICT
             return max(self.gap or 0.0, 2.0 * self.square / apriltag.cells_per_side(name))
+        if self.kind == "charuco":
+            return 0.5 * self.square
         return self.square
 
     @property

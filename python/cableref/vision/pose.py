@@ -71,8 +71,8 @@ class PoseSensor:
     a frame that fails any of its checks (fast motion, occlusion, the board leaving the image, a
     worse reprojection) is detected afresh. ``roi_tracking`` makes the full detection search
     first in a region around the last corners (falls back to the whole image); with
-    ``tracking``, the SB chessboard detector and an AprilTag grid are tracked that way (their
-    own corners in every frame, found in the board's neighbourhood).
+    ``tracking``, an AprilTag grid is tracked that way (its own corners in every frame, found
+    in the board's neighbourhood); the SB chessboard detector is not tracked.
     """
 
     def __init__(
@@ -128,13 +128,12 @@ class PoseSensor:
 
     @property
     def _roi(self) -> bool:
-        # The SB detector and a tag grid are tracked by finding them in the last frame's
-        # neighbourhood (their detectors' cost grows with the pixels they read), with their own
-        # corner estimates: cornerSubPix would swap SB's for the classic detector's, and it is
-        # biased on a tag's corners.
-        sb = self.pattern.kind == "chessboard" and not self._corner_tracking
-        roi_kind = sb or self.pattern.kind == "apriltag-grid"
-        return self.roi_tracking or (self.tracking and roi_kind)
+        # A tag grid is tracked by finding it in the last frame's neighbourhood (the detector's
+        # cost grows with the pixels it reads), with its own corners: cornerSubPix is biased on
+        # a tag's corners. The SB detector is not tracked: cornerSubPix would swap its corners
+        # for the classic detector's, and in a region it found them with twice the spread
+        # (benches/bench_targets.py).
+        return self.roi_tracking or (self.tracking and self.pattern.kind == "apriltag-grid")
 
     def detect(self, image: object) -> Corners | None:
         gray = as_gray(image)
