@@ -105,7 +105,13 @@ def main() -> None:
             "largest_angle_after_deg": stats(ang),
             "eq16": eq16_stats(rs),
             "per_seed": [
-                {"seed": r["seed"], "status": r["status"], "iterations": r["iterations"]}
+                {
+                    "seed": r["seed"],
+                    "status": r["status"],
+                    "iterations": r["iterations"],
+                    "position_after_max_mm": max(abs(v) for v in r["error_after"]["position_mm"]),
+                    "angle_after_max_deg": max(abs(v) for v in r["error_after"]["orientation_deg"]),
+                }
                 for r in rs
             ],
         }

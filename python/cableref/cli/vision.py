@@ -37,7 +37,8 @@ def calibrate(
         typer.Option(
             "--pattern",
             help="Pattern spec: 'chessboard:9x6:26.1' (inner corners, square mm) or "
-            "'charuco:5x7:40:20:DICT_6X6_250' (squares, square mm, marker mm, dictionary).",
+            "'charuco:5x7:40:20:DICT_6X6_250' (squares, square mm, marker mm, dictionary), "
+            "'chessboard-sb:9x6:26.1' or 'apriltag-grid:4x3:50:15' (tags, tag mm, gap mm).",
         ),
     ] = "",
     source: Annotated[
@@ -100,7 +101,8 @@ def calibrate(
         typer.Option(help="--source: also save the views taken as PNG files in this folder."),
     ] = None,
 ) -> None:
-    """Calibrate a camera from views of a chessboard or ChArUco board; write the camera file.
+    """Calibrate a camera from views of a chessboard, ChArUco board or AprilTag grid; write the
+    camera file.
 
     With image files, every file is a view.
 
@@ -129,7 +131,8 @@ def calibrate(
     checked_number("--still-px", still_px, 0.0, MAX_STILL_PX, lo_open=True, unit=" px")
     if bool(images) == (source is not None):
         raise VisionError("calibrate: give either image files or --source, not both or neither")
-    det = None if pat.kind == "charuco" else detector
+    # the spec's detector (chessboard-sb) or the kind's own (ChArUco, AprilTag grid) wins
+    det = detector if pat.kind == "chessboard" and pat.detector is None else None
     window = subpix_window if pat.kind == "chessboard" else None
     live: dict[str, Any] | None = None
     inputs: list[Any]
