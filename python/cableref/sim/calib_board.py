@@ -42,10 +42,8 @@ def _rot(axis: int, deg: float) -> F64:
 
 def _visible(camera: Camera, pattern: Pattern, T: F64, margin_px: float) -> bool:
     """All inner corners in the image, ``margin_px`` from the edges (the white border too)."""
-    nx, ny = pattern.squares
-    s = pattern.square
-    outline = np.array([[-s, -s, 0], [nx * s - s, -s, 0], [nx * s - s, ny * s - s, 0],
-                        [-s, ny * s - s, 0]])  # fmt: skip
+    x0, y0, x1, y1 = pattern.extent
+    outline = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]])
     pts = np.vstack([pattern.object_points, outline])
     pc = pts @ T[:3, :3].T + T[:3, 3]
     if np.any(pc[:, 2] <= 0.05):
@@ -65,10 +63,9 @@ def station_poses(camera: Camera, pattern: Pattern, margin_px: float = 12.0) -> 
     near and far, across the image, tilted by up to 35 deg about both image axes, each fully in
     view. The board's centre is put on the ray through a chosen pixel at a chosen depth."""
     w, h = camera.image_size
-    nx, ny = pattern.squares
-    centre = np.array([(nx / 2 - 1) * pattern.square, (ny / 2 - 1) * pattern.square, 0.0])
+    centre = np.array([*pattern.centre, 0.0])
     # the depth at which the board spans about 45 % of the image width
-    extent = nx * pattern.square
+    extent = pattern.extent[2] - pattern.extent[0]
     d_mid = camera.fx * extent / (0.45 * w)
     plan: list[tuple[float, float, float, float, float]] = []  # (u, v, depth, tilt_x, tilt_y)
     # Across the image, tilted (a calibration needs tilted views to separate the focal length
@@ -142,7 +139,7 @@ class BoardSweep:
         # one texture resolution for every frame (see render()'s texels_per_square)
         depth = float(np.median([np.linalg.norm(T[:3, 3]) for T in self.poses]))
         footprint = depth / (0.5 * (self.camera.fx + self.camera.fy)) / 2
-        self._texels = max(4, round(self.pattern.square / footprint))
+        self._texels = max(4, round(self.pattern.texel_unit / footprint))
 
     @property
     def period(self) -> int:
