@@ -156,9 +156,9 @@ def suggest_cmd(
 def _table(results: list[Advice], distance: float, top: Advice | None) -> None:
     t = Table(title=f"patterns at {distance:g} m (rendered with this camera)")
     for col in ("pattern", "feature [px]", "found", "sigma [mm]", "sigma [deg]", "verdict"):
-        t.add_column(literal(col))
+        t.add_column(literal(col), overflow="fold")
     for a in results:
-        verdict = "suggested" if a is top else ("refused: " + a.refused if a.refused else "usable")
+        verdict = "suggested" if a is top else ("refused" if a.refused else "usable")
         t.add_row(
             literal(a.spec),
             f"{a.feature_px:.1f}",
@@ -168,3 +168,11 @@ def _table(results: list[Advice], distance: float, top: Advice | None) -> None:
             literal(verdict),
         )
     out.print(t)
+    for a in results:
+        if a.refused:
+            out.print(f"refused {literal(a.spec)}: {literal(a.refused)}", soft_wrap=True)
+    if top is not None:
+        out.print(
+            f"print {literal(top.spec)} (cableref pattern print {literal(top.spec)} -o FILE.svg)",
+            soft_wrap=True,
+        )
