@@ -11,15 +11,17 @@ same frame.
 
 What a tag detector gets wrong, each handled here (and measured in ``benches/bench_targets.py``):
 
-- **Pixel convention.** A detector's quad corners are where its fitted border lines meet; the
-  AprilTag quad fit (``CORNER_REFINE_APRILTAG``) puts them about half a pixel off OpenCV's
-  convention (pixel centres at integer coordinates). The corners are refined by ``cornerSubPix``
-  on the image in OpenCV's convention, which also removes that offset.
+- **Pixel convention.** The AprilTag quad fit (``CORNER_REFINE_APRILTAG``) puts the corners
+  half a pixel off OpenCV's convention (pixel centres at integer coordinates: 0.48 px measured on
+  rendered frames) and costs 4 to 5x the detection; it is not used. The detector's rough quads
+  are refined by :func:`refine_quads`, in OpenCV's convention (``cornerSubPix`` would be biased:
+  a tag's corner is an L, not an X).
 - **Lens distortion.** Tag detectors fit straight lines to the borders; with a distorted lens the
-  borders are curved, and a large tag's corners (so its pose's depth) are biased by a millimetre
-  or more. With a camera, the image is undistorted first (one ``remap`` with cached maps, the
-  same camera matrix), the tags are found and refined there, and the corners are distorted back
-  into the original image, where the PnP (with the camera's distortion) runs as for any board.
+  borders are curved, and a large tag's corners (so its pose's depth) are biased. With a camera,
+  the rough quads are undistorted (the same camera matrix), the sides fitted as straight lines of
+  that distortion-free view from profiles read in the image itself (no image is remapped), and
+  the corners distorted back into the image, where the PnP (with the camera's distortion) runs
+  as for any board.
 - **One pose for the grid.** A single small tag's pose flips between its two planar solutions
   from frame to frame; every corner of every tag found goes into one PnP, and fewer than two
   tags is no pose (``min_tags``).
