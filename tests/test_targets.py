@@ -311,3 +311,24 @@ def test_pattern_commands(tmp_path: Path) -> None:
     )
     assert r.returncode == 2, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "cannot resolve" in r.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["homing", "facade"])
+def test_demo_centres_another_board_where_the_cells_was(scenario: str) -> None:
+    """``demo --pattern``: a tag grid (origin at a corner) is put with its centre where the
+    cell's chessboard (origin at its first inner corner) had its centre, in the base frame."""
+    from cableref.app.cell import default_cell, load_cell
+    from cableref.app.demo import _with_pattern
+    from cableref.base.clock import VirtualClock
+    from cableref.sim.cell import SimCell
+
+    cfg = load_cell(default_cell(scenario))
+    new = _with_pattern(cfg, Pattern.parse(GRID))
+    pose = np.r_[cfg.sim.target_position_m, np.radians(cfg.sim.target_orientation_deg)]
+    centres = []
+    for c in (cfg, new):
+        T = SimCell(c, VirtualClock()).T_cw_true(pose)
+        centres.append(T[:3, :3] @ np.array([*c.pattern.centre, 0.0]) + T[:3, 3])
+    assert np.allclose(centres[0], centres[1], atol=1e-9)
+    assert _with_pattern(cfg, Pattern.parse("scene")).sim == cfg.sim
