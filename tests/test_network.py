@@ -19,8 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _records import records
 from cableref.app.cell import PACKAGE_DATA, default_cell
 from cableref.plc.interface import State
+from cableref.procedure.records import NetworkRecord
 
 pytestmark = pytest.mark.ads
 
@@ -65,8 +67,8 @@ def test_network_homing_demo_converges_like_the_in_process_one(tmp_path: Path) -
     # the wall clock ran: at least one settle and window per measurement
     assert net["sim_time_s"] >= (net["iterations"] + 1) * 1.0
     assert wall < 60.0
-    log = (tmp_path / "net" / "log.jsonl").read_text(encoding="utf-8")
-    assert '"network"' in log and "stream.mjpg" in log
+    (network,) = records(tmp_path / "net", NetworkRecord)
+    assert network.camera_url.endswith("stream.mjpg")
 
 
 @pytest.mark.slow

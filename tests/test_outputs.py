@@ -81,3 +81,19 @@ def test_latency_on_a_full_disk_keeps_the_measurement(tmp_path: Path, cell_mount
     finally:
         kept.unlink()
     assert cell.read_text(encoding="utf-8") == before  # the cell is untouched
+
+
+@pytest.mark.cli
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (("camera", "probe", "sim", "--snapshot", "/nonexistent/a.jpg"), "cannot write snapshot"),
+        (("study", "fit-sensor", "--out", "."), "sensor model must end in .json"),
+        (("study", "fit-sensor", "--out", "/nonexistent/m.json"), "folder /nonexistent"),
+    ],
+    ids=["probe-snapshot", "fit-sensor-suffix", "fit-sensor-folder"],
+)
+def test_other_outputs_are_checked_before_the_work(
+    tmp_path: Path, args: tuple[str, ...], needle: str
+) -> None:
+    one_line_error(run_cli(*args, cwd=tmp_path), needle)

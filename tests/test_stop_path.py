@@ -24,7 +24,8 @@ from _procedure_common import drifted, fast_cfg
 from cableref.app.workflow import referencing_run
 from cableref.base.errors import CameraError, PlcError
 from cableref.plc.simplc import port_is_free
-from cableref.procedure.log import Event, read_log
+from cableref.procedure.log import Event
+from cableref.procedure.records import EndRecord, Record, read_records
 from cableref.robot.trajectory import Trajectory
 from test_network import short_cell
 
@@ -72,12 +73,11 @@ def test_an_exception_in_the_loop_halts_and_writes_the_end_record(
     with pytest.raises(type(exc)), referencing_run(tmp_path / "run", rt.clock) as run:
         run.reference(rt, target)
     assert failing.moves == 2 and failing.halts == 1
-    records = read_log(tmp_path / "run" / "log.jsonl")
-    end = [r for r in records if r["event"] == Event.END]
-    assert len(end) == 1 and end[0]["status"] == status
-    assert end[0]["iterations"] == 1  # the first move ran, the second failed
-    assert type(exc).__name__ in end[0]["message"]
-    assert end[0]["halt"] == "not_needed"  # the failing move never started
+    end = records(tmp_path / "run", Event.END)
+    assert len(end) == 1 and end[0].status.label == status
+    assert end[0].iterations == 1  # the first move ran, the second failed
+    assert type(exc).__name__ in end[0].message
+    assert end[0].halt == "not_needed"  # the failing move never started
     # and the report of the failed run was still written
     assert (tmp_path / "run" / "report.html").exists()
 
@@ -129,11 +129,12 @@ def wait_for(predicate: Callable[[], bool], timeout_s: float, what: str) -> None
         time.sleep(0.01)
 
 
-def records(run_dir: Path, event: str) -> list[dict[str, Any]]:
+def records(run_dir: Path, event: str) -> list[Any]:
+    """The run's typed records of ``event`` (a torn last line of a live log is skipped)."""
     log = run_dir / "log.jsonl"
     if not log.exists():
         return []
-    return [r for r in read_log(log) if r["event"] == event]
+    return [r for r in read_records(log) if isinstance(r, Record) and r.event == event]
 
 
 def moving(run_dir: Path) -> bool:
@@ -163,18 +164,18 @@ def expected_halts(run_dir: Path) -> tuple[str, ...]:
     last = commands[-1]
     # the record is written just before the move is handed over: a stop within a few
     # milliseconds of it may come before the move began
-    if last["t"] + 0.1 < end["t"] < last["t"] + last["duration_s"]:
+    if last.t + 0.1 < end.t < last.t + last.duration_s:
         return ("acknowledged",)
     return ("acknowledged", "not_needed")
 
 
 def check_stopped_run(
     run_dir: Path, status: str, halts: tuple[str, ...] | None = None
-) -> dict[str, Any]:
+) -> EndRecord:
     end = records(run_dir, Event.END)
     assert len(end) == 1, f"end records: {end}"
-    assert end[0]["status"] == status, end[0]
-    assert end[0]["halt"] in (halts or expected_halts(run_dir)), end[0]
+    assert end[0].status.label == status, end[0]
+    assert end[0].halt in (halts or expected_halts(run_dir)), end[0]
     assert (run_dir / "report.html").exists() and (run_dir / "summary.json").exists()
     return end[0]
 
@@ -329,7 +330,7 @@ def test_cli_signal_over_ads_sends_halt_and_writes_the_record(
         after = plc_status(cell, tmp_path)
         assert after["state"] in ("IDLE", "DONE") and after["error_id"] == 0, after
         assert after["owner"] is None, after  # the run released its claim on the way out
-        if end["halt"] == "acknowledged":
+        if end.halt == "acknowledged":
             assert after["state"] == "IDLE"
         if not after["pose_valid"]:  # a cables move stopped part-way: one command recovers it
             said = cli_run(["plc", "status", "--cell", str(cell)], tmp_path)
@@ -340,13 +341,13 @@ def test_cli_signal_over_ads_sends_halt_and_writes_the_record(
             assert plc_status(cell, tmp_path)["pose_valid"]
         if mode == "pose":  # the PLC latched one command per move sent, the HALT, the CLAIM
             commands = records(run_dir, Event.COMMAND)  # at connect and the RELEASE at close
-            halted = 1 if end["halt"] == "acknowledged" else 0
+            halted = 1 if end.halt == "acknowledged" else 0
             sent = after["seq_ack"] - before["seq_ack"] - halted - 2
             assert sent in (len(commands), len(commands) - 1)  # the last one may not have gone
             last = commands[-1]
-            if sent == len(commands) and end["t"] < last["t"] + last["duration_s"]:
-                assert end["halt"] == "acknowledged"  # it was running when the run stopped
-        print(f"{mode}: halt {end['halt']}, PLC {after['state']}")
+            if sent == len(commands) and end.t < last.t + last.duration_s:
+                assert end.halt == "acknowledged"  # it was running when the run stopped
+        print(f"{mode}: halt {end.halt}, PLC {after['state']}")
     finally:
         served.stop()
 
@@ -380,7 +381,7 @@ def test_cli_plc_killed_mid_move_is_link_lost_in_one_line(tmp_path: Path, record
             reader.join(timeout=10.0)
             # measured, not asserted (the reconnect window is 3 s): see the report of issue 18
             t_exit = time.monotonic() - t_kill
-            t_end = records(run_dir, Event.END)[0]["t"] - t_kill  # the same monotonic clock
+            t_end = records(run_dir, Event.END)[0].t - t_kill  # the same monotonic clock
             print(f"SIGKILL of the PLC: end record after {t_end:.2f} s, exit after {t_exit:.2f} s")
         finally:
             if proc.poll() is None:
@@ -400,7 +401,7 @@ def test_cli_plc_killed_mid_move_is_link_lost_in_one_line(tmp_path: Path, record
         assert "link to the PLC at 127.0.0.1" in lines[0] and "lost" in lines[0]
         # timed_out: the HALT could not go (not_needed: the PLC died before the move went out)
         end = check_stopped_run(run_dir, "link_lost", ("timed_out", "not_needed"))
-        print(f"halt: {end['halt']}")
+        print(f"halt: {end.halt}")
     finally:
         served.stop()
 
@@ -474,7 +475,7 @@ def test_cli_signal_during_the_rog_probe_moves_halts_and_writes_the_record(
             assert rc == 130, err
             assert "Traceback" not in err
             end = check_stopped_run(run_dir, "interrupted", ("acknowledged",))
-            assert end["phase"] == "rog_estimate" and end["iterations"] == 0, end
+            assert end.phase == "rog_estimate" and end.iterations == 0, end
             assert not records(run_dir, Event.COMMAND)  # the loop never started
             st = observer.status()
             # halted in the probe move (IDLE, not DONE), not by the heartbeat watchdog; released
@@ -517,7 +518,7 @@ def test_cli_signal_during_the_demo_perturbation_halts_and_writes_the_record(
     assert "Traceback" not in err
     assert records(run_dir, Event.TARGET) and not records(run_dir, Event.PERTURBED)
     end = check_stopped_run(run_dir, "interrupted", ("acknowledged",))
-    assert end["phase"] == "perturbation" and end["iterations"] == 0, end
+    assert end.phase == "perturbation" and end.iterations == 0, end
 
 
 @pytest.mark.ads
@@ -598,7 +599,7 @@ def test_a_second_ctrl_c_during_the_halt_does_not_skip_it(tmp_path: Path) -> Non
         assert failing.halts == 1
         assert signals.deferred[n_deferred:] == [signal.SIGINT]  # noted, not raised
         end = records(tmp_path / "run", Event.END)
-        assert len(end) == 1 and end[0]["status"] == "interrupted"
+        assert len(end) == 1 and end[0].status.label == "interrupted"
         assert (tmp_path / "run" / "report.html").exists()
         # the shield is down again: the CLI's handler is back
         assert signal.getsignal(signal.SIGINT) is signals._raise_interrupted

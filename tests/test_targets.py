@@ -14,13 +14,15 @@ import cv2
 import numpy as np
 import pytest
 
+import cableref
 from cableref.base.errors import VisionError
 from cableref.sim import advice
 from cableref.sim.render import render
 from cableref.vision import Camera, Pattern, PoseSensor, apriltag, calibrate, printing, solve_pose
 from cableref.vision.pattern import SB_FLAGS
 
-PACKAGE_ROOT = str(Path(__file__).resolve().parent.parent / "python")
+# the package this test imported (installed or the checkout), for the command in a subprocess
+PACKAGE_ROOT = str(Path(cableref.__file__).resolve().parent.parent)
 GRID = "apriltag-grid:4x3:50:15"
 # a cheap lens with strong barrel distortion, small images
 CAM = Camera(

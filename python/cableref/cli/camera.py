@@ -8,6 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from cableref.base.errors import InputError
+from cableref.base.files import check_writable
 from cableref.cli._common import CellOpt, FastOpt, JsonOpt, literal, print_json
 
 camera_app = typer.Typer(
@@ -50,6 +51,8 @@ def probe_cmd(
 
     if not 0.0 < timeout <= 600.0:
         raise InputError(f"--timeout: must be in (0, 600] s, got {timeout:g}")
+    if snapshot is not None:  # before the camera is opened and read for seconds
+        check_writable(snapshot, "snapshot")
     with open_source(url, timeout=timeout) as source:
         result = probe(source, seconds=seconds, snapshot=snapshot, frame_timeout=timeout)
     if json_out:

@@ -194,7 +194,9 @@ def fit_sensor_cmd(
 ) -> None:
     """Fit the surrogate sensor from the rendered one (--sensor surrogate's model)."""
     from cableref.app.study.surrogate import fit_surrogate
+    from cableref.base.files import check_writable
 
+    check_writable(out, "sensor model", suffixes=(".json",))  # before minutes of rendering
     presets = tuple(c.strip() for c in cameras.split(",") if c.strip())
     model = fit_surrogate(cell, cameras=presets, poses=poses, frames=frames, seed=seed)
     model.save(out)
