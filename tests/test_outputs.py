@@ -90,8 +90,9 @@ def test_latency_on_a_full_disk_keeps_the_measurement(tmp_path: Path, cell_mount
         (("camera", "probe", "sim", "--snapshot", "/nonexistent/a.jpg"), "cannot write snapshot"),
         (("study", "fit-sensor", "--out", "."), "sensor model must end in .json"),
         (("study", "fit-sensor", "--out", "/nonexistent/m.json"), "folder /nonexistent"),
+        (("demo", "homing", "--out", "/proc/cableref-run"), "cannot create the run directory"),
     ],
-    ids=["probe-snapshot", "fit-sensor-suffix", "fit-sensor-folder"],
+    ids=["probe-snapshot", "fit-sensor-suffix", "fit-sensor-folder", "demo-run-dir"],
 )
 def test_other_outputs_are_checked_before_the_work(
     tmp_path: Path, args: tuple[str, ...], needle: str

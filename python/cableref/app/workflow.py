@@ -20,7 +20,8 @@ from typing import Any, Protocol
 from cableref.app.runtime import CellRuntime
 from cableref.base.arrays import F64
 from cableref.base.clock import Clock
-from cableref.base.errors import InputError, ProcedureError
+from cableref.base.errors import InputError, ProcedureError, StorageError
+from cableref.base.files import check_writable
 from cableref.base.signals import deferred_signals
 from cableref.procedure.controller import Controller
 from cableref.procedure.log import Event, RunLog
@@ -138,7 +139,13 @@ def referencing_run(
 ) -> Iterator[ReferencingRun]:
     """Open ``run_dir`` (created) with its log on ``clock``; when the block ends, close the log
     and, with ``report``, write the report into ``run.report``."""
-    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # before the log, the recording or any move: one line
+        raise StorageError(
+            f"{run_dir}: cannot create the run directory ({exc.strerror or exc})"
+        ) from None
+    check_writable(run_dir / "log.jsonl", "run log", error=StorageError)
     with RunLog(run_dir / "log.jsonl", clock=clock) as log:
         run = ReferencingRun(run_dir, log)
         try:
