@@ -23,6 +23,11 @@ log = logging.getLogger("cableref.plc.adslib")
 
 #: AdsLib's log line: ``2024-05-01T12:00:00+0000 Warning: Socket(): connect failed``.
 ADSLIB_LINE = re.compile(rb"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\S* (Verbose|Info|Warning|Error): ")
+#: Its time stamp alone, and the rest of its line alone: AdsLib writes a line in pieces
+#: (``std::cerr << stamp << level << text``), so another thread's whole line can land between
+#: the stamp and the level; the pipe then holds ``STAMP <our line>`` and ``Error: ...`` apart.
+ADSLIB_STAMP = re.compile(rb"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\S* ")
+ADSLIB_REST = re.compile(rb"^(Verbose|Info|Warning|Error): ")
 
 
 class _Fd2Capture:
@@ -35,6 +40,8 @@ class _Fd2Capture:
         self._thread: threading.Thread | None = None
         #: AdsLib lines captured since the process started.
         self.adslib_lines = 0
+        #: AdsLib's stamp was seen with another line spliced in: its rest is still to come.
+        self._split = False
 
     @property
     def active(self) -> bool:
@@ -98,10 +105,16 @@ class _Fd2Capture:
             os.close(r)
 
     def _line(self, line: bytes, out: int) -> None:
-        if ADSLIB_LINE.match(line):
+        if ADSLIB_LINE.match(line) or (self._split and ADSLIB_REST.match(line)):
+            self._split = False
             self.adslib_lines += 1
             log.debug("AdsLib said: %s", line.decode("utf-8", "replace").rstrip())
-        else:
+            return
+        stamp = ADSLIB_STAMP.match(line)
+        if stamp is not None:  # AdsLib's stamp, then another writer's whole line: keep that
+            self._split = True
+            line = line[stamp.end() :]
+        if line.strip():
             _write_all(out, line)
 
 
