@@ -22,15 +22,8 @@ import numpy as np
 from cableref.base.errors import InputError
 from cableref.base.files import atomic_write_bytes, atomic_write_text
 
-#: Columns of a study's rows that are not axes.
-NOT_AXES = {
-    "case_id",
-    "case",
-    "replicate",
-    "seed",
-    "sensor",
-    "cell",
-    "status",
+#: The outcome columns of a study's rows (a spec's ``outcomes`` names some of them).
+OUTCOME_COLUMNS = (
     "converged",
     "iterations",
     "moves",
@@ -45,10 +38,21 @@ NOT_AXES = {
     "sim_time_s",
     "rog_estimate_error_deg",
     "message",
-    "error",
     "version",
     "wall_s",
     "worker",
+)
+#: Columns of a study's rows that are not axes: the case, its outcome, its error.
+NOT_AXES = {
+    "case_id",
+    "case",
+    "replicate",
+    "seed",
+    "sensor",
+    "cell",
+    "status",
+    "error",
+    *OUTCOME_COLUMNS,
 }
 METRICS = (
     ("converged_share", "converged share", "%.0f%%", 100.0),

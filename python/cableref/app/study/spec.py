@@ -29,6 +29,7 @@ import numpy as np
 
 from cableref.base.errors import ConfigError
 from cableref.base.files import loads_toml, read_input_text
+from cableref.reports.study import OUTCOME_COLUMNS
 
 #: Where an axis goes: ("demo", DemoOptions field) or ("cell", "section.key").
 Target = tuple[str, str]
@@ -279,26 +280,8 @@ _KEYS = {
 }
 
 
-#: The outcome columns a spec may name in ``outcomes`` (cableref.app.study.store's).
-OUTCOMES = (
-    "converged",
-    "iterations",
-    "moves",
-    "error_before_mm",
-    "error_before_deg",
-    "final_error_mm",
-    "final_error_deg",
-    "final_position_mm",
-    "final_orientation_deg",
-    "measured_error_mm",
-    "measured_error_deg",
-    "sim_time_s",
-    "rog_estimate_error_deg",
-    "message",
-    "version",
-    "wall_s",
-    "worker",
-)
+#: The outcome columns a spec may name in ``outcomes`` (the rows' own, written once).
+OUTCOMES = OUTCOME_COLUMNS
 
 
 def _outcomes(v: Any) -> tuple[str, ...] | None:
